@@ -1,0 +1,211 @@
+"""Typed pipeline configuration read from YAML. Unknown keys and wrong types are errors.
+
+Relative paths in a config file are resolved against the file's folder. Values of the
+form ``${ENV_VAR}`` are replaced by the environment variable (error if unset), so real
+data paths can come from the environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+DATA_DIR = Path(__file__).parent / "data"
+
+
+@dataclass
+class PlacementConfig:
+    """Where subjects stand in the virtual views (see placement.py)."""
+
+    margin_px: float = 20.0
+    near_m: float = 0.5
+    max_attempts: int = 50
+    min_clip_frames: int = 50
+    clip_frames: int = 0  # > 0: cut sequences into clips of at most this many frames
+
+
+@dataclass
+class PipelineConfig:
+    """One pipeline run: inputs, stages and outputs."""
+
+    input: str = ""
+    body_models: str = ""
+    output: str = "corpus"
+    model_type: str = ""  # "" = per file; set to refuse other model types
+    dmpls: bool = True
+    regressor: str = "h36m17"
+    joint_set: str = "h36m17"
+    fps: float = 50.0
+    allow_upsample: bool = False
+    fps_overrides: dict[str, float] = field(default_factory=dict)
+    splits: str | dict[str, Any] = "amass"
+    rig: str = "h36m"
+    views_per_sequence: int = 4
+    placement: PlacementConfig = field(default_factory=PlacementConfig)
+    keep_world: bool = False
+    format: str = "parquet"
+    shard_frames: int = 500_000
+    seed: int = 0
+    dtype: str = "float32"
+    source: str = ""  # path of the YAML this came from (set by the loader)
+
+    def resolved(self) -> dict[str, Any]:
+        """Plain dict of every setting (the source path left out), for the manifest."""
+        d = dataclasses.asdict(self)
+        d.pop("source")
+        return d
+
+    def sha256(self) -> str:
+        blob = json.dumps(self.resolved(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def split_table(self) -> dict[str, Any]:
+        return load_split_table(self.splits, self.source)
+
+
+_CHOICES = {
+    "format": ("parquet", "hdf5"),
+    "model_type": ("", "smpl", "smplh", "smplx"),
+    "dtype": ("float32", "float64"),
+}
+_PATH_KEYS = ("input", "body_models", "output")
+_ENV = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
+
+
+def load_config(path: str | Path, **overrides: Any) -> PipelineConfig:
+    """Read a pipeline YAML; `overrides` (e.g. from the command line) replace its values."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: invalid YAML ({exc})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: top level must be a mapping of settings")
+    raw.update({k: v for k, v in overrides.items() if v is not None})
+    cfg = _build(PipelineConfig, _expand_env(raw, path), str(path), "")
+    cfg.source = str(path.resolve())
+    for key in _PATH_KEYS:
+        value = getattr(cfg, key)
+        if value and key not in overrides and "://" not in value:
+            setattr(cfg, key, str((path.parent / value).resolve()))
+    _check(cfg, path)
+    return cfg
+
+
+def _expand_env(value: Any, path: Path) -> Any:
+    if isinstance(value, dict):
+        return {k: _expand_env(v, path) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_expand_env(v, path) for v in value]
+    if isinstance(value, str):
+        def sub(m: re.Match) -> str:
+            if m.group(1) not in os.environ:
+                raise ConfigError(f"{path}: environment variable {m.group(1)} is not set "
+                                  "(used in the config); set it or pass the path on the "
+                                  "command line")
+            return os.environ[m.group(1)]
+        return _ENV.sub(sub, value)
+    return value
+
+
+def _build(cls: type, raw: Any, source: str, prefix: str) -> Any:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: '{prefix.rstrip('.')}' must be a mapping")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.name != "source"}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key '{prefix}{unknown[0]}' (known: "
+                          f"{', '.join(sorted(names))})")
+    kwargs = {k: _coerce(hints[k], v, source, prefix + k) for k, v in raw.items()}
+    return cls(**kwargs)
+
+
+def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, source, key + ".")
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        for option in typing.get_args(hint):
+            try:
+                return _coerce(option, value, source, key)
+            except ConfigError:
+                continue
+        raise _type_error(source, key, hint, value)
+    if origin is dict:
+        kt, vt = typing.get_args(hint)
+        if not isinstance(value, dict):
+            raise _type_error(source, key, hint, value)
+        return {_coerce(kt, k, source, f"{key}.{k}"): _coerce(vt, v, source, f"{key}.{k}")
+                for k, v in value.items()}
+    if hint is Any:
+        return value
+    if hint is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if hint in (int, float, str, bool) and type(value) is hint:
+        return value
+    raise _type_error(source, key, hint, value)
+
+
+def _type_error(source: str, key: str, hint: Any, value: Any) -> ConfigError:
+    name = getattr(hint, "__name__", str(hint))
+    return ConfigError(f"{source}: key '{key}' must be {name}, got {type(value).__name__} "
+                       f"{value!r}")
+
+
+def _check(cfg: PipelineConfig, path: Path) -> None:
+    for key, allowed in _CHOICES.items():
+        if getattr(cfg, key) not in allowed:
+            raise ConfigError(f"{path}: key '{key}' is {getattr(cfg, key)!r}; expected one of "
+                              + ", ".join(repr(a) for a in allowed))
+    positive = {"fps": cfg.fps, "views_per_sequence": cfg.views_per_sequence,
+                "shard_frames": cfg.shard_frames, "placement.max_attempts":
+                cfg.placement.max_attempts}
+    for key, value in positive.items():
+        if value <= 0:
+            raise ConfigError(f"{path}: key '{key}' must be positive, got {value}")
+    for subset, fps in cfg.fps_overrides.items():
+        if fps <= 0:
+            raise ConfigError(f"{path}: key 'fps_overrides.{subset}' must be positive")
+    cfg.split_table()  # fail early on a bad split table
+
+
+def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:
+    """A split table from a shipped name (``amass``, ``uplift_paper``), a YAML path, or a
+    mapping with keys ``aliases``, ``train``, ``val``, ``test``, ``default``."""
+    where = source or "config"
+    if isinstance(spec, str):
+        shipped = DATA_DIR / "splits" / f"{spec}.yaml"
+        path = shipped if shipped.is_file() else Path(source).parent / spec if source else \
+            Path(spec)
+        if not path.is_file():
+            raise ConfigError(f"{where}: key 'splits' = {spec!r} is neither a shipped table "
+                              f"({', '.join(p.stem for p in (DATA_DIR / 'splits').glob('*.yaml'))})"
+                              " nor a YAML file")
+        spec = yaml.safe_load(path.read_text()) or {}
+        where = str(path)
+    allowed = {"aliases", "train", "val", "test", "default"}
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ConfigError(f"{where}: unknown key 'splits.{sorted(unknown)[0]}' (known: "
+                          f"{', '.join(sorted(allowed))})")
+    for k in ("train", "val", "test"):
+        if not isinstance(spec.get(k) or [], list):
+            raise ConfigError(f"{where}: key 'splits.{k}' must be a list of subset names")
+    if spec.get("default", "train") not in ("train", "val", "test"):
+        raise ConfigError(f"{where}: key 'splits.default' must be train, val or test")
+    return dict(spec)

@@ -1,0 +1,17 @@
+"""Exceptions with messages a user can act on (they name the file, the key and the fix)."""
+
+
+class PipelineError(Exception):
+    """Base class of the errors this package raises on purpose."""
+
+
+class BadInput(PipelineError):
+    """An input file cannot be used. The message is one line: file, key, reason, fix."""
+
+
+class ConfigError(PipelineError):
+    """A pipeline config or a data file it names is invalid (names the key and the file)."""
+
+
+class BodyModelError(PipelineError):
+    """A body-model file is missing an array, has odd shapes, or holds forbidden objects."""

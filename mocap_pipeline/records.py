@@ -1,0 +1,67 @@
+"""Plain data records passed between stages (dataclasses of NumPy arrays).
+
+Conventions: metres; AMASS/world frame is z-up; axis-angle poses in the body model's
+kinematic order (SMPL 24, SMPL-H 52, SMPL-X 55 joints, root first).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Number of kinematic joints (root included) of each model type.
+NUM_JOINTS = {"smpl": 24, "smplh": 52, "smplx": 55}
+
+
+@dataclass
+class Motion:
+    """One motion sequence in SMPL-family parameters.
+
+    poses: (T, 3K) float64 axis-angle, K = NUM_JOINTS[model_type], kinematic order
+        (SMPL-X: root, 21 body, jaw, left eye, right eye, 15 left hand, 15 right hand).
+    trans: (T, 3) float64 root translation, metres, z-up world.
+    betas: (B,) float64 shape coefficients (all of them, e.g. 16 for AMASS).
+    dmpls: (T, D) float64 soft-tissue coefficients, or None.
+    fps: frames per second of `poses`.
+    relpath: path of the source file relative to the archive root (POSIX separators).
+    """
+
+    poses: np.ndarray
+    trans: np.ndarray
+    betas: np.ndarray
+    dmpls: np.ndarray | None
+    gender: str
+    fps: float
+    model_type: str
+    subset: str
+    subject: str
+    sequence: str
+    relpath: str
+    split: str = "train"
+    expression: np.ndarray | None = None
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.poses.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.poses.shape[1] // 3)
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last frame, seconds."""
+        return (self.num_frames - 1) / self.fps
+
+    def replace(self, **changes) -> Motion:
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """An input that produced nothing, with a one-line reason a user can act on."""
+
+    relpath: str
+    reason: str

@@ -1,0 +1,277 @@
+"""Read AMASS archives: ``<ROOT>/<SUBSET>/<SUBJECT>/<SEQUENCE>.npz`` into Motion records.
+
+Both releases are understood:
+- SMPL+H G (``*_poses.npz``): ``poses`` (T, 156), ``trans``, ``betas`` (16,), ``dmpls`` (T, 8)
+  (absent in some subsets), ``mocap_framerate``, ``gender`` (text or bytes).
+- SMPL-X N/G (``*_stageii.npz``): ``poses`` (T, 165) or the split keys ``root_orient``,
+  ``pose_body``, ``pose_jaw``, ``pose_eye``, ``pose_hand``; ``mocap_frame_rate``;
+  ``surface_model_type``.
+Shape-only files (``shape.npz``, ``*_stagei.npz``) are not motions and are skipped. Files
+are opened with ``allow_pickle=False``: nothing in an input can run code.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+import zlib
+from collections.abc import Iterator, Mapping
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from ..errors import BadInput
+from ..records import NUM_JOINTS, Motion, Skipped
+
+#: pose width -> model type
+_WIDTH_TO_TYPE = {3 * k: t for t, k in NUM_JOINTS.items()}
+_FPS_KEYS = ("mocap_framerate", "mocap_frame_rate")
+#: SMPL-X split keys in packing order, with their widths
+_SPLIT_KEYS = (("root_orient", 3), ("pose_body", 63), ("pose_jaw", 3), ("pose_eye", 6),
+               ("pose_hand", 90))
+MIN_FPS, MAX_FPS = 10.0, 1000.0
+_GENDERS = {"male": "male", "female": "female", "neutral": "neutral",
+            "m": "male", "f": "female", "n": "neutral"}
+
+
+class NotAMotion(BadInput):
+    """A valid AMASS file that holds no motion (shape-only ``shape.npz``, ``*_stagei.npz``)."""
+
+
+def is_shape_only_name(name: str) -> bool:
+    return name == "shape.npz" or name.endswith("_stagei.npz")
+
+
+def read_motion(path: str | Path, root: str | Path | None = None,
+                split: str = "train") -> Motion:
+    """Read one AMASS sequence file.
+
+    path: the ``.npz`` file; root: archive root used for the ids and ``relpath`` (default:
+    three levels up, i.e. ``<ROOT>/<SUBSET>/<SUBJECT>/<file>``).
+    Raises BadInput (one line naming the file, the key and the fix) for unusable files and
+    NotAMotion for shape-only files.
+    """
+    path = Path(path)
+    relpath = _relpath(path, root)
+    if is_shape_only_name(path.name):
+        raise NotAMotion(f"{relpath}: shape-only file (betas, no poses); not a motion")
+    data = _load_npz(path, relpath)
+    if "poses" not in data and "root_orient" not in data:
+        if "betas" in data:
+            raise NotAMotion(f"{relpath}: holds betas but no poses; not a motion")
+        raise BadInput(f"{relpath}: no 'poses' key (keys: {', '.join(sorted(data)) or 'none'}); "
+                       "expected an AMASS *_poses.npz or *_stageii.npz file")
+    poses = _poses(data, relpath)
+    model_type = _model_type(data, poses, relpath)
+    t = poses.shape[0]
+    trans = _array(data, "trans", relpath, (t, 3))
+    betas = _betas(data, relpath)
+    dmpls = _array(data, "dmpls", relpath, (t, None)) if "dmpls" in data else None
+    expression = _array(data, "expression", relpath, (t, None)) if "expression" in data else None
+    if expression is not None and not np.any(expression):
+        expression = None
+    parts = PurePosixPath(relpath).parts
+    return Motion(
+        poses=poses, trans=trans, betas=betas, dmpls=dmpls,
+        gender=_gender(data, relpath), fps=_fps(data, relpath), model_type=model_type,
+        subset=parts[0] if len(parts) > 1 else "",
+        subject=parts[1] if len(parts) > 2 else "",
+        sequence=sequence_name(path.name), relpath=relpath, split=split,
+        expression=expression,
+    )
+
+
+def sequence_name(filename: str) -> str:
+    """File name without ``.npz`` and the release suffix (``_poses``, ``_stageii``)."""
+    stem = filename[:-4] if filename.endswith(".npz") else filename
+    for suffix in ("_poses", "_stageii"):
+        if stem.endswith(suffix):
+            return stem[: -len(suffix)]
+    return stem
+
+
+def _relpath(path: Path, root: str | Path | None) -> str:
+    if root is None:
+        parts = path.parts[-3:]
+        return "/".join(parts)
+    try:
+        return path.resolve().relative_to(Path(root).resolve()).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
+def _load_npz(path: Path, relpath: str) -> dict[str, np.ndarray]:
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"PK\x03\x04":  # np.load would try to unpickle anything that is not a zip
+        what = "empty file" if not magic else "not a zip archive"
+        raise BadInput(f"{relpath}: not a readable .npz file ({what}); "
+                       "re-download or re-extract it")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise BadInput(f"{relpath}: a bare .npy array, not an .npz archive of keys")
+            return {k: npz[k] for k in npz.files}
+    except BadInput:
+        raise
+    except zipfile.BadZipFile as exc:
+        raise BadInput(f"{relpath}: not a readable .npz (zip) file ({exc}); "
+                       "re-download or re-extract it") from None
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise BadInput(f"{relpath}: holds pickled Python objects, refused for safety; "
+                           "re-save its arrays with numpy.savez") from None
+        raise BadInput(f"{relpath}: corrupt array data ({exc}); re-download it") from None
+    except (OSError, EOFError, zlib.error) as exc:
+        raise BadInput(f"{relpath}: truncated or unreadable file ({exc}); "
+                       "re-download or re-extract it") from None
+
+
+def _array(data: Mapping, key: str, relpath: str, shape: tuple) -> np.ndarray:
+    """A finite float64 array of `shape` (None = any size) from `data[key]`."""
+    if key not in data:
+        raise BadInput(f"{relpath}: missing key '{key}'")
+    try:
+        arr = np.asarray(data[key], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise BadInput(f"{relpath}: key '{key}' is not numeric "
+                       f"(dtype {data[key].dtype})") from None
+    fits = arr.ndim == len(shape) and all(
+        w is None or s == w for s, w in zip(arr.shape, shape, strict=True))
+    if not fits:
+        want = "(" + ", ".join("*" if w is None else str(w) for w in shape) + ")"
+        raise BadInput(f"{relpath}: key '{key}' has shape {arr.shape}, expected {want}")
+    if not np.isfinite(arr).all():
+        bad = int(np.size(arr) - np.isfinite(arr).sum())
+        raise BadInput(f"{relpath}: key '{key}' holds {bad} NaN/inf values")
+    return arr
+
+
+def _poses(data: Mapping, relpath: str) -> np.ndarray:
+    if "poses" in data:
+        poses = np.asarray(data["poses"])
+        if poses.ndim != 2:
+            raise BadInput(f"{relpath}: key 'poses' has shape {poses.shape}, expected (T, 156) "
+                           "or (T, 165)")
+        if poses.shape[0] == 0:
+            raise BadInput(f"{relpath}: key 'poses' has zero frames")
+        if poses.shape[1] not in _WIDTH_TO_TYPE:
+            raise BadInput(f"{relpath}: key 'poses' has {poses.shape[1]} values per frame; "
+                           "expected 72 (SMPL), 156 (SMPL+H) or 165 (SMPL-X)")
+        return _array(data, "poses", relpath, (poses.shape[0], poses.shape[1]))
+    t = np.shape(data["root_orient"])[0] if np.ndim(data["root_orient"]) == 2 else -1
+    if t == 0:
+        raise BadInput(f"{relpath}: key 'root_orient' has zero frames")
+    parts = [_array(data, k, relpath, (t, w)) for k, w in _SPLIT_KEYS]
+    return np.concatenate(parts, axis=1)
+
+
+def _model_type(data: Mapping, poses: np.ndarray, relpath: str) -> str:
+    by_width = _WIDTH_TO_TYPE[poses.shape[1]]
+    if "surface_model_type" in data:
+        declared = _text(data["surface_model_type"]).lower().replace("+", "")
+        declared = {"smplhg": "smplh", "smplh": "smplh"}.get(declared, declared)
+        if declared in NUM_JOINTS and declared != by_width:
+            raise BadInput(f"{relpath}: 'surface_model_type' says {declared} but 'poses' has "
+                           f"{poses.shape[1]} values per frame ({by_width})")
+    if poses.shape[0] < 2:
+        raise BadInput(f"{relpath}: only {poses.shape[0]} frame; at least 2 are needed")
+    return by_width
+
+
+def _betas(data: Mapping, relpath: str) -> np.ndarray:
+    if "betas" not in data:
+        raise BadInput(f"{relpath}: missing key 'betas'")
+    betas = np.asarray(data["betas"])
+    if betas.ndim == 2 and betas.shape[0] == 1:  # some exports keep a leading batch axis
+        betas = betas[0]
+    if betas.ndim != 1 or betas.size == 0:
+        raise BadInput(f"{relpath}: key 'betas' has shape {betas.shape}, expected (B,)")
+    return _array({"betas": betas}, "betas", relpath, (betas.size,))
+
+
+def _text(value: np.ndarray) -> str:
+    """Decode a 0-d text or bytes array ('male' as <U4 or b'female' as |S6)."""
+    v = value.item() if isinstance(value, np.ndarray) and value.ndim == 0 else value
+    if isinstance(value, np.ndarray) and value.ndim == 1 and value.size == 1:
+        v = value[0]
+    if isinstance(v, (bytes, np.bytes_)):
+        v = v.decode("utf-8", errors="replace")
+    return str(v).strip()
+
+
+def _gender(data: Mapping, relpath: str) -> str:
+    if "gender" not in data:
+        raise BadInput(f"{relpath}: missing key 'gender'")
+    raw = _text(data["gender"])
+    gender = _GENDERS.get(raw.lower())
+    if gender is None:
+        raise BadInput(f"{relpath}: key 'gender' is {raw!r}; expected male, female or neutral")
+    return gender
+
+
+def _fps(data: Mapping, relpath: str) -> float:
+    key = next((k for k in _FPS_KEYS if k in data), None)
+    if key is None:
+        raise BadInput(f"{relpath}: no frame rate (neither 'mocap_framerate' nor "
+                       "'mocap_frame_rate'); add it or set an fps override for the subset")
+    try:
+        fps = float(np.asarray(data[key], dtype=np.float64).reshape(-1)[0])
+    except (TypeError, ValueError, IndexError):
+        raise BadInput(f"{relpath}: key '{key}' is not a number") from None
+    if not np.isfinite(fps) or not MIN_FPS <= fps <= MAX_FPS:
+        raise BadInput(f"{relpath}: key '{key}' = {fps} Hz is outside {MIN_FPS:g}..{MAX_FPS:g} "
+                       "Hz; set an fps override for the subset if the file is right")
+    return fps
+
+
+# ---------------------------------------------------------------- splits and walking
+
+
+def assign_split(subset: str, splits: Mapping | None) -> str:
+    """Split of a subset from a table ``{"aliases": {old: new}, "val": [...], "test": [...],
+    "default": "train"}``; names are compared after mapping through the aliases, so both
+    releases' names (``MPI_HDM05`` / ``HDM05``) land in the same split."""
+    if not splits:
+        return "train"
+    aliases = {k.lower(): v.lower() for k, v in (splits.get("aliases") or {}).items()}
+    canon = aliases.get(subset.lower(), subset.lower())
+    for name in ("train", "val", "test"):
+        members = {aliases.get(s.lower(), s.lower()) for s in (splits.get(name) or [])}
+        if canon in members:
+            return name
+    return str(splits.get("default", "train"))
+
+
+def list_archive(root: str | Path) -> list[str]:
+    """Sorted relative paths (POSIX) of every ``.npz`` file under `root`."""
+    root = Path(root)
+    if not root.is_dir():
+        raise BadInput(f"{root}: archive root is not a folder; pass --input ROOT")
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames.sort()
+        for name in filenames:
+            if name.endswith(".npz"):
+                out.append((Path(dirpath) / name).relative_to(root).as_posix())
+    return sorted(out)
+
+
+def iter_archive(root: str | Path, splits: Mapping | None = None,
+                 relpaths: list[str] | None = None) -> Iterator[Motion | Skipped]:
+    """Yield a Motion or a Skipped (with a one-line reason) for every ``.npz`` under `root`,
+    in sorted order. Never raises for a bad file."""
+    root = Path(root)
+    for rel in list_archive(root) if relpaths is None else relpaths:
+        subset = PurePosixPath(rel).parts[0] if "/" in rel else ""
+        try:
+            yield read_motion(root / rel, root=root, split=assign_split(subset, splits))
+        except BadInput as exc:
+            yield Skipped(rel, _reason(exc, rel))
+        except Exception as exc:  # a reader bug must not kill a 40-hour run: record it
+            yield Skipped(rel, f"unexpected error reading file: {type(exc).__name__}: {exc}")
+
+
+def _reason(exc: BadInput, rel: str) -> str:
+    msg = str(exc)
+    return msg[len(rel) + 2:] if msg.startswith(rel + ": ") else msg

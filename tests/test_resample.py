@@ -1,0 +1,146 @@
+"""Frame-rate conversion: analytic rotations, identity, lengths, and quaternion properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mocap_pipeline.errors import BadInput
+from mocap_pipeline.records import Motion
+from mocap_pipeline.resample import apply_fps_override, output_length, resample
+from mocap_pipeline.rotations import (
+    axis_angle_to_matrix,
+    axis_angle_to_quat,
+    matrix_to_axis_angle,
+    quat_slerp,
+    quat_to_axis_angle,
+)
+
+
+def motion(poses, fps, trans=None, dmpls=None, subset="CMU", relpath="CMU/01/a_poses.npz"):
+    t = poses.shape[0]
+    trans = np.zeros((t, 3)) if trans is None else trans
+    return Motion(poses=poses, trans=trans, betas=np.zeros(16), dmpls=dmpls, gender="male",
+                  fps=fps, model_type="smplh", subset=subset, subject="01", sequence="a",
+                  relpath=relpath)
+
+
+def rotation_angle_between(a, b):
+    """Geodesic angle (rad) between rotations given as axis-angle arrays (..., 3)."""
+    ra, rb = axis_angle_to_matrix(a), axis_angle_to_matrix(b)
+    rel = np.einsum("...ji,...jk->...ik", ra, rb)
+    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
+    return np.arccos(np.clip(cos, -1, 1))
+
+
+def test_constant_angular_velocity_matches_analytic_rotation():
+    fps_in, fps_out, secs = 120.0, 50.0, 3.0
+    t_in = np.arange(int(secs * fps_in) + 1) / fps_in
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(52, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    omega = rng.uniform(0.5, 6.0, size=52)  # rad/s; angles wrap past pi several times
+    base = rng.normal(0, 0.5, size=(52, 3))
+
+    def pose_at(t):  # R(t) = R_axis(omega t) @ R_base, as axis-angle (T, 156)
+        rot = axis_angle_to_matrix(axes[None] * (omega[None, :, None] * t[:, None, None]))
+        return matrix_to_axis_angle(rot @ axis_angle_to_matrix(base)[None]).reshape(len(t), -1)
+
+    out = resample(motion(pose_at(t_in), fps_in), fps_out)
+    t_out = np.arange(out.num_frames) / fps_out
+    assert out.num_frames == output_length(len(t_in), fps_in, fps_out) == 151
+    err = rotation_angle_between(out.poses.reshape(-1, 52, 3), pose_at(t_out).reshape(-1, 52, 3))
+    assert err.max() < 1e-6
+
+
+def test_translation_and_dmpls_are_linear():
+    fps_in = 100.0
+    t = np.arange(301) / fps_in
+    trans = np.stack([1.3 * t, -0.2 * t + 1, np.full_like(t, 0.9)], axis=1)
+    dmpls = np.stack([t * k for k in range(8)], axis=1)
+    out = resample(motion(np.zeros((301, 156)), fps_in, trans=trans, dmpls=dmpls), 50.0)
+    t_out = np.arange(out.num_frames) / 50.0
+    np.testing.assert_allclose(out.trans[:, 0], 1.3 * t_out, atol=1e-12)
+    np.testing.assert_allclose(out.dmpls[:, 3], 3 * t_out, atol=1e-12)
+
+
+def test_identity_when_rates_equal():
+    rng = np.random.default_rng(0)
+    m = motion(rng.normal(0, 1, (20, 156)), 50.0)
+    out = resample(m, 50.0)
+    np.testing.assert_array_equal(out.poses, m.poses)
+    assert out.fps == 50.0
+    near = resample(motion(m.poses, 50.00004577636719), 50.0)  # AMASS-style float noise
+    np.testing.assert_array_equal(near.poses, m.poses)
+
+
+@pytest.mark.parametrize("t,fps_in,fps_out,expect", [
+    (481, 120.0, 50.0, 201),   # 4 s exactly
+    (480, 120.0, 50.0, 200),   # 3.99 s
+    (1001, 250.0, 50.0, 201),
+    (241, 60.0, 50.0, 201),
+    (2, 120.0, 50.0, 1),
+])
+def test_output_length(t, fps_in, fps_out, expect):
+    assert output_length(t, fps_in, fps_out) == expect
+
+
+def test_rates_below_target_refused_unless_allowed():
+    m = motion(np.zeros((30, 156)), 30.0)
+    with pytest.raises(BadInput, match="allow_upsample"):
+        resample(m, 50.0)
+    up = resample(m, 50.0, allow_upsample=True)
+    assert up.num_frames == output_length(30, 30.0, 50.0)
+
+
+def test_fps_override_table():
+    m = motion(np.zeros((10, 156)), 120.0, subset="TotalCapture", relpath="TotalCapture/s1/a.npz")
+    assert apply_fps_override(m, {"TotalCapture": 60.0}).fps == 60.0
+    assert apply_fps_override(m, {"TotalCapture": 60.0, "TotalCapture/s1/": 30.0}).fps == 30.0
+    assert apply_fps_override(m, {"CMU": 60.0}).fps == 120.0
+    assert apply_fps_override(m, None).fps == 120.0
+
+
+aa_strategy = st.lists(st.floats(-10, 10), min_size=3, max_size=3).map(np.array)
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=aa_strategy, b=aa_strategy, w=st.floats(0, 1))
+def test_slerp_stays_unit_and_on_geodesic(a, b, w):
+    qa, qb = axis_angle_to_quat(a), axis_angle_to_quat(b)
+    q = quat_slerp(qa, qb, np.array([w]))
+    assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
+    total = rotation_angle_between(a, b)
+    d0 = rotation_angle_between(a, quat_to_axis_angle(q))
+    d1 = rotation_angle_between(quat_to_axis_angle(q), b)
+    assert d0 + d1 == pytest.approx(total, abs=1e-6)  # on the shortest arc
+    assert d0 == pytest.approx(w * total, abs=1e-6)
+
+
+@settings(max_examples=100, deadline=None)
+@given(a=aa_strategy)
+def test_axis_angle_round_trip_same_rotation(a):
+    back = quat_to_axis_angle(axis_angle_to_quat(a))
+    assert np.linalg.norm(back) <= np.pi + 1e-9
+    np.testing.assert_allclose(axis_angle_to_matrix(back), axis_angle_to_matrix(a), atol=1e-9)
+    np.testing.assert_allclose(matrix_to_axis_angle(axis_angle_to_matrix(a)), back, atol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(t=st.integers(2, 60), fps_in=st.sampled_from([59.94, 60.0, 100.0, 120.0, 250.0]),
+       seed=st.integers(0, 1000))
+def test_resample_shapes_and_endpoints(t, fps_in, seed):
+    rng = np.random.default_rng(seed)
+    m = motion(rng.normal(0, 1, (t, 156)), fps_in, trans=rng.normal(0, 1, (t, 3)),
+               dmpls=rng.normal(0, 1, (t, 8)))
+    out = resample(m, 50.0)
+    n = output_length(t, fps_in, 50.0)
+    assert out.poses.shape == (n, 156) and out.trans.shape == (n, 3) and out.dmpls.shape == (n, 8)
+    assert np.isfinite(out.poses).all()
+    # frame 0 is the source frame 0 (same rotation)
+    assert rotation_angle_between(out.poses[0].reshape(52, 3), m.poses[0].reshape(52, 3)).max() \
+        < 1e-7
+    # last output time never runs past the source duration
+    assert (n - 1) / 50.0 <= (t - 1) / fps_in + 1e-9

@@ -27,24 +27,24 @@ class _ChumpyStub:
 
 
 class _SparseStub:
-    """Stand-in for scipy.sparse.{csc,csr}_matrix; keeps the arrays that define it."""
+    """Stand-in for scipy.sparse.{csc,csr}_matrix; keeps the arrays that define it.
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.state: dict = {}
-        self.kind = "csc"
+    Unpickling creates it with __new__ (no __init__), so its kind is a class attribute.
+    """
+
+    kind = "csc"
+    state: Any = None
 
     def __setstate__(self, state: Any) -> None:
         self.state = state
 
 
 class _CscStub(_SparseStub):
-    pass
+    kind = "csc"
 
 
 class _CsrStub(_SparseStub):
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__()
-        self.kind = "csr"
+    kind = "csr"
 
 
 def _numpy_reconstruct(*args: Any) -> Any:
@@ -57,7 +57,15 @@ def _numpy_scalar(*args: Any) -> Any:
     return mod.scalar(*args)
 
 
+def _latin1_encode(text: str, encoding: str = "latin1") -> bytes:
+    # Python 3 writes bytes into protocol 0-2 pickles as _codecs.encode(text, 'latin1')
+    if encoding.lower().replace("-", "") not in ("latin1", "iso88591"):
+        raise pickle.UnpicklingError(f"refusing _codecs.encode with encoding {encoding!r}")
+    return text.encode("latin1")
+
+
 _ALLOWED: dict[tuple[str, str], Any] = {
+    ("_codecs", "encode"): _latin1_encode,
     ("numpy.core.multiarray", "_reconstruct"): _numpy_reconstruct,
     ("numpy._core.multiarray", "_reconstruct"): _numpy_reconstruct,
     ("numpy.core.multiarray", "scalar"): _numpy_scalar,

@@ -1,0 +1,282 @@
+"""Exact regressed joints of the posed SMPL-family mesh, without building the mesh.
+
+Linear blend skinning is linear in the rest vertices and a joint regressor R (J, V) is
+linear in the posed vertices, so for every frame
+
+    joint_j = sum_k  Rot_k (C_jk + D_jk f) + M_jk tsk_k        (+ trans * sum_v R_jv)
+
+with ``Rot_k, tsk_k`` the skinning transform of bone k (forward kinematics with the rest
+joint removed: ``tsk_k = t_k - Rot_k J_k``), ``f`` the pose-blend features (R_k - I),
+``M = R W``, ``C_jk = sum_v R_jv W_vk v_shaped_v`` and ``D_jk = sum_v R_jv W_vk P_v``.
+M, C, D are precomputed once per (body model, regressor), with the shape and DMPL parts
+kept as linear maps of the coefficients, so a sequence costs only forward kinematics of
+the bones on the used chains and one small matrix product per frame. Only (joint, bone)
+pairs with M_jk != 0, pose features that reach them, and the bones on their chains are
+kept. A regressor may also mix posed skeleton joints (``kinematic_weights`` (J, K)).
+
+The result equals (smplx forward vertices) @ R.T to rounding (see tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..errors import BodyModelError
+from ..records import Motion
+from .model import BodyModel
+
+
+@dataclass
+class _Plan:
+    """Index structure of the sparse evaluation (compact bone numbering)."""
+
+    bones: np.ndarray         # (B,) model joint ids used, ancestors included, sorted
+    parent_pos: np.ndarray    # (B,) position of each bone's parent in `bones` (-1 root)
+    levels: list[np.ndarray]  # positions in `bones` grouped by tree depth (root first)
+    rot_joints: np.ndarray    # (L,) model joint ids whose local rotation is needed
+    pair_joint: np.ndarray    # (Q,) target joint of each (joint, bone) pair
+    pair_bone: np.ndarray     # (Q,) position in `bones` of each pair's bone
+    feat_cols: np.ndarray     # (F,) used pose-blend feature columns (of 9 (K - 1))
+    kin_joint: np.ndarray     # (N,) target joint of each kinematic term
+    kin_bone: np.ndarray      # (N,) position in `bones` of each kinematic term's joint
+
+
+def _regressor_arrays(regressor, model: BodyModel) -> tuple[np.ndarray, np.ndarray | None]:
+    if isinstance(regressor, np.ndarray):
+        vw, kw = regressor, None
+    else:
+        vw, kw = regressor.vertex_weights, getattr(regressor, "kinematic_weights", None)
+    vw = np.asarray(vw, dtype=np.float64)
+    if vw.ndim != 2 or vw.shape[1] != model.num_vertices:
+        raise BodyModelError(f"regressor has shape {vw.shape}; the {model.model_type} model "
+                             f"{model.path} has {model.num_vertices} vertices")
+    if kw is not None:
+        kw = np.asarray(kw, dtype=np.float64)
+        if kw.shape != (vw.shape[0], model.num_joints):
+            raise BodyModelError(f"kinematic weights have shape {kw.shape}, expected "
+                                 f"({vw.shape[0]}, {model.num_joints})")
+        if not kw.any():
+            kw = None
+    return vw, kw
+
+
+def _depths(parents: np.ndarray) -> np.ndarray:
+    d = np.zeros(len(parents), dtype=np.int64)
+    for k in range(1, len(parents)):
+        d[k] = d[parents[k]] + 1
+    return d
+
+
+def _plan(model: BodyModel, m: np.ndarray, kw: np.ndarray | None,
+          d_full: np.ndarray) -> _Plan:
+    parents = model.parents
+    pair_joint, pair_bone = np.nonzero(m)
+    kin_joint, kin_bone = np.nonzero(kw) if kw is not None else (np.zeros(0, int),) * 2
+    used = set(pair_bone.tolist()) | set(kin_bone.tolist())
+    for k in list(used):  # forward kinematics needs every ancestor
+        while parents[k] >= 0:
+            k = int(parents[k])
+            used.add(k)
+    bones = np.array(sorted(used), dtype=np.int64)
+    pos = {int(b): i for i, b in enumerate(bones)}
+    parent_pos = np.array([pos.get(int(parents[b]), -1) for b in bones], dtype=np.int64)
+    depth = _depths(parents)[bones]
+    levels = [np.nonzero(depth == d)[0] for d in range(int(depth.max()) + 1)] if len(bones) \
+        else []
+    feat_cols = np.nonzero(np.abs(d_full).sum(axis=(0, 1)) > 0)[0]
+    feat_joints = np.unique(feat_cols // 9 + 1)
+    rot_joints = np.union1d(bones, feat_joints).astype(np.int64)
+    return _Plan(bones, parent_pos, levels, rot_joints, pair_joint.astype(np.int64),
+                 np.array([pos[int(b)] for b in pair_bone], dtype=np.int64), feat_cols,
+                 kin_joint.astype(np.int64), np.array([pos[int(b)] for b in kin_bone],
+                                                      dtype=np.int64))
+
+
+class JointRegressor:
+    """Fast exact target joints for one (body model, regressor) pair.
+
+    regressor: a Regressor (fields ``vertex_weights`` (J, V), ``kinematic_weights``
+    (J, K) or None) or a plain (J, V) array. dtype: torch.float32 (default) or float64.
+    device: torch device ("cpu", "cuda").
+    """
+
+    def __init__(self, body_model: BodyModel, regressor, dtype: torch.dtype = torch.float32,
+                 device: str | torch.device = "cpu", chunk_frames: int = 8192) -> None:
+        self.model = body_model
+        self.dtype, self.device, self.chunk = dtype, torch.device(device), chunk_frames
+        vw, kw = _regressor_arrays(regressor, body_model)
+        support = np.nonzero(np.abs(vw).sum(axis=0) > 0)[0]  # vertices the regressor touches
+        rv, w = vw[:, support], body_model.weights[support]
+        m = rv @ w                                            # (J, K)
+        j_idx, k_idx = np.nonzero(m)
+        a = rv[j_idx] * w[:, k_idx].T                         # (Q, S): R_jv W_vk per pair
+        d_full = np.einsum("qs,sap->qap", a, body_model.posedirs[support])
+        self.plan = plan = _plan(body_model, m, kw, d_full)
+        self.num_out = vw.shape[0]
+        self.rowsum = vw.sum(axis=1) + (kw.sum(axis=1) if kw is not None else 0.0)  # (J,)
+        self.pair_m = m[j_idx, k_idx]                         # (Q,)
+        self.kin_w = kw[plan.kin_joint, plan.bones[plan.kin_bone]] \
+            if kw is not None else np.zeros(0)
+        # per-pair constants, shape part and DMPL part: C = c0 + cs @ betas + cd @ dmpls
+        self.c0 = a @ body_model.v_template[support]                        # (Q, 3)
+        self.cs = np.einsum("qs,sab->qab", a, body_model.shapedirs[support])  # (Q, 3, S)
+        self.d = d_full[:, :, plan.feat_cols]                                # (Q, 3, F)
+        # skeleton of the used bones: J = j0 + js @ betas + jd @ dmpls
+        jr = body_model.J_regressor[plan.bones]
+        self.j0 = jr @ body_model.v_template
+        self.js = np.einsum("bv,vas->bas", jr, body_model.shapedirs)
+        if body_model.dmpldirs is not None:
+            self.cd = np.einsum("qs,sab->qab", a, body_model.dmpldirs[support])
+            self.jd = np.einsum("bv,vas->bas", jr, body_model.dmpldirs)
+        else:
+            self.cd = self.jd = None
+        self._t = self._tensors()
+
+    # ------------------------------------------------------------------ set-up
+
+    def _tensors(self) -> dict[str, torch.Tensor]:
+        p = self.plan
+
+        def t(x, dtype=None):
+            return torch.as_tensor(np.ascontiguousarray(x), dtype=dtype or self.dtype,
+                                   device=self.device)
+
+        q, f = self.d.shape[0], self.d.shape[2]
+        out = {
+            "d_t": t(self.d.transpose(2, 0, 1).reshape(f, q * 3)),  # (F, Q*3)
+            "pair_m": t(self.pair_m), "kin_w": t(self.kin_w),
+            "pair_joint": t(p.pair_joint, torch.long), "pair_bone": t(p.pair_bone, torch.long),
+            "kin_joint": t(p.kin_joint, torch.long), "kin_bone": t(p.kin_bone, torch.long),
+            "rowsum": t(self.rowsum),
+            "rot_pos_of_bone": t(np.searchsorted(p.rot_joints, p.bones), torch.long),
+            "feat_rot": t(np.searchsorted(p.rot_joints, p.feat_cols // 9 + 1), torch.long),
+            "feat_entry": t(p.feat_cols % 9, torch.long),
+            "parent_pos": t(p.parent_pos, torch.long),
+            "levels": [t(lv, torch.long) for lv in p.levels],
+            "levels_parent": [t(p.parent_pos[lv], torch.long) for lv in p.levels],
+        }
+        return out
+
+    def shape_terms(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sequence constants from the betas: C (Q, 3) and bone rest joints (B, 3)."""
+        b = np.asarray(betas, dtype=np.float64).reshape(-1)
+        s = self.model.num_betas
+        if b.shape[0] > s:
+            if np.any(b[s:] != 0):
+                raise BodyModelError(
+                    f"{self.model.path}: motion has {b.shape[0]} betas but the model has only "
+                    f"{s} shape components; use a model with all of them (AMASS: the "
+                    "16-component SMPL+H download)")
+            b = b[:s]
+        return self.c0 + self.cs[:, :, : b.shape[0]] @ b, self.j0 + self.js[:, :, : b.shape[0]] @ b
+
+    # ------------------------------------------------------------------ evaluation
+
+    def joints(self, motion: Motion) -> np.ndarray:
+        """Target joints (T, J, 3) of `motion`, world frame, metres, translation applied."""
+        if motion.model_type != self.model.model_type:
+            raise BodyModelError(f"{motion.relpath}: a {motion.model_type} motion cannot use the "
+                                 f"{self.model.model_type} model {self.model.path}")
+        dmpls = motion.dmpls if self.cd is not None else None
+        return self.evaluate(motion.poses, motion.betas, motion.trans, dmpls)
+
+    def evaluate(self, poses: np.ndarray, betas: np.ndarray, trans: np.ndarray | None = None,
+                 dmpls: np.ndarray | None = None) -> np.ndarray:
+        """poses (T, 3K) axis-angle, betas (B,), trans (T, 3) metres, dmpls (T, D) or None
+        -> joints (T, J, 3) as a NumPy array of the evaluator's dtype."""
+        poses = np.asarray(poses)
+        t_frames = poses.shape[0]
+        if poses.ndim != 2 or poses.shape[1] != 3 * self.model.num_joints:
+            raise BodyModelError(f"poses have shape {poses.shape}; the {self.model.model_type} "
+                                 f"model needs (T, {3 * self.model.num_joints})")
+        c, jb = self.shape_terms(betas)
+        if dmpls is not None and self.cd is None:
+            raise BodyModelError(f"{self.model.path}: DMPLs given but no DMPL file is attached")
+        out = []
+        for s in range(0, t_frames, self.chunk):
+            sl = slice(s, min(t_frames, s + self.chunk))
+            out.append(self._chunk(poses[sl], c, jb, None if trans is None else trans[sl],
+                                   None if dmpls is None else dmpls[sl]))
+        res = torch.cat(out) if out else torch.zeros((0, self.num_out, 3), dtype=self.dtype)
+        return res.cpu().numpy()
+
+    def _chunk(self, poses, c, jb, trans, dmpls) -> torch.Tensor:
+        tt = self._t
+        p = self.plan
+        dev, dt = self.device, self.dtype
+        n = poses.shape[0]
+        aa = torch.as_tensor(poses.reshape(n, -1, 3)[:, p.rot_joints], dtype=dt, device=dev)
+        rot = rodrigues(aa)                                           # (T, L, 3, 3)
+        c_t = torch.as_tensor(c, dtype=dt, device=dev)[None]          # (1, Q, 3)
+        jb_t = torch.as_tensor(jb, dtype=dt, device=dev)[None]        # (1, B, 3)
+        if dmpls is not None:
+            dm = torch.as_tensor(dmpls, dtype=dt, device=dev)         # (T, D)
+            cd = torch.as_tensor(self.cd[:, :, : dm.shape[1]], dtype=dt, device=dev)
+            jd = torch.as_tensor(self.jd[:, :, : dm.shape[1]], dtype=dt, device=dev)
+            c_t = c_t + torch.einsum("qad,td->tqa", cd, dm)
+            jb_t = jb_t + torch.einsum("bad,td->tba", jd, dm)
+        # pose-blend features and per-pair rest points u = C + D f   (T, Q, 3)
+        eye = torch.eye(3, dtype=dt, device=dev).reshape(9)
+        feats = rot.reshape(n, -1, 9)[:, tt["feat_rot"], tt["feat_entry"]] - eye[tt["feat_entry"]]
+        u = c_t + (feats @ tt["d_t"]).reshape(n, -1, 3)
+        # forward kinematics over the used bones, level by level
+        r_local = rot[:, tt["rot_pos_of_bone"]]                      # (T, B, 3, 3)
+        rel = jb_t - torch.where((tt["parent_pos"] >= 0)[None, :, None],
+                                 jb_t[:, tt["parent_pos"].clamp(min=0)], torch.zeros_like(jb_t))
+        rel = rel.expand(n, -1, -1)
+        r_world = torch.empty_like(r_local)
+        t_world = torch.empty((n, r_local.shape[1], 3), dtype=dt, device=dev)
+        root = tt["levels"][0]
+        r_world[:, root] = r_local[:, root]
+        t_world[:, root] = rel[:, root]
+        for lv, par in zip(tt["levels"][1:], tt["levels_parent"][1:], strict=True):
+            rp = r_world[:, par]
+            r_world[:, lv] = rp @ r_local[:, lv]
+            t_world[:, lv] = (rp @ rel[:, lv, :, None])[..., 0] + t_world[:, par]
+        jb_full = jb_t.expand(n, -1, -1)
+        t_skin = t_world - (r_world @ jb_full[..., None])[..., 0]     # (T, B, 3)
+        # sum over (joint, bone) pairs, then kinematic mixtures
+        pb = tt["pair_bone"]
+        contrib = (r_world[:, pb] @ u[..., None])[..., 0] + tt["pair_m"][None, :, None] * \
+            t_skin[:, pb]
+        out = torch.zeros((n, self.num_out, 3), dtype=dt, device=dev)
+        out.index_add_(1, tt["pair_joint"], contrib)
+        if len(p.kin_joint):
+            out.index_add_(1, tt["kin_joint"], tt["kin_w"][None, :, None] *
+                           t_world[:, tt["kin_bone"]])
+        if trans is not None:
+            tr = torch.as_tensor(trans, dtype=dt, device=dev)
+            out = out + tr[:, None, :] * tt["rowsum"][None, :, None]
+        return out
+
+
+def rodrigues(aa: torch.Tensor) -> torch.Tensor:
+    """Axis-angle (..., 3) -> rotation matrices (..., 3, 3), stable at zero angle."""
+    theta2 = (aa * aa).sum(-1, keepdim=True)
+    theta = torch.sqrt(theta2)
+    small = theta2 < 1e-8
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    # sin(t)/t and (1 - cos t)/t^2 with their Taylor series near 0
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(safe) / safe)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(safe)) / (safe * safe))
+    x, y, z = aa.unbind(-1)
+    zero = torch.zeros_like(x)
+    k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(aa.shape + (3,))
+    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand(k.shape)
+    return eye + a[..., None] * k + b[..., None] * (k @ k)
+
+
+def reference_joints(body_model: BodyModel, regressor, poses: np.ndarray, betas: np.ndarray,
+                     trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
+                     dtype: str = "float64") -> np.ndarray:
+    """The slow, obvious path: smplx's full forward pass, then vertices @ R.T (+ skeleton
+    mixtures). (T, J, 3) metres."""
+    vw, kw = _regressor_arrays(regressor, body_model)
+    verts, skel = body_model.smplx_forward(poses, betas, trans, dmpls, dtype=dtype)
+    out = np.einsum("jv,tva->tja", vw, verts)
+    if kw is not None:
+        out = out + np.einsum("jk,tka->tja", kw, skel)
+    return out

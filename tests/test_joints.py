@@ -1,0 +1,153 @@
+"""Fast exact joints equal smplx's full forward pass followed by the regressor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.body import load_body_model
+from mocap_pipeline.body.joints import JointRegressor, reference_joints, rodrigues
+from mocap_pipeline.body.synthetic import write_body_model, write_dmpl
+from mocap_pipeline.errors import BodyModelError
+from mocap_pipeline.records import Motion
+from mocap_pipeline.rotations import axis_angle_to_matrix
+
+T = 24
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    root = tmp_path_factory.mktemp("models")
+    dmpl = write_dmpl(root, "male")
+    out = {}
+    for t in ("smpl", "smplh", "smplx"):
+        out[t] = load_body_model(write_body_model(root, t, "male"),
+                                 dmpl_path=dmpl if t != "smplx" else None)
+    return out
+
+
+def sparse_regressor(model, num_joints=17, per_joint=6, seed=0):
+    """Random non-negative rows on a few vertices near random rest joints (like real ones)."""
+    rng = np.random.default_rng(seed)
+    rest = model.rest_joints()
+    reg = np.zeros((num_joints, model.num_vertices))
+    for j in range(num_joints):
+        centre = rest[rng.integers(model.num_joints)]
+        near = np.argsort(np.linalg.norm(model.v_template - centre, axis=1))[: per_joint * 4]
+        vs = rng.choice(near, per_joint, replace=False)
+        reg[j, vs] = rng.random(per_joint) + 0.1
+    return reg / reg.sum(axis=1, keepdims=True)
+
+
+def random_inputs(model, seed=1, dmpls=False):
+    rng = np.random.default_rng(seed)
+    poses = rng.normal(0, 0.4, (T, 3 * model.num_joints))
+    poses[:, :3] = rng.normal(0, 1.5, (T, 3))  # any root orientation
+    betas = rng.normal(0, 1.5, model.num_betas)  # all of them: 16 for SMPL-H / SMPL-X
+    trans = rng.normal(0, 3, (T, 3))
+    d = rng.normal(0, 1.0, (T, model.num_dmpls)) if dmpls else None
+    return poses, betas, trans, d
+
+
+CASES = [("smpl", False), ("smpl", True), ("smplh", False), ("smplh", True), ("smplx", False)]
+
+
+@pytest.mark.parametrize("model_type,use_dmpls", CASES)
+def test_equal_to_smplx_float64(models, model_type, use_dmpls):
+    model = models[model_type]
+    reg = sparse_regressor(model)
+    poses, betas, trans, dmpls = random_inputs(model, dmpls=use_dmpls)
+    ref = reference_joints(model, reg, poses, betas, trans, dmpls)
+    fast = JointRegressor(model, reg, dtype=torch.float64).evaluate(poses, betas, trans, dmpls)
+    assert np.abs(fast - ref).max() <= 1e-5
+
+
+@pytest.mark.parametrize("model_type,use_dmpls", CASES)
+def test_equal_to_smplx_float32(models, model_type, use_dmpls):
+    model = models[model_type]
+    reg = sparse_regressor(model, seed=3)
+    poses, betas, trans, dmpls = random_inputs(model, seed=4, dmpls=use_dmpls)
+    ref = reference_joints(model, reg, poses, betas, trans, dmpls)
+    fast = JointRegressor(model, reg, dtype=torch.float32).evaluate(poses, betas, trans, dmpls)
+    assert fast.dtype == np.float32
+    assert np.abs(fast - ref).max() <= 1e-4
+
+
+def test_dense_regressor_and_kinematic_mixture(models):
+    """A dense row (every vertex) and skeleton-joint mixtures are exact too."""
+    model = models["smplh"]
+    rng = np.random.default_rng(5)
+    vw = np.zeros((3, model.num_vertices))
+    vw[0] = rng.random(model.num_vertices)
+    vw[0] /= vw[0].sum()
+    kw = np.zeros((3, model.num_joints))
+    kw[1, [1, 2]] = 0.5     # midpoint of the hips
+    kw[2, 15] = 0.3         # head joint mixed with a vertex
+    vw[2, 100] = 0.7
+
+    class Reg:
+        vertex_weights, kinematic_weights = vw, kw
+
+    poses, betas, trans, dmpls = random_inputs(model, seed=6, dmpls=True)
+    ref = reference_joints(model, Reg, poses, betas, trans, dmpls)
+    fast = JointRegressor(model, Reg, dtype=torch.float64).evaluate(poses, betas, trans, dmpls)
+    assert np.abs(fast - ref).max() <= 1e-5
+
+
+def test_joints_of_a_motion_and_chunking(models):
+    model = models["smplh"]
+    reg = sparse_regressor(model, seed=7)
+    poses, betas, trans, dmpls = random_inputs(model, seed=8, dmpls=True)
+    m = Motion(poses=poses, trans=trans, betas=betas, dmpls=dmpls, gender="male", fps=50.0,
+               model_type="smplh", subset="S", subject="s", sequence="q", relpath="S/s/q.npz")
+    whole = JointRegressor(model, reg, dtype=torch.float64).joints(m)
+    chunked = JointRegressor(model, reg, dtype=torch.float64, chunk_frames=5).joints(m)
+    np.testing.assert_allclose(whole, chunked, atol=1e-12)
+    assert whole.shape == (T, 17, 3)
+    with pytest.raises(BodyModelError, match="smplx motion cannot use the smplh model"):
+        JointRegressor(model, reg).joints(m.replace(model_type="smplx"))
+
+
+def test_sparsity_plan_keeps_only_needed_bones(models):
+    model = models["smplh"]
+    rest = model.rest_joints()
+    # one row on vertices near the left knee: no finger bones or arm chain needed
+    knee = np.argsort(np.linalg.norm(model.v_template - rest[4], axis=1))[:6]
+    reg = np.zeros((1, model.num_vertices))
+    reg[0, knee] = 1 / 6
+    plan = JointRegressor(model, reg).plan
+    assert set(plan.bones.tolist()) <= {0, 1, 3, 4, 6, 7, 2, 5, 9}
+    assert not set(plan.bones.tolist()) & set(range(22, 52))
+
+
+def test_extra_zero_betas_accepted_nonzero_refused(models):
+    model = models["smpl"]  # 10 shape components
+    reg = sparse_regressor(model)
+    jr = JointRegressor(model, reg, dtype=torch.float64)
+    poses = np.zeros((2, 72))
+    b16 = np.zeros(16)
+    b16[:10] = 0.5
+    np.testing.assert_allclose(jr.evaluate(poses, b16), jr.evaluate(poses, b16[:10]))
+    b16[12] = 1.0
+    with pytest.raises(BodyModelError, match="16 betas but the model has only 10"):
+        jr.evaluate(poses, b16)
+
+
+def test_rodrigues_matches_numpy():
+    rng = np.random.default_rng(9)
+    aa = rng.normal(0, 2, (100, 3))
+    aa[:5] *= 1e-7  # near-zero angles
+    got = rodrigues(torch.as_tensor(aa)).numpy()
+    np.testing.assert_allclose(got, axis_angle_to_matrix(aa), atol=1e-12)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_matches_cpu(models):
+    model = models["smplh"]
+    reg = sparse_regressor(model)
+    poses, betas, trans, dmpls = random_inputs(model, dmpls=True)
+    cpu = JointRegressor(model, reg, dtype=torch.float64).evaluate(poses, betas, trans, dmpls)
+    gpu = JointRegressor(model, reg, dtype=torch.float64, device="cuda").evaluate(
+        poses, betas, trans, dmpls)
+    assert np.abs(cpu - gpu).max() <= 1e-9

@@ -1,0 +1,299 @@
+"""Where the subject stands in each virtual view.
+
+A view places one clip of a sequence (world joints, z-up, metres, floor z ~ 0) in front of
+one camera of a rig by a rigid motion on the floor:
+
+    X' = Rz(yaw) @ X + offset,   offset = (ox, oy, 0) metres
+
+which is the same as turning the clip about the vertical line through its root
+trajectory's centre (the centre of the root's x-y bounding box) by ``yaw`` and then moving
+that centre to a floor point sampled inside the rig's region. A placement is accepted when
+every joint of every frame is more than ``near_m`` in front of the camera and projects,
+both without and with lens distortion, inside the image with ``margin_px`` to spare.
+
+Sequences too large for the rig (a 20 m walk) are cut into clips (contiguous frame ranges):
+first greedily, so that each clip's root path fits in a square of the allowed area's
+shorter side (any yaw then fits), then by halving clips that still cannot be placed, never
+below ``min_clip_frames``. Frames of clips that cannot be placed are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .cameras import Camera, Rig
+
+#: Failure causes counted per attempt (see PlacementResult.failures).
+FAIL_REGION = "trajectory larger than the region at this yaw"
+FAIL_VIEW = "no sampled floor point keeps the body in the image"
+FAIL_FULL = "some frame leaves the image or crosses the near plane"
+
+
+@dataclass
+class Placement:
+    """One view of one clip.
+
+    camera_name: the rig camera. yaw_rad: turn about world +z (counter-clockwise seen from
+    above). offset_m: (3,) translation after the turn, z = 0. frame_start, frame_stop: the
+    clip is frames [frame_start, frame_stop) of the sequence. attempts: tries it took.
+    """
+
+    camera_name: str
+    yaw_rad: float
+    offset_m: np.ndarray
+    frame_start: int
+    frame_stop: int
+    attempts: int = 1
+
+    def __post_init__(self) -> None:
+        self.offset_m = np.array(self.offset_m, dtype=np.float64).reshape(3)
+        self.yaw_rad = float(self.yaw_rad)
+        self.frame_start, self.frame_stop = int(self.frame_start), int(self.frame_stop)
+        if not 0 <= self.frame_start < self.frame_stop:
+            raise ValueError(f"placement frames [{self.frame_start}, {self.frame_stop}) "
+                             "must be a non-empty range")
+
+    @property
+    def num_frames(self) -> int:
+        return self.frame_stop - self.frame_start
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain numbers and lists (JSON/YAML/Parquet metadata friendly)."""
+        return {"camera_name": self.camera_name, "yaw_rad": self.yaw_rad,
+                "offset_m": self.offset_m.tolist(), "frame_start": self.frame_start,
+                "frame_stop": self.frame_stop, "attempts": self.attempts}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Placement:
+        return cls(**data)
+
+
+@dataclass
+class PlacementResult:
+    """All views of one sequence.
+
+    placements: ordered by frame_start, then view. skipped_reason: None when at least one
+    view was placed, else a one-line reason. clips: the frame ranges that got views.
+    dropped_frames: frames in no placed clip. failed_views: views (after a clip's first)
+    that found no placement. failures: attempt failures counted by cause.
+    """
+
+    placements: list[Placement]
+    skipped_reason: str | None = None
+    clips: list[tuple[int, int]] = field(default_factory=list)
+    dropped_frames: int = 0
+    failed_views: int = 0
+    failures: dict[str, int] = field(default_factory=dict)
+
+
+def yaw_matrix(yaw_rad: float) -> np.ndarray:
+    """(3, 3) rotation about world +z by yaw_rad (counter-clockwise seen from above)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def apply_placement(joints_world_m: np.ndarray, placement: Placement) -> np.ndarray:
+    """Place a clip: full sequence (T, J, 3) world metres -> clip (stop - start, J, 3).
+
+    ``X' = Rz(yaw) X + offset`` on frames [frame_start, frame_stop); reproduces exactly
+    what ``place_sequence`` checked.
+    """
+    joints = np.asarray(joints_world_m, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[-1] != 3:
+        raise ValueError(f"joints_world_m must be (T, J, 3), got {joints.shape}")
+    if placement.frame_stop > joints.shape[0]:
+        raise ValueError(f"placement frames [{placement.frame_start}, {placement.frame_stop}) "
+                         f"beyond a sequence of {joints.shape[0]} frames")
+    clip = joints[placement.frame_start:placement.frame_stop]
+    return clip @ yaw_matrix(placement.yaw_rad).T + placement.offset_m
+
+
+def joints_visible(joints_world_m: np.ndarray, camera: Camera, margin_px: float,
+                   near_m: float) -> bool:
+    """True when every point (..., 3) (world metres) is visible (see ``Camera.visible``)."""
+    return bool(camera.visible(camera.world_to_camera(joints_world_m), margin_px, near_m).all())
+
+
+@dataclass
+class _Settings:
+    margin_px: float
+    near_m: float
+    max_retries: int
+    root_joint: int
+    root_slack_m: float
+    candidates: int
+
+
+def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator, *,
+                   views_per_sequence: int = 1, margin_px: float = 10.0, near_m: float = 0.5,
+                   max_retries: int = 32, min_clip_frames: int = 81, root_joint: int = 0,
+                   root_slack_m: float = 1.0, candidates: int = 16) -> PlacementResult:
+    """Find ``views_per_sequence`` placements of each clip of one sequence.
+
+    joints_world_m: (T, J, 3) world joints, metres, z-up, floor z ~ 0.
+    rig: cameras and floor region. rng: the only source of randomness (same rng state,
+    same result). margin_px: pixels to keep from the image border. near_m: minimum depth
+    z_cam of every joint. max_retries: attempts per view (each draws a camera and a yaw,
+    then ``candidates`` floor points). min_clip_frames: shortest clip a split may make (a
+    whole sequence shorter than this is still tried). root_joint: index of the root.
+    root_slack_m: how far outside the region the root may wander (the trajectory centre is
+    always inside the region).
+    """
+    joints = np.asarray(joints_world_m, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[-1] != 3 or joints.shape[0] == 0:
+        raise ValueError(f"joints_world_m must be (T, J, 3) with T > 0, got {joints.shape}")
+    if not 0 <= root_joint < joints.shape[1]:
+        raise ValueError(f"root_joint {root_joint} out of range for {joints.shape[1]} joints")
+    if views_per_sequence < 1 or max_retries < 1 or candidates < 1:
+        raise ValueError("views_per_sequence, max_retries and candidates must be >= 1")
+    if not np.all(np.isfinite(joints)):
+        return PlacementResult([], "joint positions contain NaN or infinity",
+                               dropped_frames=joints.shape[0])
+    settings = _Settings(margin_px, near_m, max_retries, root_joint, root_slack_m, candidates)
+    min_len = max(1, min(int(min_clip_frames), joints.shape[0]))
+    allowed = np.min(rig.region.size_m) + 2 * root_slack_m
+    pending = _spatial_clips(joints[:, root_joint, :2], allowed, min_len)
+    result = PlacementResult([])
+    failures: Counter[str] = Counter()
+    while pending:
+        start, stop = pending.pop(0)
+        views = _place_views(joints, start, stop, rig, rng, views_per_sequence, settings,
+                             failures)
+        if views:
+            result.placements.extend(views)
+            result.clips.append((start, stop))
+            result.failed_views += views_per_sequence - len(views)
+        elif stop - start >= 2 * min_len:
+            middle = (start + stop) // 2
+            pending[:0] = [(start, middle), (middle, stop)]
+        else:
+            result.dropped_frames += stop - start
+    result.failures = dict(failures)
+    if not result.placements:
+        result.skipped_reason = _skip_reason(rig, min_len, max_retries, failures)
+    return result
+
+
+def _skip_reason(rig: Rig, min_len: int, max_retries: int, failures: Counter[str]) -> str:
+    causes = ", ".join(f"{cause}: {count}" for cause, count in failures.most_common())
+    return (f"no clip of at least {min_len} frames fits a camera of rig {rig.name!r} "
+            f"within {max_retries} tries each ({causes or 'no tries'})")
+
+
+def _spatial_clips(root_xy: np.ndarray, extent_m: float, min_len: int) -> list[tuple[int, int]]:
+    """Cut frames greedily so each clip's root x-y bounding box fits a square of extent_m.
+
+    Pieces are at least min_len frames long (a fast mover's piece may then exceed the
+    square; placement halving deals with it); a short tail joins the previous piece.
+    """
+    total = root_xy.shape[0]
+    if math.hypot(*np.ptp(root_xy, axis=0)) <= extent_m:
+        return [(0, total)]
+    cuts, start = [], 0
+    xs, ys = root_xy[:, 0].tolist(), root_xy[:, 1].tolist()  # floats: a fast Python loop
+    x_lo = x_hi = xs[0]
+    y_lo = y_hi = ys[0]
+    for i in range(1, total):
+        x_lo, x_hi = min(x_lo, xs[i]), max(x_hi, xs[i])
+        y_lo, y_hi = min(y_lo, ys[i]), max(y_hi, ys[i])
+        # The bounding box's diagonal bounds the path's diameter: a disc of that diameter
+        # fits in the square whatever the yaw.
+        if math.hypot(x_hi - x_lo, y_hi - y_lo) > extent_m and i - start >= min_len:
+            cuts.append((start, i))
+            start = i
+            x_lo = x_hi = xs[i]
+            y_lo = y_hi = ys[i]
+    if cuts and total - start < min_len:
+        cuts[-1] = (cuts[-1][0], total)
+    else:
+        cuts.append((start, total))
+    return cuts
+
+
+def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
+                 rng: np.random.Generator, views: int, settings: _Settings,
+                 failures: Counter[str]) -> list[Placement]:
+    """Up to ``views`` placements of frames [start, stop), on distinct cameras while any
+    are left; empty when the first view fails (the caller then splits the clip)."""
+    placed: list[Placement] = []
+    for _ in range(views):
+        used = {p.camera_name for p in placed}
+        pool = [c for c in rig.cameras if c.name not in used] or list(rig.cameras)
+        placement = _place_clip(joints, start, stop, pool, rig, rng, settings, failures)
+        if placement is None:
+            if not placed:
+                return []
+            continue
+        placed.append(placement)
+    return placed
+
+
+def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera], rig: Rig,
+                rng: np.random.Generator, settings: _Settings,
+                failures: Counter[str]) -> Placement | None:
+    """One placement of frames [start, stop) on a camera of ``pool``, or None."""
+    clip = joints[start:stop]
+    root_xy = clip[:, settings.root_joint, :2]
+    pivot = (root_xy.min(0) + root_xy.max(0)) / 2
+    relative = clip - np.append(pivot, 0.0)
+    coarse = relative[_coarse_frames(len(clip))].reshape(-1, 3)
+    for attempt in range(1, settings.max_retries + 1):
+        camera = pool[int(rng.integers(len(pool)))]
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        turn = yaw_matrix(yaw)
+        box = _target_box(relative[:, settings.root_joint, :2] @ turn[:2, :2].T, rig,
+                          settings.root_slack_m)
+        if box is None:
+            failures[FAIL_REGION] += 1
+            continue
+        target = _pick_target(coarse @ turn.T, box, camera, rng, settings)
+        if target is None:
+            failures[FAIL_VIEW] += 1
+            continue
+        offset = np.append(target - turn[:2, :2] @ pivot, 0.0)
+        placement = Placement(camera.name, yaw, offset, start, stop, attempt)
+        # Check what apply_placement will reproduce, not the coarse stand-in.
+        if joints_visible(apply_placement(joints, placement), camera, settings.margin_px,
+                          settings.near_m):
+            return placement
+        failures[FAIL_FULL] += 1
+    return None
+
+
+def _coarse_frames(count: int, most: int = 48) -> np.ndarray:
+    """Evenly spread frame indices (first and last included) for the cheap pre-check."""
+    return np.unique(np.linspace(0, count - 1, min(count, most)).round().astype(int))
+
+
+def _target_box(root_turned_xy: np.ndarray, rig: Rig,
+                slack_m: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Floor box (lo (2,), hi (2,)) of centre positions keeping the root in bounds.
+
+    The centre itself stays in the region; the root path (relative to the centre, turned)
+    stays in the region grown by slack_m. None when no position works.
+    """
+    region = rig.region
+    lo = np.maximum(region.lo_m, region.lo_m - slack_m - root_turned_xy.min(0))
+    hi = np.minimum(region.hi_m, region.hi_m + slack_m - root_turned_xy.max(0))
+    if np.any(lo > hi):
+        return None
+    return lo, hi
+
+
+def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
+                 camera: Camera, rng: np.random.Generator,
+                 settings: _Settings) -> np.ndarray | None:
+    """A floor point (2,) in box where the coarse joints (N, 3) are all visible, or None."""
+    targets = rng.uniform(box[0], box[1], size=(settings.candidates, 2))
+    moved = coarse_turned[None] + np.pad(targets, ((0, 0), (0, 1)))[:, None]
+    ok = camera.visible(camera.world_to_camera(moved), settings.margin_px,
+                        settings.near_m).all(axis=1)
+    if not ok.any():
+        return None
+    return targets[int(np.argmax(ok))]

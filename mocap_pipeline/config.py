@@ -29,11 +29,12 @@ DATA_DIR = Path(__file__).parent / "data"
 class PlacementConfig:
     """Where subjects stand in the virtual views (see placement.py)."""
 
-    margin_px: float = 20.0
-    near_m: float = 0.5
-    max_attempts: int = 50
-    min_clip_frames: int = 50
-    clip_frames: int = 0  # > 0: cut sequences into clips of at most this many frames
+    margin_px: float = 10.0       # pixels every joint keeps from the image border
+    near_m: float = 0.5           # minimum depth of every joint in the camera frame
+    max_retries: int = 32         # attempts per view (camera, yaw, floor points)
+    min_clip_frames: int = 81     # shortest clip a split may make
+    root_slack_m: float = 1.0     # how far the root may leave the rig's floor region
+    clip_frames: int = 0          # > 0: cut sequences into clips of at most this many frames
 
 
 @dataclass
@@ -68,7 +69,10 @@ class PipelineConfig:
         return d
 
     def sha256(self) -> str:
-        blob = json.dumps(self.resolved(), sort_keys=True, separators=(",", ":"))
+        """Hash of every setting that shapes the output. Locations (input, output,
+        body_models) are left out: the runner hashes the bytes found there instead."""
+        content = {k: v for k, v in self.resolved().items() if k not in _PATH_KEYS}
+        blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def split_table(self) -> dict[str, Any]:
@@ -95,13 +99,15 @@ def load_config(path: str | Path, **overrides: Any) -> PipelineConfig:
         raise ConfigError(f"{path}: invalid YAML ({exc})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping of settings")
-    raw.update({k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    raw.update(overrides)
     cfg = _build(PipelineConfig, _expand_env(raw, path), str(path), "")
     cfg.source = str(path.resolve())
     for key in _PATH_KEYS:
         value = getattr(cfg, key)
-        if value and key not in overrides and "://" not in value:
-            setattr(cfg, key, str((path.parent / value).resolve()))
+        if value and "://" not in value:  # config paths: from the file; command line: cwd
+            base = Path.cwd() if key in overrides else path.parent
+            setattr(cfg, key, str((base / value).resolve()))
     _check(cfg, path)
     return cfg
 
@@ -173,8 +179,8 @@ def _check(cfg: PipelineConfig, path: Path) -> None:
             raise ConfigError(f"{path}: key '{key}' is {getattr(cfg, key)!r}; expected one of "
                               + ", ".join(repr(a) for a in allowed))
     positive = {"fps": cfg.fps, "views_per_sequence": cfg.views_per_sequence,
-                "shard_frames": cfg.shard_frames, "placement.max_attempts":
-                cfg.placement.max_attempts}
+                "shard_frames": cfg.shard_frames, "placement.max_retries":
+                cfg.placement.max_retries}
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{path}: key '{key}' must be positive, got {value}")

@@ -65,3 +65,42 @@ class Skipped:
 
     relpath: str
     reason: str
+
+
+@dataclass
+class Clip:
+    """One view of one clip of a motion: what a shard stores per clip.
+
+    joints_3d_camera: (T, J, 3) float32 metres, camera frame (x right, y down, z forward).
+    joints_2d: (T, J, 2) float32 pixels, with the camera's lens distortion.
+    joints_3d_world: (T, J, 3) float32 metres, z-up world after placement, or None.
+    camera: the camera as plain values (``Camera.to_dict()``: name, width, height, fx, fy,
+        cx, cy, k (3), p (2), R (3x3 world-to-camera), t (3) metres, distortion_model).
+    placement: ``Placement.to_dict()`` (camera_name, yaw_rad, offset_m, frame_start,
+        frame_stop, attempts): frames are indices into the resampled sequence.
+    clip_id: unique in a corpus: ``<relpath>#<clip>.<view>``.
+    """
+
+    clip_id: str
+    relpath: str
+    subset: str
+    subject: str
+    sequence: str
+    split: str
+    gender: str
+    model_type: str
+    fps: float
+    joint_set: str
+    camera: dict
+    placement: dict
+    joints_3d_camera: np.ndarray
+    joints_2d: np.ndarray
+    joints_3d_world: np.ndarray | None = None
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints_3d_camera.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.joints_3d_camera.shape[1])

@@ -1,0 +1,204 @@
+"""The ``mocap-pipeline`` command line.
+
+Exit codes: 0 success; 1 a failed check, or (with ``--strict``) a skipped input;
+2 a usage or config error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+from .errors import PipelineError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mocap-pipeline", description=(
+        "Convert AMASS SMPL-family motion capture into sharded 2D-3D pose corpora."))
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a pipeline YAML over an AMASS archive")
+    run.add_argument("config", help="pipeline YAML (see pipelines/)")
+    _run_options(run)
+
+    demo = sub.add_parser("demo", help="generate synthetic models + archive, run, validate")
+    demo.add_argument("--output", default="demo_out", help="folder for everything (created)")
+    demo.add_argument("--workers", type=int, default=1)
+    demo.add_argument("--format", choices=["parquet", "hdf5"], default=None)
+    demo.add_argument("--force", action="store_true")
+
+    val = sub.add_parser("validate", help="check a corpus folder: schema, checksums, values")
+    val.add_argument("folder")
+    val.add_argument("--margin-px", type=float, default=None,
+                     help="2D margin to enforce (default: the one the corpus was made with)")
+
+    ins = sub.add_parser("inspect", help="totals, per-split and per-subset table of a corpus")
+    ins.add_argument("folder")
+    ins.add_argument("--json", action="store_true", help="print the tables as JSON")
+
+    fit = sub.add_parser("fit-regressor", add_help=False,
+                         help="fit a sparse non-negative joint regressor (see --help)")
+    fit.add_argument("rest", nargs=argparse.REMAINDER)
+    return ap
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--input", help="AMASS archive root (overrides the config)")
+    p.add_argument("--output", help="output folder or URI (overrides the config)")
+    p.add_argument("--body-models", help="body-model folder (overrides the config)")
+    p.add_argument("--workers", type=int, default=1, help="joblib worker processes")
+    p.add_argument("--backend", choices=["joblib", "dask"], default="joblib")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--format", choices=["parquet", "hdf5"])
+    p.add_argument("--force", action="store_true", help="redo every task (no resume)")
+    p.add_argument("--strict", action="store_true", help="exit 1 if any input was skipped")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="tqdm bar (default: when stderr is a terminal)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["fit-regressor"]:
+        from .fit_regressor import main_fit
+
+        return _guard(lambda: main_fit(argv[1:]))
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
+               "inspect": cmd_inspect}[args.command]
+    return _guard(lambda: handler(args))
+
+
+def _guard(fn) -> int:
+    try:
+        return int(fn() or 0)
+    except PipelineError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+# ---------------------------------------------------------------------- commands
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .config import load_config
+
+    cfg = load_config(args.config, input=args.input, output=args.output,
+                      body_models=args.body_models, format=args.format)
+    return _run_and_report(cfg, args.workers, args.backend, args.scheduler, args.force,
+                           args.strict, args.progress)
+
+
+def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress) -> int:
+    from .runner import run, summary_table
+
+    result = run(cfg, workers=workers, backend=backend, scheduler=scheduler, force=force,
+                 progress=progress)
+    print(summary_table(result))
+    print(f"manifest: {result.manifest_path}")
+    if strict and result.skipped:
+        print(f"--strict: {result.skipped} input(s) skipped", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .body.synthetic import write_all
+    from .config import load_config
+    from .manifest import validate_corpus
+    from .sources.synthetic import write_demo_archive
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    models = write_all(out / "models")
+    write_demo_archive(out / "amass")
+    print(f"synthetic body models (NOT SMPL, for demos and tests): {out / 'models'} "
+          f"({len(models)} files)")
+    print(f"synthetic AMASS-format archive: {out / 'amass'}")
+    cfg_path = out / "demo.yaml"
+    cfg_path.write_text(demo_config_text(args.format or "parquet"))
+    cfg = load_config(cfg_path)
+    code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None)
+    problems = validate_corpus(cfg.output)
+    for p in problems:
+        print(p)
+    print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+    print(inspect_text(Path(cfg.output)))
+    print(f"re-run on another archive: mocap-pipeline run {cfg_path} --input ROOT --output DIR")
+    return code if not problems else EXIT_FAILED
+
+
+def demo_config_text(fmt: str) -> str:
+    """The demo's pipeline YAML; paths are relative to the file's folder."""
+    from .config import DATA_DIR
+
+    text = (DATA_DIR / "demo.yaml").read_text()
+    return text.replace("format: parquet", f"format: {fmt}")
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .manifest import validate_corpus
+
+    problems = validate_corpus(args.folder, margin_px=args.margin_px)
+    for p in problems:
+        print(p)
+    print(f"{args.folder}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+    return EXIT_OK if not problems else EXIT_FAILED
+
+
+def inspect_tables(folder: Path) -> dict:
+    manifest = json.loads((folder / "manifest.json").read_text())
+    per_subset: dict[str, dict[str, int]] = defaultdict(
+        lambda: {"inputs": 0, "skipped": 0, "clips": 0, "frames": 0})
+    for i in manifest["inputs"]:
+        s = per_subset[i["relpath"].split("/")[0]]
+        s["inputs"] += 1
+        s["skipped"] += i["status"] != "ok"
+        s["clips"] += i["clips"]
+        s["frames"] += i["frames"]
+    return {"totals": manifest["totals"], "per_subset": dict(sorted(per_subset.items())),
+            "joint_set": manifest["joint_set"]["name"],
+            "fps": manifest["config"]["fps"], "shards": len(manifest["shards"])}
+
+
+def inspect_text(folder: Path) -> str:
+    t = inspect_tables(folder)
+    tot = t["totals"]
+    hours = tot["frames"] / t["fps"] / 3600
+    lines = [f"{folder}: {t['shards']} shards, {tot['clips']} clips, {tot['frames']} frames "
+             f"({hours:.3f} h at {t['fps']:g} Hz), joint set {t['joint_set']}, "
+             f"{tot['inputs_ok']}/{tot['inputs']} inputs ok",
+             f"{'split':<12}{'inputs':>8}{'clips':>8}{'frames':>10}"]
+    for split, s in tot["per_split"].items():
+        lines.append(f"{split:<12}{s['inputs']:>8}{s['clips']:>8}{s['frames']:>10}")
+    lines.append(f"{'subset':<20}{'inputs':>8}{'skipped':>8}{'clips':>8}{'frames':>10}")
+    for subset, s in t["per_subset"].items():
+        lines.append(f"{subset:<20}{s['inputs']:>8}{s['skipped']:>8}{s['clips']:>8}"
+                     f"{s['frames']:>10}")
+    return "\n".join(lines)
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    folder = Path(args.folder)
+    if not (folder / "manifest.json").is_file():
+        print(f"error: {folder}/manifest.json not found (not a corpus folder)", file=sys.stderr)
+        return EXIT_USAGE
+    if args.json:
+        print(json.dumps(inspect_tables(folder), indent=1))
+    else:
+        print(inspect_text(folder))
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

@@ -1,0 +1,194 @@
+"""One input file to clips: read -> resample -> joints -> placement -> projection.
+
+The stages are plain functions on records; this module strings them together for one
+AMASS file and accounts for it (processed, or skipped with a one-line reason). Where it
+runs (this process, a joblib worker, a Dask worker) is the runner's business.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .body import find_dmpl_file, find_model_file, load_body_model
+from .body.joints import JointRegressor
+from .cameras import Rig, load_rig
+from .config import PipelineConfig
+from .errors import BadInput, PipelineError
+from .placement import place_sequence
+from .projection import project_view
+from .records import Clip, Motion
+from .regressors import JointSet, load_joint_set, load_regressor
+from .resample import apply_fps_override, resample
+from .sources.amass import assign_split, read_motion
+
+
+def derived_seed(seed: int, relpath: str) -> int:
+    """A 64-bit seed from the config seed and the input's relative path (stable anywhere)."""
+    digest = hashlib.sha256(f"{seed}\0{relpath}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class InputRecord:
+    """How one input file was accounted for (a row of the manifest's ``inputs``)."""
+
+    relpath: str
+    bytes: int
+    sha256: str
+    status: str = "ok"
+    reason: str | None = None
+    clips: int = 0
+    frames: int = 0
+    source_frames: int = 0
+    source_fps: float | None = None
+    model_type: str | None = None
+    split: str | None = None
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Converter:
+    """Turns input files into clips under one resolved config; caches body models,
+    regressors and the rig per (model type, gender) for the life of the process."""
+
+    cfg: PipelineConfig
+    _joint_set: JointSet | None = None
+    _rig: Rig | None = None
+    _regressors: dict = field(default_factory=dict)
+
+    @property
+    def joint_set(self) -> JointSet:
+        if self._joint_set is None:
+            self._joint_set = load_joint_set(self.cfg.joint_set)
+        return self._joint_set
+
+    @property
+    def rig(self) -> Rig:
+        if self._rig is None:
+            self._rig = load_rig(self.cfg.rig)
+        return self._rig
+
+    def joint_regressor(self, model_type: str, gender: str) -> JointRegressor:
+        key = (model_type, gender)
+        if key not in self._regressors:
+            folder = self.cfg.body_models
+            path = find_model_file(folder, model_type, gender)
+            dmpl = find_dmpl_file(folder, gender) if self.cfg.dmpls and model_type != "smplx" \
+                else None
+            model = load_body_model(path, model_type=model_type, gender=gender, dmpl_path=dmpl)
+            reg = load_regressor(self.cfg.regressor, model, self.joint_set)
+            dtype = torch.float64 if self.cfg.dtype == "float64" else torch.float32
+            self._regressors[key] = JointRegressor(model, reg, dtype=dtype)
+        return self._regressors[key]
+
+    # ------------------------------------------------------------------ stages
+
+    def read(self, root: Path, relpath: str) -> Motion:
+        """Read one file, assign its split, apply the fps override (raises BadInput)."""
+        cfg = self.cfg
+        subset = relpath.split("/", 1)[0] if "/" in relpath else ""
+        m = read_motion(root / relpath, root=root,
+                        split=assign_split(subset, cfg.split_table()))
+        if cfg.model_type and m.model_type != cfg.model_type:
+            raise BadInput(f"{relpath}: a {m.model_type} motion; this pipeline takes only "
+                           f"{cfg.model_type} (config key 'model_type')")
+        return apply_fps_override(m, cfg.fps_overrides)
+
+    def resample(self, motion: Motion) -> Motion:
+        return resample(motion, self.cfg.fps, allow_upsample=self.cfg.allow_upsample)
+
+    def clips(self, motion: Motion) -> tuple[list[Clip], str | None]:
+        """All views of all clips of a resampled motion, or ([], reason)."""
+        cfg, pc = self.cfg, self.cfg.placement
+        jr = self.joint_regressor(motion.model_type, motion.gender)
+        joints = jr.joints(motion).astype(np.float64)  # (T, J, 3) world, metres
+        rng = np.random.default_rng(derived_seed(cfg.seed, motion.relpath))
+        out: list[Clip] = []
+        reasons = []
+        for c0, c1 in _chunks(motion.num_frames, pc.clip_frames, pc.min_clip_frames):
+            result = place_sequence(
+                joints[c0:c1], self.rig, rng, views_per_sequence=cfg.views_per_sequence,
+                margin_px=pc.margin_px, near_m=pc.near_m, max_retries=pc.max_retries,
+                min_clip_frames=pc.min_clip_frames, root_joint=self.joint_set.root,
+                root_slack_m=pc.root_slack_m)
+            if result.skipped_reason:
+                reasons.append(result.skipped_reason)
+            views: dict[tuple[int, int], int] = {}
+            for p in result.placements:
+                cam = self.rig.camera(p.camera_name)
+                j3d, j2d = project_view(joints[c0:c1], cam, p)
+                view = views.setdefault((p.frame_start, p.frame_stop), 0)
+                views[(p.frame_start, p.frame_stop)] += 1
+                placement = p.to_dict()
+                placement["frame_start"] += c0
+                placement["frame_stop"] += c0
+                world = None
+                if cfg.keep_world:
+                    from .placement import apply_placement
+
+                    world = apply_placement(joints[c0:c1], p).astype(np.float32)
+                out.append(Clip(
+                    clip_id=f"{motion.relpath}#{placement['frame_start']}-"
+                            f"{placement['frame_stop']}.{view}",
+                    relpath=motion.relpath, subset=motion.subset, subject=motion.subject,
+                    sequence=motion.sequence, split=motion.split, gender=motion.gender,
+                    model_type=motion.model_type, fps=motion.fps,
+                    joint_set=self.joint_set.name, camera=cam.to_dict(), placement=placement,
+                    joints_3d_camera=j3d.astype(np.float32), joints_2d=j2d.astype(np.float32),
+                    joints_3d_world=world))
+        if not out:
+            return [], reasons[0] if reasons else "no clip could be placed"
+        return out, None
+
+    def convert(self, root: str | Path, relpath: str) -> tuple[list[Clip], InputRecord]:
+        """Clips of one input file and its manifest record. Never raises for bad input."""
+        root = Path(root)
+        path = root / relpath
+        rec = InputRecord(relpath, path.stat().st_size, sha256_file(path))
+        try:
+            source = self.read(root, relpath)
+            rec.model_type, rec.split = source.model_type, source.split
+            rec.source_frames, rec.source_fps = source.num_frames, source.fps
+            clips, reason = self.clips(self.resample(source))
+        except PipelineError as exc:  # BadInput, missing model file, bad regressor...
+            clips, reason = [], _strip(str(exc), relpath)
+        except Exception as exc:  # a bug on one file must not lose a whole shard
+            clips, reason = [], f"unexpected error: {type(exc).__name__}: {exc}"
+        if reason is not None:
+            rec.status, rec.reason = "skipped", reason
+        rec.clips = len(clips)
+        rec.frames = sum(c.num_frames for c in clips)
+        return clips, rec
+
+
+def _strip(msg: str, relpath: str) -> str:
+    for prefix in (relpath + ": ",):
+        if msg.startswith(prefix):
+            return msg[len(prefix):]
+    return msg.splitlines()[0] if msg else msg
+
+
+def _chunks(num_frames: int, clip_frames: int, min_frames: int) -> list[tuple[int, int]]:
+    """Frame ranges of at most `clip_frames` (0 = whole sequence); a short tail joins the
+    previous chunk."""
+    if clip_frames <= 0 or num_frames <= clip_frames:
+        return [(0, num_frames)]
+    edges = list(range(0, num_frames, clip_frames)) + [num_frames]
+    if len(edges) > 2 and edges[-1] - edges[-2] < min_frames:
+        edges.pop(-2)
+    return list(zip(edges[:-1], edges[1:], strict=True))

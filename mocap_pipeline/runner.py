@@ -1,0 +1,317 @@
+"""Plan -> tasks -> execute -> manifest, on one process, joblib workers or a Dask cluster.
+
+- Plan: the sorted input files, grouped in order into tasks of about ``shard_frames``
+  output frames (estimated from the files' headers). The plan depends only on the inputs
+  and the config, never on the worker count, so shards are the same however they are run.
+- Execute: each task converts its files and writes one shard under a temporary name,
+  renamed when complete, then a part-manifest ``parts/<shard>.json`` (also atomic).
+- Resume: a task whose part-manifest records the same task key (config hash, package and
+  schema version, every input's size and sha256) and whose shard still has the recorded
+  sha256 is not redone; ``force`` redoes everything.
+- Manifest: ``manifest.json`` is written last, from the part-manifests in task order.
+Every worker runs torch and BLAS on one thread, so float results do not depend on how
+many workers share the machine.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import sys
+import time
+import zipfile
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import PipelineConfig
+from .convert import Converter, sha256_file
+from .errors import ConfigError
+from .shards import SCHEMA_VERSION, write_shard
+from .sources.amass import list_archive
+
+log = logging.getLogger("mocap_pipeline")
+SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One shard's worth of inputs (relative paths, in sorted order)."""
+
+    index: int
+    relpaths: tuple[str, ...]
+    estimated_frames: int
+
+    @property
+    def name(self) -> str:
+        return f"shard-{self.index:05d}"
+
+
+# ---------------------------------------------------------------------- planning
+
+
+def estimate_frames(path: Path, cfg: PipelineConfig) -> int:
+    """Output frames of one file, from its npz headers only (0 when unreadable)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            key = "poses.npy" if "poses.npy" in names else "root_orient.npy"
+            with zf.open(key) as fh:
+                major, _ = np.lib.format.read_magic(fh)
+                read_header = np.lib.format.read_array_header_1_0 if major == 1 else \
+                    np.lib.format.read_array_header_2_0
+                shape = read_header(fh)[0]
+            fps = cfg.fps
+            for fk in ("mocap_framerate.npy", "mocap_frame_rate.npy"):
+                if fk in names:
+                    with zf.open(fk) as fh:
+                        fps = float(np.lib.format.read_array(fh, allow_pickle=False))
+        return int(shape[0] * min(1.0, cfg.fps / max(fps, 1e-6)) * cfg.views_per_sequence)
+    except Exception:  # a bad file is found and reported by the reader, not the planner
+        return 0
+
+
+def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
+    """Group the sorted inputs into tasks of about ``cfg.shard_frames`` output frames."""
+    root = Path(root or cfg.input)
+    tasks: list[Task] = []
+    group: list[str] = []
+    total = 0
+    for rel in list_archive(root):
+        group.append(rel)
+        total += estimate_frames(root / rel, cfg)
+        if total >= cfg.shard_frames:
+            tasks.append(Task(len(tasks), tuple(group), total))
+            group, total = [], 0
+    if group:
+        tasks.append(Task(len(tasks), tuple(group), total))
+    return tasks
+
+
+def models_digest(folder: str | Path) -> str:
+    """sha256 over every body-model file (relative path, size, sha256) under `folder`."""
+    folder = Path(folder)
+    h = hashlib.sha256()
+    if folder.is_dir():
+        for p in sorted(folder.rglob("*")):
+            if p.is_file() and p.suffix in (".npz", ".pkl"):
+                rel = p.relative_to(folder).as_posix()
+                h.update(f"{rel}\0{p.stat().st_size}\0{sha256_file(p)}\0".encode())
+    return h.hexdigest()
+
+
+def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: str = "") -> str:
+    """Identity of a task's result: config, versions, body models and every input's bytes."""
+    h = hashlib.sha256(f"{cfg_sha}\0{__version__}\0{SCHEMA_VERSION}\0{models_sha}".encode())
+    for rel, size, sha in inputs:
+        h.update(f"\0{rel}\0{size}\0{sha}".encode())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------- execution
+
+_CONVERTERS: dict[str, Converter] = {}  # per (config, body-model folder)
+
+
+def _converter(cfg: PipelineConfig) -> Converter:
+    """One Converter per config per process: body models and regressors load once."""
+    key = f"{cfg.sha256()}\0{cfg.body_models}"
+    if key not in _CONVERTERS:
+        _CONVERTERS[key] = Converter(cfg)
+    return _CONVERTERS[key]
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _load_part(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _resumable(part: dict | None, key: str, out: Path) -> bool:
+    if not part or part.get("task_key") != key:
+        return False
+    shard = part.get("shard")
+    if shard is None:
+        return True
+    p = out / shard["path"]
+    return p.is_file() and p.stat().st_size == shard["bytes"] and sha256_file(p) == \
+        shard["sha256"]
+
+
+def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool = False,
+             models_sha: str = "") -> dict:
+    """Convert one task's inputs into one shard; returns its part-manifest (a dict)."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    root_p, out_p = Path(root), Path(out)
+    part_path = out_p / "parts" / f"{task.name}.json"
+    hashes = [(rel, (root_p / rel).stat().st_size, sha256_file(root_p / rel))
+              for rel in task.relpaths]
+    key = task_key(cfg.sha256(), hashes, models_sha)
+    previous = _load_part(part_path)
+    if not force and _resumable(previous, key, out_p):
+        return dict(previous, resumed=True)
+    t0 = time.perf_counter()
+    torch.set_num_threads(1)
+    with threadpool_limits(1):
+        conv = _converter(cfg)
+        clips, inputs = [], []
+        for rel in task.relpaths:
+            c, rec = conv.convert(root_p, rel)
+            clips.extend(c)
+            inputs.append(rec.to_dict())
+    shard_path = out_p / f"{task.name}{SUFFIX[cfg.format]}"
+    shard = None
+    if clips:
+        info = write_shard(shard_path, clips, cfg.format, joint_set=conv.joint_set.name,
+                           joint_names=list(conv.joint_set.names),
+                           extra={"config_sha256": cfg.sha256(), "task": task.name})
+        shard = {"path": shard_path.name, "format": cfg.format, **info}
+    elif shard_path.exists():
+        shard_path.unlink()  # an old shard of this task from an earlier run
+    part = {"task": task.name, "index": task.index, "task_key": key, "inputs": inputs,
+            "shard": shard, "source_frames": sum(r["source_frames"] for r in inputs),
+            "seconds": round(time.perf_counter() - t0, 3)}
+    _write_json_atomic(part_path, part)
+    return dict(part, resumed=False)
+
+
+def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, workers: int,
+             backend: str, scheduler: str | None, force: bool, models_sha: str
+             ) -> Iterator[dict]:
+    """Yield part-manifests as tasks finish (any order)."""
+    if backend == "dask":
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise ConfigError("--backend dask needs the cluster extra: "
+                              "pip install 'mocap-pipeline[cluster]'") from None
+        if not scheduler:
+            raise ConfigError("--backend dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
+        with Client(scheduler) as client:
+            futures = [client.submit(run_task, cfg, t, root, out, force, models_sha, pure=False,
+                                     key=f"mocap-{cfg.sha256()[:12]}-{t.name}") for t in tasks]
+            for fut in as_completed(futures):
+                yield fut.result()
+        return
+    if backend != "joblib":
+        raise ConfigError(f"unknown backend {backend!r}; use joblib or dask")
+    if workers <= 1:
+        for t in tasks:
+            yield run_task(cfg, t, root, out, force, models_sha)
+        return
+    from joblib import Parallel, delayed
+
+    parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
+    yield from parallel(delayed(run_task)(cfg, t, root, out, force, models_sha) for t in tasks)
+
+
+@dataclass
+class RunResult:
+    manifest: dict
+    manifest_path: Path
+    seconds: float
+    resumed_tasks: int
+
+    @property
+    def skipped(self) -> int:
+        return self.manifest["totals"]["inputs_skipped"]
+
+
+def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
+        scheduler: str | None = None, force: bool = False, progress: bool | None = None
+        ) -> RunResult:
+    """Run a whole pipeline: every input accounted for, shards and manifest written."""
+    root, out = Path(cfg.input), Path(cfg.output)
+    if not root.is_dir():
+        raise ConfigError(f"input root {root} is not a folder; set 'input' in "
+                          f"{cfg.source or 'the config'} or pass --input")
+    out.mkdir(parents=True, exist_ok=True)
+    _clean_temporaries(out)
+    t0 = time.perf_counter()
+    tasks = plan(cfg, root)
+    _remove_stale(out, tasks, cfg.format)
+    bar = _progress(tasks, progress)
+    parts = []
+    models_sha = models_digest(cfg.body_models)
+    for part in _run_all(cfg, tasks, str(root), str(out), workers, backend, scheduler, force,
+                         models_sha):
+        parts.append(part)
+        frames = part["shard"]["frames"] if part["shard"] else 0
+        if bar is not None:
+            bar.update(part["source_frames"])
+        else:
+            log.info("%s: %d inputs, %d frames, %s%s", part["task"], len(part["inputs"]),
+                     frames, part["shard"]["path"] if part["shard"] else "no shard",
+                     " (resumed)" if part.get("resumed") else f" in {part['seconds']:.1f} s")
+    if bar is not None:
+        bar.close()
+    parts.sort(key=lambda p: p["index"])
+    from .manifest import build_manifest
+
+    manifest = build_manifest(cfg, parts, _converter(cfg).joint_set)
+    path = out / "manifest.json"
+    _write_json_atomic(path, manifest)
+    return RunResult(manifest, path, time.perf_counter() - t0,
+                     sum(1 for p in parts if p.get("resumed")))
+
+
+def _progress(tasks: list[Task], progress: bool | None):
+    if progress is None:
+        progress = sys.stderr.isatty()
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=sum(t.estimated_frames for t in tasks), unit="frame", unit_scale=True,
+                desc="source frames", file=sys.stderr)
+
+
+def _clean_temporaries(out: Path) -> None:
+    """Remove temporary files a killed run left (never visible under a final name)."""
+    for folder in (out, out / "parts"):
+        if folder.is_dir():
+            for p in folder.glob(".*.tmp-*"):
+                p.unlink(missing_ok=True)
+
+
+def _remove_stale(out: Path, tasks: list[Task], fmt: str) -> None:
+    """Shards and parts from an earlier plan (other grouping or format) are removed."""
+    keep = {t.name for t in tasks}
+    for p in list(out.glob("shard-*")) + list((out / "parts").glob("shard-*.json")):
+        name = p.name.split(".")[0]
+        if name not in keep or (p.parent == out and p.suffix != SUFFIX[fmt]):
+            p.unlink(missing_ok=True)
+
+
+def summary_table(result: RunResult) -> str:
+    """The final human summary: inputs by status and reason, clips, frames, speed."""
+    m = result.manifest
+    t = m["totals"]
+    reasons = Counter(i["reason"] for i in m["inputs"] if i["status"] != "ok")
+    lines = [f"inputs: {t['inputs']} ({t['inputs_ok']} ok, {t['inputs_skipped']} skipped)"]
+    lines += [f"  skipped {n} x {r}" for r, n in sorted(reasons.items())]
+    lines.append(f"{'split':<8}{'clips':>8}{'frames':>12}")
+    for split, s in sorted(t["per_split"].items()):
+        lines.append(f"{split:<8}{s['clips']:>8}{s['frames']:>12}")
+    fps = t["source_frames"] / result.seconds if result.seconds > 0 else 0.0
+    lines.append(f"shards: {len(m['shards'])} ({m['config']['format']}), clips {t['clips']}, "
+                 f"frames {t['frames']}, source frames {t['source_frames']}, "
+                 f"{result.seconds:.1f} s, {fps:,.0f} source frames/s"
+                 + (f", {result.resumed_tasks} task(s) resumed" if result.resumed_tasks else ""))
+    return "\n".join(lines)

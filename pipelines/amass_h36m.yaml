@@ -1,0 +1,30 @@
+# AMASS -> Human3.6M-like corpus: 17 Human3.6M joints, 50 Hz, 4 virtual views per clip from
+# the Human3.6M rig (28 subject-camera pairs). Real data paths come from the environment
+# (or --input / --body-models / --output on the command line):
+#   AMASS_ROOT     the extracted AMASS archive (<ROOT>/<SUBSET>/<SUBJECT>/<SEQ>.npz)
+#   BODY_MODELS    folder with smplh/{male,female,neutral}/model.npz (AMASS "Extended
+#                  SMPL+H", 16 betas), dmpls/<gender>/model.npz, smplx/SMPLX_<GENDER>.npz
+#   CORPUS_OUT     output folder or URI
+# The regressor `h36m17` is the shipped hand-annotated approximation; for the widely used
+# fitted matrix give its path instead (see regressors/README.md).
+input: ${AMASS_ROOT}
+body_models: ${BODY_MODELS}
+output: ${CORPUS_OUT}
+regressor: h36m17
+joint_set: h36m17
+fps: 50.0
+splits: uplift_paper
+# AMASS metadata disagrees between releases for some subsets; state the rate you trust.
+fps_overrides: {}
+rig: h36m
+views_per_sequence: 4
+placement:
+  margin_px: 10.0
+  near_m: 0.5
+  max_retries: 32
+  min_clip_frames: 81
+  root_slack_m: 1.0
+  clip_frames: 0
+format: parquet
+shard_frames: 500000
+seed: 0

@@ -1,0 +1,265 @@
+"""The runner end to end: determinism across backends, crash safety, resume, bad input,
+corruption, and the command line."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mocap_pipeline.body.synthetic import write_all
+from mocap_pipeline.cli import main
+from mocap_pipeline.config import load_config
+from mocap_pipeline.manifest import manifest_schema, schema_errors, validate_corpus
+from mocap_pipeline.runner import plan, run
+from mocap_pipeline.shards import read_shard
+from mocap_pipeline.sources.synthetic import make_motion, write_demo_archive
+
+CONFIG = """
+input: amass
+body_models: models
+output: corpus
+regressor: h36m17
+joint_set: h36m17
+fps: 50.0
+splits: amass
+rig: h36m
+views_per_sequence: 2
+format: {fmt}
+shard_frames: 1500
+seed: 7
+"""
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ws")
+    write_all(root / "models")
+    write_demo_archive(root / "amass")
+    for fmt in ("parquet", "hdf5"):
+        (root / f"{fmt}.yaml").write_text(CONFIG.format(fmt=fmt))
+    return root
+
+
+def config(ws: Path, out: str, fmt: str = "parquet", **over):
+    return load_config(ws / f"{fmt}.yaml", output=str(ws / out), **over)
+
+
+def tree_digest(folder: Path) -> dict:
+    """sha256 of every shard, and the manifest without the run's locations."""
+    out = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+           for p in sorted(folder.glob("shard-*"))}
+    m = json.loads((folder / "manifest.json").read_text())
+    for key in ("input", "output", "body_models"):
+        m["config"].pop(key)
+    out["manifest"] = m
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(workspace):
+    cfg = config(workspace, "ref")
+    result = run(cfg, workers=1, progress=False)
+    return Path(cfg.output), result
+
+
+def test_reference_run_accounts_for_every_input(reference, workspace):
+    out, result = reference
+    m = result.manifest
+    npz = sorted(p.relative_to(workspace / "amass").as_posix()
+                 for p in (workspace / "amass").rglob("*.npz"))
+    assert [i["relpath"] for i in m["inputs"]] == npz
+    assert m["totals"]["inputs_ok"] + m["totals"]["inputs_skipped"] == len(npz)
+    assert all(i["reason"] for i in m["inputs"] if i["status"] == "skipped")
+    assert len(m["shards"]) >= 2  # small shard_frames: several tasks
+    assert schema_errors(m, manifest_schema()) == []
+    assert validate_corpus(out) == []
+    # every shard's clips are the manifest's, and the 2D joints lie inside the image margin
+    for s in m["shards"]:
+        clips, meta = read_shard(out / s["path"])
+        assert meta["joint_set"] == "h36m17" and len(clips) == s["clips"]
+        for c in clips:
+            u = c.joints_2d[..., 0]
+            assert (u >= 10).all() and (u <= c.camera["width"] - 10).all()
+            assert (c.joints_3d_camera[..., 2] > 0.5).all()
+
+
+def test_manifest_schema_agrees_with_jsonschema(reference):
+    jsonschema = pytest.importorskip("jsonschema")
+    m = reference[1].manifest
+    jsonschema.validate(m, manifest_schema())
+    broken = json.loads(json.dumps(m))
+    broken["inputs"][0]["status"] = "maybe"
+    del broken["shards"][0]["sha256"]
+    ours = schema_errors(broken, manifest_schema())
+    theirs = list(jsonschema.Draft202012Validator(manifest_schema()).iter_errors(broken))
+    assert len(ours) == len(theirs) == 2
+
+
+def test_plan_is_independent_of_workers(workspace):
+    cfg = config(workspace, "unused")
+    tasks = plan(cfg)
+    assert [t.relpaths for t in tasks] == [t.relpaths for t in plan(cfg)]
+    flat = [r for t in tasks for r in t.relpaths]
+    assert flat == sorted(flat)
+
+
+def test_two_workers_give_identical_bytes(reference, workspace):
+    cfg = config(workspace, "w2")
+    run(cfg, workers=2, progress=False)
+    assert tree_digest(Path(cfg.output)) == tree_digest(reference[0])
+
+
+def test_dask_local_cluster_gives_identical_bytes(reference, workspace):
+    distributed = pytest.importorskip("distributed")
+    cfg = config(workspace, "dask")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        run(cfg, backend="dask", scheduler=cluster.scheduler_address, progress=False)
+    assert tree_digest(Path(cfg.output)) == tree_digest(reference[0])
+
+
+def test_resume_skips_done_tasks_and_redoes_damaged_ones(reference, workspace):
+    out = workspace / "resume"
+    shutil.copytree(reference[0], out)
+    cfg = config(workspace, "resume")
+    again = run(cfg, progress=False)
+    assert again.resumed_tasks == len(again.manifest["shards"])
+    victim = out / again.manifest["shards"][0]["path"]
+    victim.write_bytes(victim.read_bytes()[:100])  # damaged: must be redone
+    third = run(cfg, progress=False)
+    assert third.resumed_tasks == len(third.manifest["shards"]) - 1
+    assert tree_digest(out) == tree_digest(reference[0])
+    forced = run(cfg, force=True, progress=False)
+    assert forced.resumed_tasks == 0 and tree_digest(out) == tree_digest(reference[0])
+
+
+def test_config_change_invalidates_resume(reference, workspace):
+    out = workspace / "changed"
+    shutil.copytree(reference[0], out)
+    cfg = load_config(workspace / "parquet.yaml", output=str(out))
+    cfg.seed = 8
+    result = run(cfg, progress=False)
+    assert result.resumed_tasks == 0
+    assert tree_digest(out) != tree_digest(reference[0])
+
+
+def _start_cli(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mocap_pipeline.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _no_partial_shards(out: Path) -> None:
+    """Any shard visible under its final name is complete and readable."""
+    for p in out.glob("shard-*"):
+        read_shard(p)
+
+
+@pytest.mark.parametrize("victim", ["parent", "workers"])
+def test_killed_run_resumes_to_identical_output(reference, workspace, victim):
+    out = workspace / f"killed-{victim}"
+    args = ["run", str(workspace / "parquet.yaml"), "--output", str(out), "--workers", "2"]
+    proc = _start_cli(args)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((out / "parts").glob("shard-*.json")):
+        time.sleep(0.05)
+    if victim == "parent":
+        os.killpg(proc.pid, signal.SIGKILL)  # parent and its workers, mid-run
+    else:
+        kids = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+        for pid in kids.stdout.split():
+            os.kill(int(pid), signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert not (out / "manifest.json").exists() or victim == "workers"
+    _no_partial_shards(out)
+    rerun = _start_cli(args)
+    output, _ = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0, output.decode()
+    assert tree_digest(out) == tree_digest(reference[0])
+
+
+def test_bad_inputs_are_all_accounted_for_and_strict_fails(workspace, tmp_path):
+    arch = tmp_path / "amass"
+    shutil.copytree(workspace / "amass", arch)
+    mo = make_motion("walk", fps=60.0, seconds=3.0, seed=3)
+    mo["trans"][:, 2] += 40.0  # 40 m up in the air: no camera can see it
+    np.savez(arch / "CMU" / "01" / "flying_poses.npz", poses=mo["poses"], trans=mo["trans"],
+             betas=np.zeros(16), gender=np.array("male"), mocap_framerate=np.array(60.0))
+    np.savez(arch / "CMU" / "01" / "slow_poses.npz", poses=mo["poses"], trans=mo["trans"],
+             betas=np.zeros(16), gender=np.array("male"), mocap_framerate=np.array(20.0))
+    out = tmp_path / "out"
+    code = main(["run", str(workspace / "parquet.yaml"), "--input", str(arch), "--output",
+                 str(out), "--strict", "--no-progress"])
+    assert code == 1
+    m = json.loads((out / "manifest.json").read_text())
+    by = {i["relpath"]: i for i in m["inputs"]}
+    assert len(by) == len(list(arch.rglob("*.npz")))
+    assert "fits a camera" in by["CMU/01/flying_poses.npz"]["reason"]
+    assert "below the target" in by["CMU/01/slow_poses.npz"]["reason"]
+    assert by["CMU/02/02_02_poses.npz"]["status"] == "skipped"
+    assert main(["validate", str(out)]) == 0
+    assert main(["run", str(workspace / "parquet.yaml"), "--input", str(arch), "--output",
+                 str(out), "--no-progress"]) == 0  # not strict: skips are reported, exit 0
+
+
+def test_missing_body_model_is_a_skip_naming_the_fix(workspace, tmp_path):
+    models = tmp_path / "models"
+    shutil.copytree(workspace / "models", models)
+    shutil.rmtree(models / "smplh" / "female")
+    out = tmp_path / "out"
+    assert main(["run", str(workspace / "parquet.yaml"), "--body-models", str(models),
+                 "--output", str(out), "--no-progress"]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    reasons = [i["reason"] for i in m["inputs"] if i["status"] == "skipped"]
+    assert any("no smplh model for gender 'female'" in r for r in reasons)
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "delete", "extra"])
+def test_validate_names_the_damaged_shard(reference, workspace, tmp_path, damage, capsys):
+    out = tmp_path / "c"
+    shutil.copytree(reference[0], out)
+    shard = out / reference[1].manifest["shards"][-1]["path"]
+    raw = bytearray(shard.read_bytes())
+    if damage == "flip":
+        raw[len(raw) // 2] ^= 0xFF
+        shard.write_bytes(bytes(raw))
+    elif damage == "truncate":
+        shard.write_bytes(bytes(raw[: len(raw) // 3]))
+    elif damage == "delete":
+        shard.unlink()
+    else:
+        (out / "shard-99999.parquet").write_bytes(bytes(raw))
+    assert main(["validate", str(out)]) == 1
+    printed = capsys.readouterr().out
+    name = "shard-99999.parquet" if damage == "extra" else shard.name
+    assert name in printed
+
+
+def test_hdf5_corpus_and_inspect(workspace, capsys):
+    cfg = config(workspace, "h5", fmt="hdf5")
+    result = run(cfg, progress=False)
+    assert all(s["format"] == "hdf5" for s in result.manifest["shards"])
+    assert validate_corpus(cfg.output) == []
+    assert main(["inspect", cfg.output]) == 0
+    text = capsys.readouterr().out
+    assert "ACCAD" in text and "val" in text
+
+
+def test_config_errors_exit_2(workspace, tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((workspace / "parquet.yaml").read_text() + "views_per_sequnce: 3\n")
+    assert main(["run", str(bad)]) == 2
+    assert "unknown key 'views_per_sequnce'" in capsys.readouterr().err
+    bad.write_text((workspace / "parquet.yaml").read_text().replace("fps: 50.0", "fps: fast"))
+    assert main(["run", str(bad)]) == 2
+    assert "key 'fps' must be float" in capsys.readouterr().err

@@ -76,9 +76,13 @@ class PipelineConfig:
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def split_table(self) -> dict[str, Any]:
-        return load_split_table(self.splits, self.source)
+        key = (repr(self.splits), self.source)
+        if key not in _SPLIT_CACHE:  # read once per process, not once per input file
+            _SPLIT_CACHE[key] = load_split_table(self.splits, self.source)
+        return _SPLIT_CACHE[key]
 
 
+_SPLIT_CACHE: dict[tuple[str, str], dict[str, Any]] = {}
 _CHOICES = {
     "format": ("parquet", "hdf5"),
     "model_type": ("", "smpl", "smplh", "smplx"),

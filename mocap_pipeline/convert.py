@@ -155,11 +155,13 @@ class Converter:
             return [], reasons[0] if reasons else "no clip could be placed"
         return out, None
 
-    def convert(self, root: str | Path, relpath: str) -> tuple[list[Clip], InputRecord]:
-        """Clips of one input file and its manifest record. Never raises for bad input."""
+    def convert(self, root: str | Path, relpath: str, sha256: str | None = None
+                ) -> tuple[list[Clip], InputRecord]:
+        """Clips of one input file and its manifest record. Never raises for bad input.
+        sha256: the file's hash when the caller has it already."""
         root = Path(root)
         path = root / relpath
-        rec = InputRecord(relpath, path.stat().st_size, sha256_file(path))
+        rec = InputRecord(relpath, path.stat().st_size, sha256 or sha256_file(path))
         try:
             source = self.read(root, relpath)
             rec.model_type, rec.split = source.model_type, source.split

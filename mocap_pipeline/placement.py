@@ -133,7 +133,7 @@ class _Settings:
 def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator, *,
                    views_per_sequence: int = 1, margin_px: float = 10.0, near_m: float = 0.5,
                    max_retries: int = 32, min_clip_frames: int = 81, root_joint: int = 0,
-                   root_slack_m: float = 1.0, candidates: int = 16) -> PlacementResult:
+                   root_slack_m: float = 1.0, candidates: int = 8) -> PlacementResult:
     """Find ``views_per_sequence`` placements of each clip of one sequence.
 
     joints_world_m: (T, J, 3) world joints, metres, z-up, floor z ~ 0.
@@ -266,7 +266,7 @@ def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera
     return None
 
 
-def _coarse_frames(count: int, most: int = 48) -> np.ndarray:
+def _coarse_frames(count: int, most: int = 16) -> np.ndarray:
     """Evenly spread frame indices (first and last included) for the cheap pre-check."""
     return np.unique(np.linspace(0, count - 1, min(count, most)).round().astype(int))
 

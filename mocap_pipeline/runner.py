@@ -167,14 +167,18 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
     if not force and _resumable(previous, key, out_p):
         return dict(previous, resumed=True)
     t0 = time.perf_counter()
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    with threadpool_limits(1):
-        conv = _converter(cfg)
-        clips, inputs = [], []
-        for rel in task.relpaths:
-            c, rec = conv.convert(root_p, rel)
-            clips.extend(c)
-            inputs.append(rec.to_dict())
+    try:
+        with threadpool_limits(1):
+            conv = _converter(cfg)
+            clips, inputs = [], []
+            for rel, _, sha in hashes:
+                c, rec = conv.convert(root_p, rel, sha)
+                clips.extend(c)
+                inputs.append(rec.to_dict())
+    finally:
+        torch.set_num_threads(threads)
     shard_path = out_p / f"{task.name}{SUFFIX[cfg.format]}"
     shard = None
     if clips:

@@ -263,3 +263,28 @@ def test_config_errors_exit_2(workspace, tmp_path, capsys):
     bad.write_text((workspace / "parquet.yaml").read_text().replace("fps: 50.0", "fps: fast"))
     assert main(["run", str(bad)]) == 2
     assert "key 'fps' must be float" in capsys.readouterr().err
+
+
+def test_placement_statistics_on_the_demo_archive(reference):
+    """Every projected joint of the demo corpus is inside the image margin, and the root
+    depths lie within the range the H36M rig's region allows."""
+    from mocap_pipeline.cameras import Camera, load_rig
+
+    out, result = reference
+    rig = load_rig("h36m")
+    margin, slack = 10.0, 1.0  # the config's placement.margin_px and root_slack_m
+    lo, hi = rig.region.lo_m - slack, rig.region.hi_m + slack
+    corners = np.array([[x, y, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+    dists = np.linalg.norm(corners[None] - np.array([c.centre_m for c in rig.cameras])[:, None],
+                           axis=-1)
+    depth_range = (dists.min() - 1.0, dists.max() + 1.0)
+    outside, total, depths = 0, 0, []
+    for s in result.manifest["shards"]:
+        for c in read_shard(out / s["path"])[0]:
+            cam = Camera.from_dict(c.camera)
+            outside += int((~cam.visible(c.joints_3d_camera.astype(np.float64), margin)).sum())
+            total += c.joints_3d_camera.shape[0] * c.joints_3d_camera.shape[1]
+            depths.append(c.joints_3d_camera[:, 0, 2])  # h36m17 root: pelvis
+    depths = np.concatenate(depths)
+    assert total > 0 and outside == 0
+    assert depth_range[0] <= depths.min() and depths.max() <= depth_range[1]

@@ -1,0 +1,132 @@
+"""End-to-end throughput: AMASS-format files in, validated Parquet shards out.
+
+Generates a synthetic SMPL+H archive (at least 200,000 source frames by default) and runs
+the real pipeline (50 Hz, Human3.6M rig, 4 views per sequence, Parquet) with 1 and 2
+joblib workers. The baseline does what common public converters do, on a subset of the
+same files in this process: smplx full-mesh forward at the source rate, a dense (J, V)
+regressor on the vertices, then rate conversion of the joints, then projection through a
+random Human3.6M camera, saved with np.savez. Prints source frames/s of each and ratios.
+
+    python benchmarks/bench_pipeline.py --sequences 170 --seconds 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mocap_pipeline.body import find_model_file, load_body_model
+from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
+from mocap_pipeline.body.synthetic import write_all
+from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.config import DATA_DIR, load_config
+from mocap_pipeline.manifest import validate_corpus
+from mocap_pipeline.regressors import load_regressor
+from mocap_pipeline.resample import lerp_frames, sample_positions
+from mocap_pipeline.runner import run
+from mocap_pipeline.sources.amass import list_archive, read_motion
+from mocap_pipeline.sources.synthetic import write_archive
+
+
+def baseline(root: Path, models: Path, relpaths: list[str], out: Path, threads: int) -> int:
+    """The common converter: full mesh at the source rate, dense regressor, then resample
+    and project. Returns source frames processed."""
+    torch.set_num_threads(threads)
+    rig = load_rig("h36m")
+    rng = np.random.default_rng(0)
+    modules, regs = {}, {}
+    frames = 0
+    out.mkdir(parents=True, exist_ok=True)
+    for rel in relpaths:
+        m = read_motion(root / rel, root=root)
+        key = (m.model_type, m.gender)
+        if key not in modules:
+            model = load_body_model(find_model_file(models, *key))
+            modules[key] = (model, build_smplx_module(model, torch.float32))
+            regs[key] = torch.as_tensor(load_regressor("h36m17", model).vertex_weights,
+                                        dtype=torch.float32)
+        model, module = modules[key]
+        coeffs = shape_components(model, m.betas, None, m.num_frames)
+        joints = []
+        with torch.no_grad():
+            for s in range(0, m.num_frames, 512):
+                sl = slice(s, min(m.num_frames, s + 512))
+                o = module(betas=torch.as_tensor(coeffs[sl], dtype=torch.float32),
+                           transl=torch.as_tensor(m.trans[sl], dtype=torch.float32),
+                           return_verts=True,
+                           **_pose_kwargs(model, torch.as_tensor(m.poses[sl],
+                                                                 dtype=torch.float32)))
+                joints.append(torch.einsum("jv,tva->tja", regs[key], o.vertices).numpy())
+        j = np.concatenate(joints).astype(np.float64)
+        j50 = lerp_frames(j, sample_positions(m.num_frames, m.fps, 50.0))
+        views = []
+        for _ in range(4):
+            cam = rig.cameras[rng.integers(len(rig.cameras))]
+            cam_pts = cam.world_to_camera(j50)
+            views.append(cam.project(cam_pts))
+        np.savez(out / f"{rel.replace('/', '__')}", joints=j50, views=np.stack(views))
+        frames += m.num_frames
+    return frames
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sequences", type=int, default=170)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--baseline-sequences", type=int, default=6,
+                    help="files of the archive the (slow) baseline converts")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--keep", help="keep the work folder here instead of a temporary one")
+    args = ap.parse_args()
+    work = Path(args.keep or tempfile.mkdtemp(prefix="bench_pipeline_"))
+    root, models = work / "amass", work / "models"
+    t0 = time.perf_counter()
+    write_all(models)
+    if not root.exists():
+        write_archive(root, args.sequences, args.seconds, seed=0)
+    rels = list_archive(root)
+    motions = [r for r in rels if r.endswith("_poses.npz")]
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"torch {torch.__version__}; archive {len(motions)} sequences written in "
+          f"{time.perf_counter() - t0:.1f} s")
+
+    cfg_text = (DATA_DIR / "demo.yaml").read_text().replace("shard_frames: 5000",
+                                                            "shard_frames: 100000")
+    (work / "bench.yaml").write_text(cfg_text)
+    results = {}
+    for w in args.workers:
+        out = work / f"corpus_w{w}"
+        shutil.rmtree(out, ignore_errors=True)
+        cfg = load_config(work / "bench.yaml", output=str(out))
+        res = run(cfg, workers=w, force=True, progress=False)
+        src = res.manifest["totals"]["source_frames"]
+        results[w] = src / res.seconds
+        print(f"pipeline, {w} worker(s): {src:,} source frames -> "
+              f"{res.manifest['totals']['frames']:,} frames in {len(res.manifest['shards'])} "
+              f"shards, {res.seconds:.1f} s: {results[w]:,.0f} source frames/s "
+              f"({results[w] / w:,.0f} per worker)")
+        problems = validate_corpus(out)
+        print(f"  validate: {'OK' if not problems else problems[:3]}")
+
+    subset = motions[: args.baseline_sequences]
+    t0 = time.perf_counter()
+    n = baseline(root, models, subset, work / "baseline", threads=1)
+    base = n / (time.perf_counter() - t0)
+    print(f"baseline (smplx full mesh at source rate, dense regressor, resample, project; "
+          f"1 thread, {len(subset)} files, {n:,} source frames): {base:,.0f} source frames/s")
+    for w, fps in results.items():
+        print(f"ratio, {w} worker(s) vs baseline: {fps / base:.1f}x")
+    if not args.keep:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -24,6 +24,7 @@ from .projection import project_view
 from .records import Clip, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
+from .shards import sha256_file
 from .sources.amass import assign_split, read_motion
 
 
@@ -31,14 +32,6 @@ def derived_seed(seed: int, relpath: str) -> int:
     """A 64-bit seed from the config seed and the input's relative path (stable anywhere)."""
     digest = hashlib.sha256(f"{seed}\0{relpath}".encode()).digest()
     return int.from_bytes(digest[:8], "little")
-
-
-def sha256_file(path: str | Path, block: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(block):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass

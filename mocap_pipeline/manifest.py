@@ -17,9 +17,8 @@ from typing import Any
 
 from . import __version__
 from .config import PipelineConfig
-from .convert import sha256_file
 from .regressors import JointSet
-from .shards import SCHEMA_VERSION, read_shard, validate_shard
+from .shards import SCHEMA_VERSION, read_shard, sha256_file, validate_shard
 
 
 def build_manifest(cfg: PipelineConfig, parts: list[dict], joint_set: JointSet) -> dict:

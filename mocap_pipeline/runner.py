@@ -31,9 +31,9 @@ import numpy as np
 
 from . import __version__
 from .config import PipelineConfig
-from .convert import Converter, sha256_file
+from .convert import Converter
 from .errors import ConfigError
-from .shards import SCHEMA_VERSION, write_shard
+from .shards import SCHEMA_VERSION, sha256_file, write_shard
 from .sources.amass import list_archive
 
 log = logging.getLogger("mocap_pipeline")

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
 #: joints per body model (root + body + face/hands)
 NUM_JOINTS = {"smpl": 24, "smplh": 52, "smplx": 55}
 KINDS = ("walk", "turn", "arm_swing", "squat", "jump", "stand", "run", "walk_long")
@@ -81,41 +83,6 @@ def _euler_to_matrix(euler: np.ndarray) -> np.ndarray:
     ry = _axis_rotation(euler[..., 1], 1)
     rz = _axis_rotation(euler[..., 2], 2)
     return rx @ ry @ rz
-
-
-def _matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) as (w, x, y, z), w >= 0.
-
-    Each of the four closed forms divides by one component; taking the one with the largest
-    component avoids dividing by a near-zero value (Shepperd's method).
-    """
-    m = rot
-    d0, d1, d2 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    candidates = np.stack([
-        np.stack([1 + d0 + d1 + d2, m[..., 2, 1] - m[..., 1, 2],
-                  m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + d0 - d1 - d2,
-                  m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                  1 - d0 + d1 - d2, m[..., 1, 2] + m[..., 2, 1]], -1),
-        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0],
-                  m[..., 1, 2] + m[..., 2, 1], 1 - d0 - d1 + d2], -1),
-    ], -2)  # (..., 4 candidates, 4): row k is 4 * q_k * q
-    best = np.argmax(np.stack([d0 + d1 + d2, d0, d1, d2], -1), axis=-1)
-    q = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def _matrix_to_axis_angle(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> axis-angle vectors (..., 3) rad, norm in [0, pi]."""
-    q = _matrix_to_quaternion(rot)
-    w, v = q[..., 0], q[..., 1:]
-    sin_half = np.linalg.norm(v, axis=-1)
-    angle = 2.0 * np.arctan2(sin_half, w)
-    # near identity angle / sin(angle/2) -> 2; the guard only avoids 0/0
-    scale = np.where(sin_half > 1e-12, angle / np.maximum(sin_half, 1e-12), 2.0)
-    return v * scale[..., None]
 
 
 # ------------------------------------------------------------------ curve helpers
@@ -601,7 +568,7 @@ def _assemble(plan: _Plan, extras: np.ndarray) -> dict[str, np.ndarray]:
     local[:, L_HIP] = counter @ local[:, L_HIP]
     local[:, R_HIP] = counter @ local[:, R_HIP]
     local[:, 0] = _root_matrix(plan)
-    poses = _matrix_to_axis_angle(local).reshape(len(local), -1)
+    poses = matrix_to_axis_angle(local).reshape(len(local), -1)
     trans = _pelvis_path(plan) - ROOT_OFFSET_WORLD
     return {"poses": np.ascontiguousarray(poses), "trans": np.ascontiguousarray(trans)}
 
@@ -698,22 +665,12 @@ def _markers(motion: dict[str, np.ndarray], rng: np.random.Generator,
              count: int = 12) -> dict[str, np.ndarray]:
     """Marker keys some files carry (readers ignore them): markers follow the root."""
     poses, trans = motion["poses"], motion["trans"]
-    root = np.stack([_rodrigues(v) for v in poses[:, :3]])  # (T, 3, 3)
+    root = axis_angle_to_matrix(poses[:, :3])  # (T, 3, 3)
     offsets = rng.uniform(-0.25, 0.25, size=(count, 3))
     data = trans[:, None, :] + np.einsum("tij,mj->tmi", root, offsets)
     labels = np.array([f"M{i:02d}" for i in range(count)])
     return {"marker_data": data, "marker_labels": labels,
             "vids": rng.integers(0, 6890, size=count)}
-
-
-def _rodrigues(v: np.ndarray) -> np.ndarray:
-    """Axis-angle (3,) rad -> rotation matrix (3, 3)."""
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
 
 
 @dataclass(frozen=True)

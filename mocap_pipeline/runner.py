@@ -35,6 +35,7 @@ from .convert import Converter
 from .errors import ConfigError
 from .shards import SCHEMA_VERSION, sha256_file, write_shard
 from .sources.amass import list_archive
+from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
 SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
@@ -241,7 +242,9 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
         scheduler: str | None = None, force: bool = False, progress: bool | None = None
         ) -> RunResult:
     """Run a whole pipeline: every input accounted for, shards and manifest written."""
-    root, out = Path(cfg.input), Path(cfg.output)
+    root = Path(cfg.input)
+    remote = remote_filesystem(cfg.output) if is_remote(cfg.output) else None
+    out = staging_folder(cfg.output) if remote else local_path(cfg.output)
     if not root.is_dir():
         raise ConfigError(f"input root {root} is not a folder; set 'input' in "
                           f"{cfg.source or 'the config'} or pass --input")
@@ -271,6 +274,11 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     manifest = build_manifest(cfg, parts, _converter(cfg).joint_set)
     path = out / "manifest.json"
     _write_json_atomic(path, manifest)
+    if remote:  # shards and parts first, the manifest last
+        names = [s["path"] for s in manifest["shards"]] + \
+            [f"parts/{p['task']}.json" for p in parts] + ["manifest.json"]
+        upload(out, remote[0], remote[1], names)
+        log.info("uploaded %d files to %s", len(names), cfg.output)
     return RunResult(manifest, path, time.perf_counter() - t0,
                      sum(1 for p in parts if p.get("resumed")))
 

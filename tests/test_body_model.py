@@ -190,6 +190,9 @@ def _write_chumpy_pickle(npz_path, out_path, protocol=2):
         obj["shapedirs"] = mods["chumpy.ch"].Ch(arrays["shapedirs"])
         obj["v_template"] = mods["chumpy.ch"].Ch(arrays["v_template"])
         obj["J_regressor"] = mods["scipy.sparse._csc"].csc_matrix(arrays["J_regressor"])
+        if arrays["posedirs"].shape[-1] == 459:  # MANO-merged files carry the hand PCA
+            obj["hands_componentsl"] = mods["chumpy.ch"].Ch(np.eye(45))
+            obj["hands_meanl"] = np.zeros(45)
         obj["bs_style"] = "lbs"
         obj["bs_type"] = "lrotmin"
         with open(out_path, "wb") as fh:
@@ -203,18 +206,23 @@ def _write_chumpy_pickle(npz_path, out_path, protocol=2):
                 sys.modules[k] = v
 
 
-@pytest.mark.parametrize("protocol", [0, 2])
-def test_chumpy_pickle_loads_without_chumpy(models, tmp_path, protocol):
-    pkl = tmp_path / "basicmodel_f_lbs_10_207_0_v1.1.0.pkl"
-    arrays = _write_chumpy_pickle(models["smpl"], pkl, protocol)
+@pytest.mark.parametrize("model_type,name,protocol", [
+    ("smpl", "basicmodel_f_lbs_10_207_0_v1.1.0.pkl", 0),
+    ("smpl", "basicmodel_f_lbs_10_207_0_v1.1.0.pkl", 2),
+    ("smplh", "SMPLH_female.pkl", 2),  # MANO-merged SMPL-H pickle
+])
+def test_chumpy_pickle_loads_without_chumpy(models, tmp_path, model_type, name, protocol):
+    pkl = tmp_path / name
+    arrays = _write_chumpy_pickle(models[model_type], pkl, protocol)
     assert "chumpy" not in sys.modules
     m = load_body_model(pkl)
-    assert m.model_type == "smpl" and m.gender == "female"
+    assert m.model_type == model_type and m.gender == "female"
     np.testing.assert_allclose(m.shapedirs, arrays["shapedirs"])
     np.testing.assert_allclose(m.J_regressor, arrays["J_regressor"])
-    ref = load_body_model(models["smpl"])
-    v_pkl, _ = m.smplx_forward(np.zeros((1, 72)), np.ones(10))
-    v_npz, _ = ref.smplx_forward(np.zeros((1, 72)), np.ones(10))
+    ref = load_body_model(models[model_type])
+    poses = np.zeros((1, 3 * m.num_joints))
+    v_pkl, _ = m.smplx_forward(poses, np.ones(m.num_betas))
+    v_npz, _ = ref.smplx_forward(poses, np.ones(m.num_betas))
     np.testing.assert_allclose(v_pkl, v_npz, atol=1e-6)
 
 

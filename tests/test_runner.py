@@ -288,3 +288,20 @@ def test_placement_statistics_on_the_demo_archive(reference):
     depths = np.concatenate(depths)
     assert total > 0 and outside == 0
     assert depth_range[0] <= depths.min() and depths.max() <= depth_range[1]
+
+
+def test_file_uri_output_and_upload(reference, workspace, tmp_path):
+    from pyarrow import fs
+
+    from mocap_pipeline.storage import upload
+
+    uri = (tmp_path / "uri").as_uri()
+    cfg = load_config(workspace / "parquet.yaml", output=uri)
+    run(cfg, progress=False)
+    assert tree_digest(tmp_path / "uri") == tree_digest(reference[0])
+    # the remote path: every file copied under a temporary name, then moved
+    names = [p.relative_to(reference[0]).as_posix() for p in sorted(reference[0].rglob("*"))
+             if p.is_file()]
+    upload(reference[0], fs.LocalFileSystem(), str(tmp_path / "remote"), names)
+    assert tree_digest(tmp_path / "remote") == tree_digest(reference[0])
+    assert not list((tmp_path / "remote").rglob(".*.uploading"))

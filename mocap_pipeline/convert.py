@@ -8,6 +8,7 @@ runs (this process, a joblib worker, a Dask worker) is the runner's business.
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from .body.joints import JointRegressor
 from .cameras import Rig, load_rig
 from .config import PipelineConfig
 from .errors import BadInput, PipelineError
-from .placement import place_sequence
+from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
 from .records import Clip, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
@@ -121,32 +122,30 @@ class Converter:
                 root_slack_m=pc.root_slack_m)
             if result.skipped_reason:
                 reasons.append(result.skipped_reason)
-            views: dict[tuple[int, int], int] = {}
+            views: Counter[tuple[int, int]] = Counter()  # view number within each clip
             for p in result.placements:
-                cam = self.rig.camera(p.camera_name)
-                j3d, j2d = project_view(joints[c0:c1], cam, p)
-                view = views.setdefault((p.frame_start, p.frame_stop), 0)
-                views[(p.frame_start, p.frame_stop)] += 1
-                placement = p.to_dict()
-                placement["frame_start"] += c0
-                placement["frame_stop"] += c0
-                world = None
-                if cfg.keep_world:
-                    from .placement import apply_placement
-
-                    world = apply_placement(joints[c0:c1], p).astype(np.float32)
-                out.append(Clip(
-                    clip_id=f"{motion.relpath}#{placement['frame_start']}-"
-                            f"{placement['frame_stop']}.{view}",
-                    relpath=motion.relpath, subset=motion.subset, subject=motion.subject,
-                    sequence=motion.sequence, split=motion.split, gender=motion.gender,
-                    model_type=motion.model_type, fps=motion.fps,
-                    joint_set=self.joint_set.name, camera=cam.to_dict(), placement=placement,
-                    joints_3d_camera=j3d.astype(np.float32), joints_2d=j2d.astype(np.float32),
-                    joints_3d_world=world))
+                span = (p.frame_start + c0, p.frame_stop + c0)
+                out.append(self._clip(motion, joints[c0:c1], p, span, views[span]))
+                views[span] += 1
         if not out:
             return [], reasons[0] if reasons else "no clip could be placed"
         return out, None
+
+    def _clip(self, motion: Motion, joints: np.ndarray, p: Placement, span: tuple[int, int],
+              view: int) -> Clip:
+        """One view: project the placed joints (T, J, 3) of a chunk; `span` is the clip's
+        frame range in the whole resampled sequence."""
+        cam = self.rig.camera(p.camera_name)
+        j3d, j2d = project_view(joints, cam, p)
+        placement = dict(p.to_dict(), frame_start=span[0], frame_stop=span[1])
+        world = apply_placement(joints, p).astype(np.float32) if self.cfg.keep_world else None
+        return Clip(
+            clip_id=f"{motion.relpath}#{span[0]}-{span[1]}.{view}", relpath=motion.relpath,
+            subset=motion.subset, subject=motion.subject, sequence=motion.sequence,
+            split=motion.split, gender=motion.gender, model_type=motion.model_type,
+            fps=motion.fps, joint_set=self.joint_set.name, camera=cam.to_dict(),
+            placement=placement, joints_3d_camera=j3d.astype(np.float32),
+            joints_2d=j2d.astype(np.float32), joints_3d_world=world)
 
     def convert(self, root: str | Path, relpath: str, sha256: str | None = None
                 ) -> tuple[list[Clip], InputRecord]:

@@ -305,3 +305,15 @@ def test_file_uri_output_and_upload(reference, workspace, tmp_path):
     upload(reference[0], fs.LocalFileSystem(), str(tmp_path / "remote"), names)
     assert tree_digest(tmp_path / "remote") == tree_digest(reference[0])
     assert not list((tmp_path / "remote").rglob(".*.uploading"))
+
+
+def test_keep_world_stores_placed_world_joints(workspace, tmp_path):
+    cfg = load_config(workspace / "hdf5.yaml", output=str(tmp_path / "w"))
+    cfg.keep_world = True
+    result = run(cfg, progress=False)
+    clips, _ = read_shard(Path(cfg.output) / result.manifest["shards"][0]["path"])
+    for c in clips:
+        R, t = np.array(c.camera["R"]), np.array(c.camera["t"])
+        np.testing.assert_allclose(c.joints_3d_world.astype(np.float64) @ R.T + t,
+                                   c.joints_3d_camera, atol=1e-4)
+        assert np.abs(c.joints_3d_world[..., 2].min()) < 0.3  # feet near the floor

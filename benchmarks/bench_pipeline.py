@@ -99,7 +99,7 @@ def main() -> None:
           f"{time.perf_counter() - t0:.1f} s")
 
     cfg_text = (DATA_DIR / "demo.yaml").read_text().replace("shard_frames: 5000",
-                                                            "shard_frames: 100000")
+                                                            "shard_frames: 50000")
     (work / "bench.yaml").write_text(cfg_text)
     results = {}
     for w in args.workers:

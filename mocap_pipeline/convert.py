@@ -104,7 +104,11 @@ class Converter:
         return apply_fps_override(m, cfg.fps_overrides)
 
     def resample(self, motion: Motion) -> Motion:
-        return resample(motion, self.cfg.fps, allow_upsample=self.cfg.allow_upsample)
+        """To the target rate, interpolating only the joint rotations the regressor uses
+        (the others are never read: output identical to a full resample)."""
+        needed = self.joint_regressor(motion.model_type, motion.gender).needed_joints
+        return resample(motion, self.cfg.fps, allow_upsample=self.cfg.allow_upsample,
+                        only_joints=needed)
 
     def clips(self, motion: Motion) -> tuple[list[Clip], str | None]:
         """All views of all clips of a resampled motion, or ([], reason)."""

@@ -54,11 +54,15 @@ def slerp_axis_angle(poses: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return quat_to_axis_angle(out).reshape(len(pos), -1)
 
 
-def resample(motion: Motion, fps: float = DEFAULT_FPS, allow_upsample: bool = False) -> Motion:
+def resample(motion: Motion, fps: float = DEFAULT_FPS, allow_upsample: bool = False,
+             only_joints: np.ndarray | None = None) -> Motion:
     """Convert `motion` to `fps` frames per second.
 
     Rates below the target are refused (BadInput) unless `allow_upsample`; equal rates
     (within RATE_RTOL) return the motion with only its rate relabelled.
+    only_joints: kinematic joint indices to interpolate; every other joint is set to the
+    rest pose (zero rotation). For callers that use only those joints (the fast joint
+    regressor needs about 20 of SMPL-H's 52), it skips the work on the rest.
     """
     if fps <= 0:
         raise ValueError(f"target fps must be positive, got {fps}")
@@ -70,7 +74,13 @@ def resample(motion: Motion, fps: float = DEFAULT_FPS, allow_upsample: bool = Fa
     pos = sample_positions(motion.num_frames, motion.fps, fps)
     opt = {k: None if getattr(motion, k) is None else lerp_frames(getattr(motion, k), pos)
            for k in ("dmpls", "expression")}
-    return motion.replace(poses=slerp_axis_angle(motion.poses, pos),
+    if only_joints is None:
+        poses = slerp_axis_angle(motion.poses, pos)
+    else:
+        cols = (3 * np.asarray(only_joints)[:, None] + np.arange(3)).reshape(-1)
+        poses = np.zeros((len(pos), motion.poses.shape[1]))
+        poses[:, cols] = slerp_axis_angle(motion.poses[:, cols], pos)
+    return motion.replace(poses=poses,
                           trans=lerp_frames(motion.trans, pos), fps=float(fps), **opt)
 
 

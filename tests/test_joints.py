@@ -151,3 +151,21 @@ def test_cuda_matches_cpu(models):
     gpu = JointRegressor(model, reg, dtype=torch.float64, device="cuda").evaluate(
         poses, betas, trans, dmpls)
     assert np.abs(cpu - gpu).max() <= 1e-9
+
+
+def test_joints_ignore_rotations_outside_needed_joints(models):
+    """Partial resampling relies on this: unneeded joints never change the result."""
+    from mocap_pipeline.resample import resample
+
+    model = models["smplh"]
+    reg = sparse_regressor(model, seed=11)
+    jr = JointRegressor(model, reg, dtype=torch.float64)
+    assert len(jr.needed_joints) < model.num_joints
+    poses, betas, trans, dmpls = random_inputs(model, seed=12, dmpls=True)
+    m = Motion(poses=poses, trans=trans, betas=betas, dmpls=dmpls, gender="male", fps=120.0,
+               model_type="smplh", subset="S", subject="s", sequence="q", relpath="S/s/q.npz")
+    full = jr.joints(resample(m, 50.0))
+    part = resample(m, 50.0, only_joints=jr.needed_joints)
+    np.testing.assert_array_equal(jr.joints(part), full)
+    others = np.setdiff1d(np.arange(model.num_joints), jr.needed_joints)
+    assert not part.poses.reshape(-1, model.num_joints, 3)[:, others].any()

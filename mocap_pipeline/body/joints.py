@@ -135,6 +135,12 @@ class JointRegressor:
             self.cd = self.jd = None
         self._t = self._tensors()
 
+    @property
+    def needed_joints(self) -> np.ndarray:
+        """(L,) kinematic joints whose rotations the result depends on; the others may
+        hold anything (e.g. zeros) without changing it."""
+        return self.plan.rot_joints
+
     # ------------------------------------------------------------------ set-up
 
     def _tensors(self) -> dict[str, torch.Tensor]:

@@ -30,6 +30,9 @@ _FPS_KEYS = ("mocap_framerate", "mocap_frame_rate")
 _SPLIT_KEYS = (("root_orient", 3), ("pose_body", 63), ("pose_jaw", 3), ("pose_eye", 6),
                ("pose_hand", 90))
 MIN_FPS, MAX_FPS = 10.0, 1000.0
+#: the only keys read; marker data (often the largest arrays in a file) is never loaded
+MOTION_KEYS = frozenset({"poses", "trans", "betas", "dmpls", "gender", "surface_model_type",
+                         "expression", *_FPS_KEYS, *(k for k, _ in _SPLIT_KEYS)})
 _GENDERS = {"male": "male", "female": "female", "neutral": "neutral",
             "m": "male", "f": "female", "n": "neutral"}
 
@@ -59,8 +62,9 @@ def read_motion(path: str | Path, root: str | Path | None = None,
     if "poses" not in data and "root_orient" not in data:
         if "betas" in data:
             raise NotAMotion(f"{relpath}: holds betas but no poses; not a motion")
-        raise BadInput(f"{relpath}: no 'poses' key (keys: {', '.join(sorted(data)) or 'none'}); "
-                       "expected an AMASS *_poses.npz or *_stageii.npz file")
+        raise BadInput(f"{relpath}: no 'poses' key (motion keys found: "
+                       f"{', '.join(sorted(data)) or 'none'}); expected an AMASS *_poses.npz "
+                       "or *_stageii.npz file")
     poses = _poses(data, relpath)
     model_type = _model_type(data, poses, relpath)
     t = poses.shape[0]
@@ -111,7 +115,7 @@ def _load_npz(path: Path, relpath: str) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as npz:
             if not isinstance(npz, np.lib.npyio.NpzFile):
                 raise BadInput(f"{relpath}: a bare .npy array, not an .npz archive of keys")
-            return {k: npz[k] for k in npz.files}
+            return {k: npz[k] for k in npz.files if k in MOTION_KEYS}
     except BadInput:
         raise
     except zipfile.BadZipFile as exc:

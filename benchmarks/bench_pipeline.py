@@ -13,6 +13,7 @@ random Human3.6M camera, saved with np.savez. Prints source frames/s of each and
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shutil
@@ -113,6 +114,9 @@ def main() -> None:
               f"{res.manifest['totals']['frames']:,} frames in {len(res.manifest['shards'])} "
               f"shards, {res.seconds:.1f} s: {results[w]:,.0f} source frames/s "
               f"({results[w] / w:,.0f} per worker)")
+        busy = sum(json.loads(p.read_text())["seconds"] for p in out.glob("parts/*.json"))
+        print(f"  time inside tasks, summed over workers: {busy:.1f} s (the rest of "
+              f"{w * res.seconds:.1f} worker-seconds is start-up: imports, body-model loading)")
         problems = validate_corpus(out)
         print(f"  validate: {'OK' if not problems else problems[:3]}")
 

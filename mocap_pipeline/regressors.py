@@ -38,10 +38,17 @@ from .errors import ConfigError
 if TYPE_CHECKING:
     from .body.model import BodyModel
 
-#: the shipped regressor folder: the repository's top-level ``regressors/`` (or the folder
-#: named by $MOCAP_PIPELINE_REGRESSORS, for installs without the source tree)
-REGRESSOR_DIR = Path(os.environ.get("MOCAP_PIPELINE_REGRESSORS")
-                     or Path(__file__).resolve().parents[1] / "regressors")
+def _shipped_dir() -> Path:
+    """$MOCAP_PIPELINE_REGRESSORS, else the source tree's top-level ``regressors/``, else
+    the copy a wheel installs as ``mocap_pipeline/regressor_data``."""
+    if os.environ.get("MOCAP_PIPELINE_REGRESSORS"):
+        return Path(os.environ["MOCAP_PIPELINE_REGRESSORS"])
+    tree = Path(__file__).resolve().parents[1] / "regressors"
+    return tree if tree.is_dir() else Path(__file__).resolve().parent / "regressor_data"
+
+
+#: the shipped regressor folder (see _shipped_dir)
+REGRESSOR_DIR = _shipped_dir()
 JOINT_SET_DIR = REGRESSOR_DIR / "joint_sets"
 TOPOLOGY_FILE = REGRESSOR_DIR / "topologies.yaml"
 #: allowed distance of a row's weight sum (vertex + kinematic) from 1

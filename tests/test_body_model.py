@@ -241,3 +241,16 @@ def test_pickle_naming_other_classes_is_refused(tmp_path):
     p.write_bytes(pickle.dumps({"x": types.SimpleNamespace(a=1)}, protocol=2))
     with pytest.raises(BodyModelError, match="forbidden object types.SimpleNamespace"):
         load_body_model(p)
+
+
+def test_pickled_side_arrays_are_skipped_required_ones_refused(models, tmp_path):
+    """Official SMPL-X npz files carry pickled dicts (joint2num, part2num): skip them."""
+    with np.load(models["smplx"]) as d:
+        arrays = {k: d[k] for k in d.files}
+    p = tmp_path / "SMPLX_FEMALE.npz"
+    np.savez(p, joint2num=np.array({"pelvis": 0}, dtype=object), **arrays)
+    m = load_body_model(p)
+    assert m.model_type == "smplx"
+    np.savez(p, **dict(arrays, weights=np.array([{}], dtype=object)))
+    with pytest.raises(BodyModelError, match="'weights' is stored as pickled"):
+        load_body_model(p)

@@ -154,14 +154,22 @@ def _read_arrays(path: Path) -> dict[str, object]:
         return load_model_pickle(path)
     if path.suffix != ".npz":
         raise BodyModelError(f"{path}: unknown body-model file type (expected .npz or .pkl)")
+    out: dict[str, object] = {}
     try:
         with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+            for k in data.files:
+                try:
+                    out[k] = data[k]
+                except ValueError:
+                    # pickled objects (SMPL-X files carry dicts such as joint2num): never
+                    # unpickled; an error only if a required array is one of them
+                    if k in _REQUIRED or k == "eigvec":
+                        raise BodyModelError(
+                            f"{path}: array '{k}' is stored as pickled Python objects, "
+                            "refused; re-save it as a numeric array with numpy.savez") from None
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise BodyModelError(f"{path}: unreadable .npz ({exc})") from None
-    except ValueError as exc:  # object arrays need pickle: refuse them, name the file
-        raise BodyModelError(f"{path}: .npz holds Python objects, refused ({exc}); "
-                             "re-save its arrays with numpy.savez") from None
+    return out
 
 
 def _detect_type(path: Path, arrays: dict[str, object]) -> str:

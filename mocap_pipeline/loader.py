@@ -1,0 +1,296 @@
+"""Training windows from a corpus: the paper's sparse-to-dense samples as torch tensors.
+
+A sample is centred on one frame t of one clip. Its output grid holds ``M = (N - 1) /
+s_out + 1`` frames ``t + s_out * k`` for ``k = -(M - 1) / 2 .. (M - 1) / 2`` (N = 351,
+s_out = 5 gives 71; N = 81, s_out = 2 gives 41). Grid frames past a clip's ends repeat its
+first / last frame (edge padding). A grid frame is a key-frame when its frame index is a
+multiple of s_in plus a phase: random during training (s_in drawn from ``in_strides`` too),
+0 for evaluation, as when key-frames start at the first video frame. Only key-frames carry
+2D input; the model fills in the rest.
+
+Tensors of a sample (J joints):
+- ``pose_2d`` (M, J, 2) float32: 2D joints normalised with the clip's camera,
+  ``X / w * 2 - [1, h / w]``; zero at non-key-frames.
+- ``keyframe_mask`` (M,) bool.
+- ``pose_3d`` (M, J, 3) float32: camera-frame joints relative to the root joint, metres.
+- ``root_3d`` (M, 3) float32: the root joint, camera frame, metres.
+- ``camera`` (6,) float32: fx, fy, cx, cy, width, height (pixels).
+- ``in_stride``, ``clip``, ``frame``: ints (s_in used, clip number, centre frame).
+A flipped sample mirrors the image (x -> -x in normalised 2D and in camera 3D) and swaps
+the joint set's left/right joints, as common uplifting code does (the mirror line is the
+image's centre column, not the principal point: off by cx - w / 2, a few pixels).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from .errors import ConfigError
+from .shards import read_shard_data, shard_format
+
+
+@dataclass(frozen=True)
+class WindowSpec:
+    """Window of ``frames`` (N, odd) at output stride ``out_stride`` (s_out); key-frame
+    strides ``in_strides`` (s_in, multiples of s_out); ``eval_stride`` for evaluation."""
+
+    frames: int = 81
+    out_stride: int = 2
+    in_strides: tuple[int, ...] = (4, 10, 20)
+    eval_stride: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.frames < 1 or self.frames % 2 == 0:
+            raise ConfigError(f"window frames must be odd and positive, got {self.frames}")
+        if (self.frames - 1) % (2 * self.out_stride):
+            raise ConfigError(f"(frames - 1) = {self.frames - 1} must be a multiple of "
+                              f"2 * out_stride = {2 * self.out_stride}")
+        for s in self.in_strides + ((self.eval_stride,) if self.eval_stride else ()):
+            if s % self.out_stride:
+                raise ConfigError(f"input stride {s} is not a multiple of the output "
+                                  f"stride {self.out_stride}")
+
+    @property
+    def tokens(self) -> int:
+        """M, frames on the output grid."""
+        return (self.frames - 1) // self.out_stride + 1
+
+    def offsets(self) -> np.ndarray:
+        """(M,) frame offsets of the output grid from the centre."""
+        half = (self.tokens - 1) // 2
+        return np.arange(-half, half + 1) * self.out_stride
+
+
+def window_indices(centre: int, num_frames: int, spec: WindowSpec) -> tuple[np.ndarray,
+                                                                             np.ndarray]:
+    """(grid frame indices (M,), clamped into the clip for edge padding (M,))."""
+    grid = centre + spec.offsets()
+    return grid, np.clip(grid, 0, num_frames - 1)
+
+
+def keyframe_mask(grid: np.ndarray, in_stride: int, phase: int) -> np.ndarray:
+    """(M,) bool: frame index = phase (mod in_stride)."""
+    return (grid - phase) % in_stride == 0
+
+
+# ---------------------------------------------------------------------- the corpus
+
+
+@dataclass
+class _Shard:
+    path: Path
+    clip_ids: np.ndarray      # (n,) clip numbers within the shard, of the split
+    lengths: np.ndarray       # (n,) frames of those clips
+
+
+def clip_table(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(num_frames (n,), split (n,)) of a shard's clips, without reading any frames."""
+    path = Path(path)
+    if shard_format(path) == "parquet":
+        t = pq.read_table(path, columns=["num_frames", "split"])
+        return (np.asarray(t.column("num_frames").to_numpy(), dtype=np.int64),
+                np.asarray(t.column("split").to_pylist(), dtype=object))
+    with h5py.File(path, "r") as f:
+        splits = [s.decode() if isinstance(s, bytes) else str(s) for s in f["clips/split"][:]]
+        return np.asarray(f["clips/num_frames"][:], dtype=np.int64), np.asarray(splits,
+                                                                                dtype=object)
+
+
+class Corpus:
+    """A corpus folder (``manifest.json`` + shards), restricted to some splits.
+
+    Shards are read on demand and kept in a small LRU cache (``cache_shards``), so a
+    corpus larger than memory works with a sampler that visits a few shards at a time
+    (``ShardMixSampler``).
+    """
+
+    def __init__(self, folder: str | Path, splits: Sequence[str] | str | None = "train",
+                 cache_shards: int = 4) -> None:
+        self.folder = Path(folder)
+        try:
+            self.manifest = json.loads((self.folder / "manifest.json").read_text())
+        except OSError:
+            raise ConfigError(f"{self.folder}: no manifest.json (not a corpus folder; run "
+                              "`mocap-pipeline run` first)") from None
+        wanted = {splits} if isinstance(splits, str) else set(splits) if splits else None
+        js = self.manifest["joint_set"]
+        self.joint_names: list[str] = js["names"]
+        self.root: int = js["root"]
+        self.flip_perm = np.arange(len(self.joint_names))
+        self.flip_perm[js["flip_left"]] = js["flip_right"]
+        self.flip_perm[js["flip_right"]] = js["flip_left"]
+        self.shards: list[_Shard] = []
+        for s in self.manifest["shards"]:
+            lengths, split = clip_table(self.folder / s["path"])
+            keep = np.nonzero([wanted is None or x in wanted for x in split])[0]
+            if len(keep):
+                self.shards.append(_Shard(self.folder / s["path"], keep, lengths[keep]))
+        self.cache_shards = cache_shards
+        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+
+    @property
+    def num_clips(self) -> int:
+        return sum(len(s.clip_ids) for s in self.shards)
+
+    def clip_lengths(self) -> list[np.ndarray]:
+        return [s.lengths for s in self.shards]
+
+    def shard_arrays(self, index: int) -> dict[str, np.ndarray]:
+        """Frames and per-clip camera values of shard `index` (cached)."""
+        if index in self._cache:
+            self._cache.move_to_end(index)
+            return self._cache[index]
+        data = read_shard_data(self.shards[index].path)
+        c = data.columns
+        arrays = {
+            "joints_2d": data.frames["joints_2d"],
+            "joints_3d_camera": data.frames["joints_3d_camera"],
+            "offsets": data.offsets["joints_3d_camera"],
+            "camera": np.stack([c["camera_fx"], c["camera_fy"], c["camera_cx"], c["camera_cy"],
+                                c["camera_width"], c["camera_height"]], 1).astype(np.float32),
+        }
+        self._cache[index] = arrays
+        while len(self._cache) > self.cache_shards:
+            self._cache.popitem(last=False)
+        return arrays
+
+
+# ---------------------------------------------------------------------- the dataset
+
+
+class PoseWindows(Dataset):
+    """One sample per centre frame (every ``centre_stride``-th frame of every clip).
+
+    train: random s_in from ``spec.in_strides`` and random key-frame phase per sample
+    (seeded by ``seed``, the epoch set with ``set_epoch`` and the index); otherwise s_in
+    ``spec.eval_stride`` (default the first of ``in_strides``) with phase 0.
+    flip: "none", "random" (half of the samples, seeded), or "always".
+    """
+
+    def __init__(self, corpus: Corpus, spec: WindowSpec = WindowSpec(), train: bool = True,
+                 flip: str = "none", centre_stride: int = 1, seed: int = 0) -> None:
+        if flip not in ("none", "random", "always"):
+            raise ConfigError(f"flip must be none, random or always, got {flip!r}")
+        self.corpus, self.spec, self.train, self.flip = corpus, spec, train, flip
+        self.seed, self.epoch = seed, 0
+        counts, self._where = [], []
+        for si, lengths in enumerate(corpus.clip_lengths()):
+            for ci, n in enumerate(lengths):
+                counts.append((int(n) + centre_stride - 1) // centre_stride)
+                self._where.append((si, ci))
+        self.centre_stride = centre_stride
+        self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._clip_base = np.cumsum([0] + [len(s.clip_ids) for s in corpus.shards])
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def set_epoch(self, epoch: int) -> None:
+        """New random strides, phases and flips for training epoch `epoch`."""
+        self.epoch = epoch
+
+    def locate(self, index: int) -> tuple[int, int, int]:
+        """(shard, clip within the shard's kept clips, centre frame) of sample `index`."""
+        k = int(np.searchsorted(self._starts, index, side="right") - 1)
+        si, ci = self._where[k]
+        return si, ci, int(index - self._starts[k]) * self.centre_stride
+
+    def shard_of(self, index: int) -> int:
+        return self.locate(index)[0]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        si, ci, centre = self.locate(index)
+        shard = self.corpus.shards[si]
+        arrays = self.corpus.shard_arrays(si)
+        clip = int(shard.clip_ids[ci])
+        lo, hi = int(arrays["offsets"][clip]), int(arrays["offsets"][clip + 1])
+        rng = np.random.default_rng((self.seed, self.epoch, index))
+        if self.train:
+            s_in = int(rng.choice(self.spec.in_strides))
+            phase = int(rng.integers(s_in))
+        else:
+            s_in, phase = self.spec.eval_stride or self.spec.in_strides[0], 0
+        flip = self.flip == "always" or (self.flip == "random" and bool(rng.integers(2)))
+        return self._sample(arrays, lo, hi, clip, centre, s_in, phase, flip,
+                            int(self._clip_base[si] + ci))
+
+    def _sample(self, arrays, lo, hi, clip, centre, s_in, phase, flip, clip_number):
+        grid, idx = window_indices(centre, hi - lo, self.spec)
+        mask = keyframe_mask(grid, s_in, phase)
+        cam = arrays["camera"][clip]
+        w, h = cam[4], cam[5]
+        p2d = arrays["joints_2d"][lo + idx] / w * 2 - np.array([1.0, h / w], np.float32)
+        p3d = arrays["joints_3d_camera"][lo + idx]
+        root = p3d[:, self.corpus.root].copy()
+        rel = p3d - root[:, None]
+        if flip:
+            perm = self.corpus.flip_perm
+            p2d, rel = p2d[:, perm] * [-1.0, 1.0], rel[:, perm] * [-1.0, 1.0, 1.0]
+            root = root * [-1.0, 1.0, 1.0]
+        p2d = np.where(mask[:, None, None], p2d, 0.0)
+        return {
+            "pose_2d": torch.as_tensor(p2d, dtype=torch.float32),
+            "keyframe_mask": torch.as_tensor(mask),
+            "pose_3d": torch.as_tensor(rel, dtype=torch.float32),
+            "root_3d": torch.as_tensor(root, dtype=torch.float32),
+            "camera": torch.as_tensor(cam),
+            "in_stride": torch.tensor(s_in),
+            "clip": torch.tensor(clip_number),
+            "frame": torch.tensor(centre),
+            "flipped": torch.tensor(flip),
+        }
+
+
+class ShardMixSampler(Sampler[int]):
+    """Every sample once per epoch, in random order, visiting ``shards_at_once`` shards at a
+    time so a corpus larger than memory streams through the shard cache."""
+
+    def __init__(self, dataset: PoseWindows, shards_at_once: int = 4, seed: int = 0,
+                 shuffle: bool = True) -> None:
+        self.dataset, self.k, self.seed, self.shuffle = dataset, shards_at_once, seed, shuffle
+        self.epoch = 0
+        starts = dataset._starts
+        by_shard: dict[int, list[tuple[int, int]]] = {}
+        for k, (si, _) in enumerate(dataset._where):
+            by_shard.setdefault(si, []).append((int(starts[k]), int(starts[k + 1])))
+        self._ranges = [by_shard[s] for s in sorted(by_shard)]
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __iter__(self) -> Iterator[int]:
+        rng = np.random.default_rng((self.seed, self.epoch))
+        order = rng.permutation(len(self._ranges)) if self.shuffle else \
+            np.arange(len(self._ranges))
+        for g in range(0, len(order), self.k):
+            idx = np.concatenate([np.arange(a, b) for s in order[g:g + self.k]
+                                  for a, b in self._ranges[s]])
+            yield from (rng.permutation(idx) if self.shuffle else idx).tolist()
+
+
+def make_loader(folder: str | Path, split: str | Sequence[str] = "train",
+                spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
+                flip: str = "none", num_workers: int = 0, seed: int = 0,
+                centre_stride: int = 1, shards_at_once: int = 4) -> DataLoader:
+    """A torch DataLoader of PoseWindows batches over a corpus folder."""
+    corpus = Corpus(folder, split, cache_shards=shards_at_once)
+    ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
+                     seed=seed)
+    sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)
+    return DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=num_workers,
+                      drop_last=False)  # workers re-created per epoch: they see set_epoch

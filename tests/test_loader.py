@@ -1,0 +1,149 @@
+"""Training windows: grid, edge padding, key-frames, normalisation, flips, sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.body.synthetic import write_all
+from mocap_pipeline.cameras import Camera
+from mocap_pipeline.config import load_config
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.loader import (
+    Corpus,
+    PoseWindows,
+    ShardMixSampler,
+    WindowSpec,
+    keyframe_mask,
+    make_loader,
+    window_indices,
+)
+from mocap_pipeline.runner import run
+from mocap_pipeline.shards import read_shard
+from mocap_pipeline.sources.synthetic import write_demo_archive
+
+CONFIG = """
+input: amass
+body_models: models
+output: corpus
+views_per_sequence: 2
+format: {fmt}
+shard_frames: 1500
+"""
+
+
+@pytest.fixture(scope="module", params=["parquet", "hdf5"])
+def corpus_dir(request, tmp_path_factory):
+    root = tmp_path_factory.mktemp("loader")
+    write_all(root / "models")
+    write_demo_archive(root / "amass")
+    (root / "c.yaml").write_text(CONFIG.format(fmt=request.param))
+    cfg = load_config(root / "c.yaml")
+    run(cfg, progress=False)
+    return root / "corpus"
+
+
+def all_clips(folder):
+    corpus = Corpus(folder, splits=None)
+    return corpus, [c for s in corpus.shards for c in read_shard(s.path)[0]]
+
+
+def test_spec_matches_the_paper_token_counts():
+    assert WindowSpec(351, 5, (5, 10, 20)).tokens == 71
+    assert WindowSpec(81, 2, (4, 10, 20)).tokens == 41
+    with pytest.raises(ConfigError, match="multiple of the output stride"):
+        WindowSpec(81, 2, (5,))
+    with pytest.raises(ConfigError, match="odd"):
+        WindowSpec(80, 2)
+
+
+def test_window_indices_and_keyframes_against_a_loop():
+    spec = WindowSpec(25, 2, (4,))
+    for centre, n in [(0, 50), (5, 50), (49, 50), (10, 3)]:
+        grid, idx = window_indices(centre, n, spec)
+        for k, g in enumerate(range(centre - 12, centre + 13, 2)):
+            assert grid[k] == g and idx[k] == min(max(g, 0), n - 1)
+    mask = keyframe_mask(np.arange(-4, 9), 4, 1)
+    assert [int(i) for i in np.arange(-4, 9)[mask]] == [-3, 1, 5]
+
+
+def test_samples_match_the_shard_contents(corpus_dir):
+    corpus, clips = all_clips(corpus_dir)
+    spec = WindowSpec(81, 2, (4, 10, 20))
+    ds = PoseWindows(corpus, spec, train=False)
+    assert len(ds) == sum(c.num_frames for c in clips)
+    rng = np.random.default_rng(0)
+    for i in rng.choice(len(ds), 25, replace=False):
+        s = ds[int(i)]
+        clip = clips[int(s["clip"])]
+        cam = Camera.from_dict(clip.camera)
+        grid, idx = window_indices(int(s["frame"]), clip.num_frames, spec)
+        mask = s["keyframe_mask"].numpy()
+        assert mask.tolist() == (grid % 4 == 0).tolist()  # eval: s_in 4, phase 0
+        want_2d = cam.normalize(clip.joints_2d[idx].astype(np.float64))
+        got_2d = s["pose_2d"].numpy()
+        np.testing.assert_allclose(got_2d[mask], want_2d[mask], atol=1e-5)
+        assert not got_2d[~mask].any()
+        j3d = clip.joints_3d_camera[idx]
+        np.testing.assert_allclose(s["pose_3d"].numpy(), j3d - j3d[:, :1], atol=1e-6)
+        np.testing.assert_allclose(s["root_3d"].numpy(), j3d[:, 0], atol=1e-6)
+        assert s["pose_3d"].shape == (41, 17, 3)
+
+
+def test_flip_mirrors_and_swaps_sides(corpus_dir):
+    corpus = Corpus(corpus_dir)
+    plain = PoseWindows(corpus, train=False)
+    flipped = PoseWindows(corpus, train=False, flip="always")
+    a, b = plain[100], flipped[100]
+    left, right = [4, 5, 6, 11, 12, 13], [1, 2, 3, 14, 15, 16]
+    np.testing.assert_allclose(b["pose_3d"][:, left, 0], -a["pose_3d"][:, right, 0])
+    np.testing.assert_allclose(b["pose_3d"][:, right, 1:], a["pose_3d"][:, left, 1:])
+    m = a["keyframe_mask"]
+    np.testing.assert_allclose(b["pose_2d"][m][:, left, 0], -a["pose_2d"][m][:, right, 0])
+    assert bool(b["flipped"]) and not bool(a["flipped"])
+
+
+
+def test_training_randomness_is_seeded(corpus_dir):
+    corpus = Corpus(corpus_dir)
+    ds = PoseWindows(corpus, train=True, flip="random", seed=3)
+    strides = {int(ds[i]["in_stride"]) for i in range(0, len(ds), 37)}
+    assert strides == {4, 10, 20}
+    first = [ds[i]["keyframe_mask"].numpy() for i in range(10)]
+    again = [ds[i]["keyframe_mask"].numpy() for i in range(10)]
+    assert all((x == y).all() for x, y in zip(first, again, strict=True))
+    ds.set_epoch(1)
+    other = [ds[i]["keyframe_mask"].numpy() for i in range(10)]
+    assert any((x != y).any() for x, y in zip(first, other, strict=True))
+
+
+def test_sampler_visits_every_sample_once(corpus_dir):
+    ds = PoseWindows(Corpus(corpus_dir, splits=("train", "val")), centre_stride=3)
+    sampler = ShardMixSampler(ds, shards_at_once=2, seed=1)
+    order = list(sampler)
+    assert sorted(order) == list(range(len(ds)))
+    sampler.set_epoch(1)
+    assert list(sampler) != order
+
+
+def test_splits_filter_clips(corpus_dir):
+    total = Corpus(corpus_dir, splits=None).num_clips
+    parts = sum(Corpus(corpus_dir, splits=s).num_clips for s in ("train", "val", "test"))
+    assert parts == total and Corpus(corpus_dir, splits="val").num_clips > 0
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_dataloader_batches(corpus_dir, workers):
+    loader = make_loader(corpus_dir, "train", WindowSpec(27, 1, (1, 3)), batch_size=64,
+                         num_workers=workers, centre_stride=5)
+    batch = next(iter(loader))
+    assert batch["pose_2d"].shape == (64, 27, 17, 2)
+    assert batch["pose_3d"].dtype == torch.float32 and batch["keyframe_mask"].dtype == torch.bool
+    assert torch.isfinite(batch["pose_3d"]).all()
+    assert (batch["pose_3d"][:, :, 0] == 0).all()  # root-relative
+
+
+def test_missing_corpus_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="no manifest.json"):
+        Corpus(tmp_path)

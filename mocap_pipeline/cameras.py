@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from .errors import BadInput, ConfigError
+from .rotations import quat_to_matrix
 
 if TYPE_CHECKING:
     import torch
@@ -59,12 +60,7 @@ def quat_wxyz_to_matrix(q_wxyz: Sequence[float] | np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(q)
     if q.shape != (4,) or not np.isfinite(norm) or norm < 1e-8:
         raise ValueError(f"expected a non-zero quaternion (w, x, y, z), got {q_wxyz!r}")
-    w, x, y, z = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return quat_to_matrix(q / norm)
 
 
 def nearest_rotation(m: np.ndarray) -> np.ndarray:

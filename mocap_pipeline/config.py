@@ -89,6 +89,9 @@ _CHOICES = {
     "dtype": ("float32", "float64"),
 }
 _PATH_KEYS = ("input", "body_models", "output")
+#: keys naming a shipped resource or a file; file-like values resolve like paths
+_RESOURCE_KEYS = ("regressor", "rig", "joint_set", "splits")
+_FILE_SUFFIXES = (".yaml", ".yml", ".npz", ".npy")
 _ENV = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
 
@@ -110,6 +113,11 @@ def load_config(path: str | Path, **overrides: Any) -> PipelineConfig:
     for key in _PATH_KEYS:
         value = getattr(cfg, key)
         if value and "://" not in value:  # config paths: from the file; command line: cwd
+            base = Path.cwd() if key in overrides else path.parent
+            setattr(cfg, key, str((base / value).resolve()))
+    for key in _RESOURCE_KEYS:
+        value = getattr(cfg, key)
+        if isinstance(value, str) and ("/" in value or value.endswith(_FILE_SUFFIXES)):
             base = Path.cwd() if key in overrides else path.parent
             setattr(cfg, key, str((base / value).resolve()))
     _check(cfg, path)

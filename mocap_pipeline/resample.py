@@ -20,14 +20,24 @@ DEFAULT_FPS = 50.0
 RATE_RTOL = 1e-5
 
 
+def nominal_rate(fps: float) -> float:
+    """The integer rate a stored rate stands for when within RATE_RTOL of it (AMASS keeps
+    120 Hz as the float32 value 120.00004577636719); other rates (59.94) unchanged."""
+    nearest = round(fps)
+    return float(nearest) if nearest > 0 and abs(fps - nearest) <= RATE_RTOL * fps else fps
+
+
 def output_length(num_frames: int, fps_in: float, fps_out: float) -> int:
-    """Frames after conversion: floor((T - 1) / fps_in * fps_out) + 1."""
+    """Frames after conversion: floor((T - 1) / fps_in * fps_out) + 1, rates snapped to
+    their nominal values (nominal_rate)."""
+    fps_in, fps_out = nominal_rate(fps_in), nominal_rate(fps_out)
     # tiny epsilon: 4.0 s * 50 Hz must give 200, not 199.99999999 -> 199
     return int(np.floor((num_frames - 1) / fps_in * fps_out + 1e-9)) + 1
 
 
 def sample_positions(num_frames: int, fps_in: float, fps_out: float) -> np.ndarray:
     """(T_out,) fractional source-frame indices of the output frames."""
+    fps_in, fps_out = nominal_rate(fps_in), nominal_rate(fps_out)
     j = np.arange(output_length(num_frames, fps_in, fps_out), dtype=np.float64)
     return np.minimum(j * (fps_in / fps_out), num_frames - 1)
 
@@ -87,12 +97,13 @@ def resample(motion: Motion, fps: float = DEFAULT_FPS, allow_upsample: bool = Fa
 def apply_fps_override(motion: Motion, overrides: Mapping[str, float] | None) -> Motion:
     """Replace the stored rate by the per-subset (or per-relpath-prefix) override, if any.
 
-    Keys match the subset name (``TotalCapture``) or a relpath prefix (``CMU/01/``); the
-    longest matching key wins.
+    Keys match the subset name (``TotalCapture``), a folder (``CMU/01``, whole path
+    components only) or one file's relpath; the longest matching key wins.
     """
     if not overrides:
         return motion
-    hits = [k for k in overrides if k == motion.subset or motion.relpath.startswith(k)]
+    hits = [k for k in overrides if k == motion.subset
+            or motion.relpath.startswith(k.rstrip("/") + "/") or motion.relpath == k]
     if not hits:
         return motion
     return motion.replace(fps=float(overrides[max(hits, key=len)]))

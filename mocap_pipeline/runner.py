@@ -30,9 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import PipelineConfig
+from .cameras import load_rig
+from .config import DATA_DIR, PipelineConfig
 from .convert import Converter
-from .errors import ConfigError
+from .errors import ConfigError, PipelineError
+from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
 from .shards import SCHEMA_VERSION, sha256_file, write_shard
 from .sources.amass import list_archive
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
@@ -107,6 +109,44 @@ def models_digest(folder: str | Path) -> str:
     return h.hexdigest()
 
 
+def resources_digest(cfg: PipelineConfig) -> str:
+    """sha256 over the files the config's names resolve to: every shipped regressor, joint
+    set, rig and split table, and any user file named by ``regressor``, ``rig``,
+    ``joint_set`` or ``splits`` (with the YAML or matrix beside it)."""
+    files = [p for d in (REGRESSOR_DIR, DATA_DIR) for p in sorted(d.rglob("*"))
+             if p.is_file() and p.suffix in (".yaml", ".yml", ".npz", ".npy", ".json")]
+    for value in (cfg.regressor, cfg.rig, cfg.joint_set, cfg.splits):
+        if isinstance(value, str) and Path(value).is_file():
+            p = Path(value)
+            files += [q for q in sorted(p.parent.glob(p.stem + ".*"))
+                      if q.suffix in (".yaml", ".yml", ".npz", ".npy")]
+    h = hashlib.sha256()
+    for p in files:
+        h.update(f"{p.name}\0{sha256_file(p)}\0".encode())
+    return h.hexdigest()
+
+
+def preflight(cfg: PipelineConfig) -> None:
+    """Fail fast (ConfigError, exit 2) on settings that would make every input fail."""
+    where = cfg.source or "config"
+    if not Path(cfg.body_models).is_dir():
+        raise ConfigError(f"{where}: body_models {cfg.body_models!r} is not a folder")
+    try:
+        load_joint_set(cfg.joint_set)
+        load_rig(cfg.rig)
+    except (PipelineError, ValueError, KeyError, OSError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    reg = cfg.regressor
+    if Path(reg).suffix or "/" in reg:
+        if not Path(reg).is_file():
+            raise ConfigError(f"{where}: key 'regressor': file {reg} not found")
+    elif reg != "kinematic" and not any(s == reg or s.startswith(reg + "_")
+                                        for s in shipped_regressors()):
+        raise ConfigError(f"{where}: key 'regressor' = {reg!r} is neither a shipped "
+                          f"regressor ({', '.join(shipped_regressors())}), 'kinematic', nor "
+                          "a file path")
+
+
 def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: str = "") -> str:
     """Identity of a task's result: config, versions, body models and every input's bytes."""
     h = hashlib.sha256(f"{cfg_sha}\0{__version__}\0{SCHEMA_VERSION}\0{models_sha}".encode())
@@ -122,7 +162,7 @@ _CONVERTERS: dict[str, Converter] = {}  # per (config, body-model folder)
 
 def _converter(cfg: PipelineConfig) -> Converter:
     """One Converter per config per process: body models and regressors load once."""
-    key = f"{cfg.sha256()}\0{cfg.body_models}"
+    key = f"{cfg.sha256()}\0{cfg.body_models}\0{resources_digest(cfg)}"
     if key not in _CONVERTERS:
         _CONVERTERS[key] = Converter(cfg)
     return _CONVERTERS[key]
@@ -131,7 +171,10 @@ def _converter(cfg: PipelineConfig) -> Converter:
 def _write_json_atomic(path: Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())  # the rename must never expose an empty file after a crash
     os.replace(tmp, path)
 
 
@@ -250,12 +293,15 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
                           f"{cfg.source or 'the config'} or pass --input")
     out.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(out)
+    preflight(cfg)
     t0 = time.perf_counter()
     tasks = plan(cfg, root)
+    if not tasks:
+        raise ConfigError(f"{root}: no .npz files found under the input root")
     _remove_stale(out, tasks, cfg.format)
     bar = _progress(tasks, progress)
     parts = []
-    models_sha = models_digest(cfg.body_models)
+    models_sha = models_digest(cfg.body_models) + resources_digest(cfg)
     for part in _run_all(cfg, tasks, str(root), str(out), workers, backend, scheduler, force,
                          models_sha):
         parts.append(part)

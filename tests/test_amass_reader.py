@@ -229,3 +229,18 @@ def test_reader_round_trips_random_valid_files(tmp_path_factory, t, fps, width, 
     assert m.model_type == {72: "smpl", 156: "smplh", 165: "smplx"}[width]
     np.testing.assert_array_equal(m.poses, arrays["poses"])
     np.testing.assert_array_equal(m.betas, arrays["betas"])
+
+
+def test_symlinked_files_and_folders_keep_archive_paths(tmp_path):
+    store = tmp_path / "store"
+    write(store, "blob/walk.npz", smplh_arrays())
+    arch = tmp_path / "arch"
+    (arch / "CMU" / "01").mkdir(parents=True)
+    (arch / "CMU" / "01" / "walk_poses.npz").symlink_to(store / "blob" / "walk.npz")
+    (arch / "SFU").symlink_to(store / "blob", target_is_directory=True)  # a linked subset
+    (store / "blob" / "loop").symlink_to(store / "blob", target_is_directory=True)
+    out = list(iter_archive(arch))
+    rels = [m.relpath for m in out]
+    assert rels == ["CMU/01/walk_poses.npz", "SFU/walk.npz"]
+    assert all(isinstance(m, Motion) for m in out)
+    assert out[0].subset == "CMU" and out[0].subject == "01"

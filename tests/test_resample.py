@@ -144,3 +144,19 @@ def test_resample_shapes_and_endpoints(t, fps_in, seed):
         < 1e-7
     # last output time never runs past the source duration
     assert (n - 1) / 50.0 <= (t - 1) / fps_in + 1e-9
+
+
+@pytest.mark.parametrize("t,expect", [(481, 201), (241, 101), (1201, 501)])
+def test_noisy_stored_rate_gives_nominal_length(t, expect):
+    noisy = 120.00004577636719  # how AMASS stores 120 Hz
+    assert output_length(t, noisy, 50.0) == expect
+    m = resample(motion(np.zeros((t, 156)), noisy), 50.0)
+    assert m.num_frames == expect
+    assert output_length(t, 119.88, 50.0) == int(np.floor((t - 1) / 119.88 * 50)) + 1
+
+
+def test_fps_override_matches_whole_path_components():
+    m = motion(np.zeros((10, 156)), 120.0, subset="Transitions_mocap",
+               relpath="Transitions_mocap/s1/a_poses.npz")
+    assert apply_fps_override(m, {"Transitions": 60.0}).fps == 120.0
+    assert apply_fps_override(m, {"Transitions_mocap/s1": 30.0}).fps == 30.0

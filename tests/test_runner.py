@@ -166,13 +166,21 @@ def _no_partial_shards(out: Path) -> None:
 
 
 @pytest.mark.parametrize("victim", ["parent", "workers"])
-def test_killed_run_resumes_to_identical_output(reference, workspace, victim):
+def test_killed_run_resumes_to_identical_output(workspace, victim):
+    """SIGKILL part-way (the whole process group, or only the worker processes); no partial
+    shard is ever visible, and the rerun resumes the finished tasks and redoes the rest."""
+    cfg_path = workspace / "small-shards.yaml"
+    cfg_path.write_text((workspace / "parquet.yaml").read_text()
+                        .replace("shard_frames: 1500", "shard_frames: 400"))
+    ref = run(load_config(cfg_path, output=str(workspace / f"ref-small-{victim}")),
+              progress=False)
+    total = len(plan(load_config(cfg_path)))
     out = workspace / f"killed-{victim}"
-    args = ["run", str(workspace / "parquet.yaml"), "--output", str(out), "--workers", "2"]
+    args = ["run", str(cfg_path), "--output", str(out), "--workers", "2", "--no-progress"]
     proc = _start_cli(args)
     deadline = time.time() + 120
     while time.time() < deadline and not list((out / "parts").glob("shard-*.json")):
-        time.sleep(0.05)
+        time.sleep(0.02)
     if victim == "parent":
         os.killpg(proc.pid, signal.SIGKILL)  # parent and its workers, mid-run
     else:
@@ -180,12 +188,15 @@ def test_killed_run_resumes_to_identical_output(reference, workspace, victim):
         for pid in kids.stdout.split():
             os.kill(int(pid), signal.SIGKILL)
     proc.wait(timeout=60)
-    assert not (out / "manifest.json").exists() or victim == "workers"
+    assert proc.returncode != 0 and not (out / "manifest.json").exists()
     _no_partial_shards(out)
     rerun = _start_cli(args)
     output, _ = rerun.communicate(timeout=300)
-    assert rerun.returncode == 0, output.decode()
-    assert tree_digest(out) == tree_digest(reference[0])
+    text = output.decode()
+    assert rerun.returncode == 0, text
+    resumed = text.count("(resumed)")
+    assert 1 <= resumed < total, text
+    assert tree_digest(out) == tree_digest(Path(ref.manifest_path).parent)
 
 
 def test_bad_inputs_are_all_accounted_for_and_strict_fails(workspace, tmp_path):
@@ -317,3 +328,43 @@ def test_keep_world_stores_placed_world_joints(workspace, tmp_path):
         np.testing.assert_allclose(c.joints_3d_world.astype(np.float64) @ R.T + t,
                                    c.joints_3d_camera, atol=1e-4)
         assert np.abs(c.joints_3d_world[..., 2].min()) < 0.3  # feet near the floor
+
+
+@pytest.mark.parametrize("old,new", [("rig: h36m", "rig: nope.yaml"),
+                                     ("regressor: h36m17", "regressor: h37m17"),
+                                     ("joint_set: h36m17", "joint_set: h36m18")])
+def test_run_time_config_errors_exit_2(workspace, tmp_path, capsys, old, new):
+    """Settings every input would fail on are config errors (exit 2), not per-file skips."""
+    bad = workspace / f"bad-{new.split(':')[0]}.yaml"
+    bad.write_text((workspace / "parquet.yaml").read_text().replace(old, new))
+    assert main(["run", str(bad), "--output", str(tmp_path / "o")]) == 2
+    assert new.split(": ")[1] in capsys.readouterr().err
+    assert not (tmp_path / "o" / "manifest.json").exists()
+
+
+def test_user_regressor_is_resolved_from_the_yaml_and_its_edits_invalidate_resume(
+        workspace, tmp_path):
+    from mocap_pipeline.body import load_body_model
+    from mocap_pipeline.regressors import load_regressor
+
+    model = load_body_model(workspace / "models" / "smplh" / "male" / "model.npz")
+    reg = load_regressor("h36m17", model).vertex_weights
+    (tmp_path / "regs").mkdir()
+    np.save(tmp_path / "regs" / "mine.npy", reg)
+    (tmp_path / "regs" / "mine.yaml").write_text("joint_set: h36m17\n")
+    cfg_path = tmp_path / "cfg.yaml"
+    cfg_path.write_text((workspace / "parquet.yaml").read_text()
+                        .replace("regressor: h36m17", "regressor: regs/mine.npy")
+                        .replace("input: amass", f"input: {workspace / 'amass'}")
+                        .replace("body_models: models", f"body_models: {workspace / 'models'}"))
+    cfg = load_config(cfg_path)
+    assert cfg.regressor == str(tmp_path / "regs" / "mine.npy")
+    first = run(cfg, progress=False)
+    assert run(cfg, progress=False).resumed_tasks == len(first.manifest["shards"])
+    np.save(tmp_path / "regs" / "mine.npy", reg[[0, 4, 5, 6, 1, 2, 3] + list(range(7, 17))])
+    (tmp_path / "regs" / "mine.yaml").write_text(
+        "joint_set: h36m17\nrow_order: [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 14, 15, "
+        "16]\n")
+    again = run(cfg, progress=False)
+    assert again.resumed_tasks == 0  # edited files: every task redone
+    assert again.manifest["totals"]["inputs_ok"] == first.manifest["totals"]["inputs_ok"]

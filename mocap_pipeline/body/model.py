@@ -12,6 +12,7 @@ to 10). Model frame: y-up, the body faces +z, its left side is +x; metres.
 
 from __future__ import annotations
 
+import re
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -276,25 +277,29 @@ def load_dmpl(path: str | Path, num_vertices: int) -> np.ndarray:
 def find_model_file(folder: str | Path, model_type: str, gender: str) -> Path:
     """Locate a model file for (type, gender) under `folder` in the usual download layouts.
 
-    Tried in order: ``<type>/<gender>/model.npz`` (AMASS), ``<type>/<TYPE>_<GENDER>.npz``
-    and ``.pkl`` (smplx naming), and the same without the type folder.
+    Tried in order, file names compared case-insensitively: ``<type>/<gender>/model.npz``
+    (AMASS), then in ``<type>/`` and in `folder` itself ``<TYPE>_<GENDER>.npz|pkl``
+    (smplx naming, e.g. ``SMPLH_male.pkl`` of the MANO merge), ``<TYPE>_<GENDER>_*.npz``
+    (``SMPLX_NEUTRAL_2020.npz``) and, for SMPL, ``basic[mM]odel_<g>_lbs_*.pkl``.
     """
     folder = Path(folder)
-    t, g = model_type, gender
-    candidates = [
-        folder / t / g / "model.npz",
-        folder / t / f"{t.upper()}_{g.upper()}.npz",
-        folder / t / f"{t.upper()}_{g.upper()}.pkl",
-        folder / g / "model.npz",
-        folder / f"{t.upper()}_{g.upper()}.npz",
-        folder / f"{t.upper()}_{g.upper()}.pkl",
-    ]
-    for c in candidates:
-        if c.is_file():
-            return c
+    t, g = model_type.lower(), gender.lower()
+    exact = folder / t / g / "model.npz"
+    if exact.is_file():
+        return exact
+    patterns = [rf"{t}_{g}\.(npz|pkl)", rf"{t}_{g}_.*\.(npz|pkl)"]
+    if t == "smpl":
+        patterns.append(rf"basicmodel_{g[0]}_lbs_.*\.pkl")
+    for where in (folder / t, folder):
+        files = sorted(p for p in where.iterdir() if p.is_file()) if where.is_dir() else []
+        for pattern in patterns:
+            for p in files:
+                if re.fullmatch(pattern, p.name.lower()):
+                    return p
     raise BodyModelError(
         f"{folder}: no {model_type} model for gender '{gender}'; looked for "
-        + ", ".join(str(c.relative_to(folder)) for c in candidates[:3])
+        f"{t}/{g}/model.npz and {t.upper()}_{g.upper()}.npz/.pkl (in {t}/ or the folder); "
+        "put the downloaded model file there or fix `body_models` in the config"
     )
 
 

@@ -95,13 +95,12 @@ def sequence_name(filename: str) -> str:
 
 
 def _relpath(path: Path, root: str | Path | None) -> str:
+    """Path relative to the archive root, taken lexically: files may be symlinks (git-annex,
+    DataLad, DVC stores) and must keep their archive path, not their target's."""
     if root is None:
-        parts = path.parts[-3:]
-        return "/".join(parts)
-    try:
-        return path.resolve().relative_to(Path(root).resolve()).as_posix()
-    except ValueError:
-        return path.as_posix()
+        return "/".join(path.parts[-3:])
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(root))
+    return Path(rel).as_posix() if not rel.startswith("..") else path.as_posix()
 
 
 def _load_npz(path: Path, relpath: str) -> dict[str, np.ndarray]:
@@ -252,8 +251,13 @@ def list_archive(root: str | Path) -> list[str]:
     root = Path(root)
     if not root.is_dir():
         raise BadInput(f"{root}: archive root is not a folder; pass --input ROOT")
-    out = []
-    for dirpath, dirnames, filenames in os.walk(root):
+    out, seen = [], set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):  # linked subsets too
+        real = os.path.realpath(dirpath)
+        if real in seen:  # a link cycle: do not walk it twice
+            dirnames.clear()
+            continue
+        seen.add(real)
         dirnames.sort()
         for name in filenames:
             if name.endswith(".npz"):

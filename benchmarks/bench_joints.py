@@ -35,6 +35,27 @@ def best_time(fn, repeats: int) -> float:
     return min(times)
 
 
+def densify(model):
+    """The model with every pose-blend entry non-zero and 4 skinning bones per vertex, the
+    extra ones kinematic neighbours of the vertex's main bone (parent, grandparent, a
+    child), keeping 85 % of the weight on the original bones: like real SMPL-H."""
+    import dataclasses
+
+    rng = np.random.default_rng(0)
+    parents = model.parents
+    children = {k: [c for c in range(len(parents)) if parents[c] == k] for k in
+                range(len(parents))}
+    posedirs = model.posedirs + rng.normal(0, 1e-4, model.posedirs.shape)
+    weights = 0.85 * model.weights
+    for v, main in enumerate(np.argmax(model.weights, axis=1)):
+        near = [parents[main], parents[parents[main]] if parents[main] > 0 else -1,
+                *children[main][:1]]
+        near = [k for k in near if k >= 0] or [int(main)]
+        weights[v, near] += 0.15 / len(near)
+    weights /= weights.sum(axis=1, keepdims=True)
+    return dataclasses.replace(model, posedirs=posedirs, weights=weights)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=4096)
@@ -44,6 +65,9 @@ def main() -> None:
     ap.add_argument("--dmpls", action="store_true", help="attach DMPLs and use them")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--dense", action="store_true",
+                    help="make pose blend shapes dense and skinning use 4 bones per vertex, "
+                         "as in the real SMPL-H files (the synthetic model is sparser)")
     ap.add_argument("--baseline-frames", type=int, default=0,
                     help="frames for the (slow) baseline; 0 = all")
     args = ap.parse_args()
@@ -54,6 +78,8 @@ def main() -> None:
         path = write_body_model(tmp, "smplh", "male")
         dmpl = write_dmpl(tmp, "male") if args.dmpls else None
         model = load_body_model(path, dmpl_path=dmpl)
+    if args.dense:
+        model = densify(model)
     reg = load_regressor(args.regressor, model)
     vw = reg.vertex_weights
     fps = 50.0
@@ -67,7 +93,8 @@ def main() -> None:
     print(f"sequence: {n} frames SMPL-H (synthetic model), regressor {reg.name}: "
           f"{vw.shape[0]} joints, {int((vw != 0).sum())} non-zero vertex weights "
           f"({(vw != 0).sum() / vw.shape[0]:.1f} per joint), "
-          f"DMPLs {'on' if dmpls is not None else 'off'}")
+          f"DMPLs {'on' if dmpls is not None else 'off'}, "
+          f"{'dense (real-like)' if args.dense else 'synthetic'} blend shapes and skinning")
 
     fast = JointRegressor(model, reg, dtype=dtype, device=args.device)
     print(f"fast plan: {len(fast.plan.pair_joint)} (joint, bone) pairs, "
@@ -81,7 +108,7 @@ def main() -> None:
         if args.device != "cpu":
             torch.cuda.synchronize()
 
-    t_fast = best_time(run_fast, args.repeats)
+    t_fast = best_time(run_fast, max(10, args.repeats))  # fast: cheap to repeat, less noise
 
     nb = args.baseline_frames or n
     module = build_smplx_module(model, dtype).to(args.device)

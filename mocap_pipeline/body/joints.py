@@ -152,14 +152,16 @@ class JointRegressor:
 
         q, f = self.d.shape[0], self.d.shape[2]
         out = {
-            "d_t": t(self.d.transpose(2, 0, 1).reshape(f, q * 3)),  # (F, Q*3)
+            "d": t(self.d.reshape(q * 3, f)),                        # (Q*3, F)
+            "feat_row": t(np.searchsorted(p.rot_joints, p.feat_cols // 9 + 1) * 9
+                          + p.feat_cols % 9, torch.long),
+            "feat_eye": t(np.eye(3).reshape(9)[p.feat_cols % 9]),
+            "has_parent": t((p.parent_pos >= 0).astype(np.float64)),
             "pair_m": t(self.pair_m), "kin_w": t(self.kin_w),
             "pair_joint": t(p.pair_joint, torch.long), "pair_bone": t(p.pair_bone, torch.long),
             "kin_joint": t(p.kin_joint, torch.long), "kin_bone": t(p.kin_bone, torch.long),
             "rowsum": t(self.rowsum),
             "rot_pos_of_bone": t(np.searchsorted(p.rot_joints, p.bones), torch.long),
-            "feat_rot": t(np.searchsorted(p.rot_joints, p.feat_cols // 9 + 1), torch.long),
-            "feat_entry": t(p.feat_cols % 9, torch.long),
             "parent_pos": t(p.parent_pos, torch.long),
             "levels": [t(lv, torch.long) for lv in p.levels],
             "levels_parent": [t(p.parent_pos[lv], torch.long) for lv in p.levels],
@@ -210,53 +212,84 @@ class JointRegressor:
         return res.cpu().numpy()
 
     def _chunk(self, poses, c, jb, trans, dmpls) -> torch.Tensor:
-        tt = self._t
-        p = self.plan
+        """(T, J, 3) joints of one chunk. Works frames-last, (items, rows, T), so every
+        elementwise step runs over long contiguous frame vectors and gathers copy blocks."""
+        tt, p = self._t, self.plan
         dev, dt = self.device, self.dtype
         n = poses.shape[0]
-        aa = torch.as_tensor(poses.reshape(n, -1, 3)[:, p.rot_joints], dtype=dt, device=dev)
-        rot = rodrigues(aa)                                           # (T, L, 3, 3)
-        c_t = torch.as_tensor(c, dtype=dt, device=dev)[None]          # (1, Q, 3)
-        jb_t = torch.as_tensor(jb, dtype=dt, device=dev)[None]        # (1, B, 3)
+        aa = torch.as_tensor(np.ascontiguousarray(
+            poses.reshape(n, -1, 3)[:, p.rot_joints].transpose(1, 2, 0)), dtype=dt, device=dev)
+        rot = _rodrigues_cols(aa)                                   # (L, 9, T)
+        q, b = len(p.pair_joint), len(p.bones)
+        c_t = torch.as_tensor(c, dtype=dt, device=dev).reshape(q * 3, 1)   # (Q*3, 1)
+        jb_t = torch.as_tensor(jb, dtype=dt, device=dev)[:, :, None]       # (B, 3, 1)
         if dmpls is not None:
-            dm = torch.as_tensor(dmpls, dtype=dt, device=dev)         # (T, D)
-            cd = torch.as_tensor(self.cd[:, :, : dm.shape[1]], dtype=dt, device=dev)
-            jd = torch.as_tensor(self.jd[:, :, : dm.shape[1]], dtype=dt, device=dev)
-            c_t = c_t + torch.einsum("qad,td->tqa", cd, dm)
-            jb_t = jb_t + torch.einsum("bad,td->tba", jd, dm)
-        # pose-blend features and per-pair rest points u = C + D f   (T, Q, 3)
-        eye = torch.eye(3, dtype=dt, device=dev).reshape(9)
-        feats = rot.reshape(n, -1, 9)[:, tt["feat_rot"], tt["feat_entry"]] - eye[tt["feat_entry"]]
-        u = c_t + (feats @ tt["d_t"]).reshape(n, -1, 3)
+            dm = torch.as_tensor(dmpls, dtype=dt, device=dev).T           # (D, T)
+            d = dm.shape[0]
+            cd = torch.as_tensor(self.cd[:, :, :d], dtype=dt, device=dev).reshape(q * 3, d)
+            jd = torch.as_tensor(self.jd[:, :, :d], dtype=dt, device=dev).reshape(b * 3, d)
+            c_t = c_t + cd @ dm
+            jb_t = jb_t + (jd @ dm).reshape(b, 3, n)
+        # pose-blend features f (F, T) and per-pair rest points u = C + D f  (Q, 3, T)
+        feats = rot.reshape(-1, n).index_select(0, tt["feat_row"]) - tt["feat_eye"][:, None]
+        u = (c_t + tt["d"] @ feats).reshape(q, 3, n)
         # forward kinematics over the used bones, level by level
-        r_local = rot[:, tt["rot_pos_of_bone"]]                      # (T, B, 3, 3)
-        rel = jb_t - torch.where((tt["parent_pos"] >= 0)[None, :, None],
-                                 jb_t[:, tt["parent_pos"].clamp(min=0)], torch.zeros_like(jb_t))
-        rel = rel.expand(n, -1, -1)
+        r_local = rot.index_select(0, tt["rot_pos_of_bone"])        # (B, 9, T)
+        parent = tt["parent_pos"].clamp(min=0)
+        rel = jb_t - jb_t.index_select(0, parent) * tt["has_parent"][:, None, None]
+        rel = rel.expand(b, 3, n)
         r_world = torch.empty_like(r_local)
-        t_world = torch.empty((n, r_local.shape[1], 3), dtype=dt, device=dev)
+        t_world = torch.empty((b, 3, n), dtype=dt, device=dev)
         root = tt["levels"][0]
-        r_world[:, root] = r_local[:, root]
-        t_world[:, root] = rel[:, root]
+        r_world[root] = r_local[root]
+        t_world[root] = rel[root]
         for lv, par in zip(tt["levels"][1:], tt["levels_parent"][1:], strict=True):
-            rp = r_world[:, par]
-            r_world[:, lv] = rp @ r_local[:, lv]
-            t_world[:, lv] = (rp @ rel[:, lv, :, None])[..., 0] + t_world[:, par]
-        jb_full = jb_t.expand(n, -1, -1)
-        t_skin = t_world - (r_world @ jb_full[..., None])[..., 0]     # (T, B, 3)
+            rp = r_world.index_select(0, par)
+            r_world[lv] = _matmul33(rp, r_local.index_select(0, lv))
+            t_world[lv] = _matvec3(rp, rel.index_select(0, lv)) + t_world.index_select(0, par)
+        t_skin = t_world - _matvec3(r_world, jb_t.expand(b, 3, n))  # (B, 3, T)
         # sum over (joint, bone) pairs, then kinematic mixtures
         pb = tt["pair_bone"]
-        contrib = (r_world[:, pb] @ u[..., None])[..., 0] + tt["pair_m"][None, :, None] * \
-            t_skin[:, pb]
-        out = torch.zeros((n, self.num_out, 3), dtype=dt, device=dev)
-        out.index_add_(1, tt["pair_joint"], contrib)
+        contrib = _matvec3(r_world.index_select(0, pb), u) + \
+            tt["pair_m"][:, None, None] * t_skin.index_select(0, pb)
+        out = torch.zeros((self.num_out, 3, n), dtype=dt, device=dev)
+        out.index_add_(0, tt["pair_joint"], contrib)
         if len(p.kin_joint):
-            out.index_add_(1, tt["kin_joint"], tt["kin_w"][None, :, None] *
-                           t_world[:, tt["kin_bone"]])
+            out.index_add_(0, tt["kin_joint"], tt["kin_w"][:, None, None] *
+                           t_world.index_select(0, tt["kin_bone"]))
         if trans is not None:
-            tr = torch.as_tensor(trans, dtype=dt, device=dev)
-            out = out + tr[:, None, :] * tt["rowsum"][None, :, None]
-        return out
+            tr = torch.as_tensor(np.ascontiguousarray(trans.T), dtype=dt, device=dev)
+            out = out + tr[None] * tt["rowsum"][:, None, None]
+        return out.permute(2, 0, 1)
+
+
+def _matmul33(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Row-major 3x3 products of frames-last stacks: (N, 9, T) x (N, 9, T) -> (N, 9, T)."""
+    n, t = a.shape[0], a.shape[2]
+    return (a.reshape(n, 3, 3, 1, t) * b.reshape(n, 1, 3, 3, t)).sum(2).reshape(n, 9, t)
+
+
+def _matvec3(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """(N, 9, T) row-major matrices times (N, 3, T) vectors -> (N, 3, T)."""
+    n, t = a.shape[0], a.shape[2]
+    return (a.reshape(n, 3, 3, t) * v.reshape(n, 1, 3, t)).sum(2)
+
+
+def _rodrigues_cols(aa: torch.Tensor) -> torch.Tensor:
+    """Frames-last Rodrigues: (L, 3, T) axis-angle -> (L, 9, T) row-major matrices."""
+    x, y, z = aa[:, 0], aa[:, 1], aa[:, 2]
+    theta2 = x * x + y * y + z * z
+    small = theta2 < 1e-8
+    theta = torch.sqrt(torch.where(small, torch.ones_like(theta2), theta2))
+    # sin(t)/t and (1 - cos t)/t^2 with their Taylor series near 0
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta * theta))
+    # R = I + a K + b K^2, K the cross-product matrix of (x, y, z)
+    return torch.stack([
+        1 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y,
+        b * x * y + a * z, 1 - b * (x * x + z * z), b * y * z - a * x,
+        b * x * z - a * y, b * y * z + a * x, 1 - b * (x * x + y * y),
+    ], 1)
 
 
 def rodrigues(aa: torch.Tensor) -> torch.Tensor:

@@ -169,3 +169,26 @@ def test_joints_ignore_rotations_outside_needed_joints(models):
     np.testing.assert_array_equal(jr.joints(part), full)
     others = np.setdiff1d(np.arange(model.num_joints), jr.needed_joints)
     assert not part.poses.reshape(-1, model.num_joints, 3)[:, others].any()
+
+
+def test_smplx_expression_is_exact(models, tmp_path):
+    """A SMPL-X file with expression blend shapes (the v1.0 layout: 10 shape + 10
+    expression components): joints with expressions equal smplx's."""
+    src = models["smplx"]
+    with np.load(src.path) as d:
+        arrays = {k: d[k] for k in d.files}
+    sd = arrays["shapedirs"]
+    # 10 shape + 10 expression components; the synthetic fields stand in for the face
+    arrays["shapedirs"] = np.concatenate([sd[:, :, :10], sd[:, :, 6:16]], axis=2)
+    path = tmp_path / "SMPLX_MALE.npz"
+    np.savez(path, **arrays)
+    model = load_body_model(path)
+    assert (model.num_betas, model.exprdirs.shape[2]) == (10, 10)
+    reg = sparse_regressor(model, seed=13)
+    poses, betas, trans, _ = random_inputs(model, seed=14)
+    expression = np.random.default_rng(15).normal(0, 1.5, (T, 10))
+    ref = reference_joints(model, reg, poses, betas, trans, expression=expression)
+    jr = JointRegressor(model, reg, dtype=torch.float64)
+    fast = jr.evaluate(poses, betas, trans, expression=expression)
+    assert np.abs(fast - ref).max() <= 1e-5
+    assert np.abs(fast - jr.evaluate(poses, betas, trans)).max() > 1e-4  # it matters

@@ -120,17 +120,22 @@ class JointRegressor:
         self.pair_m = m[j_idx, k_idx]                         # (Q,)
         self.kin_w = kw[plan.kin_joint, plan.bones[plan.kin_bone]] \
             if kw is not None else np.zeros(0)
-        # per-pair constants, shape part and DMPL part: C = c0 + cs @ betas + cd @ dmpls
+        # per-pair constants, shape part and per-frame part: C = c0 + cs @ betas + cd @ dyn,
+        # dyn = [DMPLs | SMPL-X expression] coefficients of the frame
         self.c0 = a @ body_model.v_template[support]                        # (Q, 3)
         self.cs = np.einsum("qs,sab->qab", a, body_model.shapedirs[support])  # (Q, 3, S)
         self.d = d_full[:, :, plan.feat_cols]                                # (Q, 3, F)
-        # skeleton of the used bones: J = j0 + js @ betas + jd @ dmpls
+        # skeleton of the used bones: J = j0 + js @ betas + jd @ dyn
         jr = body_model.J_regressor[plan.bones]
         self.j0 = jr @ body_model.v_template
         self.js = np.einsum("bv,vas->bas", jr, body_model.shapedirs)
-        if body_model.dmpldirs is not None:
-            self.cd = np.einsum("qs,sab->qab", a, body_model.dmpldirs[support])
-            self.jd = np.einsum("bv,vas->bas", jr, body_model.dmpldirs)
+        dyn = [x for x in (body_model.dmpldirs, body_model.exprdirs) if x is not None]
+        self.num_dmpls = body_model.num_dmpls
+        self.num_expr = 0 if body_model.exprdirs is None else body_model.exprdirs.shape[2]
+        if dyn:
+            dyn_dirs = np.concatenate(dyn, axis=2)                           # (V, 3, D + E)
+            self.cd = np.einsum("qs,sab->qab", a, dyn_dirs[support])
+            self.jd = np.einsum("bv,vas->bas", jr, dyn_dirs)
         else:
             self.cd = self.jd = None
         self._t = self._tensors()
@@ -188,12 +193,15 @@ class JointRegressor:
         if motion.model_type != self.model.model_type:
             raise BodyModelError(f"{motion.relpath}: a {motion.model_type} motion cannot use the "
                                  f"{self.model.model_type} model {self.model.path}")
-        dmpls = motion.dmpls if self.cd is not None else None
-        return self.evaluate(motion.poses, motion.betas, motion.trans, dmpls)
+        dmpls = motion.dmpls if self.num_dmpls else None
+        expression = motion.expression if self.num_expr else None  # no expression space: none
+        return self.evaluate(motion.poses, motion.betas, motion.trans, dmpls, expression)
 
     def evaluate(self, poses: np.ndarray, betas: np.ndarray, trans: np.ndarray | None = None,
-                 dmpls: np.ndarray | None = None) -> np.ndarray:
-        """poses (T, 3K) axis-angle, betas (B,), trans (T, 3) metres, dmpls (T, D) or None
+                 dmpls: np.ndarray | None = None, expression: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """poses (T, 3K) axis-angle, betas (B,), trans (T, 3) metres, dmpls (T, D) or None,
+        expression (T, E) SMPL-X expression coefficients or None
         -> joints (T, J, 3) as a NumPy array of the evaluator's dtype."""
         poses = np.asarray(poses)
         t_frames = poses.shape[0]
@@ -201,15 +209,32 @@ class JointRegressor:
             raise BodyModelError(f"poses have shape {poses.shape}; the {self.model.model_type} "
                                  f"model needs (T, {3 * self.model.num_joints})")
         c, jb = self.shape_terms(betas)
-        if dmpls is not None and self.cd is None:
-            raise BodyModelError(f"{self.model.path}: DMPLs given but no DMPL file is attached")
+        dyn = self._dynamic(t_frames, dmpls, expression)
         out = []
         for s in range(0, t_frames, self.chunk):
             sl = slice(s, min(t_frames, s + self.chunk))
             out.append(self._chunk(poses[sl], c, jb, None if trans is None else trans[sl],
-                                   None if dmpls is None else dmpls[sl]))
+                                   None if dyn is None else dyn[sl]))
         res = torch.cat(out) if out else torch.zeros((0, self.num_out, 3), dtype=self.dtype)
         return res.cpu().numpy()
+
+    def _dynamic(self, t_frames: int, dmpls, expression) -> np.ndarray | None:
+        """(T, D + E) per-frame coefficients [DMPLs | expression], zero-filled; None if
+        neither is given."""
+        if dmpls is None and expression is None:
+            return None
+        if dmpls is not None and not self.num_dmpls:
+            raise BodyModelError(f"{self.model.path}: DMPLs given but no DMPL file is attached")
+        if expression is not None and not self.num_expr:
+            raise BodyModelError(f"{self.model.path}: expression given but the model file has "
+                                 "no expression blend shapes")
+        out = np.zeros((t_frames, self.num_dmpls + self.num_expr))
+        for part, start, size in ((dmpls, 0, self.num_dmpls),
+                                  (expression, self.num_dmpls, self.num_expr)):
+            if part is not None:
+                part = np.asarray(part, dtype=np.float64)[:, :size]
+                out[:, start:start + part.shape[1]] = part
+        return out
 
     def _chunk(self, poses, c, jb, trans, dmpls) -> torch.Tensor:
         """(T, J, 3) joints of one chunk. Works frames-last, (items, rows, T), so every
@@ -310,11 +335,13 @@ def rodrigues(aa: torch.Tensor) -> torch.Tensor:
 
 def reference_joints(body_model: BodyModel, regressor, poses: np.ndarray, betas: np.ndarray,
                      trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
-                     dtype: str = "float64") -> np.ndarray:
+                     dtype: str = "float64", expression: np.ndarray | None = None
+                     ) -> np.ndarray:
     """The slow, obvious path: smplx's full forward pass, then vertices @ R.T (+ skeleton
     mixtures). (T, J, 3) metres."""
     vw, kw = _regressor_arrays(regressor, body_model)
-    verts, skel = body_model.smplx_forward(poses, betas, trans, dmpls, dtype=dtype)
+    verts, skel = body_model.smplx_forward(poses, betas, trans, dmpls, dtype=dtype,
+                                           expression=expression)
     out = np.einsum("jv,tva->tja", vw, verts)
     if kw is not None:
         out = out + np.einsum("jk,tka->tja", kw, skel)

@@ -70,7 +70,9 @@ def build_smplx_module(model: BodyModel, dtype: torch.dtype = torch.float64):
     module.shapedirs = torch.as_tensor(shape, dtype=dtype)
     module._num_betas = shape.shape[2]
     if model.model_type == "smplx":
-        module.expr_dirs = torch.zeros((model.num_vertices, 3, 1), dtype=dtype)
+        expr = model.exprdirs if model.exprdirs is not None else \
+            np.zeros((model.num_vertices, 3, 1))
+        module.expr_dirs = torch.as_tensor(expr, dtype=dtype)
     return module
 
 
@@ -87,8 +89,10 @@ def _build_smplx_x(arrays: dict, common: dict):
         os.unlink(tmp)
 
 
-def _pose_kwargs(model: BodyModel, pose: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Split (B, 3K) kinematic-order axis-angle into smplx's keyword arguments."""
+def _pose_kwargs(model: BodyModel, pose: torch.Tensor,
+                 expression: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Split (B, 3K) kinematic-order axis-angle into smplx's keyword arguments;
+    expression (B, E) for SMPL-X (zeros when None)."""
     kw = {"global_orient": pose[:, 0:3], "body_pose": pose[:, 3:66]}
     if model.model_type == "smpl":
         kw["body_pose"] = pose[:, 3:72]
@@ -98,7 +102,9 @@ def _pose_kwargs(model: BodyModel, pose: torch.Tensor) -> dict[str, torch.Tensor
     else:
         kw.update(jaw_pose=pose[:, 66:69], leye_pose=pose[:, 69:72], reye_pose=pose[:, 72:75],
                   left_hand_pose=pose[:, 75:120], right_hand_pose=pose[:, 120:165])
-        kw["expression"] = torch.zeros((pose.shape[0], 1), dtype=pose.dtype)
+        e = 1 if model.exprdirs is None else model.exprdirs.shape[2]
+        kw["expression"] = expression if expression is not None else \
+            torch.zeros((pose.shape[0], e), dtype=pose.dtype)
     return kw
 
 
@@ -121,7 +127,7 @@ def shape_components(model: BodyModel, betas: np.ndarray, dmpls: np.ndarray | No
 
 
 def smplx_forward(model: BodyModel, poses, betas, trans=None, dmpls=None,
-                  batch_size: int = 256, dtype: str = "float64"):
+                  batch_size: int = 256, dtype: str = "float64", expression=None):
     """See BodyModel.smplx_forward. Returns (vertices (T,V,3), joints (T,K,3)) NumPy."""
     tdtype = getattr(torch, dtype)
     poses = np.asarray(poses, dtype=np.float64)
@@ -132,6 +138,18 @@ def smplx_forward(model: BodyModel, poses, betas, trans=None, dmpls=None,
     coeffs = shape_components(model, betas, dmpls, t)
     trans = np.zeros((t, 3)) if trans is None else np.asarray(trans, dtype=np.float64)
     module = build_smplx_module(model, tdtype)
+    if expression is not None and model.exprdirs is None:
+        raise BodyModelError(f"{model.path}: expression given but the model file has no "
+                             "expression blend shapes")
+
+    def expr(sl):
+        if expression is None:
+            return None
+        e = np.zeros((sl.stop - sl.start, model.exprdirs.shape[2]))
+        part = np.asarray(expression, dtype=np.float64)[sl, : e.shape[1]]
+        e[:, : part.shape[1]] = part
+        return torch.as_tensor(e, dtype=tdtype)
+
     verts, joints = [], []
     with torch.no_grad():
         for s in range(0, t, batch_size):
@@ -139,7 +157,7 @@ def smplx_forward(model: BodyModel, poses, betas, trans=None, dmpls=None,
             pose = torch.as_tensor(poses[sl], dtype=tdtype)
             out = module(betas=torch.as_tensor(coeffs[sl], dtype=tdtype),
                          transl=torch.as_tensor(trans[sl], dtype=tdtype),
-                         return_verts=True, **_pose_kwargs(model, pose))
+                         return_verts=True, **_pose_kwargs(model, pose, expr(sl)))
             verts.append(out.vertices.numpy())
             joints.append(out.joints[:, : model.num_joints].numpy())
     return np.concatenate(verts), np.concatenate(joints)

@@ -85,6 +85,7 @@ def main() -> None:
     ap.add_argument("--baseline-sequences", type=int, default=6,
                     help="files of the archive the (slow) baseline converts")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeats", type=int, default=3, help="runs per worker count (median)")
     ap.add_argument("--keep", help="keep the work folder here instead of a temporary one")
     args = ap.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench_pipeline_"))
@@ -107,16 +108,27 @@ def main() -> None:
         out = work / f"corpus_w{w}"
         shutil.rmtree(out, ignore_errors=True)
         cfg = load_config(work / "bench.yaml", output=str(out))
-        res = run(cfg, workers=w, force=True, progress=False)
-        src = res.manifest["totals"]["source_frames"]
-        results[w] = src / res.seconds
+        runs, busy = [], []
+        for _ in range(args.repeats):
+            runs.append(run(cfg, workers=w, force=True, progress=False))
+            busy.append(sum(json.loads(p.read_text())["seconds"]
+                            for p in out.glob("parts/*.json")))
+        # the first run is cold (fresh workers import torch and load the body models); later
+        # runs reuse the workers and their loaded models, as the tasks of a long run do
+        cold = runs[0]
+        warm = sorted(runs[1:], key=lambda r: r.seconds)[(len(runs) - 1) // 2] if \
+            len(runs) > 1 else cold
+        src = cold.manifest["totals"]["source_frames"]
+        results[w] = (src / cold.seconds, src / warm.seconds)
         print(f"pipeline, {w} worker(s): {src:,} source frames -> "
-              f"{res.manifest['totals']['frames']:,} frames in {len(res.manifest['shards'])} "
-              f"shards, {res.seconds:.1f} s: {results[w]:,.0f} source frames/s "
-              f"({results[w] / w:,.0f} per worker)")
-        busy = sum(json.loads(p.read_text())["seconds"] for p in out.glob("parts/*.json"))
-        print(f"  time inside tasks, summed over workers: {busy:.1f} s (the rest of "
-              f"{w * res.seconds:.1f} worker-seconds is start-up: imports, body-model loading)")
+              f"{cold.manifest['totals']['frames']:,} frames in "
+              f"{len(cold.manifest['shards'])} shards; cold run {cold.seconds:.1f} s: "
+              f"{results[w][0]:,.0f} source frames/s ({results[w][0] / w:,.0f} per worker); "
+              f"warm (median of {max(1, len(runs) - 1)}) {warm.seconds:.1f} s: "
+              f"{results[w][1]:,.0f} source frames/s ({results[w][1] / w:,.0f} per worker)")
+        print(f"  cold run: time inside tasks summed over workers {busy[0]:.1f} s of "
+              f"{w * cold.seconds:.1f} worker-seconds (the rest: start-up, imports, "
+              "body-model loading, waiting for the last task)")
         problems = validate_corpus(out)
         print(f"  validate: {'OK' if not problems else problems[:3]}")
 
@@ -126,8 +138,9 @@ def main() -> None:
     base = n / (time.perf_counter() - t0)
     print(f"baseline (smplx full mesh at source rate, dense regressor, resample, project; "
           f"1 thread, {len(subset)} files, {n:,} source frames): {base:,.0f} source frames/s")
-    for w, fps in results.items():
-        print(f"ratio, {w} worker(s) vs baseline: {fps / base:.1f}x")
+    for w, (cold_fps, warm_fps) in results.items():
+        print(f"ratio, {w} worker(s) vs baseline: cold {cold_fps / base:.1f}x, "
+              f"warm {warm_fps / base:.1f}x")
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -49,7 +49,7 @@ from .schema import (
 )
 
 ROW_GROUP_CLIPS = 64
-ZSTD_LEVEL = 3
+ZSTD_LEVEL = 1  # level 3 is 1 % smaller and 1.6x slower to write
 #: Encode the float32 frame leaves as BYTE_STREAM_SPLIT; False for readers that predate it.
 BYTE_STREAM_SPLIT = True
 

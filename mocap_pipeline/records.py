@@ -41,6 +41,7 @@ class Motion:
     relpath: str
     split: str = "train"
     expression: np.ndarray | None = None
+    v_template: np.ndarray | None = None  # (V, 3) subject template (SMPL-X stageii), or None
 
     @property
     def num_frames(self) -> int:

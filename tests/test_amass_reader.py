@@ -244,3 +244,14 @@ def test_symlinked_files_and_folders_keep_archive_paths(tmp_path):
     assert rels == ["CMU/01/walk_poses.npz", "SFU/walk.npz"]
     assert all(isinstance(m, Motion) for m in out)
     assert out[0].subset == "CMU" and out[0].subject == "01"
+
+
+def test_stageii_subject_template_is_read(tmp_path):
+    template = np.random.default_rng(2).normal(0, 0.3, (10475, 3))
+    p = write(tmp_path, "BMLrub/rub001/0001_stageii.npz", smplx_arrays(v_template=template))
+    m = read_motion(p, root=tmp_path)
+    np.testing.assert_array_equal(m.v_template, template)
+    p = write(tmp_path, "BMLrub/rub001/0002_stageii.npz",
+              smplx_arrays(v_template=np.zeros((10, 2))))
+    with pytest.raises(BadInput, match="'v_template' has shape"):
+        read_motion(p, root=tmp_path)

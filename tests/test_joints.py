@@ -192,3 +192,19 @@ def test_smplx_expression_is_exact(models, tmp_path):
     fast = jr.evaluate(poses, betas, trans, expression=expression)
     assert np.abs(fast - ref).max() <= 1e-5
     assert np.abs(fast - jr.evaluate(poses, betas, trans)).max() > 1e-4  # it matters
+
+
+def test_subject_template_is_exact(models):
+    """SMPL-X stageii files may carry the subject's own v_template: it replaces the model's."""
+    model = models["smplx"]
+    reg = sparse_regressor(model, seed=16)
+    poses, betas, trans, _ = random_inputs(model, seed=17)
+    rng = np.random.default_rng(18)
+    template = model.v_template * 1.05 + rng.normal(0, 0.003, model.v_template.shape)
+    ref = reference_joints(model, reg, poses, betas, trans, v_template=template)
+    jr = JointRegressor(model, reg, dtype=torch.float64)
+    fast = jr.evaluate(poses, betas, trans, v_template=template)
+    assert np.abs(fast - ref).max() <= 1e-5
+    assert np.abs(fast - jr.evaluate(poses, betas, trans)).max() > 1e-3
+    with pytest.raises(BodyModelError, match="subject template has shape"):
+        jr.evaluate(poses, betas, trans, v_template=template[:100])

@@ -122,11 +122,12 @@ class JointRegressor:
             if kw is not None else np.zeros(0)
         # per-pair constants, shape part and per-frame part: C = c0 + cs @ betas + cd @ dyn,
         # dyn = [DMPLs | SMPL-X expression] coefficients of the frame
+        self._a, self._support = a, support  # kept for per-subject templates
         self.c0 = a @ body_model.v_template[support]                        # (Q, 3)
         self.cs = np.einsum("qs,sab->qab", a, body_model.shapedirs[support])  # (Q, 3, S)
         self.d = d_full[:, :, plan.feat_cols]                                # (Q, 3, F)
         # skeleton of the used bones: J = j0 + js @ betas + jd @ dyn
-        jr = body_model.J_regressor[plan.bones]
+        jr = self._jr = body_model.J_regressor[plan.bones]
         self.j0 = jr @ body_model.v_template
         self.js = np.einsum("bv,vas->bas", jr, body_model.shapedirs)
         dyn = [x for x in (body_model.dmpldirs, body_model.exprdirs) if x is not None]
@@ -173,8 +174,11 @@ class JointRegressor:
         }
         return out
 
-    def shape_terms(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-sequence constants from the betas: C (Q, 3) and bone rest joints (B, 3)."""
+    def shape_terms(self, betas: np.ndarray, v_template: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sequence constants from the betas: C (Q, 3) and bone rest joints (B, 3).
+        v_template: (V, 3) a subject's own template replacing the model's (SMPL-X stageii
+        files may carry one), or None."""
         b = np.asarray(betas, dtype=np.float64).reshape(-1)
         s = self.model.num_betas
         if b.shape[0] > s:
@@ -184,7 +188,14 @@ class JointRegressor:
                     f"{s} shape components; use a model with all of them (AMASS: the "
                     "16-component SMPL+H download)")
             b = b[:s]
-        return self.c0 + self.cs[:, :, : b.shape[0]] @ b, self.j0 + self.js[:, :, : b.shape[0]] @ b
+        c0, j0 = self.c0, self.j0
+        if v_template is not None:
+            v_template = np.asarray(v_template, dtype=np.float64)
+            if v_template.shape != self.model.v_template.shape:
+                raise BodyModelError(f"subject template has shape {v_template.shape}; the model "
+                                     f"{self.model.path} needs {self.model.v_template.shape}")
+            c0, j0 = self._a @ v_template[self._support], self._jr @ v_template
+        return c0 + self.cs[:, :, : b.shape[0]] @ b, j0 + self.js[:, :, : b.shape[0]] @ b
 
     # ------------------------------------------------------------------ evaluation
 
@@ -195,20 +206,22 @@ class JointRegressor:
                                  f"{self.model.model_type} model {self.model.path}")
         dmpls = motion.dmpls if self.num_dmpls else None
         expression = motion.expression if self.num_expr else None  # no expression space: none
-        return self.evaluate(motion.poses, motion.betas, motion.trans, dmpls, expression)
+        return self.evaluate(motion.poses, motion.betas, motion.trans, dmpls, expression,
+                             v_template=motion.v_template)
 
     def evaluate(self, poses: np.ndarray, betas: np.ndarray, trans: np.ndarray | None = None,
-                 dmpls: np.ndarray | None = None, expression: np.ndarray | None = None
-                 ) -> np.ndarray:
+                 dmpls: np.ndarray | None = None, expression: np.ndarray | None = None,
+                 v_template: np.ndarray | None = None) -> np.ndarray:
         """poses (T, 3K) axis-angle, betas (B,), trans (T, 3) metres, dmpls (T, D) or None,
-        expression (T, E) SMPL-X expression coefficients or None
+        expression (T, E) SMPL-X expression coefficients or None, v_template (V, 3) a
+        subject template replacing the model's, or None
         -> joints (T, J, 3) as a NumPy array of the evaluator's dtype."""
         poses = np.asarray(poses)
         t_frames = poses.shape[0]
         if poses.ndim != 2 or poses.shape[1] != 3 * self.model.num_joints:
             raise BodyModelError(f"poses have shape {poses.shape}; the {self.model.model_type} "
                                  f"model needs (T, {3 * self.model.num_joints})")
-        c, jb = self.shape_terms(betas)
+        c, jb = self.shape_terms(betas, v_template)
         dyn = self._dynamic(t_frames, dmpls, expression)
         out = []
         for s in range(0, t_frames, self.chunk):
@@ -335,13 +348,13 @@ def rodrigues(aa: torch.Tensor) -> torch.Tensor:
 
 def reference_joints(body_model: BodyModel, regressor, poses: np.ndarray, betas: np.ndarray,
                      trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
-                     dtype: str = "float64", expression: np.ndarray | None = None
-                     ) -> np.ndarray:
+                     dtype: str = "float64", expression: np.ndarray | None = None,
+                     v_template: np.ndarray | None = None) -> np.ndarray:
     """The slow, obvious path: smplx's full forward pass, then vertices @ R.T (+ skeleton
     mixtures). (T, J, 3) metres."""
     vw, kw = _regressor_arrays(regressor, body_model)
     verts, skel = body_model.smplx_forward(poses, betas, trans, dmpls, dtype=dtype,
-                                           expression=expression)
+                                           expression=expression, v_template=v_template)
     out = np.einsum("jv,tva->tja", vw, verts)
     if kw is not None:
         out = out + np.einsum("jk,tka->tja", kw, skel)

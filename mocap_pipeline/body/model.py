@@ -96,18 +96,22 @@ class BodyModel:
         batch_size: int = 256,
         dtype: str = "float64",
         expression: np.ndarray | None = None,
+        v_template: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Reference forward pass through the smplx package's own modules.
 
         poses: (T, 3K) axis-angle in kinematic order; betas: (B,) or (T, B), B <= S;
         trans: (T, 3) metres or None; dmpls: (T, D) or None (needs a DMPL file);
-        expression: (T, E) SMPL-X expression coefficients or None.
+        expression: (T, E) SMPL-X expression coefficients or None; v_template: (V, 3) a
+        subject template replacing the model's, or None.
         Returns vertices (T, V, 3) and kinematic joints (T, K, 3), metres, with `trans`
         added, in the frame the root rotation maps to (z-up for AMASS data).
         """
         from .reference import smplx_forward
 
-        return smplx_forward(self, poses, betas, trans, dmpls, batch_size, dtype, expression)
+        model = self if v_template is None else _replace(
+            self, v_template=np.asarray(v_template, dtype=np.float64))
+        return smplx_forward(model, poses, betas, trans, dmpls, batch_size, dtype, expression)
 
 
 def _replace(model: BodyModel, **changes) -> BodyModel:

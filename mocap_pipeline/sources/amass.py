@@ -32,7 +32,7 @@ _SPLIT_KEYS = (("root_orient", 3), ("pose_body", 63), ("pose_jaw", 3), ("pose_ey
 MIN_FPS, MAX_FPS = 10.0, 1000.0
 #: the only keys read; marker data (often the largest arrays in a file) is never loaded
 MOTION_KEYS = frozenset({"poses", "trans", "betas", "dmpls", "gender", "surface_model_type",
-                         "expression", *_FPS_KEYS, *(k for k, _ in _SPLIT_KEYS)})
+                         "expression", "v_template", *_FPS_KEYS, *(k for k, _ in _SPLIT_KEYS)})
 _GENDERS = {"male": "male", "female": "female", "neutral": "neutral",
             "m": "male", "f": "female", "n": "neutral"}
 
@@ -74,6 +74,8 @@ def read_motion(path: str | Path, root: str | Path | None = None,
     expression = _array(data, "expression", relpath, (t, None)) if "expression" in data else None
     if expression is not None and not np.any(expression):
         expression = None
+    v_template = _array(data, "v_template", relpath, (None, 3)) if "v_template" in data \
+        else None
     parts = PurePosixPath(relpath).parts
     return Motion(
         poses=poses, trans=trans, betas=betas, dmpls=dmpls,
@@ -81,7 +83,7 @@ def read_motion(path: str | Path, root: str | Path | None = None,
         subset=parts[0] if len(parts) > 1 else "",
         subject=parts[1] if len(parts) > 2 else "",
         sequence=sequence_name(path.name), relpath=relpath, split=split,
-        expression=expression,
+        expression=expression, v_template=v_template,
     )
 
 

@@ -40,8 +40,8 @@ from .schema import (
     WORLD,
     Column,
     ShardData,
+    clips_and_meta,
     clips_to_data,
-    data_to_clips,
     meta_problems,
 )
 
@@ -121,11 +121,7 @@ def _write_frames(group: h5py.Group, name: str, values: np.ndarray) -> None:
 
 def read_hdf5(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     """Clips and metadata of an HDF5 shard; BadInput (naming the file) if it is not one."""
-    data = read_hdf5_data(path)
-    try:
-        return data_to_clips(data), data.meta
-    except ValueError as error:
-        raise BadInput(f"{path}: {error}") from None
+    return clips_and_meta(read_hdf5_data(path), path)
 
 
 def read_hdf5_data(path: str | os.PathLike) -> ShardData:

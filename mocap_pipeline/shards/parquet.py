@@ -43,8 +43,8 @@ from .schema import (
     WORLD,
     ShardData,
     arrow_schema,
+    clips_and_meta,
     clips_to_data,
-    data_to_clips,
     meta_problems,
 )
 
@@ -120,11 +120,7 @@ def _frames_to_arrow(values: np.ndarray, offsets: np.ndarray, arrow_type: pa.Dat
 
 def read_parquet(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     """Clips and metadata of a Parquet shard; BadInput (naming the file) if it is not one."""
-    data = read_parquet_data(path)
-    try:
-        return data_to_clips(data), data.meta
-    except ValueError as error:
-        raise BadInput(f"{path}: {error}") from None
+    return clips_and_meta(read_parquet_data(path), path)
 
 
 def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False) -> ShardData:

@@ -39,6 +39,7 @@ import numpy as np
 import pyarrow as pa
 
 from .. import __version__
+from ..errors import BadInput
 from ..records import Clip
 
 SCHEMA_VERSION = "1.0"
@@ -338,6 +339,14 @@ def data_to_clips(data: ShardData) -> list[Clip]:
                                  f"{len(array)} frames")
         clips.append(row_to_clip(row, frames))
     return clips
+
+
+def clips_and_meta(data: ShardData, path: Any) -> tuple[list[Clip], dict]:
+    """(Clips, metadata) of read shard data; BadInput naming `path` if the clips are bad."""
+    try:
+        return data_to_clips(data), data.meta
+    except ValueError as error:
+        raise BadInput(f"{path}: {error}") from None
 
 
 def clip_row(data: ShardData, index: int) -> dict[str, Any]:

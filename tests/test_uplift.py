@@ -1,0 +1,117 @@
+"""The uplifting model, its metrics and a short pre-training run on the demo corpus."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from uplift.metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, procrustes_align
+from uplift.model import Attention, ModelConfig, UpliftUpsample, num_parameters
+
+TINY = dict(d_joint=8, d_temp=32, spatial_blocks=1, temporal_blocks=2, heads=2,
+            drop_path=0.0)
+
+
+@pytest.mark.parametrize("tokens,published", [(41, 10.36e6), (71, 10.39e6)])
+def test_parameter_count_matches_the_paper(tokens, published):
+    n = num_parameters(UpliftUpsample(ModelConfig(tokens=tokens)))
+    assert abs(n - published) / published < 0.005
+
+
+@pytest.mark.parametrize("tokens,lengths", [(71, [23, 3, 1]), (41, [11, 3, 1]),
+                                            (13, None), (27, None)])
+def test_strided_blocks_reduce_to_one_token(tokens, lengths):
+    model = UpliftUpsample(ModelConfig(tokens=tokens, **TINY)).eval()
+    z = torch.randn(2, tokens, 32)
+    seen = []
+    for blk in model.strided:
+        z = blk(z)
+        seen.append(z.shape[1])
+    assert seen[-1] == 1
+    if lengths:
+        assert seen == lengths
+    seq, centre = model(torch.randn(2, tokens, 17, 2), torch.ones(2, tokens, dtype=torch.bool))
+    assert seq.shape == (2, tokens, 17, 3) and centre.shape == (2, 17, 3)
+
+
+def test_non_keyframe_inputs_and_masked_keys_have_no_effect():
+    torch.manual_seed(0)
+    model = UpliftUpsample(ModelConfig(tokens=41, **TINY)).eval()
+    x = torch.randn(3, 41, 17, 2)
+    mask = torch.zeros(3, 41, dtype=torch.bool)
+    mask[:, ::5] = True
+    y = x.clone()
+    y[~mask] = torch.randn(int((~mask).sum()), 17, 2)  # change only non-key-frames
+    a, b = model(x, mask), model(y, mask)
+    assert torch.allclose(a[0], b[0]) and torch.allclose(a[1], b[1])
+    assert not torch.allclose(model(x, mask)[1], model(x, torch.ones_like(mask))[1])
+    attn = Attention(16, 2).eval()  # masked tokens give no keys or values
+    t = torch.randn(2, 9, 16)
+    keys = torch.tensor([True, False] * 4 + [True]).expand(2, 9)
+    u = t.clone()
+    u[:, ~keys[0]] += 5.0
+    assert torch.allclose(attn(t, keys)[:, keys[0]], attn(u, keys)[:, keys[0]], atol=1e-6)
+
+
+def _loop_mpjpe(p, g):
+    total = 0.0
+    for b in range(p.shape[0]):
+        for j in range(p.shape[1]):
+            total += math.dist((p[b, j] - p[b, 0]).tolist(), (g[b, j] - g[b, 0]).tolist())
+    return total / (p.shape[0] * p.shape[1])
+
+
+def test_metrics_against_plain_formulas():
+    torch.manual_seed(1)
+    g = torch.randn(4, 17, 3, dtype=torch.float64)
+    p = g + 0.1 * torch.randn_like(g)
+    assert float(mpjpe(p, g)) == pytest.approx(_loop_mpjpe(p, g), rel=1e-12)
+    # N-MPJPE removes a global scale; P-MPJPE removes rotation, scale and translation
+    assert float(n_mpjpe(2.0 * (g - g[:, :1]), g)) == pytest.approx(0.0, abs=1e-9)
+    angle = 0.7
+    rot = torch.tensor([[math.cos(angle), -math.sin(angle), 0], [math.sin(angle),
+                        math.cos(angle), 0], [0, 0, 1]], dtype=torch.float64)
+    moved = 1.3 * g @ rot.T + torch.tensor([0.5, -1.0, 2.0], dtype=torch.float64)
+    assert float(p_mpjpe(moved, g)) == pytest.approx(0.0, abs=1e-9)
+    assert float(p_mpjpe(p, g)) <= float(mpjpe(p, g))
+    aligned = procrustes_align(p, g)
+    assert float((aligned - g).norm(dim=-1).mean()) == pytest.approx(float(p_mpjpe(p, g)))
+    mm = 1000 * g
+    off = mm.clone()
+    off[:, 1:] += torch.tensor([97.0, 0, 0], dtype=torch.float64)  # 97 mm on 16 of 17
+    assert float(pck(off, mm)) == pytest.approx(1.0)
+    assert float(pck(off, mm, threshold_mm=50.0)) == pytest.approx(1 / 17)
+    expect = np.mean([(1 + 16 * (t >= 100)) / 17 for t in range(5, 151, 5)])
+    assert float(auc(off, mm)) == pytest.approx(expect)
+
+
+def test_short_pretraining_run_learns_and_reloads(tmp_path):
+    from mocap_pipeline.body.synthetic import write_all
+    from mocap_pipeline.config import load_config
+    from mocap_pipeline.runner import run
+    from uplift.train import TrainConfig, _loaders, evaluate, load_checkpoint, pretrain
+
+    write_all(tmp_path / "models")
+    from mocap_pipeline.sources.synthetic import write_demo_archive
+
+    write_demo_archive(tmp_path / "amass")
+    (tmp_path / "c.yaml").write_text("input: amass\nbody_models: models\noutput: corpus\n"
+                                     "views_per_sequence: 2\n")
+    run(load_config(tmp_path / "c.yaml"), progress=False)
+    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), eval_stride=4,
+                      batch_size=64, epochs=20, lr=2e-3, max_steps=60, centre_stride=3,
+                      model=ModelConfig(**TINY))
+    _, _, _, val, perm = _loaders(tmp_path / "corpus", cfg)
+    torch.manual_seed(cfg.seed)
+    untrained = evaluate(UpliftUpsample(ModelConfig(tokens=13, **TINY)), val, perm)
+    history = pretrain(tmp_path / "corpus", tmp_path / "run", cfg)
+    assert history[-1]["steps"] == 60
+    assert all(math.isfinite(h["mpjpe_mm"]) for h in history)
+    assert history[-1]["mpjpe_mm"] < 0.7 * untrained["mpjpe_mm"]  # it learned
+    model = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    again = evaluate(model, val, perm)
+    assert again["mpjpe_mm"] == pytest.approx(history[-1]["mpjpe_mm"], rel=1e-5)
+    assert again["p_mpjpe_mm"] <= again["mpjpe_mm"]

@@ -153,9 +153,9 @@ class UpliftUpsample(nn.Module):
     """pose_2d (B, M, J, 2), keyframe_mask (B, M) bool -> (sequence (B, M, J, 3),
     centre (B, J, 3)); 3D is root-relative, in the units of the training targets."""
 
-    def __init__(self, cfg: ModelConfig = ModelConfig()) -> None:
+    def __init__(self, cfg: ModelConfig | None = None) -> None:
         super().__init__()
-        self.cfg = cfg
+        self.cfg = cfg = cfg or ModelConfig()
         j, dj, dt = cfg.num_joints, cfg.d_joint, cfg.d_temp
         self.joint_embed = nn.Linear(2, dj)
         self.joint_pos = nn.Parameter(torch.zeros(1, j, dj))

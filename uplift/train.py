@@ -119,10 +119,11 @@ def _loaders(corpus_dir: str | Path, cfg: TrainConfig):
     return train_ds, sampler, train, val, perm
 
 
-def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig = TrainConfig()
+def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None
              ) -> list[dict]:
     """Train on the corpus's train split, evaluate on its val split every epoch, and write
     ``checkpoint.pt`` and ``history.json`` to `out_dir`. Returns the per-epoch history."""
+    cfg = cfg or TrainConfig()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     out = Path(out_dir)

@@ -42,6 +42,13 @@ def _parser() -> argparse.ArgumentParser:
     ins.add_argument("folder")
     ins.add_argument("--json", action="store_true", help="print the tables as JSON")
 
+    h36m = sub.add_parser("h36m", help="convert the prepared Human3.6M files into a corpus")
+    h36m.add_argument("--data-3d", required=True, help="data_3d_h36m.npz (positions_3d)")
+    h36m.add_argument("--data-2d", help="2D detections, e.g. data_2d_h36m_cpn_ft_h36m_dbb.npz "
+                      "(default: project the 3D joints)")
+    h36m.add_argument("--output", required=True)
+    h36m.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
     fit.add_argument("rest", nargs=argparse.REMAINDER)
@@ -71,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
-               "inspect": cmd_inspect}[args.command]
+               "inspect": cmd_inspect, "h36m": cmd_h36m}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -143,6 +150,21 @@ def demo_config_text(fmt: str) -> str:
 
     text = (DATA_DIR / "demo.yaml").read_text()
     return text.replace("format: parquet", f"format: {fmt}")
+
+
+def cmd_h36m(args: argparse.Namespace) -> int:
+    from .manifest import validate_corpus
+    from .targets import write_h36m_corpus
+
+    m = write_h36m_corpus(args.data_3d, args.output, args.data_2d, args.format)
+    t = m["totals"]
+    splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
+    print(f"{args.output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "
+          f"({splits})")
+    problems = validate_corpus(args.output)
+    for p in problems:
+        print(p)
+    return EXIT_OK if not problems else EXIT_FAILED
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

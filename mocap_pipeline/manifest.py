@@ -9,6 +9,7 @@ give the same manifest.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections import Counter
 from importlib import resources
@@ -21,8 +22,14 @@ from .regressors import JointSet
 from .shards import SCHEMA_VERSION, read_shard, sha256_file, validate_shard
 
 
-def build_manifest(cfg: PipelineConfig, parts: list[dict], joint_set: JointSet) -> dict:
-    """The manifest from part-manifests in task order."""
+def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet) -> dict:
+    """The manifest from part-manifests in task order; `cfg` a PipelineConfig or, for
+    corpora made by other converters (target datasets), a plain dict of settings."""
+    if isinstance(cfg, dict):
+        config = cfg
+        config_sha = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()
+    else:
+        config, config_sha = cfg.resolved(), cfg.sha256()
     inputs = [i for p in parts for i in p["inputs"]]
     shards = [p["shard"] for p in parts if p["shard"]]
     per_split: dict[str, dict[str, int]] = {}
@@ -37,8 +44,8 @@ def build_manifest(cfg: PipelineConfig, parts: list[dict], joint_set: JointSet) 
     return {
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
-        "config": cfg.resolved(),
-        "config_sha256": cfg.sha256(),
+        "config": config,
+        "config_sha256": config_sha,
         "joint_set": {"name": joint_set.name, "names": list(joint_set.names),
                       "parents": list(joint_set.parents), "root": joint_set.root,
                       "flip_left": list(joint_set.flip_left),

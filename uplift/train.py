@@ -103,11 +103,12 @@ def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "c
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
-def _loaders(corpus_dir: str | Path, cfg: TrainConfig):
+def _loaders(corpus_dir: str | Path, cfg: TrainConfig, train_split: str = "train",
+             val_split: str = "val"):
     spec = cfg.spec()
-    train_ds = PoseWindows(Corpus(corpus_dir, "train"), spec, train=True,
+    train_ds = PoseWindows(Corpus(corpus_dir, train_split), spec, train=True,
                            centre_stride=cfg.centre_stride, seed=cfg.seed)
-    val_corpus = Corpus(corpus_dir, "val")
+    val_corpus = Corpus(corpus_dir, val_split)
     val_ds = PoseWindows(val_corpus, spec, train=False, centre_stride=cfg.centre_stride) \
         if val_corpus.num_clips else None
     sampler = ShardMixSampler(train_ds, seed=cfg.seed)
@@ -119,19 +120,29 @@ def _loaders(corpus_dir: str | Path, cfg: TrainConfig):
     return train_ds, sampler, train, val, perm
 
 
-def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None
-             ) -> list[dict]:
-    """Train on the corpus's train split, evaluate on its val split every epoch, and write
-    ``checkpoint.pt`` and ``history.json`` to `out_dir`. Returns the per-epoch history."""
+def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
+             init: str | Path | None = None, train_split: str = "train",
+             val_split: str = "val") -> list[dict]:
+    """Train on the corpus's `train_split`, evaluate on `val_split` every epoch, and write
+    ``checkpoint.pt`` and ``history.json`` to `out_dir`. `init`: a checkpoint to start
+    from (fine-tuning). Returns the per-epoch history."""
     cfg = cfg or TrainConfig()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    train_ds, sampler, train, val, perm = _loaders(corpus_dir, cfg)
-    mcfg = copy.deepcopy(cfg.model)
-    mcfg.num_joints, mcfg.tokens = len(train_ds.corpus.joint_names), cfg.spec().tokens
-    model = UpliftUpsample(mcfg).to(cfg.device)
+    train_ds, sampler, train, val, perm = _loaders(corpus_dir, cfg, train_split, val_split)
+    if init is not None:
+        model = load_checkpoint(init, cfg.device)
+        mcfg = model.cfg
+        if (mcfg.tokens, mcfg.num_joints) != (cfg.spec().tokens, len(train_ds.corpus.joint_names)):
+            raise ValueError(f"{init}: model takes {mcfg.tokens} frames x {mcfg.num_joints} "
+                             f"joints; the windows have {cfg.spec().tokens} x "
+                             f"{len(train_ds.corpus.joint_names)}")
+    else:
+        mcfg = copy.deepcopy(cfg.model)
+        mcfg.num_joints, mcfg.tokens = len(train_ds.corpus.joint_names), cfg.spec().tokens
+        model = UpliftUpsample(mcfg).to(cfg.device)
     ema = copy.deepcopy(model) if cfg.ema > 0 else None
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     centre = cfg.spec().tokens // 2
@@ -170,6 +181,15 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
     return history
 
 
+def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path,
+             cfg: TrainConfig | None = None, val_split: str = "test") -> list[dict]:
+    """Fine-tune a pre-trained checkpoint on a target-dataset corpus (e.g. Human3.6M from
+    ``mocap-pipeline h36m``) with the paper's fine-tuning rates (lr 2e-5, weight decay
+    2e-6 unless `cfg` says otherwise), evaluating on `val_split` (S9, S11: ``test``)."""
+    cfg = cfg or TrainConfig(lr=2e-5, weight_decay=2e-6)
+    return pretrain(corpus_dir, out_dir, cfg, init=checkpoint, val_split=val_split)
+
+
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
     """The model saved by `pretrain` (weights_only: nothing in the file can run code)."""
     ckpt = torch.load(path, map_location=device, weights_only=True)
@@ -189,16 +209,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=TrainConfig.frames)
     ap.add_argument("--out-stride", type=int, default=TrainConfig.out_stride)
     ap.add_argument("--in-strides", type=int, nargs="+", default=[4, 10, 20])
-    ap.add_argument("--lr", type=float, default=TrainConfig.lr)
+    ap.add_argument("--lr", type=float, default=None, help="default 4e-5 (2e-5 with --init)")
     ap.add_argument("--ema", type=float, default=0.0)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--init", help="checkpoint to fine-tune (then lr 2e-5, weight decay 2e-6 "
+                    "unless --lr is given, evaluated on --val-split)")
+    ap.add_argument("--val-split", default=None, help="default: val, or test with --init")
     args = ap.parse_args(argv)
+    lr = args.lr if args.lr is not None else (2e-5 if args.init else 4e-5)
     cfg = TrainConfig(frames=args.frames, out_stride=args.out_stride,
                       in_strides=tuple(args.in_strides), eval_stride=args.in_strides[0],
-                      batch_size=args.batch_size, epochs=args.epochs, lr=args.lr,
-                      ema=args.ema, device=args.device, num_workers=args.workers)
-    for row in pretrain(args.corpus, args.out, cfg):
+                      batch_size=args.batch_size, epochs=args.epochs, lr=lr,
+                      weight_decay=lr / 10, ema=args.ema, device=args.device,
+                      num_workers=args.workers)
+    val_split = args.val_split or ("test" if args.init else "val")
+    for row in pretrain(args.corpus, args.out, cfg, init=args.init, val_split=val_split):
         print(json.dumps(row))
     return 0
 

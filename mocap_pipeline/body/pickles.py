@@ -143,6 +143,12 @@ def _sparse_to_dense(value: _SparseStub, key: str, path: Path) -> np.ndarray:
     return dense
 
 
+def load_restricted(fileobj: Any, encoding: str = "latin1") -> Any:
+    """Unpickle numpy arrays, dicts, lists and plain values only (no other callable can
+    run); raises pickle.UnpicklingError for anything else."""
+    return _RestrictedUnpickler(fileobj, encoding=encoding).load()
+
+
 def load_model_pickle(path: str | Path) -> dict[str, Any]:
     """Read a SMPL-family pickle safely.
 

@@ -82,7 +82,11 @@ def check_data(data: ShardData, margin_px: float = 0.0) -> list[str]:
         return lines + offsets  # without sound offsets, clips cannot be cut out
     lines += _num_frames_lines(data) + _placement_lines(data) + _finite_lines(data)
     lines += _depth_lines(data) + _image_lines(data, margin_px)
-    return lines + _reprojection_lines(data)
+    reproj = _reprojection_lines(data)
+    if (data.meta.get("extra") or {}).get("joints_2d") == "detected":
+        # a target-dataset shard with detector 2D: only the cameras themselves are checked
+        reproj = [line for line in reproj if not line.startswith("reprojection")]
+    return lines + reproj
 
 
 # --------------------------------------------------------------------------- file level

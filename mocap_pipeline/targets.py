@@ -1,0 +1,76 @@
+"""Corpora of the target datasets (Human3.6M) in the same shards, manifest and checks as
+the AMASS corpora, so the loader and the training code read both alike."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from .manifest import build_manifest
+from .records import Clip
+from .regressors import load_joint_set
+from .shards import write_shard
+from .sources.h36m import array_digest, h36m_clips, load_positions_2d, load_positions_3d
+
+SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
+
+
+def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path | None = None,
+                      fmt: str = "parquet", clips_per_shard: int = 64) -> dict:
+    """Convert the prepared Human3.6M files into a corpus folder; returns the manifest.
+
+    Every (subject, action) is one input record (sha256 of its 3D array), split by subject
+    (S9, S11 test). With `data_2d` the shards hold detector 2D (marked
+    ``joints_2d: detected`` in their metadata, so validation skips the reprojection
+    check); without it, the projections of the 3D joints.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pos3d = load_positions_3d(data_3d)
+    pos2d = load_positions_2d(data_2d) if data_2d is not None else None
+    name = Path(data_3d).name
+    clips = h36m_clips(pos3d, pos2d, source=name)
+    js = load_joint_set("h36m17")
+    extra = {"source": "h36m", "joints_2d": "detected" if pos2d is not None else "projected"}
+    parts = []
+    for n, group in enumerate(_pack(clips, clips_per_shard)):
+        path = out / f"shard-{n:05d}{SUFFIX[fmt]}"
+        info = write_shard(path, group, fmt, joint_set=js.name, joint_names=list(js.names),
+                           extra=extra)
+        parts.append({"inputs": _inputs(group, pos3d), "shard": {
+            "path": path.name, "format": fmt, **info}})
+    config = {"source": "h36m", "data_3d": name,
+              "data_2d": None if data_2d is None else Path(data_2d).name, "format": fmt,
+              "fps": 50.0, "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
+    manifest = build_manifest(config, parts, js)
+    tmp = out / f".manifest.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, out / "manifest.json")
+    return manifest
+
+
+def _pack(clips: list[Clip], per_shard: int) -> list[list[Clip]]:
+    """Consecutive groups of about `per_shard` clips; a sequence's clips stay together."""
+    groups, current = [], []
+    for c in clips:
+        if current and len(current) >= per_shard and c.relpath != current[-1].relpath:
+            groups.append(current)
+            current = []
+        current.append(c)
+    return groups + ([current] if current else [])
+
+
+def _inputs(group: list[Clip], pos3d: dict) -> list[dict]:
+    """One input record per sequence of the group (all its camera views are in it)."""
+    out: dict[str, dict] = {}
+    for c in group:
+        world = pos3d[c.subject][c.sequence]
+        rec = out.setdefault(c.relpath, {
+            "relpath": c.relpath, "bytes": int(world.nbytes), "sha256": array_digest(world),
+            "status": "ok", "reason": None, "clips": 0, "frames": 0,
+            "source_frames": int(len(world)), "source_fps": 50.0, "model_type": None,
+            "split": c.split})
+        rec["clips"] += 1
+        rec["frames"] += c.num_frames
+    return list(out.values())

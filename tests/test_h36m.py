@@ -1,0 +1,108 @@
+"""Human3.6M prepared files -> corpus -> loader -> fine-tuning a pre-trained checkpoint."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cli import main
+from mocap_pipeline.errors import BadInput
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+from mocap_pipeline.manifest import validate_corpus
+from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
+
+
+def fake_positions(subjects=("S1", "S9"), actions=("Walking", "Eating"), frames=60, seed=0):
+    """{subject: {action: (T, 32, 3)}} standing people near the H36M stage centre, metres."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for s in subjects:
+        out[s] = {}
+        for a in actions:
+            t = np.arange(frames) / 50.0
+            body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
+            body[:, 2] = np.linspace(0.1, 1.7, 32)  # feet to head, z up
+            sway = 0.1 * np.sin(2 * np.pi * 0.5 * t)[:, None, None] * [1.0, 0.0, 0.0]
+            out[s][a] = (body[None] + sway).astype(np.float32)
+    return out
+
+
+@pytest.fixture(scope="module")
+def h36m_files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("h36m")
+    pos = fake_positions()
+    np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))
+    rig = load_rig("h36m")
+    det = {}
+    rng = np.random.default_rng(1)
+    for s, acts in pos.items():
+        cams = [c for c in rig.cameras if c.name.startswith(s + "/")]
+        det[s] = {a: [c.project_world(p[:, KEPT_JOINTS].astype(np.float64))
+                      + rng.normal(0, 3.0, (len(p), 17, 2)) for c in cams]
+                  for a, p in acts.items()}
+        for a in det[s]:  # detection files run a few frames longer than the mocap
+            det[s][a] = [np.concatenate([v, v[-2:]]) for v in det[s][a]]
+    meta = {"layout_name": "h36m", "num_joints": 17,
+            "keypoints_symmetry": [[4, 5, 6, 11, 12, 13], [1, 2, 3, 14, 15, 16]]}
+    np.savez(root / "data_2d_h36m_cpn_ft_h36m_dbb.npz", positions_2d=np.array(det, dtype=object),
+             metadata=np.array(meta, dtype=object))
+    return root
+
+
+def test_prepared_files_are_read_without_unrestricted_pickle(h36m_files, tmp_path):
+    pos = load_positions_3d(h36m_files / "data_3d_h36m.npz")
+    assert pos["S1"]["Walking"].shape == (60, 17, 3)
+    meta = read_npz_object(h36m_files / "data_2d_h36m_cpn_ft_h36m_dbb.npz", "metadata")
+    assert meta["num_joints"] == 17
+
+    class Evil:
+        def __reduce__(self):
+            import os
+
+            return (os.system, ("echo pwned",))
+
+    bad = tmp_path / "evil.npz"
+    np.savez(bad, positions_3d=np.array([Evil()], dtype=object))
+    with pytest.raises(BadInput, match="forbidden object"):
+        load_positions_3d(bad)
+
+
+@pytest.mark.parametrize("with_2d", [False, True])
+def test_h36m_corpus_validates_and_loads(h36m_files, tmp_path, with_2d):
+    out = tmp_path / "h36m"
+    args = ["h36m", "--data-3d", str(h36m_files / "data_3d_h36m.npz"), "--output", str(out)]
+    if with_2d:
+        args += ["--data-2d", str(h36m_files / "data_2d_h36m_cpn_ft_h36m_dbb.npz")]
+    assert main(args) == 0
+    assert validate_corpus(out) == []
+    corpus = Corpus(out, "test")
+    assert corpus.num_clips == 2 * 4  # S9: 2 actions x 4 cameras
+    sample = PoseWindows(corpus, WindowSpec(25, 1, (1,)), train=False)[30]
+    assert sample["pose_3d"].shape == (25, 17, 3)
+    assert torch.isfinite(sample["pose_2d"]).all()
+
+
+def test_finetune_from_a_pretrained_checkpoint(h36m_files, tmp_path):
+    from uplift.model import ModelConfig, UpliftUpsample
+    from uplift.train import TrainConfig, finetune
+
+    out = tmp_path / "h36m"
+    assert main(["h36m", "--data-3d", str(h36m_files / "data_3d_h36m.npz"), "--output",
+                 str(out)]) == 0
+    tiny = ModelConfig(tokens=13, d_joint=8, d_temp=32, spatial_blocks=1, temporal_blocks=1,
+                       heads=2, drop_path=0.0)
+    model = UpliftUpsample(tiny)
+    torch.save({"model": model.state_dict(), "model_config": asdict(tiny)},
+               tmp_path / "pre.pt")
+    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), eval_stride=4,
+                      batch_size=32, epochs=1, lr=1e-3, max_steps=5, model=tiny)
+    history = finetune(tmp_path / "pre.pt", out, tmp_path / "ft", cfg)
+    assert history[0]["steps"] == 5 and math.isfinite(history[0]["mpjpe_mm"])
+    bad = TrainConfig(frames=41, out_stride=2, in_strides=(2,), eval_stride=2, model=tiny)
+    with pytest.raises(ValueError, match="model takes 13 frames"):
+        finetune(tmp_path / "pre.pt", out, tmp_path / "ft2", bad)

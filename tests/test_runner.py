@@ -20,8 +20,9 @@ from mocap_pipeline.body.synthetic import write_all
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.manifest import manifest_schema, schema_errors, validate_corpus
-from mocap_pipeline.runner import plan, run
+from mocap_pipeline.runner import estimate_frames, plan, run
 from mocap_pipeline.shards import read_shard
+from mocap_pipeline.sources.amass import list_archive
 from mocap_pipeline.sources.synthetic import make_motion, write_demo_archive
 
 CONFIG = """
@@ -105,12 +106,18 @@ def test_manifest_schema_agrees_with_jsonschema(reference):
     assert len(ours) == len(theirs) == 2
 
 
-def test_plan_is_independent_of_workers(workspace):
+def test_plan_groups_sorted_inputs_by_estimated_frames(workspace):
+    """Tasks are consecutive runs of the sorted inputs, each closed once it reaches about
+    shard_frames estimated output frames (the plan takes no worker count at all)."""
     cfg = config(workspace, "unused")
     tasks = plan(cfg)
-    assert [t.relpaths for t in tasks] == [t.relpaths for t in plan(cfg)]
     flat = [r for t in tasks for r in t.relpaths]
-    assert flat == sorted(flat)
+    assert flat == sorted(flat) == list_archive(workspace / "amass")
+    assert len(tasks) >= 3
+    for t in tasks[:-1]:
+        assert t.estimated_frames >= cfg.shard_frames
+        est = [estimate_frames(workspace / "amass" / r, cfg) for r in t.relpaths]
+        assert sum(est) == t.estimated_frames and sum(est[:-1]) < cfg.shard_frames
 
 
 def test_two_workers_give_identical_bytes(reference, workspace):

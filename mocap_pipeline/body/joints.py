@@ -95,6 +95,17 @@ def _plan(model: BodyModel, m: np.ndarray, kw: np.ndarray | None,
                                                       dtype=np.int64))
 
 
+@dataclass(frozen=True)
+class ModelInfo:
+    """What JointRegressor keeps of its body model."""
+
+    path: str
+    model_type: str
+    num_joints: int
+    num_betas: int
+    template_shape: tuple[int, int]
+
+
 class JointRegressor:
     """Fast exact target joints for one (body model, regressor) pair.
 
@@ -105,7 +116,10 @@ class JointRegressor:
 
     def __init__(self, body_model: BodyModel, regressor, dtype: torch.dtype = torch.float32,
                  device: str | torch.device = "cpu", chunk_frames: int = 8192) -> None:
-        self.model = body_model
+        # only the model's description is kept: its arrays (hundreds of MB for SMPL-X) are
+        # not needed once the terms below are computed
+        self.model = ModelInfo(body_model.path, body_model.model_type, body_model.num_joints,
+                               body_model.num_betas, body_model.v_template.shape)
         self.dtype, self.device, self.chunk = dtype, torch.device(device), chunk_frames
         vw, kw = _regressor_arrays(regressor, body_model)
         support = np.nonzero(np.abs(vw).sum(axis=0) > 0)[0]  # vertices the regressor touches
@@ -191,9 +205,9 @@ class JointRegressor:
         c0, j0 = self.c0, self.j0
         if v_template is not None:
             v_template = np.asarray(v_template, dtype=np.float64)
-            if v_template.shape != self.model.v_template.shape:
+            if v_template.shape != self.model.template_shape:
                 raise BodyModelError(f"subject template has shape {v_template.shape}; the model "
-                                     f"{self.model.path} needs {self.model.v_template.shape}")
+                                     f"{self.model.path} needs {self.model.template_shape}")
             c0, j0 = self._a @ v_template[self._support], self._jr @ v_template
         return c0 + self.cs[:, :, : b.shape[0]] @ b, j0 + self.js[:, :, : b.shape[0]] @ b
 

@@ -42,6 +42,10 @@ def _parser() -> argparse.ArgumentParser:
     ins.add_argument("folder")
     ins.add_argument("--json", action="store_true", help="print the tables as JSON")
 
+    rep = sub.add_parser("report", help="statistics (and with --plot, a figure) of a corpus")
+    rep.add_argument("folder")
+    rep.add_argument("--plot", help="write a PNG figure here (needs the viz extra)")
+
     h36m = sub.add_parser("h36m", help="convert the prepared Human3.6M files into a corpus")
     h36m.add_argument("--data-3d", required=True, help="data_3d_h36m.npz (positions_3d)")
     h36m.add_argument("--data-2d", help="2D detections, e.g. data_2d_h36m_cpn_ft_h36m_dbb.npz "
@@ -78,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
-               "inspect": cmd_inspect, "h36m": cmd_h36m}[args.command]
+               "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -150,6 +154,23 @@ def demo_config_text(fmt: str) -> str:
 
     text = (DATA_DIR / "demo.yaml").read_text()
     return text.replace("format: parquet", f"format: {fmt}")
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import corpus_statistics, plot_report
+
+    if not (Path(args.folder) / "manifest.json").is_file():
+        print(f"error: {args.folder}/manifest.json not found (not a corpus folder)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    print(json.dumps(corpus_statistics(args.folder), indent=1))
+    if args.plot:
+        try:
+            print(f"figure: {plot_report(args.folder, args.plot)}")
+        except ImportError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    return EXIT_OK
 
 
 def cmd_h36m(args: argparse.Namespace) -> int:

@@ -375,3 +375,18 @@ def test_user_regressor_is_resolved_from_the_yaml_and_its_edits_invalidate_resum
     again = run(cfg, progress=False)
     assert again.resumed_tasks == 0  # edited files: every task redone
     assert again.manifest["totals"]["inputs_ok"] == first.manifest["totals"]["inputs_ok"]
+
+
+def test_report_statistics_and_plot(reference, tmp_path, capsys):
+    from mocap_pipeline.report import corpus_statistics
+
+    stats = json.loads(json.dumps(corpus_statistics(reference[0])))  # JSON-friendly
+    m = reference[1].manifest
+    assert stats["clips"] == m["totals"]["clips"] and stats["frames"] == m["totals"]["frames"]
+    assert sum(stats["frames_per_camera"].values()) == stats["frames"]
+    assert sum(stats["yaw_histogram"]) == stats["clips"]
+    assert 0.0 <= stats["root_u"]["p0"] and stats["root_u"]["p100"] <= 1.0
+    assert 0.5 < stats["root_depth_m"]["p0"] <= stats["root_depth_m"]["p100"] < 12.0
+    pytest.importorskip("matplotlib")
+    assert main(["report", str(reference[0]), "--plot", str(tmp_path / "r.png")]) == 0
+    assert (tmp_path / "r.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

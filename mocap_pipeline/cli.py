@@ -53,6 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     h36m.add_argument("--output", required=True)
     h36m.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
+    hp = sub.add_parser("3dhp-test", help="convert the MPI-INF-3DHP test set into a corpus")
+    hp.add_argument("--root", required=True, help="folder with TS1..TS6/annot_data.mat")
+    hp.add_argument("--output", required=True)
+    hp.add_argument("--fps", type=float, default=50.0, help="rate recorded with the clips")
+    hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
     fit.add_argument("rest", nargs=argparse.REMAINDER)
@@ -82,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
-               "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report}[args.command]
+               "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
+               "3dhp-test": cmd_3dhp}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -174,15 +181,27 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_h36m(args: argparse.Namespace) -> int:
-    from .manifest import validate_corpus
     from .targets import write_h36m_corpus
 
-    m = write_h36m_corpus(args.data_3d, args.output, args.data_2d, args.format)
+    return _report_target(write_h36m_corpus(args.data_3d, args.output, args.data_2d,
+                                            args.format), args.output)
+
+
+def cmd_3dhp(args: argparse.Namespace) -> int:
+    from .targets import write_3dhp_test_corpus
+
+    return _report_target(write_3dhp_test_corpus(args.root, args.output, args.format,
+                                                 args.fps), args.output)
+
+
+def _report_target(m: dict, output: str) -> int:
+    from .manifest import validate_corpus
+
     t = m["totals"]
     splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
-    print(f"{args.output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "
+    print(f"{output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "
           f"({splits})")
-    problems = validate_corpus(args.output)
+    problems = validate_corpus(output)
     for p in problems:
         print(p)
     return EXIT_OK if not problems else EXIT_FAILED

@@ -7,10 +7,13 @@ import json
 import os
 from pathlib import Path
 
+import h5py
+import numpy as np
+
 from .manifest import build_manifest
 from .records import Clip
 from .regressors import load_joint_set
-from .shards import write_shard
+from .shards import sha256_file, write_shard
 from .sources.h36m import array_digest, h36m_clips, load_positions_2d, load_positions_3d
 
 SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
@@ -25,24 +28,55 @@ def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path 
     ``joints_2d: detected`` in their metadata, so validation skips the reprojection
     check); without it, the projections of the 3D joints.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     pos3d = load_positions_3d(data_3d)
     pos2d = load_positions_2d(data_2d) if data_2d is not None else None
     name = Path(data_3d).name
     clips = h36m_clips(pos3d, pos2d, source=name)
-    js = load_joint_set("h36m17")
     extra = {"source": "h36m", "joints_2d": "detected" if pos2d is not None else "projected"}
+    config = {"source": "h36m", "data_3d": name,
+              "data_2d": None if data_2d is None else Path(data_2d).name, "format": fmt,
+              "fps": 50.0, "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
+    def describe(c: Clip) -> tuple[int, str, int]:
+        world = pos3d[c.subject][c.sequence]
+        return world.nbytes, array_digest(world), len(world)
+
+    return _write_corpus(clips, out, fmt, "h36m17", clips_per_shard, extra, config, describe)
+
+
+def write_3dhp_test_corpus(root: str | Path, out: str | Path, fmt: str = "parquet",
+                           fps: float = 50.0, clips_per_shard: int = 64) -> dict:
+    """Convert the MPI-INF-3DHP test set (``<root>/TS*/annot_data.mat``) into a corpus of
+    valid-frame clips (2D marked ``annotated``); returns the manifest."""
+    from .sources.mpi_inf_3dhp import clips_of_test_set
+
+    clips = clips_of_test_set(root, fps=fps)
+    config = {"source": "mpi_inf_3dhp_test", "root": Path(root).name, "format": fmt,
+              "fps": fps, "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
+    def describe(c: Clip) -> tuple[int, str, int]:
+        path = Path(root) / c.relpath
+        with h5py.File(path, "r") as f:
+            frames = int(np.asarray(f["valid_frame"][()]).size)
+        return path.stat().st_size, sha256_file(path), frames
+
+    return _write_corpus(clips, out, fmt, "mpi_inf_3dhp17", clips_per_shard,
+                         {"source": "mpi_inf_3dhp_test", "joints_2d": "annotated"}, config,
+                         describe)
+
+
+def _write_corpus(clips: list[Clip], out: str | Path, fmt: str, joint_set: str,
+                  clips_per_shard: int, extra: dict, config: dict, describe) -> dict:
+    """Shards of `clips` (sequences kept whole), manifest last; `describe(clip)` gives the
+    (bytes, sha256, frames) of the clip's source sequence for its input record."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    js = load_joint_set(joint_set)
     parts = []
     for n, group in enumerate(_pack(clips, clips_per_shard)):
         path = out / f"shard-{n:05d}{SUFFIX[fmt]}"
         info = write_shard(path, group, fmt, joint_set=js.name, joint_names=list(js.names),
                            extra=extra)
-        parts.append({"inputs": _inputs(group, pos3d), "shard": {
+        parts.append({"inputs": _inputs(group, describe), "shard": {
             "path": path.name, "format": fmt, **info}})
-    config = {"source": "h36m", "data_3d": name,
-              "data_2d": None if data_2d is None else Path(data_2d).name, "format": fmt,
-              "fps": 50.0, "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
     manifest = build_manifest(config, parts, js)
     tmp = out / f".manifest.json.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
@@ -61,16 +95,18 @@ def _pack(clips: list[Clip], per_shard: int) -> list[list[Clip]]:
     return groups + ([current] if current else [])
 
 
-def _inputs(group: list[Clip], pos3d: dict) -> list[dict]:
-    """One input record per sequence of the group (all its camera views are in it)."""
+def _inputs(group: list[Clip], describe) -> list[dict]:
+    """One input record per sequence of the group (all its clips are in it);
+    `describe(clip)` gives the sequence's (bytes, sha256, source frames)."""
     out: dict[str, dict] = {}
     for c in group:
-        world = pos3d[c.subject][c.sequence]
-        rec = out.setdefault(c.relpath, {
-            "relpath": c.relpath, "bytes": int(world.nbytes), "sha256": array_digest(world),
-            "status": "ok", "reason": None, "clips": 0, "frames": 0,
-            "source_frames": int(len(world)), "source_fps": 50.0, "model_type": None,
-            "split": c.split})
+        if c.relpath not in out:
+            size, sha, frames = describe(c)
+            out[c.relpath] = {
+                "relpath": c.relpath, "bytes": int(size), "sha256": sha, "status": "ok",
+                "reason": None, "clips": 0, "frames": 0, "source_frames": int(frames),
+                "source_fps": float(c.fps), "model_type": None, "split": c.split}
+        rec = out[c.relpath]
         rec["clips"] += 1
         rec["frames"] += c.num_frames
     return list(out.values())

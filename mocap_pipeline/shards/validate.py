@@ -81,12 +81,13 @@ def check_data(data: ShardData, margin_px: float = 0.0) -> list[str]:
     if offsets:
         return lines + offsets  # without sound offsets, clips cannot be cut out
     lines += _num_frames_lines(data) + _placement_lines(data) + _finite_lines(data)
-    lines += _depth_lines(data) + _image_lines(data, margin_px)
+    lines += _depth_lines(data)
     reproj = _reprojection_lines(data)
-    if (data.meta.get("extra") or {}).get("joints_2d") == "detected":
-        # a target-dataset shard with detector 2D: only the cameras themselves are checked
-        reproj = [line for line in reproj if not line.startswith("reprojection")]
-    return lines + reproj
+    if (data.meta.get("extra") or {}).get("joints_2d", "projected") != "projected":
+        # target-dataset shards with detected or annotated 2D: such 2D is neither an exact
+        # projection nor always inside the image; only the cameras themselves are checked
+        return lines + [line for line in reproj if not line.startswith("reprojection")]
+    return lines + _image_lines(data, margin_px) + reproj
 
 
 # --------------------------------------------------------------------------- file level

@@ -1,0 +1,97 @@
+"""MPI-INF-3DHP test set: ``<ROOT>/TS<n>/annot_data.mat`` (MATLAB v7.3, i.e. HDF5) as clips.
+
+Arrays read: ``annot3`` (camera-frame 3D, millimetres), ``annot2`` (pixels) and
+``valid_frame``; 17 joints in the test-set order (joint set ``mpi_inf_3dhp17``). MATLAB
+stores arrays transposed, so axes are found by size (17 joints, 3 or 2 coordinates,
+singletons dropped) rather than assumed. Invalid frames split a sequence into clips of
+valid runs. Cameras: TS1-TS4 the 2048 x 2048 studio camera, TS5-TS6 the 1920 x 1080
+outdoor camera, as in the published test-set calibration; the data is already in the
+camera frame, so the stored camera has R = I, t = 0.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..cameras import Camera, load_rig
+from ..errors import BadInput
+from ..records import Clip
+
+NUM_JOINTS = 17
+SEQUENCES = tuple(f"TS{i}" for i in range(1, 7))
+
+
+def _frames_joints_coords(array: np.ndarray, coords: int, where: str) -> np.ndarray:
+    """(T, 17, coords) from a MATLAB array with those axes in any order (plus singletons)."""
+    a = np.squeeze(np.asarray(array, dtype=np.float64))
+    if a.ndim == 2 and coords == 1:
+        a = a[:, :, None]
+    axes = list(range(a.ndim))
+    try:
+        j_axis = next(i for i in axes if a.shape[i] == NUM_JOINTS)
+        c_axis = next(i for i in axes if i != j_axis and a.shape[i] == coords)
+        t_axis = next(i for i in axes if i not in (j_axis, c_axis))
+    except StopIteration:
+        raise BadInput(f"{where}: shape {a.shape} has no (frames, 17, {coords}) axes") from None
+    return np.transpose(a, (t_axis, j_axis, c_axis))
+
+
+def read_test_sequence(path: str | Path) -> dict[str, np.ndarray]:
+    """{'joints_3d_camera_m': (T, 17, 3), 'joints_2d_px': (T, 17, 2), 'valid': (T,) bool}."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            missing = [k for k in ("annot3", "annot2", "valid_frame") if k not in f]
+            if missing:
+                raise BadInput(f"{path}: missing {', '.join(missing)} (not an annot_data.mat "
+                               "of the MPI-INF-3DHP test set)")
+            j3d = _frames_joints_coords(f["annot3"][()], 3, f"{path}: annot3") / 1000.0
+            j2d = _frames_joints_coords(f["annot2"][()], 2, f"{path}: annot2")
+            valid = np.asarray(f["valid_frame"][()]).reshape(-1) > 0
+    except OSError as exc:
+        raise BadInput(f"{path}: not a MATLAB v7.3 / HDF5 file ({exc})") from None
+    if not (len(j3d) == len(j2d) == len(valid)):
+        raise BadInput(f"{path}: annot3, annot2 and valid_frame have {len(j3d)}, {len(j2d)} "
+                       f"and {len(valid)} frames")
+    return {"joints_3d_camera_m": j3d, "joints_2d_px": j2d, "valid": valid}
+
+
+def sequence_camera(sequence: str) -> Camera:
+    """The published camera of a test sequence, in its own frame (R = I, t = 0)."""
+    rig = load_rig("mpi_inf_3dhp")
+    name = "TS5-6/outdoor" if sequence in ("TS5", "TS6") else "TS1-4/camera8"
+    cam = rig.camera(name).to_dict()
+    return Camera.from_dict(dict(cam, R=np.eye(3).tolist(), t=[0.0, 0.0, 0.0]))
+
+
+def valid_runs(valid: np.ndarray, min_frames: int = 1) -> list[tuple[int, int]]:
+    """[start, stop) ranges of consecutive valid frames, at least `min_frames` long."""
+    edges = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
+    starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a >= min_frames]
+
+
+def clips_of_test_set(root: str | Path, min_frames: int = 1, fps: float = 50.0) -> list[Clip]:
+    """Clips of every ``TS*/annot_data.mat`` under `root` (split ``test``); `fps` is
+    recorded with them (the files do not state their rate)."""
+    root = Path(root)
+    clips = []
+    found = [s for s in SEQUENCES if (root / s / "annot_data.mat").is_file()]
+    if not found:
+        raise BadInput(f"{root}: no TS1..TS6/annot_data.mat (MPI-INF-3DHP test set root)")
+    for seq in found:
+        data = read_test_sequence(root / seq / "annot_data.mat")
+        cam = sequence_camera(seq)
+        for a, b in valid_runs(data["valid"], min_frames):
+            clips.append(Clip(
+                clip_id=f"{seq}#{a}-{b}", relpath=f"{seq}/annot_data.mat", subset="MPI-INF-3DHP",
+                subject=seq, sequence=seq, split="test", gender="", model_type="",
+                fps=float(fps), joint_set="mpi_inf_3dhp17", camera=cam.to_dict(),
+                placement={"camera_name": cam.name, "yaw_rad": 0.0, "offset_m": [0.0, 0.0, 0.0],
+                           "frame_start": a, "frame_stop": b, "attempts": 0},
+                joints_3d_camera=data["joints_3d_camera_m"][a:b].astype(np.float32),
+                joints_2d=data["joints_2d_px"][a:b].astype(np.float32)))
+    return clips

@@ -4,9 +4,11 @@ A sample is centred on one frame t of one clip. Its output grid holds ``M = (N -
 s_out + 1`` frames ``t + s_out * k`` for ``k = -(M - 1) / 2 .. (M - 1) / 2`` (N = 351,
 s_out = 5 gives 71; N = 81, s_out = 2 gives 41). Grid frames past a clip's ends repeat its
 first / last frame (edge padding). A grid frame is a key-frame when its frame index is a
-multiple of s_in plus a phase: random during training (s_in drawn from ``in_strides`` too),
-0 for evaluation, as when key-frames start at the first video frame. Only key-frames carry
-2D input; the model fills in the rest.
+multiple of s_in plus a phase. Training: every frame is a centre, s_in is drawn from
+``in_strides`` and the phase among those that put key-frames on the sample's grid
+(``phase = t mod s_out + s_out * j``). Evaluation: key-frames start at the first frame
+(phase 0) and the centres are the output frames (t multiple of s_out), as at inference.
+Only key-frames carry 2D input; the model fills in the rest.
 
 Tensors of a sample (J joints):
 - ``pose_2d`` (M, J, 2) float32: 2D joints normalised with the clip's camera,
@@ -24,6 +26,7 @@ image's centre column, not the principal point: off by cx - w / 2, a few pixels)
 from __future__ import annotations
 
 import json
+import math
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -183,6 +186,8 @@ class PoseWindows(Dataset):
             raise ConfigError(f"flip must be none, random or always, got {flip!r}")
         self.corpus, self.spec, self.train, self.flip = corpus, spec, train, flip
         self.seed, self.epoch = seed, 0
+        if not train:  # evaluation centres are output frames: key-frames then lie on the grid
+            centre_stride = math.lcm(centre_stride, spec.out_stride)
         counts, self._where = [], []
         for si, lengths in enumerate(corpus.clip_lengths()):
             for ci, n in enumerate(lengths):
@@ -219,7 +224,8 @@ class PoseWindows(Dataset):
         rng = np.random.default_rng((self.seed, self.epoch, index))
         if self.train:
             s_in = int(rng.choice(self.spec.in_strides))
-            phase = int(rng.integers(s_in))
+            s_out = self.spec.out_stride
+            phase = (centre % s_out + s_out * int(rng.integers(s_in // s_out))) % s_in
         else:
             s_in, phase = self.spec.eval_stride or self.spec.in_strides[0], 0
         flip = self.flip == "always" or (self.flip == "random" and bool(rng.integers(2)))

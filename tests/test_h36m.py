@@ -106,3 +106,19 @@ def test_finetune_from_a_pretrained_checkpoint(h36m_files, tmp_path):
     bad = TrainConfig(frames=41, out_stride=2, in_strides=(2,), eval_stride=2, model=tiny)
     with pytest.raises(ValueError, match="model takes 13 frames"):
         finetune(tmp_path / "pre.pt", out, tmp_path / "ft2", bad)
+
+
+def test_2d_files_in_another_layout_or_shape_are_refused(h36m_files, tmp_path):
+    from mocap_pipeline.sources.h36m import load_positions_2d
+
+    det = {"S1": {"Walking": [np.zeros((60, 17, 2))] * 4}}
+    coco = tmp_path / "coco.npz"
+    np.savez(coco, positions_2d=np.array(det, dtype=object),
+             metadata=np.array({"layout_name": "coco"}, dtype=object))
+    with pytest.raises(BadInput, match="'coco' layout"):
+        load_positions_2d(coco)
+    three = tmp_path / "three.npz"
+    np.savez(three, positions_2d=np.array({"S1": {"Walking": [np.zeros((60, 17, 2))] * 3}},
+                                          dtype=object))
+    with pytest.raises(BadInput, match="expected 4 cameras"):
+        load_positions_2d(three)

@@ -72,7 +72,9 @@ def test_samples_match_the_shard_contents(corpus_dir):
     corpus, clips = all_clips(corpus_dir)
     spec = WindowSpec(81, 2, (4, 10, 20))
     ds = PoseWindows(corpus, spec, train=False)
-    assert len(ds) == sum(c.num_frames for c in clips)
+    # evaluation centres are the output frames (multiples of s_out = 2)
+    assert len(ds) == sum((c.num_frames + 1) // 2 for c in clips)
+    assert len(PoseWindows(corpus, spec, train=True)) == sum(c.num_frames for c in clips)
     rng = np.random.default_rng(0)
     for i in rng.choice(len(ds), 25, replace=False):
         s = ds[int(i)]
@@ -80,7 +82,9 @@ def test_samples_match_the_shard_contents(corpus_dir):
         cam = Camera.from_dict(clip.camera)
         grid, idx = window_indices(int(s["frame"]), clip.num_frames, spec)
         mask = s["keyframe_mask"].numpy()
+        assert int(s["frame"]) % 2 == 0
         assert mask.tolist() == (grid % 4 == 0).tolist()  # eval: s_in 4, phase 0
+        assert mask.any()
         want_2d = cam.normalize(clip.joints_2d[idx].astype(np.float64))
         got_2d = s["pose_2d"].numpy()
         np.testing.assert_allclose(got_2d[mask], want_2d[mask], atol=1e-5)
@@ -103,6 +107,23 @@ def test_flip_mirrors_and_swaps_sides(corpus_dir):
     np.testing.assert_allclose(b["pose_2d"][m][:, left, 0], -a["pose_2d"][m][:, right, 0])
     assert bool(b["flipped"]) and not bool(a["flipped"])
 
+
+
+@pytest.mark.parametrize("spec", [WindowSpec(81, 2, (4, 10, 20)), WindowSpec(351, 5, (5, 10, 20)),
+                                  WindowSpec(25, 1, (1, 3))])
+@pytest.mark.parametrize("train", [True, False])
+def test_every_sample_has_key_frames_on_its_grid(corpus_dir, spec, train):
+    """Key-frames must fall on the output grid, or a sample carries no 2D input at all."""
+    ds = PoseWindows(Corpus(corpus_dir), spec, train=train, seed=5)
+    step = max(1, len(ds) // 300)
+    for i in range(0, len(ds), step):
+        s = ds[i]
+        mask = s["keyframe_mask"]
+        assert mask.any(), (i, int(s["frame"]), int(s["in_stride"]))
+        # key-frames are exactly every s_in / s_out grid slots
+        slots = torch.nonzero(mask)[:, 0]
+        if len(slots) > 1:
+            assert set(torch.diff(slots).tolist()) == {int(s["in_stride"]) // spec.out_stride}
 
 
 def test_training_randomness_is_seeded(corpus_dir):

@@ -66,3 +66,11 @@ def test_missing_files_and_keys_are_named(tmp_path):
         f.create_dataset("annot3", data=np.zeros((3, 17, 1, 5)))
     with pytest.raises(BadInput, match="missing annot2, valid_frame"):
         read_test_sequence(p)
+
+
+@pytest.mark.parametrize("matlab_order", [True, False])
+def test_seventeen_frames_are_not_taken_for_joints(tmp_path, matlab_order):
+    j3d, _, _ = write_sequence(tmp_path / "TS1" / "annot_data.mat", frames=17,
+                               matlab_order=matlab_order, invalid=(0, 0))
+    seq = read_test_sequence(tmp_path / "TS1" / "annot_data.mat")
+    np.testing.assert_allclose(seq["joints_3d_camera_m"], j3d)

@@ -1,6 +1,8 @@
 """Pre-train the uplifting model on a mocap-pipeline corpus (AMASS shards).
 
-The paper's recipe: AdamW (lr 4e-5, weight decay 4e-6, both decayed by 0.99 per epoch),
+The paper's recipe: AdamW (lr 4e-5, weight decay 4e-6, both decayed by 0.99 per epoch;
+the weight decay is the paper's per-step decay, not multiplied by lr as torch's AdamW
+does, so torch gets ``weight_decay / lr`` and only lr is decayed),
 loss 0.5 * sequence MPJPE + 0.5 * centre MPJPE, input strides drawn per window, flips as
 within-batch augmentation (the second half of every batch is the mirrored first half),
 evaluation on the centre frame averaged over the original and the mirrored input, and an
@@ -23,7 +25,7 @@ import torch
 
 from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, WindowSpec
 
-from .metrics import mpjpe, n_mpjpe, p_mpjpe, uplift_loss
+from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
 from .model import ModelConfig, UpliftUpsample
 
 
@@ -77,18 +79,21 @@ def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Ten
     _, centre = model(pose_2d, mask)
     if not flip_average:
         return centre
-    f2, _ = flip_batch(pose_2d, torch.zeros(pose_2d.shape[:-1] + (3,)), perm)
-    _, fc = model(f2, mask)
+    sign = torch.tensor([-1.0, 1.0], dtype=pose_2d.dtype, device=pose_2d.device)
+    _, fc = model(pose_2d[:, :, perm] * sign, mask)
     fc = fc[:, perm] * torch.tensor([-1.0, 1.0, 1.0], dtype=fc.dtype, device=fc.device)
     return (centre + fc) / 2
 
 
 @torch.no_grad()
 def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "cpu",
-             flip_average: bool = True, max_batches: int = 0) -> dict[str, float]:
-    """Centre-frame MPJPE, N-MPJPE, P-MPJPE in millimetres over a loader."""
+             flip_average: bool = True, max_batches: int = 0, root: int = 0
+             ) -> dict[str, float]:
+    """Centre-frame MPJPE, N-MPJPE, P-MPJPE (mm), PCK at 150 mm and AUC over a loader;
+    `root` is the joint set's root joint."""
     model.eval()
-    sums, count = {"mpjpe_mm": 0.0, "n_mpjpe_mm": 0.0, "p_mpjpe_mm": 0.0}, 0
+    keys = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")
+    sums, count = dict.fromkeys(keys, 0.0), 0
     for i, batch in enumerate(loader):
         if max_batches and i >= max_batches:
             break
@@ -96,9 +101,11 @@ def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "c
         target = batch["pose_3d"][:, batch["pose_3d"].shape[1] // 2].to(device)
         pred = predict_centre(model, p2, mask, perm.to(device), flip_average)
         n = p2.shape[0]
-        sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target)) * n
-        sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target)) * n
+        sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target, root)) * n
+        sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target, root)) * n
         sums["p_mpjpe_mm"] += 1000 * float(p_mpjpe(pred, target)) * n
+        sums["pck150"] += float(pck(1000 * pred, 1000 * target, 150.0, root)) * n
+        sums["auc"] += float(auc(1000 * pred, 1000 * target, root)) * n
         count += n
     return {k: v / max(count, 1) for k, v in sums.items()}
 
@@ -144,8 +151,12 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
         mcfg.num_joints, mcfg.tokens = len(train_ds.corpus.joint_names), cfg.spec().tokens
         model = UpliftUpsample(mcfg).to(cfg.device)
     ema = copy.deepcopy(model) if cfg.ema > 0 else None
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # torch's AdamW decays by lr * weight_decay per step: divide so the per-step decay is
+    # the paper's, and decaying lr alone then decays both by lr_decay per epoch
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr,
+                            weight_decay=cfg.weight_decay / cfg.lr)
     centre = cfg.spec().tokens // 2
+    root = train_ds.corpus.root
     history, step = [], 0
     for epoch in range(cfg.epochs):
         train_ds.set_epoch(epoch)
@@ -155,7 +166,7 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
         for batch in train:
             b = with_flipped_half(batch, perm)
             seq, cen = model(b["pose_2d"].to(cfg.device), b["keyframe_mask"].to(cfg.device))
-            loss = uplift_loss(seq, cen, b["pose_3d"].to(cfg.device), centre, cfg.alpha)
+            loss = uplift_loss(seq, cen, b["pose_3d"].to(cfg.device), centre, cfg.alpha, root)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -167,10 +178,10 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
             step += 1
             if cfg.max_steps and step >= cfg.max_steps:
                 break
-        for group in opt.param_groups:  # lr and weight decay decay together per epoch
+        for group in opt.param_groups:  # per-step decay = lr * wd follows lr
             group["lr"] *= cfg.lr_decay
-            group["weight_decay"] *= cfg.lr_decay
-        scores = evaluate(ema or model, val, perm, cfg.device) if val is not None else {}
+        scores = evaluate(ema or model, val, perm, cfg.device, root=root) \
+            if val is not None else {}
         history.append({"epoch": epoch, "steps": step, "train_loss_m": float(np.mean(losses)),
                         "seconds": round(time.perf_counter() - t0, 2), **scores})
         torch.save({"model": (ema or model).state_dict(), "model_config": asdict(mcfg),
@@ -209,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=TrainConfig.frames)
     ap.add_argument("--out-stride", type=int, default=TrainConfig.out_stride)
     ap.add_argument("--in-strides", type=int, nargs="+", default=[4, 10, 20])
+    ap.add_argument("--eval-stride", type=int, default=None,
+                    help="input stride for evaluation (default 10 if trained with it, else "
+                         "the first of --in-strides)")
     ap.add_argument("--lr", type=float, default=None, help="default 4e-5 (2e-5 with --init)")
     ap.add_argument("--ema", type=float, default=0.0)
     ap.add_argument("--device", default="cpu")
@@ -218,8 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-split", default=None, help="default: val, or test with --init")
     args = ap.parse_args(argv)
     lr = args.lr if args.lr is not None else (2e-5 if args.init else 4e-5)
+    eval_stride = args.eval_stride or (10 if 10 in args.in_strides else args.in_strides[0])
     cfg = TrainConfig(frames=args.frames, out_stride=args.out_stride,
-                      in_strides=tuple(args.in_strides), eval_stride=args.in_strides[0],
+                      in_strides=tuple(args.in_strides), eval_stride=eval_stride,
                       batch_size=args.batch_size, epochs=args.epochs, lr=lr,
                       weight_decay=lr / 10, ema=args.ema, device=args.device,
                       num_workers=args.workers)

@@ -75,12 +75,30 @@ def load_positions_3d(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 def load_positions_2d(path: str | Path) -> dict[str, dict[str, list[np.ndarray]]]:
-    """{subject: {action: [per-camera (T', 17, 2) pixels]}} from a 2D detection file."""
+    """{subject: {action: [4 per-camera (T', 17, 2) pixels]}} from a 2D detection file in
+    the Human3.6M joint layout (``metadata.layout_name`` must say so when present)."""
     data = read_npz_object(path, "positions_2d")
     if not isinstance(data, dict):
         raise BadInput(f"{path}: 'positions_2d' is not a dict of subjects")
-    return {str(s): {str(a): [np.asarray(v, dtype=np.float64) for v in views]
-                     for a, views in acts.items()} for s, acts in data.items()}
+    try:
+        meta = read_npz_object(path, "metadata")
+    except BadInput:
+        meta = None
+    layout = (meta or {}).get("layout_name") if isinstance(meta, dict) else None
+    if layout is not None and layout != "h36m":
+        raise BadInput(f"{path}: 2D joints are in the {layout!r} layout; the h36m17 order is "
+                       "needed (convert the detections first)")
+    out: dict[str, dict[str, list[np.ndarray]]] = {}
+    for s, acts in data.items():
+        out[str(s)] = {}
+        for a, views in acts.items():
+            views = [np.asarray(v, dtype=np.float64) for v in views]
+            if len(views) != 4 or any(v.ndim != 3 or v.shape[1:] != (17, 2) for v in views):
+                shapes = [v.shape for v in views]
+                raise BadInput(f"{path}: {s}/{a} holds {shapes}; expected 4 cameras of "
+                               "(T, 17, 2) pixels")
+            out[str(s)][str(a)] = views
+    return out
 
 
 def _subject_cameras(rig: Rig, subject: str) -> list:

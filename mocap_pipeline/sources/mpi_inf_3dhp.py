@@ -27,16 +27,14 @@ SEQUENCES = tuple(f"TS{i}" for i in range(1, 7))
 def _frames_joints_coords(array: np.ndarray, coords: int, where: str) -> np.ndarray:
     """(T, 17, coords) from a MATLAB array with those axes in any order (plus singletons)."""
     a = np.squeeze(np.asarray(array, dtype=np.float64))
-    if a.ndim == 2 and coords == 1:
-        a = a[:, :, None]
-    axes = list(range(a.ndim))
-    try:
-        j_axis = next(i for i in axes if a.shape[i] == NUM_JOINTS)
-        c_axis = next(i for i in axes if i != j_axis and a.shape[i] == coords)
-        t_axis = next(i for i in axes if i not in (j_axis, c_axis))
-    except StopIteration:
-        raise BadInput(f"{where}: shape {a.shape} has no (frames, 17, {coords}) axes") from None
-    return np.transpose(a, (t_axis, j_axis, c_axis))
+    if a.ndim != 3:
+        raise BadInput(f"{where}: shape {a.shape} has no (frames, 17, {coords}) axes")
+    # the coordinate axis is first (MATLAB order) or last; the joint axis sits next to it,
+    # so T == 17 frames cannot be mistaken for the joints
+    for c_axis, j_axis, t_axis in ((2, 1, 0), (0, 1, 2)):
+        if a.shape[c_axis] == coords and a.shape[j_axis] == NUM_JOINTS:
+            return np.transpose(a, (t_axis, j_axis, c_axis))
+    raise BadInput(f"{where}: shape {a.shape} has no (frames, 17, {coords}) axes")
 
 
 def read_test_sequence(path: str | Path) -> dict[str, np.ndarray]:

@@ -36,7 +36,7 @@ import h5py
 import numpy as np
 import pyarrow.parquet as pq
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, IterableDataset, Sampler, get_worker_info
 
 from .errors import ConfigError
 from .shards import read_shard_data, shard_format
@@ -109,6 +109,11 @@ def clip_table(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                                                                                 dtype=object)
 
 
+#: what the loader reads of a shard (frames it does not use, e.g. world joints, stay on disk)
+_LOADER_COLUMNS = ("joints_2d", "joints_3d_camera", "camera_fx", "camera_fy", "camera_cx",
+                   "camera_cy", "camera_width", "camera_height")
+
+
 class Corpus:
     """A corpus folder (``manifest.json`` + shards), restricted to some splits.
 
@@ -153,7 +158,7 @@ class Corpus:
         if index in self._cache:
             self._cache.move_to_end(index)
             return self._cache[index]
-        data = read_shard_data(self.shards[index].path)
+        data = read_shard_data(self.shards[index].path, only=_LOADER_COLUMNS)
         c = data.columns
         arrays = {
             "joints_2d": data.frames["joints_2d"],
@@ -279,24 +284,57 @@ class ShardMixSampler(Sampler[int]):
     def __len__(self) -> int:
         return len(self.dataset)
 
-    def __iter__(self) -> Iterator[int]:
+    def groups(self) -> Iterator[np.ndarray]:
+        """The epoch's sample indices, one array per group of ``shards_at_once`` shards."""
         rng = np.random.default_rng((self.seed, self.epoch))
         order = rng.permutation(len(self._ranges)) if self.shuffle else \
             np.arange(len(self._ranges))
         for g in range(0, len(order), self.k):
             idx = np.concatenate([np.arange(a, b) for s in order[g:g + self.k]
                                   for a, b in self._ranges[s]])
-            yield from (rng.permutation(idx) if self.shuffle else idx).tolist()
+            yield rng.permutation(idx) if self.shuffle else idx
+
+    def __iter__(self) -> Iterator[int]:
+        for group in self.groups():
+            yield from group.tolist()
+
+
+class ShardStream(IterableDataset):
+    """The samples of a ShardMixSampler epoch as a stream in which each DataLoader worker
+    takes whole shard groups of its own (group g goes to worker g mod workers), so a
+    worker reads only its shards and holds only their cache."""
+
+    def __init__(self, dataset: PoseWindows, sampler: ShardMixSampler) -> None:
+        self.dataset, self.sampler = dataset, sampler
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.dataset.set_epoch(epoch)
+        self.sampler.set_epoch(epoch)
+
+    def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
+        info = get_worker_info()
+        worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
+        for g, group in enumerate(self.sampler.groups()):
+            if g % workers == worker:
+                for i in group:
+                    yield self.dataset[int(i)]
 
 
 def make_loader(folder: str | Path, split: str | Sequence[str] = "train",
                 spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
                 flip: str = "none", num_workers: int = 0, seed: int = 0,
                 centre_stride: int = 1, shards_at_once: int = 4) -> DataLoader:
-    """A torch DataLoader of PoseWindows batches over a corpus folder."""
+    """A torch DataLoader of PoseWindows batches over a corpus folder. With workers, each
+    worker streams whole shard groups of its own (ShardStream); call
+    ``loader.dataset.set_epoch(e)`` (or the sampler's) before each epoch."""
     corpus = Corpus(folder, split, cache_shards=shards_at_once)
     ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
                      seed=seed)
     sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)
-    return DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=num_workers,
-                      drop_last=False)  # workers re-created per epoch: they see set_epoch
+    if num_workers > 0:  # workers are re-created per epoch, so they see set_epoch
+        return DataLoader(ShardStream(ds, sampler), batch_size=batch_size,
+                          num_workers=num_workers, drop_last=False)
+    return DataLoader(ds, batch_size=batch_size, sampler=sampler, drop_last=False)

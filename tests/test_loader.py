@@ -168,3 +168,46 @@ def test_dataloader_batches(corpus_dir, workers):
 def test_missing_corpus_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="no manifest.json"):
         Corpus(tmp_path)
+
+
+def test_stream_gives_each_worker_its_own_shards(corpus_dir, monkeypatch):
+    import types
+
+    import mocap_pipeline.loader as loader_mod
+    from mocap_pipeline.loader import ShardStream
+
+    corpus = Corpus(corpus_dir, splits=None, cache_shards=1)
+    ds = PoseWindows(corpus, WindowSpec(9, 1, (1,)), centre_stride=4)
+    sampler = ShardMixSampler(ds, shards_at_once=1, seed=2)
+    groups = [set(np.asarray(g).tolist()) for g in sampler.groups()]
+    assert len(groups) == len(corpus.shards) >= 2
+    # in a worker: only the samples of its own groups (g mod workers == id)
+    for worker in (0, 1):
+        info = types.SimpleNamespace(id=worker, num_workers=2)
+        monkeypatch.setattr(loader_mod, "get_worker_info", lambda info=info: info)
+        got = {(int(s["clip"]), int(s["frame"])) for s in ShardStream(ds, sampler)}
+        want = set()
+        for g in groups[worker::2]:
+            for i in g:
+                si, ci, centre = ds.locate(i)
+                want.add((int(ds._clip_base[si] + ci), centre))
+        assert got == want
+    monkeypatch.undo()
+    # through a real DataLoader with two workers: every sample exactly once
+    loader = torch.utils.data.DataLoader(ShardStream(ds, sampler), batch_size=16,
+                                         num_workers=2)
+    seen = [(c, f) for b in loader
+            for c, f in zip(b["clip"].tolist(), b["frame"].tolist(), strict=True)]
+    assert len(seen) == len(set(seen)) == len(ds)
+
+
+def test_loader_reads_only_its_columns(corpus_dir):
+    from mocap_pipeline.shards import read_shard_data
+
+    corpus = Corpus(corpus_dir)
+    path = corpus.shards[0].path
+    part = read_shard_data(path, only=["joints_2d", "camera_fx"])
+    full = read_shard_data(path)
+    assert set(part.frames) == {"joints_2d"} and set(part.columns) == {"camera_fx"}
+    np.testing.assert_array_equal(part.frames["joints_2d"], full.frames["joints_2d"])
+    np.testing.assert_array_equal(part.columns["camera_fx"], full.columns["camera_fx"])

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, WindowSpec
+from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, ShardStream, WindowSpec
 
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
 from .model import ModelConfig, UpliftUpsample
@@ -119,8 +119,13 @@ def _loaders(corpus_dir: str | Path, cfg: TrainConfig, train_split: str = "train
     val_ds = PoseWindows(val_corpus, spec, train=False, centre_stride=cfg.centre_stride) \
         if val_corpus.num_clips else None
     sampler = ShardMixSampler(train_ds, seed=cfg.seed)
-    train = torch.utils.data.DataLoader(train_ds, batch_size=cfg.batch_size, sampler=sampler,
-                                        num_workers=cfg.num_workers, drop_last=False)
+    if cfg.num_workers > 0:  # each worker streams shard groups of its own
+        train = torch.utils.data.DataLoader(ShardStream(train_ds, sampler),
+                                            batch_size=cfg.batch_size,
+                                            num_workers=cfg.num_workers)
+    else:
+        train = torch.utils.data.DataLoader(train_ds, batch_size=cfg.batch_size,
+                                            sampler=sampler)
     val = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size,
                                       num_workers=cfg.num_workers) if val_ds else None
     perm = torch.as_tensor(train_ds.corpus.flip_perm, dtype=torch.long)

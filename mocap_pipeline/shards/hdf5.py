@@ -124,10 +124,11 @@ def read_hdf5(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     return clips_and_meta(read_hdf5_data(path), path)
 
 
-def read_hdf5_data(path: str | os.PathLike) -> ShardData:
+def read_hdf5_data(path: str | os.PathLike, only: Sequence[str] | None = None) -> ShardData:
     """Columnar content of an HDF5 shard, after checking its layout and metadata.
 
     The world joints come back in the canonical compact form (clips without them: 0 frames).
+    only: read just these clip columns and frame arrays (the layout check still runs).
     """
     with h5py.File(path, "r") as file:
         meta = _read_meta(path, file)
@@ -135,13 +136,13 @@ def read_hdf5_data(path: str | os.PathLike) -> ShardData:
         clips, frames = file["clips"], file["frames"]
         offsets = clips["offsets"][()].astype(np.int64)
         columns = {column.name: _read_column(clips[column.name], column)
-                   for column in CLIP_COLUMNS}
+                   for column in CLIP_COLUMNS if only is None or column.name in only}
         data = ShardData(meta, columns, {}, {})
         for name in FRAME_ARRAYS:
-            if name in frames:
+            if name in frames and (only is None or name in only):
                 data.frames[name] = frames[name][()].astype(np.float32, copy=False)
                 data.offsets[name] = offsets
-        if WORLD in frames:
+        if WORLD in frames and (only is None or WORLD in only):
             data.has_world = clips["has_world"][()].astype(bool)
             _compact_world(data)
     return data

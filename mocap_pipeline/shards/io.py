@@ -92,11 +92,13 @@ def read_shard(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     return hdf5.read_hdf5(path)
 
 
-def read_shard_data(path: str | os.PathLike, verify: bool = False) -> ShardData:
-    """Columnar content of a shard of either format; verify: Parquet page CRCs too."""
+def read_shard_data(path: str | os.PathLike, verify: bool = False,
+                    only: Sequence[str] | None = None) -> ShardData:
+    """Columnar content of a shard of either format; verify: Parquet page CRCs too;
+    only: just these clip columns and frame arrays."""
     if shard_format(path) == "parquet":
-        return parquet.read_parquet_data(path, verify_pages=verify)
-    return hdf5.read_hdf5_data(path)
+        return parquet.read_parquet_data(path, verify_pages=verify, only=only)
+    return hdf5.read_hdf5_data(path, only=only)
 
 
 def convert(src: str | os.PathLike, dst: str | os.PathLike) -> dict:

@@ -123,17 +123,22 @@ def read_parquet(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     return clips_and_meta(read_parquet_data(path), path)
 
 
-def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False) -> ShardData:
+def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False,
+                      only: Sequence[str] | None = None) -> ShardData:
     """Columnar content of a Parquet shard, after checking its schema and metadata.
 
     verify_pages: check every page's CRC (the validator does; training readers need not).
+    only: read just these columns (clip columns and frame arrays), e.g. for a loader; the
+    full-schema check is then skipped.
     """
-    table = pq.read_table(path, page_checksum_verification=verify_pages)
+    table = pq.read_table(path, page_checksum_verification=verify_pages,
+                          columns=None if only is None else list(only))
     meta = _read_meta(path, table.schema)
-    _check_schema(path, table.schema, arrow_schema(meta["num_joints"],
-                                                   WORLD in table.column_names))
+    if only is None:
+        _check_schema(path, table.schema, arrow_schema(meta["num_joints"],
+                                                       WORLD in table.column_names))
     columns = {column.name: _column_to_numpy(table.column(column.name), column.dtype)
-               for column in CLIP_COLUMNS}
+               for column in CLIP_COLUMNS if column.name in table.column_names}
     data = ShardData(meta, columns, {}, {})
     for name, (channels, _) in FRAME_ARRAYS.items():
         if name in table.column_names:

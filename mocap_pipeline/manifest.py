@@ -19,7 +19,7 @@ from typing import Any
 from . import __version__
 from .config import PipelineConfig
 from .regressors import JointSet
-from .shards import SCHEMA_VERSION, read_shard, sha256_file, validate_shard
+from .shards import SCHEMA_VERSION, read_shard_data, sha256_file, validate_shard
 
 
 def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet) -> dict:
@@ -174,14 +174,14 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
     problems += found
     if found:
         return problems
-    clips, meta = read_shard(p)
-    frames = sum(c.num_frames for c in clips)
-    if len(clips) != shard["clips"] or frames != shard["frames"]:
-        problems.append(f"{p}: holds {len(clips)} clips / {frames} frames, manifest says "
+    # validate_shard has checked the frames; the counts need only two small columns
+    data = read_shard_data(p, only=["relpath", "num_frames"])
+    relpaths, frames = data.columns["relpath"], int(data.columns["num_frames"].sum())
+    if len(relpaths) != shard["clips"] or frames != shard["frames"]:
+        problems.append(f"{p}: holds {len(relpaths)} clips / {frames} frames, manifest says "
                         f"{shard['clips']} / {shard['frames']}")
-    if meta.get("joint_set") != manifest["joint_set"]["name"]:
-        problems.append(f"{p}: joint set {meta.get('joint_set')!r}, manifest says "
+    if data.meta.get("joint_set") != manifest["joint_set"]["name"]:
+        problems.append(f"{p}: joint set {data.meta.get('joint_set')!r}, manifest says "
                         f"{manifest['joint_set']['name']!r}")
-    for c in clips:
-        clips_by_input[c.relpath] += 1
+    clips_by_input.update(str(r) for r in relpaths)
     return problems

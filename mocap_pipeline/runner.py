@@ -160,9 +160,10 @@ def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: s
 _CONVERTERS: dict[str, Converter] = {}  # per (config, body-model folder)
 
 
-def _converter(cfg: PipelineConfig) -> Converter:
-    """One Converter per config per process: body models and regressors load once."""
-    key = f"{cfg.sha256()}\0{cfg.body_models}\0{resources_digest(cfg)}"
+def _converter(cfg: PipelineConfig, files_sha: str) -> Converter:
+    """One Converter per config per process: body models and regressors load once.
+    files_sha: digest of the model and resource files (run() hashes them once)."""
+    key = f"{cfg.sha256()}\0{cfg.body_models}\0{files_sha}"
     if key not in _CONVERTERS:
         _CONVERTERS[key] = Converter(cfg)
     return _CONVERTERS[key]
@@ -215,7 +216,7 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
     torch.set_num_threads(1)
     try:
         with threadpool_limits(1):
-            conv = _converter(cfg)
+            conv = _converter(cfg, models_sha)
             clips, inputs = [], []
             for rel, _, sha in hashes:
                 c, rec = conv.convert(root_p, rel, sha)
@@ -317,7 +318,7 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     parts.sort(key=lambda p: p["index"])
     from .manifest import build_manifest
 
-    manifest = build_manifest(cfg, parts, _converter(cfg).joint_set)
+    manifest = build_manifest(cfg, parts, _converter(cfg, models_sha).joint_set)
     path = out / "manifest.json"
     _write_json_atomic(path, manifest)
     if remote:  # shards and parts first, the manifest last

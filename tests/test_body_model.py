@@ -50,12 +50,12 @@ def test_smplx_forward_runs_on_each_model(models, model_type):
     t = 3
     poses = rng.normal(0, 0.3, (t, 3 * m.num_joints))
     trans = rng.normal(0, 1, (t, 3))
-    verts, joints = m.smplx_forward(poses, rng.normal(0, 1, m.num_betas), trans)
+    betas = rng.normal(0, 1, m.num_betas)
+    verts, joints = m.smplx_forward(poses, betas, trans)
     assert verts.shape == (t, m.num_vertices, 3) and joints.shape == (t, m.num_joints, 3)
     assert np.isfinite(verts).all()
-    # the root joint is rotated in place: its position is rest root + trans
-    np.testing.assert_allclose(joints[:, 0], m.rest_joints(
-        rng.normal(0, 1, m.num_betas) * 0)[0] + trans, atol=0.2)
+    # the root joint is rotated in place: its position is the shaped rest root + trans
+    np.testing.assert_allclose(joints[:, 0], m.rest_joints(betas)[0] + trans, atol=1e-6)
 
 
 def test_sixteen_betas_differ_from_ten(models):

@@ -21,9 +21,8 @@ import torch
 from mocap_pipeline.body import load_body_model
 from mocap_pipeline.body.joints import JointRegressor
 from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
-from mocap_pipeline.body.synthetic import write_body_model, write_dmpl
 from mocap_pipeline.regressors import load_regressor
-from mocap_pipeline.sources.synthetic import make_motion
+from mocap_pipeline.synthetic import make_motion, write_body_model, write_dmpl
 
 
 def best_time(fn, repeats: int) -> float:

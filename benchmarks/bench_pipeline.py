@@ -26,7 +26,6 @@ import torch
 
 from mocap_pipeline.body import find_model_file, load_body_model
 from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
-from mocap_pipeline.body.synthetic import write_all
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.config import DATA_DIR, load_config
 from mocap_pipeline.manifest import validate_corpus
@@ -34,7 +33,7 @@ from mocap_pipeline.regressors import load_regressor
 from mocap_pipeline.resample import lerp_frames, sample_positions
 from mocap_pipeline.runner import run
 from mocap_pipeline.sources.amass import list_archive, read_motion
-from mocap_pipeline.sources.synthetic import write_archive
+from mocap_pipeline.synthetic import write_all, write_archive
 
 
 def baseline(root: Path, models: Path, relpaths: list[str], out: Path, threads: int) -> int:

@@ -82,7 +82,7 @@ def _run_options(p: argparse.ArgumentParser) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["fit-regressor"]:
-        from .fit_regressor import main_fit
+        from .regressors.fitting import main_fit
 
         return _guard(lambda: main_fit(argv[1:]))
     args = _parser().parse_args(argv)
@@ -130,10 +130,9 @@ def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress) -
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .body.synthetic import write_all
     from .config import load_config
     from .manifest import validate_corpus
-    from .sources.synthetic import write_demo_archive
+    from .synthetic import write_all, write_demo_archive
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)

@@ -20,13 +20,22 @@ from .body.joints import JointRegressor
 from .cameras import Rig, load_rig
 from .config import PipelineConfig
 from .errors import BadInput, PipelineError
+from .files import sha256_file
 from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
 from .records import Clip, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
-from .shards import sha256_file
 from .sources.amass import assign_split, read_motion
+from .sources.mpi_inf_3dhp import training_rig
+
+
+def load_pipeline_rig(spec: str) -> Rig:
+    """The rig a config's ``rig`` names: a shipped rig, a rig YAML, or an MPI-INF-3DHP
+    ``camera.calibration`` file (the dataset's own format, read by its source)."""
+    if spec.endswith(".calibration"):
+        return training_rig(spec, name=Path(spec).stem)
+    return load_rig(spec)
 
 
 def derived_seed(seed: int, relpath: str) -> int:
@@ -74,7 +83,7 @@ class Converter:
     @property
     def rig(self) -> Rig:
         if self._rig is None:
-            self._rig = load_rig(self.cfg.rig)
+            self._rig = load_pipeline_rig(self.cfg.rig)
         return self._rig
 
     def joint_regressor(self, model_type: str, gender: str) -> JointRegressor:

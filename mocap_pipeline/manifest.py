@@ -18,8 +18,9 @@ from typing import Any
 
 from . import __version__
 from .config import PipelineConfig
+from .files import sha256_file
 from .regressors import JointSet
-from .shards import SCHEMA_VERSION, read_shard_data, sha256_file, validate_shard
+from .shards import SCHEMA_VERSION, read_shard_data, validate_shard
 
 
 def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet) -> dict:

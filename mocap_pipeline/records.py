@@ -11,15 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Number of kinematic joints (root included) of each model type.
-NUM_JOINTS = {"smpl": 24, "smplh": 52, "smplx": 55}
-
 
 @dataclass
 class Motion:
     """One motion sequence in SMPL-family parameters.
 
-    poses: (T, 3K) float64 axis-angle, K = NUM_JOINTS[model_type], kinematic order
+    poses: (T, 3K) float64 axis-angle, K = skeleton.NUM_JOINTS[model_type], kinematic order
         (SMPL-X: root, 21 body, jaw, left eye, right eye, 15 left hand, 15 right hand).
     trans: (T, 3) float64 root translation, metres, z-up world.
     betas: (B,) float64 shape coefficients (all of them, e.g. 16 for AMASS).

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 _EPS = 1e-12
+#: the world's up axis (z-up, metres)
+WORLD_UP = np.array([0.0, 0.0, 1.0])
 
 
 def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
@@ -92,3 +96,41 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def quat_wxyz_to_matrix(q_wxyz: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion (w, x, y, z); normalised first.
+
+    The matrix rotates vectors the way the quaternion does (``v' = q v q*``).
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    norm = np.linalg.norm(q)
+    if q.shape != (4,) or not np.isfinite(norm) or norm < 1e-8:
+        raise ValueError(f"expected a non-zero quaternion (w, x, y, z), got {q_wxyz!r}")
+    return quat_to_matrix(q / norm)
+
+
+def nearest_rotation(m: np.ndarray) -> np.ndarray:
+    """Closest proper rotation (3, 3) to ``m`` in the Frobenius norm (SVD).
+
+    Calibration files print rotations with ~7 digits; this removes the rounding.
+    """
+    u, _, vt = np.linalg.svd(np.asarray(m, dtype=np.float64))
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def look_at_rotation(centre_m: np.ndarray, target_m: np.ndarray,
+                     up: np.ndarray = WORLD_UP) -> np.ndarray:
+    """World-to-camera rotation (3, 3) of a camera at ``centre_m`` aimed at ``target_m``.
+
+    No roll: the camera's x axis stays horizontal (perpendicular to ``up``), y points down.
+    """
+    forward = np.asarray(target_m, float) - np.asarray(centre_m, float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    if np.linalg.norm(right) < 1e-6:
+        raise ValueError("look_at: the viewing direction is parallel to the up vector")
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward])

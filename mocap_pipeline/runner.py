@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import sys
 import time
 import zipfile
@@ -30,17 +29,16 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .cameras import load_rig
 from .config import DATA_DIR, PipelineConfig
-from .convert import Converter
+from .convert import Converter, load_pipeline_rig
 from .errors import ConfigError, PipelineError
+from .files import sha256_file, write_json
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
-from .shards import SCHEMA_VERSION, sha256_file, write_shard
+from .shards import FORMATS, SCHEMA_VERSION, write_shard
 from .sources.amass import list_archive
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
-SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
 
 
 @dataclass(frozen=True)
@@ -133,7 +131,7 @@ def preflight(cfg: PipelineConfig) -> None:
         raise ConfigError(f"{where}: body_models {cfg.body_models!r} is not a folder")
     try:
         load_joint_set(cfg.joint_set)
-        load_rig(cfg.rig)
+        load_pipeline_rig(cfg.rig)
     except (PipelineError, ValueError, KeyError, OSError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
     reg = cfg.regressor
@@ -167,16 +165,6 @@ def _converter(cfg: PipelineConfig, files_sha: str) -> Converter:
     if key not in _CONVERTERS:
         _CONVERTERS[key] = Converter(cfg)
     return _CONVERTERS[key]
-
-
-def _write_json_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w") as fh:
-        fh.write(json.dumps(data, indent=1, sort_keys=True) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())  # the rename must never expose an empty file after a crash
-    os.replace(tmp, path)
 
 
 def _load_part(path: Path) -> dict | None:
@@ -224,7 +212,7 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
                 inputs.append(rec.to_dict())
     finally:
         torch.set_num_threads(threads)
-    shard_path = out_p / f"{task.name}{SUFFIX[cfg.format]}"
+    shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"
     shard = None
     if clips:
         info = write_shard(shard_path, clips, cfg.format, joint_set=conv.joint_set.name,
@@ -236,7 +224,7 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
     part = {"task": task.name, "index": task.index, "task_key": key, "inputs": inputs,
             "shard": shard, "source_frames": sum(r["source_frames"] for r in inputs),
             "seconds": round(time.perf_counter() - t0, 3)}
-    _write_json_atomic(part_path, part)
+    write_json(part_path, part)
     return dict(part, resumed=False)
 
 
@@ -320,7 +308,7 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
 
     manifest = build_manifest(cfg, parts, _converter(cfg, models_sha).joint_set)
     path = out / "manifest.json"
-    _write_json_atomic(path, manifest)
+    write_json(path, manifest)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \
             [f"parts/{p['task']}.json" for p in parts] + ["manifest.json"]
@@ -354,7 +342,7 @@ def _remove_stale(out: Path, tasks: list[Task], fmt: str) -> None:
     keep = {t.name for t in tasks}
     for p in list(out.glob("shard-*")) + list((out / "parts").glob("shard-*.json")):
         name = p.name.split(".")[0]
-        if name not in keep or (p.parent == out and p.suffix != SUFFIX[fmt]):
+        if name not in keep or (p.parent == out and p.suffix != FORMATS[fmt][0]):
             p.unlink(missing_ok=True)
 
 

@@ -3,20 +3,17 @@ the AMASS corpora, so the loader and the training code read both alike."""
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from .files import sha256_file, write_json
 from .manifest import build_manifest
 from .records import Clip
 from .regressors import load_joint_set
-from .shards import sha256_file, write_shard
+from .shards import FORMATS, write_shard
 from .sources.h36m import array_digest, h36m_clips, load_positions_2d, load_positions_3d
-
-SUFFIX = {"parquet": ".parquet", "hdf5": ".h5"}
 
 
 def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path | None = None,
@@ -72,15 +69,13 @@ def _write_corpus(clips: list[Clip], out: str | Path, fmt: str, joint_set: str,
     js = load_joint_set(joint_set)
     parts = []
     for n, group in enumerate(_pack(clips, clips_per_shard)):
-        path = out / f"shard-{n:05d}{SUFFIX[fmt]}"
+        path = out / f"shard-{n:05d}{FORMATS[fmt][0]}"
         info = write_shard(path, group, fmt, joint_set=js.name, joint_names=list(js.names),
                            extra=extra)
         parts.append({"inputs": _inputs(group, describe), "shard": {
             "path": path.name, "format": fmt, **info}})
     manifest = build_manifest(config, parts, js)
-    tmp = out / f".manifest.json.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, out / "manifest.json")
+    write_json(out / "manifest.json", manifest)
     return manifest
 
 

@@ -3,7 +3,7 @@
     python regressors/build_synthetic.py            # writes into this folder
     python regressors/build_synthetic.py OUT_DIR    # writes elsewhere (tests compare)
 
-The synthetic models (``mocap_pipeline.body.synthetic``) are not SMPL, so the fitted
+The synthetic models (``mocap_pipeline.synthetic``) are not SMPL, so the fitted
 Human3.6M regressor cannot apply to them. Instead every target joint gets a point defined
 from the model's own rest skeleton (a mix of kinematic joints plus a small offset, e.g.
 H36M pelvis = mean of the hips, neck/nose = in front of the face) and about 6 template
@@ -34,9 +34,10 @@ import numpy as np
 import yaml
 
 from mocap_pipeline.body import load_body_model
-from mocap_pipeline.body.synthetic import write_body_model
-from mocap_pipeline.fit_regressor import simplex_lstsq
-from mocap_pipeline.regressors import kinematic_names, load_joint_set, write_matrix_npz
+from mocap_pipeline.regressors import load_joint_set, write_matrix_npz
+from mocap_pipeline.regressors.fitting import simplex_lstsq
+from mocap_pipeline.skeleton import joint_names
+from mocap_pipeline.synthetic import write_body_model
 
 PER_OCTANT = 3  # nearest vertices considered per octant around a target point
 KEEP = 6  # vertices kept per joint
@@ -78,7 +79,7 @@ def target_points(model, set_name: str) -> np.ndarray:
     """(J, 3) rest-pose target points in metres for the joint set's rows."""
     js = load_joint_set(set_name)
     skeleton = model.rest_joints()
-    names = kinematic_names(model.model_type)
+    names = joint_names(model.model_type)
     rows = []
     for name in js.names:
         mix, offset = TARGETS[set_name][name]
@@ -89,7 +90,7 @@ def target_points(model, set_name: str) -> np.ndarray:
 
 def eligible_vertices(model) -> np.ndarray:
     """(V,) bool: vertices not skinned to the jaw or the eyeballs."""
-    names = kinematic_names(model.model_type)
+    names = joint_names(model.model_type)
     face = [names.index(n) for n in ("jaw", "left_eye", "right_eye") if n in names]
     return ~(model.weights[:, face] > 0).any(axis=1) if face else np.ones(model.num_vertices,
                                                                            bool)
@@ -174,7 +175,7 @@ def build(out_dir: Path) -> list[Path]:
     for topology, model in models.items():
         table[topology] = {"num_vertices": model.num_vertices,
                            "description": f"the project's synthetic {TOPOLOGIES[topology]} "
-                                          "mesh (mocap_pipeline.body.synthetic)",
+                                          "mesh (mocap_pipeline.synthetic)",
                            "tolerance_m": 0.005, "probes": probes(model)}
         for set_name in TARGETS:
             weights = build_regressor(model, set_name)

@@ -3,7 +3,7 @@ smpl: {num_vertices: 6890, description: the real SMPL / SMPL-H mesh}
 smplx: {num_vertices: 10475, description: the real SMPL-X mesh}
 synthetic_smpl:
   num_vertices: 6890
-  description: the project's synthetic smpl mesh (mocap_pipeline.body.synthetic)
+  description: the project's synthetic smpl mesh (mocap_pipeline.synthetic)
   tolerance_m: 0.005
   probes:
     ids: [0, 459, 919, 1378, 1837, 2296, 2756, 3215, 3674, 4133, 4593, 5052, 5511,
@@ -27,7 +27,7 @@ synthetic_smpl:
     - [-0.7647, 0.4214, 0.0739]
 synthetic_smplx:
   num_vertices: 10475
-  description: the project's synthetic smplx mesh (mocap_pipeline.body.synthetic)
+  description: the project's synthetic smplx mesh (mocap_pipeline.synthetic)
   tolerance_m: 0.005
   probes:
     ids: [0, 698, 1397, 2095, 2793, 3491, 4190, 4888, 5586, 6284, 6983, 7681, 8379,

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from mocap_pipeline.body import find_model_file, load_body_model
-from mocap_pipeline.body.synthetic import write_body_model, write_dmpl
 from mocap_pipeline.errors import BodyModelError
+from mocap_pipeline.synthetic import write_body_model, write_dmpl
 
 
 @pytest.fixture(scope="module")

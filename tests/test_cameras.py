@@ -16,18 +16,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mocap_pipeline.cameras import (
-    Y_UP_TO_Z_UP,
     Camera,
     Region,
     derive_region,
     load_rig,
     project_batch,
     project_torch,
-    read_3dhp_calibration,
     stack_cameras,
     world_to_camera_batch,
 )
+from mocap_pipeline.convert import load_pipeline_rig
 from mocap_pipeline.errors import BadInput, ConfigError
+from mocap_pipeline.sources.mpi_inf_3dhp import Y_UP_TO_Z_UP, read_3dhp_calibration, training_rig
 
 # The published calibration lives beside the repository (shared/reference), not in it.
 _JSON_PLACES = [Path(__file__).resolve().parents[1] / "shared/reference/h36m_cameras.json",
@@ -404,9 +404,11 @@ def test_3dhp_calibration_parser(tmp_path):
 
 def test_3dhp_train_rig(tmp_path):
     path = write(tmp_path / "camera.calibration", CALIBRATION)
-    rig = load_rig("mpi_inf_3dhp_train", calibration=path)
+    rig = training_rig(path)
     assert rig.names == ["0", "1"] and rig.region_derived
-    assert load_rig(path).names == ["0", "1"]
+    assert load_pipeline_rig(str(path)).names == ["0", "1"]
+    with pytest.raises(ConfigError, match="training_rig"):
+        load_rig(path)
     person = stick_figure() + rig.region.centre_m
     for camera in rig:
         assert camera.visible(camera.world_to_camera(person), 10).all()

@@ -7,15 +7,15 @@ import pytest
 import yaml
 
 from mocap_pipeline.body import load_body_model
-from mocap_pipeline.body.synthetic import write_body_model
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.fit_regressor import (
+from mocap_pipeline.regressors import evaluate, load_regressor
+from mocap_pipeline.regressors.fitting import (
     fit_regressor,
     main_fit,
     simplex_lstsq,
     write_dense_regressor,
 )
-from mocap_pipeline.regressors import evaluate, load_regressor
+from mocap_pipeline.synthetic import write_body_model
 
 TRAIN = 40
 

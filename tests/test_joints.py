@@ -8,10 +8,10 @@ import torch
 
 from mocap_pipeline.body import load_body_model
 from mocap_pipeline.body.joints import JointRegressor, reference_joints, rodrigues
-from mocap_pipeline.body.synthetic import write_body_model, write_dmpl
 from mocap_pipeline.errors import BodyModelError
 from mocap_pipeline.records import Motion
 from mocap_pipeline.rotations import axis_angle_to_matrix
+from mocap_pipeline.synthetic import write_body_model, write_dmpl
 
 T = 24
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from mocap_pipeline.body.synthetic import write_all
 from mocap_pipeline.cameras import Camera
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
@@ -21,7 +20,7 @@ from mocap_pipeline.loader import (
 )
 from mocap_pipeline.runner import run
 from mocap_pipeline.shards import read_shard
-from mocap_pipeline.sources.synthetic import write_demo_archive
+from mocap_pipeline.synthetic import write_all, write_demo_archive
 
 CONFIG = """
 input: amass

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
+from mocap_pipeline import skeleton
 from mocap_pipeline.body import load_body_model
-from mocap_pipeline.body.synthetic import write_body_model
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.regressors import (
     REGRESSOR_DIR,
@@ -21,13 +21,13 @@ from mocap_pipeline.regressors import (
     check_regressor,
     detect_topology,
     evaluate,
-    kinematic_joint_set,
     load_joint_set,
     load_regressor,
     read_matrix,
     shipped_joint_sets,
     write_matrix_npz,
 )
+from mocap_pipeline.synthetic import write_body_model
 
 H36M_LEGS_SWAPPED = [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
 H36M_ARMS_SWAPPED = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 15, 16, 11, 12, 13]
@@ -82,13 +82,9 @@ def test_shipped_joint_sets_are_valid_trees_with_involutive_flips():
     assert list(h36m.flip_permutation()[[1, 4, 11, 14]]) == [4, 1, 14, 11]
 
 
-def test_smpl24_and_kinematic_sets_match_the_model_trees(models):
+def test_smpl24_matches_the_model_tree(models):
     smpl24 = load_joint_set("smpl24")
     assert smpl24.parents == models["smpl"].parents.tolist()
-    for t in ("smpl", "smplh", "smplx"):
-        js = kinematic_joint_set(t)
-        assert js.parents == models[t].parents.tolist()
-        assert js.num_joints == models[t].num_joints
 
 
 def _js(**changes) -> dict:
@@ -228,7 +224,11 @@ def test_kinematic_spec_gives_the_skeleton(models):
     hands = load_regressor("kinematic", models["smplh"])
     assert hands.approximate and "middle1" in hands.description
     assert hands.kinematic_weights[22, 25] == 1.0  # left_hand -> left_middle1
-    full = load_regressor("kinematic", models["smplx"], joint_set=kinematic_joint_set("smplx"))
+    names = list(skeleton.joint_names("smplx"))
+    left = [j for j, n in enumerate(names) if n.startswith("left_")]
+    full_set = JointSet("smplx55", names, skeleton.parents("smplx").tolist(), 0, left,
+                        [names.index("right_" + names[j][5:]) for j in left])
+    full = load_regressor("kinematic", models["smplx"], joint_set=full_set)
     np.testing.assert_array_equal(full.kinematic_weights, np.eye(55))
 
 

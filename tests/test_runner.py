@@ -16,14 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mocap_pipeline.body.synthetic import write_all
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.manifest import manifest_schema, schema_errors, validate_corpus
 from mocap_pipeline.runner import estimate_frames, plan, run
 from mocap_pipeline.shards import read_shard
 from mocap_pipeline.sources.amass import list_archive
-from mocap_pipeline.sources.synthetic import make_motion, write_demo_archive
+from mocap_pipeline.synthetic import make_motion, write_all, write_demo_archive
 
 CONFIG = """
 input: amass

@@ -17,6 +17,7 @@ import pytest
 import mocap_pipeline
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.errors import BadInput
+from mocap_pipeline.files import sha256_file
 from mocap_pipeline.placement import Placement
 from mocap_pipeline.records import Clip
 from mocap_pipeline.shards import (
@@ -27,7 +28,6 @@ from mocap_pipeline.shards import (
     convert,
     parquet,
     read_shard,
-    sha256_file,
     validate_shard,
     write_shard,
 )

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mocap_pipeline.sources import synthetic
+from mocap_pipeline import synthetic
 
 # Rough SMPL rest joints (metres, model frame: y up, +z forward, +x left); only the topology
 # and rough lengths matter for these checks.

@@ -13,7 +13,7 @@ from smplx.joint_names import JOINT_NAMES
 from smplx.lbs import lbs
 from smplx.utils import Struct
 
-from mocap_pipeline.body import synthetic
+from mocap_pipeline import skeleton, synthetic
 
 CASES = [("smpl", "male"), ("smplh", "female"), ("smplx", "neutral")]
 SIZES = {"smpl": (6890, 24, 10), "smplh": (6890, 52, 16), "smplx": (10475, 55, 16)}
@@ -138,18 +138,18 @@ def test_writing_twice_gives_identical_bytes(case, files, tmp_path):
 
 
 def test_kinematic_trees_follow_the_smpl_family():
-    np.testing.assert_array_equal(synthetic.parents("smpl"), SMPL_PARENTS)
+    np.testing.assert_array_equal(skeleton.parents("smpl"), SMPL_PARENTS)
     finger = lambda wrist, first: [wrist, first, first + 1]  # noqa: E731
     left = sum((finger(20, 22 + 3 * f) for f in range(5)), [])
     right = sum((finger(21, 37 + 3 * f) for f in range(5)), [])
-    np.testing.assert_array_equal(synthetic.parents("smplh"), SMPL_PARENTS[:22] + left + right)
+    np.testing.assert_array_equal(skeleton.parents("smplh"), SMPL_PARENTS[:22] + left + right)
     left_x = sum((finger(20, 25 + 3 * f) for f in range(5)), [])
     right_x = sum((finger(21, 40 + 3 * f) for f in range(5)), [])
-    np.testing.assert_array_equal(synthetic.parents("smplx"),
+    np.testing.assert_array_equal(skeleton.parents("smplx"),
                                   SMPL_PARENTS[:22] + [15, 15, 15] + left_x + right_x)
     # names as in the installed smplx package (which calls the eyes *_smplhf)
     names = [n.replace("_smplhf", "") for n in JOINT_NAMES[:55]]
-    assert list(synthetic.joint_names("smplx")) == names
+    assert list(skeleton.joint_names("smplx")) == names
 
 
 def test_bad_arguments_are_rejected(tmp_path):
@@ -169,7 +169,7 @@ def test_template_has_human_proportions_in_the_smpl_frame(case, arrays):
     a = arrays[case]
     v = a["v_template"]
     joints = a["J_regressor"] @ v
-    names = synthetic.joint_names(case[0])
+    names = skeleton.joint_names(case[0])
     j = {n: joints[names.index(n)] for n in names}
     assert 1.55 < v[:, 1].max() - v[:, 1].min() < 1.9
     assert -1.22 < v[:, 1].min() < -1.13 and 0.49 < v[:, 1].max() < 0.57
@@ -267,7 +267,7 @@ def test_betas_10_to_15_change_smplh_joints_through_lbs(arrays):
 @pytest.mark.parametrize("case", CASES)
 def test_pose_correctives_are_local_and_small(case, arrays):
     a = arrays[case]
-    names = synthetic.joint_names(case[0])
+    names = skeleton.joint_names(case[0])
     elbow = names.index("left_elbow")
     rot = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # 90 deg about y
     feature = np.zeros(a["posedirs"].shape[-1])
@@ -327,7 +327,7 @@ def test_smplx_package_runs_a_random_pose(case, files, arrays):
 def test_bending_the_left_elbow_moves_only_the_left_forearm_and_hand(case, files, arrays):
     a = arrays[case]
     model = _smplx_model(case, files, arrays)
-    names = synthetic.joint_names(case[0])
+    names = skeleton.joint_names(case[0])
     elbow = names.index("left_elbow")
     body = torch.zeros(1, 3 * (21 if case[0] != "smpl" else 23))
     body[0, 3 * (elbow - 1) + 1] = -np.pi / 2  # forearm swings forward, towards +z
@@ -374,7 +374,7 @@ def test_dmpl_file(tmp_path):
 
 def test_write_all_fills_in_missing_files_only(tmp_path):
     expected = {(t, g): synthetic.model_path(tmp_path, t, g)
-                for t in synthetic.MODEL_TYPES for g in synthetic.GENDERS}
+                for t in skeleton.MODEL_TYPES for g in synthetic.GENDERS}
     expected.update({("dmpl", g): tmp_path / "dmpls" / g / "model.npz"
                      for g in synthetic.GENDERS})
     assert expected[("smplh", "male")] == tmp_path / "smplh" / "male" / "model.npz"

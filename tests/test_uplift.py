@@ -89,13 +89,13 @@ def test_metrics_against_plain_formulas():
 
 
 def test_short_pretraining_run_learns_and_reloads(tmp_path):
-    from mocap_pipeline.body.synthetic import write_all
     from mocap_pipeline.config import load_config
     from mocap_pipeline.runner import run
+    from mocap_pipeline.synthetic import write_all
     from uplift.train import TrainConfig, _loaders, evaluate, load_checkpoint, pretrain
 
     write_all(tmp_path / "models")
-    from mocap_pipeline.sources.synthetic import write_demo_archive
+    from mocap_pipeline.synthetic import write_demo_archive
 
     write_demo_archive(tmp_path / "amass")
     (tmp_path / "c.yaml").write_text("input: amass\nbody_models: models\noutput: corpus\n"

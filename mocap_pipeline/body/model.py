@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BodyModelError
-from ..records import NUM_JOINTS
+from ..skeleton import NUM_JOINTS
 from .pickles import load_model_pickle
 
 #: pose-blend feature count P = 9 * (K - 1) of each model type

@@ -7,7 +7,6 @@
 - ``validate``: ``validate_shard(path) -> list of problem lines``.
 """
 
-from .files import sha256_file
 from .hdf5 import read_hdf5, write_hdf5
 from .io import FORMATS, convert, read_shard, read_shard_data, shard_format, write_shard
 from .parquet import read_parquet, write_parquet
@@ -30,6 +29,6 @@ __all__ = [
     "CLIP_COLUMNS", "FORMATS", "FRAME_ARRAYS", "META_KEY", "REPROJECTION_TOL_PX",
     "SCHEMA_VERSION", "Column", "ShardData", "arrow_schema", "clip_to_row", "clips_to_data",
     "convert", "data_to_clips", "read_hdf5", "read_parquet", "read_shard", "read_shard_data",
-    "row_to_clip", "sha256_file", "shard_format", "validate_shard", "write_hdf5",
+    "row_to_clip", "shard_format", "validate_shard", "write_hdf5",
     "write_parquet", "write_shard",
 ]

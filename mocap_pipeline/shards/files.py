@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 
 from ..errors import BadInput
+from ..files import sha256_file
 from .schema import ShardData
-
-_BLOCK = 1 << 20
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    """sha256 (hex) of a file's bytes, read in 1 MiB blocks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        while block := stream.read(_BLOCK):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def file_info(path: str | os.PathLike, data: ShardData) -> dict:

@@ -6,11 +6,11 @@ Formats by suffix: ``.parquet`` (``parquet.py``), ``.h5`` / ``.hdf5`` (``hdf5.py
 from __future__ import annotations
 
 import os
-import secrets
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..files import write_atomic
 from ..records import Clip
 from . import hdf5, parquet
 from .schema import ShardData
@@ -48,41 +48,8 @@ def write_shard(path: str | os.PathLike, clips: Sequence[Clip], format: str | No
                          f"{' or '.join(FORMATS[format])}")
     format = format or shard_format(path)
 
-    def write(target: Path) -> dict:
-        # Looked up at call time so tests (and callers) can wrap the writers.
-        writer = parquet.write_parquet if format == "parquet" else hdf5.write_hdf5
-        return writer(target, clips, joint_set, joint_names, extra)
-
-    return _atomic(Path(path), write)
-
-
-def _atomic(path: Path, write: Callable[[Path], dict]) -> dict:
-    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        info = write(temporary)
-        _fsync(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    _fsync_folder(path.parent)
-    return info
-
-
-def _fsync(path: Path) -> None:
-    with open(path, "rb+") as stream:
-        os.fsync(stream.fileno())
-
-
-def _fsync_folder(folder: Path) -> None:
-    """Make the rename durable (POSIX only: Windows cannot open folders)."""
-    if os.name != "posix":
-        return
-    descriptor = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(descriptor)
-    finally:
-        os.close(descriptor)
+    writer = parquet.write_parquet if format == "parquet" else hdf5.write_hdf5
+    return write_atomic(path, lambda target: writer(target, clips, joint_set, joint_names, extra))
 
 
 def read_shard(path: str | os.PathLike) -> tuple[list[Clip], dict]:

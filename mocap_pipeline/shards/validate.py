@@ -35,7 +35,8 @@ import numpy as np
 
 from ..cameras import Camera
 from ..errors import BadInput
-from .files import one_line, sha256_file
+from ..files import sha256_file
+from .files import one_line
 from .io import read_shard_data
 from .schema import (
     CLIP_COLUMNS,

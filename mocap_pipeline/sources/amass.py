@@ -21,7 +21,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from ..errors import BadInput
-from ..records import NUM_JOINTS, Motion, Skipped
+from ..records import Motion, Skipped
+from ..skeleton import NUM_JOINTS
 
 #: pose width -> model type
 _WIDTH_TO_TYPE = {3 * k: t for t, k in NUM_JOINTS.items()}

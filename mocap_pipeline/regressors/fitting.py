@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import ConfigError
-from .regressors import load_joint_set, write_matrix_npz
+from ..errors import ConfigError
+from .joint_sets import load_joint_set
+from .matrix import write_matrix_npz
 
 
 def simplex_lstsq(gram: np.ndarray, lin: np.ndarray, start: int | None = None,

@@ -16,9 +16,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..cameras import Camera, load_rig
-from ..errors import BadInput
-from ..records import Clip
+from ...cameras import Camera, load_rig
+from ...errors import BadInput
+from ...records import Clip
 
 NUM_JOINTS = 17
 SEQUENCES = tuple(f"TS{i}" for i in range(1, 7))

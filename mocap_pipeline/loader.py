@@ -32,14 +32,13 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
-import pyarrow.parquet as pq
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset, Sampler, get_worker_info
 
 from .errors import ConfigError
-from .shards import read_shard_data, shard_format
+from .regressors import joint_set_from_dict
+from .shards import read_shard_data
 
 
 @dataclass(frozen=True)
@@ -98,15 +97,9 @@ class _Shard:
 
 def clip_table(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(num_frames (n,), split (n,)) of a shard's clips, without reading any frames."""
-    path = Path(path)
-    if shard_format(path) == "parquet":
-        t = pq.read_table(path, columns=["num_frames", "split"])
-        return (np.asarray(t.column("num_frames").to_numpy(), dtype=np.int64),
-                np.asarray(t.column("split").to_pylist(), dtype=object))
-    with h5py.File(path, "r") as f:
-        splits = [s.decode() if isinstance(s, bytes) else str(s) for s in f["clips/split"][:]]
-        return np.asarray(f["clips/num_frames"][:], dtype=np.int64), np.asarray(splits,
-                                                                                dtype=object)
+    data = read_shard_data(path, only=("num_frames", "split"))
+    return (data.columns["num_frames"].astype(np.int64),
+            np.asarray(data.columns["split"], dtype=object))
 
 
 #: what the loader reads of a shard (frames it does not use, e.g. world joints, stay on disk)
@@ -131,12 +124,10 @@ class Corpus:
             raise ConfigError(f"{self.folder}: no manifest.json (not a corpus folder; run "
                               "`mocap-pipeline run` first)") from None
         wanted = {splits} if isinstance(splits, str) else set(splits) if splits else None
-        js = self.manifest["joint_set"]
-        self.joint_names: list[str] = js["names"]
-        self.root: int = js["root"]
-        self.flip_perm = np.arange(len(self.joint_names))
-        self.flip_perm[js["flip_left"]] = js["flip_right"]
-        self.flip_perm[js["flip_right"]] = js["flip_left"]
+        js = joint_set_from_dict(self.manifest["joint_set"], str(self.folder / "manifest.json"))
+        self.joint_names: list[str] = js.names
+        self.root: int = js.root
+        self.flip_perm = js.flip_permutation()
         self.shards: list[_Shard] = []
         for s in self.manifest["shards"]:
             lengths, split = clip_table(self.folder / s["path"])

@@ -20,22 +20,19 @@ import json
 import logging
 import sys
 import time
-import zipfile
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from . import __version__
 from .config import DATA_DIR, PipelineConfig
 from .convert import Converter, load_pipeline_rig
-from .errors import ConfigError, PipelineError
+from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
 from .shards import FORMATS, SCHEMA_VERSION, write_shard
-from .sources.amass import list_archive
+from .sources.amass import header_frames, list_archive
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
@@ -58,24 +55,14 @@ class Task:
 
 
 def estimate_frames(path: Path, cfg: PipelineConfig) -> int:
-    """Output frames of one file, from its npz headers only (0 when unreadable)."""
+    """Output frames of one file, from its npz headers only (0 when unreadable: the reader
+    reports a bad file, not the planner)."""
     try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            key = "poses.npy" if "poses.npy" in names else "root_orient.npy"
-            with zf.open(key) as fh:
-                major, _ = np.lib.format.read_magic(fh)
-                read_header = np.lib.format.read_array_header_1_0 if major == 1 else \
-                    np.lib.format.read_array_header_2_0
-                shape = read_header(fh)[0]
-            fps = cfg.fps
-            for fk in ("mocap_framerate.npy", "mocap_frame_rate.npy"):
-                if fk in names:
-                    with zf.open(fk) as fh:
-                        fps = float(np.lib.format.read_array(fh, allow_pickle=False))
-        return int(shape[0] * min(1.0, cfg.fps / max(fps, 1e-6)) * cfg.views_per_sequence)
-    except Exception:  # a bad file is found and reported by the reader, not the planner
+        frames, fps = header_frames(path)
+    except BadInput:
         return 0
+    fps = cfg.fps if fps is None else fps
+    return int(frames * min(1.0, cfg.fps / max(fps, 1e-6)) * cfg.views_per_sequence)
 
 
 def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:

@@ -231,6 +231,31 @@ def _fps(data: Mapping, relpath: str) -> float:
     return fps
 
 
+# ---------------------------------------------------------------- headers only
+
+
+def header_frames(path: str | Path) -> tuple[int, float | None]:
+    """(frames, stored frame rate or None) of an AMASS file from its npz headers only:
+    no pose data is read or decompressed. Raises BadInput when the headers are unreadable."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            key = "poses.npy" if "poses.npy" in names else "root_orient.npy"
+            with zf.open(key) as fh:
+                major, _ = np.lib.format.read_magic(fh)
+                read_header = np.lib.format.read_array_header_1_0 if major == 1 else \
+                    np.lib.format.read_array_header_2_0
+                shape = read_header(fh)[0]
+            fps = None
+            for fk in (f"{k}.npy" for k in _FPS_KEYS):
+                if fk in names:
+                    with zf.open(fk) as fh:
+                        fps = float(np.lib.format.read_array(fh, allow_pickle=False))
+        return int(shape[0]), fps
+    except Exception as exc:  # any header defect: the full reader names it precisely
+        raise BadInput(f"{path}: unreadable npz headers ({type(exc).__name__})") from None
+
+
 # ---------------------------------------------------------------- splits and walking
 
 

@@ -128,11 +128,9 @@ class Converter:
         out: list[Clip] = []
         reasons = []
         for c0, c1 in _chunks(motion.num_frames, pc.clip_frames, pc.min_clip_frames):
-            result = place_sequence(
-                joints[c0:c1], self.rig, rng, views_per_sequence=cfg.views_per_sequence,
-                margin_px=pc.margin_px, near_m=pc.near_m, max_retries=pc.max_retries,
-                min_clip_frames=pc.min_clip_frames, root_joint=self.joint_set.root,
-                root_slack_m=pc.root_slack_m)
+            result = place_sequence(joints[c0:c1], self.rig, rng, pc,
+                                    views_per_sequence=cfg.views_per_sequence,
+                                    root_joint=self.joint_set.root)
             if result.skipped_reason:
                 reasons.append(result.skipped_reason)
             views: Counter[tuple[int, int]] = Counter()  # view number within each clip
@@ -148,15 +146,14 @@ class Converter:
               view: int) -> Clip:
         """One view: project the placed joints (T, J, 3) of a chunk; `span` is the clip's
         frame range in the whole resampled sequence."""
-        cam = self.rig.camera(p.camera_name)
-        j3d, j2d = project_view(joints, cam, p)
+        j3d, j2d = project_view(joints, p)
         placement = dict(p.to_dict(), frame_start=span[0], frame_stop=span[1])
         world = apply_placement(joints, p).astype(np.float32) if self.cfg.keep_world else None
         return Clip(
             clip_id=f"{motion.relpath}#{span[0]}-{span[1]}.{view}", relpath=motion.relpath,
             subset=motion.subset, subject=motion.subject, sequence=motion.sequence,
             split=motion.split, gender=motion.gender, model_type=motion.model_type,
-            fps=motion.fps, joint_set=self.joint_set.name, camera=cam.to_dict(),
+            fps=motion.fps, joint_set=self.joint_set.name, camera=p.camera.to_dict(),
             placement=placement, joints_3d_camera=j3d.astype(np.float32),
             joints_2d=j2d.astype(np.float32), joints_3d_world=world)
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from .cameras import Camera, Rig
+from .config import PlacementConfig
 
 #: Failure causes counted per attempt (see PlacementResult.failures).
 FAIL_REGION = "trajectory larger than the region at this yaw"
@@ -39,12 +40,12 @@ FAIL_FULL = "some frame leaves the image or crosses the near plane"
 class Placement:
     """One view of one clip.
 
-    camera_name: the rig camera. yaw_rad: turn about world +z (counter-clockwise seen from
+    camera: the rig camera. yaw_rad: turn about world +z (counter-clockwise seen from
     above). offset_m: (3,) translation after the turn, z = 0. frame_start, frame_stop: the
     clip is frames [frame_start, frame_stop) of the sequence. attempts: tries it took.
     """
 
-    camera_name: str
+    camera: Camera
     yaw_rad: float
     offset_m: np.ndarray
     frame_start: int
@@ -60,6 +61,10 @@ class Placement:
                              "must be a non-empty range")
 
     @property
+    def camera_name(self) -> str:
+        return self.camera.name
+
+    @property
     def num_frames(self) -> int:
         return self.frame_stop - self.frame_start
 
@@ -70,8 +75,10 @@ class Placement:
                 "frame_stop": self.frame_stop, "attempts": self.attempts}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Placement:
-        return cls(**data)
+    def from_dict(cls, data: dict[str, Any], rig: Rig) -> Placement:
+        """Inverse of ``to_dict``; the camera is looked up by name in `rig`."""
+        values = dict(data)
+        return cls(rig.camera(values.pop("camera_name")), **values)
 
 
 @dataclass
@@ -120,50 +127,40 @@ def joints_visible(joints_world_m: np.ndarray, camera: Camera, margin_px: float,
     return bool(camera.visible(camera.world_to_camera(joints_world_m), margin_px, near_m).all())
 
 
-@dataclass
-class _Settings:
-    margin_px: float
-    near_m: float
-    max_retries: int
-    root_joint: int
-    root_slack_m: float
-    candidates: int
-
-
-def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator, *,
-                   views_per_sequence: int = 1, margin_px: float = 10.0, near_m: float = 0.5,
-                   max_retries: int = 32, min_clip_frames: int = 81, root_joint: int = 0,
-                   root_slack_m: float = 1.0, candidates: int = 8) -> PlacementResult:
+def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator,
+                   settings: PlacementConfig | None = None, *, views_per_sequence: int = 1,
+                   root_joint: int = 0, candidates: int = 8) -> PlacementResult:
     """Find ``views_per_sequence`` placements of each clip of one sequence.
 
     joints_world_m: (T, J, 3) world joints, metres, z-up, floor z ~ 0.
     rig: cameras and floor region. rng: the only source of randomness (same rng state,
-    same result). margin_px: pixels to keep from the image border. near_m: minimum depth
-    z_cam of every joint. max_retries: attempts per view (each draws a camera and a yaw,
-    then ``candidates`` floor points). min_clip_frames: shortest clip a split may make (a
-    whole sequence shorter than this is still tried). root_joint: index of the root.
-    root_slack_m: how far outside the region the root may wander (the trajectory centre is
-    always inside the region).
+    same result). settings: margin_px (pixels to keep from the image border), near_m
+    (minimum depth z_cam of every joint), max_retries (attempts per view; each draws a
+    camera and a yaw, then ``candidates`` floor points), min_clip_frames (shortest clip a
+    split may make; a whole sequence shorter than this is still tried) and root_slack_m (how
+    far outside the region the root may wander; the trajectory centre is always inside).
+    root_joint: index of the root joint.
     """
+    settings = settings or PlacementConfig()
     joints = np.asarray(joints_world_m, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[-1] != 3 or joints.shape[0] == 0:
         raise ValueError(f"joints_world_m must be (T, J, 3) with T > 0, got {joints.shape}")
     if not 0 <= root_joint < joints.shape[1]:
         raise ValueError(f"root_joint {root_joint} out of range for {joints.shape[1]} joints")
-    if views_per_sequence < 1 or max_retries < 1 or candidates < 1:
+    if views_per_sequence < 1 or settings.max_retries < 1 or candidates < 1:
         raise ValueError("views_per_sequence, max_retries and candidates must be >= 1")
     if not np.all(np.isfinite(joints)):
         return PlacementResult([], "joint positions contain NaN or infinity",
                                dropped_frames=joints.shape[0])
-    settings = _Settings(margin_px, near_m, max_retries, root_joint, root_slack_m, candidates)
-    min_len = max(1, min(int(min_clip_frames), joints.shape[0]))
-    allowed = np.min(rig.region.size_m) + 2 * root_slack_m
+    search = _Search(settings, root_joint, candidates)
+    min_len = max(1, min(int(settings.min_clip_frames), joints.shape[0]))
+    allowed = np.min(rig.region.size_m) + 2 * settings.root_slack_m
     pending = _spatial_clips(joints[:, root_joint, :2], allowed, min_len)
     result = PlacementResult([])
     failures: Counter[str] = Counter()
     while pending:
         start, stop = pending.pop(0)
-        views = _place_views(joints, start, stop, rig, rng, views_per_sequence, settings,
+        views = _place_views(joints, start, stop, rig, rng, views_per_sequence, search,
                              failures)
         if views:
             result.placements.extend(views)
@@ -176,8 +173,18 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
             result.dropped_frames += stop - start
     result.failures = dict(failures)
     if not result.placements:
-        result.skipped_reason = _skip_reason(rig, min_len, max_retries, failures)
+        result.skipped_reason = _skip_reason(rig, min_len, settings.max_retries, failures)
     return result
+
+
+@dataclass(frozen=True)
+class _Search:
+    """What one view's search needs: the settings plus the root joint and the number of
+    floor points tried per attempt."""
+
+    settings: PlacementConfig
+    root_joint: int
+    candidates: int
 
 
 def _skip_reason(rig: Rig, min_len: int, max_retries: int, failures: Counter[str]) -> str:
@@ -217,7 +224,7 @@ def _spatial_clips(root_xy: np.ndarray, extent_m: float, min_len: int) -> list[t
 
 
 def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
-                 rng: np.random.Generator, views: int, settings: _Settings,
+                 rng: np.random.Generator, views: int, search: _Search,
                  failures: Counter[str]) -> list[Placement]:
     """Up to ``views`` placements of frames [start, stop), on distinct cameras while any
     are left; empty when the first view fails (the caller then splits the clip)."""
@@ -225,7 +232,7 @@ def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
     for _ in range(views):
         used = {p.camera_name for p in placed}
         pool = [c for c in rig.cameras if c.name not in used] or list(rig.cameras)
-        placement = _place_clip(joints, start, stop, pool, rig, rng, settings, failures)
+        placement = _place_clip(joints, start, stop, pool, rig, rng, search, failures)
         if placement is None:
             if not placed:
                 return []
@@ -235,11 +242,12 @@ def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
 
 
 def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera], rig: Rig,
-                rng: np.random.Generator, settings: _Settings,
+                rng: np.random.Generator, search: _Search,
                 failures: Counter[str]) -> Placement | None:
     """One placement of frames [start, stop) on a camera of ``pool``, or None."""
     clip = joints[start:stop]
-    root_xy = clip[:, settings.root_joint, :2]
+    settings = search.settings
+    root_xy = clip[:, search.root_joint, :2]
     pivot = (root_xy.min(0) + root_xy.max(0)) / 2
     relative = clip - np.append(pivot, 0.0)
     coarse = relative[_coarse_frames(len(clip))].reshape(-1, 3)
@@ -247,17 +255,17 @@ def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera
         camera = pool[int(rng.integers(len(pool)))]
         yaw = float(rng.uniform(-math.pi, math.pi))
         turn = yaw_matrix(yaw)
-        box = _target_box(relative[:, settings.root_joint, :2] @ turn[:2, :2].T, rig,
+        box = _target_box(relative[:, search.root_joint, :2] @ turn[:2, :2].T, rig,
                           settings.root_slack_m)
         if box is None:
             failures[FAIL_REGION] += 1
             continue
-        target = _pick_target(coarse @ turn.T, box, camera, rng, settings)
+        target = _pick_target(coarse @ turn.T, box, camera, rng, search)
         if target is None:
             failures[FAIL_VIEW] += 1
             continue
         offset = np.append(target - turn[:2, :2] @ pivot, 0.0)
-        placement = Placement(camera.name, yaw, offset, start, stop, attempt)
+        placement = Placement(camera, yaw, offset, start, stop, attempt)
         # Check what apply_placement will reproduce, not the coarse stand-in.
         if joints_visible(apply_placement(joints, placement), camera, settings.margin_px,
                           settings.near_m):
@@ -288,9 +296,10 @@ def _target_box(root_turned_xy: np.ndarray, rig: Rig,
 
 def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
                  camera: Camera, rng: np.random.Generator,
-                 settings: _Settings) -> np.ndarray | None:
+                 search: _Search) -> np.ndarray | None:
     """A floor point (2,) in box where the coarse joints (N, 3) are all visible, or None."""
-    targets = rng.uniform(box[0], box[1], size=(settings.candidates, 2))
+    settings = search.settings
+    targets = rng.uniform(box[0], box[1], size=(search.candidates, 2))
     moved = coarse_turned[None] + np.pad(targets, ((0, 0), (0, 1)))[:, None]
     ok = camera.visible(camera.world_to_camera(moved), settings.margin_px,
                         settings.near_m).all(axis=1)

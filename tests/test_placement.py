@@ -8,13 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.config import PlacementConfig
 from mocap_pipeline.placement import (
     Placement,
     apply_placement,
     joints_visible,
     place_sequence,
 )
-from mocap_pipeline.projection import offscreen_fraction, project_raw, project_result, project_view
+from mocap_pipeline.projection import project_view
 from tests.test_cameras import stick_figure
 
 H36M = load_rig("h36m")
@@ -31,9 +32,25 @@ def walk(length_m: float, frames: int, heading_rad: float = 0.0, start=(0.0, 0.0
     return stick_figure()[None] + path[:, None] + sway * np.array([1.0, 0.0, 0.0])
 
 
+def settings_(**changes) -> PlacementConfig:
+    return PlacementConfig(**{"margin_px": MARGIN_PX, "near_m": NEAR_M, **changes})
+
+
+def offscreen_fraction(joints_world_m, camera) -> float:
+    """Share of joints outside the image or behind the camera: the plain pinhole-plus-lens
+    formula, written out here (not the library's visibility test)."""
+    cam = joints_world_m @ camera.R.T + camera.t
+    uv = camera.project(np.where(cam[..., 2:] > 1e-3, cam, [0.0, 0.0, 1.0]))
+    inside = ((cam[..., 2] > 1e-3) & (uv[..., 0] >= 0) & (uv[..., 0] <= camera.width)
+              & (uv[..., 1] >= 0) & (uv[..., 1] <= camera.height))
+    return float(1.0 - inside.mean())
+
+
 def assert_on_screen(joints, rig, result, margin=MARGIN_PX, near=NEAR_M):
-    for placement, joints_cam, joints_2d in project_result(joints, rig, result):
+    for placement in result.placements:
+        joints_cam, joints_2d = project_view(joints, placement)
         camera = rig.camera(placement.camera_name)
+        assert placement.camera is camera
         assert joints_cam.shape == (placement.num_frames, joints.shape[1], 3)
         assert np.all(joints_cam[..., 2] > near)
         assert np.all(joints_2d >= margin)
@@ -42,8 +59,8 @@ def assert_on_screen(joints, rig, result, margin=MARGIN_PX, near=NEAR_M):
 
 def test_standing_person_gets_distinct_views():
     joints = np.repeat(stick_figure()[None], 120, axis=0) + [30.0, -7.0, 0.0]  # far away
-    result = place_sequence(joints, H36M, np.random.default_rng(0), views_per_sequence=4,
-                            margin_px=MARGIN_PX, near_m=NEAR_M)
+    result = place_sequence(joints, H36M, np.random.default_rng(0), settings_(),
+                            views_per_sequence=4)
     assert result.skipped_reason is None
     assert len(result.placements) == 4 and result.clips == [(0, 120)]
     assert len({p.camera_name for p in result.placements}) == 4
@@ -57,8 +74,8 @@ def test_standing_person_gets_distinct_views():
 @pytest.mark.parametrize("rig", [H36M, MPI_TEST], ids=lambda r: r.name)
 def test_long_walk_is_split_into_fitting_clips(rig):
     joints = walk(20.0, 1000, heading_rad=0.4)  # 20 m at 1 m/s, 50 Hz
-    result = place_sequence(joints, rig, np.random.default_rng(1), views_per_sequence=2,
-                            margin_px=MARGIN_PX, near_m=NEAR_M, min_clip_frames=50)
+    result = place_sequence(joints, rig, np.random.default_rng(1),
+                            settings_(min_clip_frames=50), views_per_sequence=2)
     assert result.skipped_reason is None
     assert len(result.clips) > 1
     for start, stop in result.clips:
@@ -72,15 +89,15 @@ def test_long_walk_is_split_into_fitting_clips(rig):
 
 def test_walk_that_cannot_fit_is_skipped_with_a_reason():
     joints = walk(20.0, 60)  # 20 m in 60 frames and no split may go below 60
-    result = place_sequence(joints, H36M, np.random.default_rng(2), min_clip_frames=60,
-                            max_retries=8)
+    result = place_sequence(joints, H36M, np.random.default_rng(2),
+                            PlacementConfig(min_clip_frames=60, max_retries=8))
     assert result.placements == [] and result.dropped_frames == 60
     assert "h36m" in result.skipped_reason and "60 frames" in result.skipped_reason
 
 
 def test_giant_is_skipped():
     joints = np.repeat(stick_figure(40.0)[None], 10, axis=0)
-    result = place_sequence(joints, H36M, np.random.default_rng(3), max_retries=4)
+    result = place_sequence(joints, H36M, np.random.default_rng(3), PlacementConfig(max_retries=4))
     assert result.skipped_reason and not result.placements
 
 
@@ -92,7 +109,8 @@ def test_bad_values_are_skipped_not_raised():
 
 def test_short_sequence_is_placed_whole():
     joints = np.repeat(stick_figure()[None], 5, axis=0)
-    result = place_sequence(joints, H36M, np.random.default_rng(4), min_clip_frames=81)
+    result = place_sequence(joints, H36M, np.random.default_rng(4),
+                            PlacementConfig(min_clip_frames=81))
     assert result.clips == [(0, 5)]
 
 
@@ -102,30 +120,30 @@ def test_placement_is_deterministic_and_reproducible():
     again = place_sequence(joints, H36M, np.random.default_rng(7), views_per_sequence=3)
     assert [p.to_dict() for p in first.placements] == [p.to_dict() for p in again.placements]
     for p in first.placements:
-        restored = Placement.from_dict(p.to_dict())
-        camera = H36M.camera(p.camera_name)
-        a3, a2 = project_view(joints, camera, p)
-        b3, b2 = project_view(joints, camera, restored)
+        restored = Placement.from_dict(p.to_dict(), H36M)
+        assert restored.camera is p.camera
+        a3, a2 = project_view(joints, p)
+        b3, b2 = project_view(joints, restored)
         assert a3.tobytes() == b3.tobytes() and a2.tobytes() == b2.tobytes()
 
 
-def test_project_view_checks_the_camera():
+def test_placement_checks_its_frames():
     joints = np.repeat(stick_figure()[None], 4, axis=0)
-    placement = Placement("S1/54138969", 0.0, [0, 0, 0], 0, 4)
-    with pytest.raises(ValueError, match="S1/54138969"):
-        project_view(joints, H36M["S5/54138969"], placement)
+    placement = Placement(H36M["S1/54138969"], 0.0, [0, 0, 0], 0, 4)
     with pytest.raises(ValueError, match="beyond"):
         apply_placement(joints[:2], placement)
+    with pytest.raises(KeyError, match="no camera"):
+        Placement.from_dict(dict(placement.to_dict(), camera_name="S1/nope"), H36M)
 
 
 def test_placement_beats_raw_projection():
     # A person standing 3 m off the world origin, as AMASS sequences often do.
     joints = walk(2.0, 100, start=(2.5, 2.0))
     camera = H36M["S9/55011271"]
-    raw = offscreen_fraction(project_raw(joints, camera)[0], camera)
+    raw = offscreen_fraction(joints, camera)  # raw AMASS coordinates through the camera
     result = place_sequence(joints, H36M, np.random.default_rng(5), views_per_sequence=4)
-    placed = [offscreen_fraction(j3, H36M.camera(p.camera_name))
-              for p, j3, _ in project_result(joints, H36M, result)]
+    placed = [offscreen_fraction(apply_placement(joints, p), p.camera)
+              for p in result.placements]
     assert raw > 0.5 and max(placed) == 0.0
 
 
@@ -139,7 +157,7 @@ finite = st.floats(-50.0, 50.0, allow_nan=False)
        seed=st.integers(0, 2**32 - 1))
 def test_placement_preserves_pairwise_distances(yaw, ox, oy, seed):
     joints = np.random.default_rng(seed).normal(size=(3, 6, 3))
-    placed = apply_placement(joints, Placement("c", yaw, [ox, oy, 0.0], 0, 3))
+    placed = apply_placement(joints, Placement(H36M[0], yaw, [ox, oy, 0.0], 0, 3))
 
     def distances(x):
         return np.linalg.norm(x[:, :, None] - x[:, None], axis=-1)
@@ -158,8 +176,9 @@ def test_every_returned_placement_is_visible(length, heading, height, margin, fr
     rig = (H36M, MPI_TEST)[rig_index]
     rng = np.random.default_rng(seed)
     joints = walk(length, frames, heading) * (height / 1.75) + [*rng.normal(0, 5, 2), 0.0]
-    result = place_sequence(joints, rig, rng, views_per_sequence=2, margin_px=margin,
-                            near_m=NEAR_M, min_clip_frames=10, max_retries=16)
+    result = place_sequence(joints, rig, rng,
+                            settings_(margin_px=margin, min_clip_frames=10, max_retries=16),
+                            views_per_sequence=2)
     for p in result.placements:
         assert joints_visible(apply_placement(joints, p), rig.camera(p.camera_name),
                               margin, NEAR_M)

@@ -49,7 +49,7 @@ def make_clip(rng: np.random.Generator, index: int, frames: int, camera_index: i
     joints = (centre + rng.uniform(-0.4, 0.4, (1, J, 3)) + drift).astype(np.float32)
     assert camera.visible(joints, margin_px=5.0).all()
     start = int(rng.integers(0, 500))
-    placement = Placement(camera.name, rng.uniform(-np.pi, np.pi),
+    placement = Placement(camera, rng.uniform(-np.pi, np.pi),
                           [rng.uniform(-1, 1), rng.uniform(-1, 1), 0.0], start, start + frames,
                           attempts=int(rng.integers(1, 5)))
     world = camera.camera_to_world(joints).astype(np.float32) if with_world else None

@@ -20,7 +20,7 @@ import torch
 
 from mocap_pipeline.body import load_body_model
 from mocap_pipeline.body.joints import JointRegressor
-from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
+from mocap_pipeline.body.reference import build_smplx_module, pose_kwargs, shape_components
 from mocap_pipeline.regressors import load_regressor
 from mocap_pipeline.synthetic import make_motion, write_body_model, write_dmpl
 
@@ -123,7 +123,7 @@ def main() -> None:
                 pose = torch.as_tensor(poses[sl], dtype=dtype, device=args.device)
                 o = module(betas=torch.as_tensor(coeffs[sl], dtype=dtype, device=args.device),
                            transl=torch.as_tensor(trans[sl], dtype=dtype, device=args.device),
-                           return_verts=True, **_pose_kwargs(model, pose))
+                           return_verts=True, **pose_kwargs(model, pose))
                 out_base.append(torch.einsum("jv,tva->tja", reg_t, o.vertices).cpu().numpy())
         if args.device != "cpu":
             torch.cuda.synchronize()

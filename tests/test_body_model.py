@@ -12,6 +12,7 @@ import pytest
 from mocap_pipeline.body import find_model_file, load_body_model
 from mocap_pipeline.errors import BodyModelError
 from mocap_pipeline.synthetic import write_body_model, write_dmpl
+from tests.helpers import smplx_forward
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_smplx_forward_runs_on_each_model(models, model_type):
     poses = rng.normal(0, 0.3, (t, 3 * m.num_joints))
     trans = rng.normal(0, 1, (t, 3))
     betas = rng.normal(0, 1, m.num_betas)
-    verts, joints = m.smplx_forward(poses, betas, trans)
+    verts, joints = smplx_forward(m, poses, betas, trans)
     assert verts.shape == (t, m.num_vertices, 3) and joints.shape == (t, m.num_joints, 3)
     assert np.isfinite(verts).all()
     # the root joint is rotated in place: its position is the shaped rest root + trans
@@ -63,8 +64,8 @@ def test_sixteen_betas_differ_from_ten(models):
     rng = np.random.default_rng(1)
     poses = rng.normal(0, 0.2, (2, 156))
     betas = rng.normal(0, 1.5, 16)
-    v16, j16 = m.smplx_forward(poses, betas)
-    v10, j10 = m.smplx_forward(poses, betas[:10])
+    v16, j16 = smplx_forward(m, poses, betas)
+    v10, j10 = smplx_forward(m, poses, betas[:10])
     assert np.abs(v16 - v10).max() > 1e-3  # betas 10..15 change the body
     assert np.abs(j16 - j10).max() > 1e-4
 
@@ -72,7 +73,7 @@ def test_sixteen_betas_differ_from_ten(models):
 def test_betas_beyond_model_are_an_error(models):
     m = load_body_model(models["smpl"])  # 10 components
     with pytest.raises(BodyModelError, match="16 betas but the model has only 10"):
-        m.smplx_forward(np.zeros((1, 72)), np.ones(16))
+        smplx_forward(m, np.zeros((1, 72)), np.ones(16))
 
 
 def test_smplx_forward_matches_plain_lbs(models):
@@ -81,7 +82,7 @@ def test_smplx_forward_matches_plain_lbs(models):
     rng = np.random.default_rng(2)
     pose = rng.normal(0, 0.4, (1, 156))
     betas = rng.normal(0, 1, 16)
-    verts, _ = m.smplx_forward(pose, betas)
+    verts, _ = smplx_forward(m, pose, betas)
     from mocap_pipeline.rotations import axis_angle_to_matrix
 
     v_shaped = m.v_template + m.shapedirs @ betas
@@ -109,8 +110,8 @@ def test_dmpls_change_the_mesh(models):
     assert m.num_dmpls == 8
     poses = np.zeros((2, 156))
     betas = np.zeros(16)
-    v0, _ = m.smplx_forward(poses, betas)
-    v1, _ = m.smplx_forward(poses, betas, dmpls=np.ones((2, 8)))
+    v0, _ = smplx_forward(m, poses, betas)
+    v1, _ = smplx_forward(m, poses, betas, dmpls=np.ones((2, 8)))
     np.testing.assert_allclose(v1 - v0, np.broadcast_to(m.dmpldirs.sum(axis=2), v0.shape),
                                atol=1e-9)
 
@@ -221,8 +222,8 @@ def test_chumpy_pickle_loads_without_chumpy(models, tmp_path, model_type, name, 
     np.testing.assert_allclose(m.J_regressor, arrays["J_regressor"])
     ref = load_body_model(models[model_type])
     poses = np.zeros((1, 3 * m.num_joints))
-    v_pkl, _ = m.smplx_forward(poses, np.ones(m.num_betas))
-    v_npz, _ = ref.smplx_forward(poses, np.ones(m.num_betas))
+    v_pkl, _ = smplx_forward(m, poses, np.ones(m.num_betas))
+    v_npz, _ = smplx_forward(ref, poses, np.ones(m.num_betas))
     np.testing.assert_allclose(v_pkl, v_npz, atol=1e-6)
 
 

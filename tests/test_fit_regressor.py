@@ -16,6 +16,7 @@ from mocap_pipeline.regressors.fitting import (
     write_dense_regressor,
 )
 from mocap_pipeline.synthetic import write_body_model
+from tests.helpers import smplx_forward
 
 TRAIN = 40
 
@@ -39,7 +40,7 @@ def pairs(tmp_path_factory):
     n = TRAIN + 20
     poses = rng.normal(0, 0.35, (n, 72))
     poses[:, :3] = rng.normal(0, 1.0, (n, 3))
-    rigid, _ = model.smplx_forward(poses, rng.normal(0, 1, 10), rng.normal(0, 1, (n, 3)))
+    rigid, _ = smplx_forward(model, poses, rng.normal(0, 1, 10), rng.normal(0, 1, (n, 3)))
     verts = rigid + rng.normal(0, 0.003, rigid.shape)
     return {"model": model, "truth": truth, "vertices": verts, "rigid": rigid,
             "joints": np.einsum("jv,nvc->njc", truth, verts),

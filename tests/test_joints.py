@@ -7,11 +7,12 @@ import pytest
 import torch
 
 from mocap_pipeline.body import load_body_model
-from mocap_pipeline.body.joints import JointRegressor, reference_joints, rodrigues
+from mocap_pipeline.body.joints import JointRegressor, _rodrigues_cols
 from mocap_pipeline.errors import BodyModelError
 from mocap_pipeline.records import Motion
 from mocap_pipeline.rotations import axis_angle_to_matrix
 from mocap_pipeline.synthetic import write_body_model, write_dmpl
+from tests.helpers import reference_joints
 
 T = 24
 
@@ -134,11 +135,11 @@ def test_extra_zero_betas_accepted_nonzero_refused(models):
         jr.evaluate(poses, b16)
 
 
-def test_rodrigues_matches_numpy():
+def test_frames_last_rodrigues_matches_numpy():
     rng = np.random.default_rng(9)
     aa = rng.normal(0, 2, (100, 3))
-    aa[:5] *= 1e-7  # near-zero angles
-    got = rodrigues(torch.as_tensor(aa)).numpy()
+    aa[:5] *= 1e-7  # near-zero angles: the Taylor branch
+    got = _rodrigues_cols(torch.as_tensor(aa.T[None])).numpy()[0].T.reshape(100, 3, 3)
     np.testing.assert_allclose(got, axis_angle_to_matrix(aa), atol=1e-12)
 
 

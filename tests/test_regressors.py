@@ -28,6 +28,7 @@ from mocap_pipeline.regressors import (
     write_matrix_npz,
 )
 from mocap_pipeline.synthetic import write_body_model
+from tests.helpers import smplx_forward
 
 H36M_LEGS_SWAPPED = [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
 H36M_ARMS_SWAPPED = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 15, 16, 11, 12, 13]
@@ -201,7 +202,7 @@ def test_evaluate_matches_direct_product(models, tmp_path):
     model = models["smplh"]
     rng = np.random.default_rng(3)
     poses = rng.normal(0, 0.3, (3, 3 * model.num_joints))
-    verts, skel = model.smplx_forward(poses, rng.normal(0, 1, 16), rng.normal(0, 1, (3, 3)))
+    verts, skel = smplx_forward(model, poses, rng.normal(0, 1, 16), rng.normal(0, 1, (3, 3)))
     reg = load_regressor("h36m17", model)
     direct = np.stack([(verts[t].T @ reg.vertex_weights.T).T for t in range(3)])
     np.testing.assert_allclose(evaluate(reg, verts, skel), direct, atol=1e-12)

@@ -26,7 +26,7 @@ import torch
 from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, ShardStream, WindowSpec
 
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
-from .model import ModelConfig, UpliftUpsample
+from .model import ModelConfig, UpliftUpsample, num_parameters
 
 
 @dataclass
@@ -155,6 +155,7 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
         mcfg = copy.deepcopy(cfg.model)
         mcfg.num_joints, mcfg.tokens = len(train_ds.corpus.joint_names), cfg.spec().tokens
         model = UpliftUpsample(mcfg).to(cfg.device)
+    parameters = num_parameters(model)
     ema = copy.deepcopy(model) if cfg.ema > 0 else None
     # torch's AdamW decays by lr * weight_decay per step: divide so the per-step decay is
     # the paper's, and decaying lr alone then decays both by lr_decay per epoch
@@ -187,7 +188,8 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
             group["lr"] *= cfg.lr_decay
         scores = evaluate(ema or model, val, perm, cfg.device, root=root) \
             if val is not None else {}
-        history.append({"epoch": epoch, "steps": step, "train_loss_m": float(np.mean(losses)),
+        history.append({"epoch": epoch, "steps": step, "parameters": parameters,
+                        "train_loss_m": float(np.mean(losses)),
                         "seconds": round(time.perf_counter() - t0, 2), **scores})
         torch.save({"model": (ema or model).state_dict(), "model_config": asdict(mcfg),
                     "train_config": asdict(cfg), "epoch": epoch}, out / "checkpoint.pt")
@@ -244,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
                       weight_decay=lr / 10, ema=args.ema, device=args.device,
                       num_workers=args.workers)
     val_split = args.val_split or ("test" if args.init else "val")
-    for row in pretrain(args.corpus, args.out, cfg, init=args.init, val_split=val_split):
+    history = finetune(args.init, args.corpus, args.out, cfg, val_split) if args.init else \
+        pretrain(args.corpus, args.out, cfg, val_split=val_split)
+    for row in history:
         print(json.dumps(row))
     return 0
 

@@ -342,34 +342,3 @@ def _rodrigues_cols(aa: torch.Tensor) -> torch.Tensor:
         b * x * y + a * z, 1 - b * (x * x + z * z), b * y * z - a * x,
         b * x * z - a * y, b * y * z + a * x, 1 - b * (x * x + y * y),
     ], 1)
-
-
-def rodrigues(aa: torch.Tensor) -> torch.Tensor:
-    """Axis-angle (..., 3) -> rotation matrices (..., 3, 3), stable at zero angle."""
-    theta2 = (aa * aa).sum(-1, keepdim=True)
-    theta = torch.sqrt(theta2)
-    small = theta2 < 1e-8
-    safe = torch.where(small, torch.ones_like(theta), theta)
-    # sin(t)/t and (1 - cos t)/t^2 with their Taylor series near 0
-    a = torch.where(small, 1 - theta2 / 6, torch.sin(safe) / safe)
-    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(safe)) / (safe * safe))
-    x, y, z = aa.unbind(-1)
-    zero = torch.zeros_like(x)
-    k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(aa.shape + (3,))
-    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand(k.shape)
-    return eye + a[..., None] * k + b[..., None] * (k @ k)
-
-
-def reference_joints(body_model: BodyModel, regressor, poses: np.ndarray, betas: np.ndarray,
-                     trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
-                     dtype: str = "float64", expression: np.ndarray | None = None,
-                     v_template: np.ndarray | None = None) -> np.ndarray:
-    """The slow, obvious path: smplx's full forward pass, then vertices @ R.T (+ skeleton
-    mixtures). (T, J, 3) metres."""
-    vw, kw = _regressor_arrays(regressor, body_model)
-    verts, skel = body_model.smplx_forward(poses, betas, trans, dmpls, dtype=dtype,
-                                           expression=expression, v_template=v_template)
-    out = np.einsum("jv,tva->tja", vw, verts)
-    if kw is not None:
-        out = out + np.einsum("jk,tka->tja", kw, skel)
-    return out

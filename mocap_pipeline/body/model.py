@@ -12,6 +12,7 @@ to 10). Model frame: y-up, the body faces +z, its left side is +x; metres.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import zipfile
 from dataclasses import dataclass
@@ -85,39 +86,7 @@ class BodyModel:
     def with_dmpl(self, path: str | Path) -> BodyModel:
         """A copy of this model with the DMPL blend shapes of `path` attached."""
         dirs = load_dmpl(path, self.num_vertices)
-        return _replace(self, dmpldirs=dirs, dmpl_path=str(path))
-
-    def smplx_forward(
-        self,
-        poses: np.ndarray,
-        betas: np.ndarray,
-        trans: np.ndarray | None = None,
-        dmpls: np.ndarray | None = None,
-        batch_size: int = 256,
-        dtype: str = "float64",
-        expression: np.ndarray | None = None,
-        v_template: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Reference forward pass through the smplx package's own modules.
-
-        poses: (T, 3K) axis-angle in kinematic order; betas: (B,) or (T, B), B <= S;
-        trans: (T, 3) metres or None; dmpls: (T, D) or None (needs a DMPL file);
-        expression: (T, E) SMPL-X expression coefficients or None; v_template: (V, 3) a
-        subject template replacing the model's, or None.
-        Returns vertices (T, V, 3) and kinematic joints (T, K, 3), metres, with `trans`
-        added, in the frame the root rotation maps to (z-up for AMASS data).
-        """
-        from .reference import smplx_forward
-
-        model = self if v_template is None else _replace(
-            self, v_template=np.asarray(v_template, dtype=np.float64))
-        return smplx_forward(model, poses, betas, trans, dmpls, batch_size, dtype, expression)
-
-
-def _replace(model: BodyModel, **changes) -> BodyModel:
-    import dataclasses
-
-    return dataclasses.replace(model, **changes)
+        return dataclasses.replace(self, dmpldirs=dirs, dmpl_path=str(path))
 
 
 def load_body_model(

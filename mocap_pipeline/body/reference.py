@@ -89,7 +89,7 @@ def _build_smplx_x(arrays: dict, common: dict):
         os.unlink(tmp)
 
 
-def _pose_kwargs(model: BodyModel, pose: torch.Tensor,
+def pose_kwargs(model: BodyModel, pose: torch.Tensor,
                  expression: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Split (B, 3K) kinematic-order axis-angle into smplx's keyword arguments;
     expression (B, E) for SMPL-X (zeros when None)."""
@@ -124,40 +124,3 @@ def shape_components(model: BodyModel, betas: np.ndarray, dmpls: np.ndarray | No
         dmpls = np.asarray(dmpls, dtype=np.float64)
         out[:, model.num_betas: model.num_betas + dmpls.shape[1]] = dmpls
     return out
-
-
-def smplx_forward(model: BodyModel, poses, betas, trans=None, dmpls=None,
-                  batch_size: int = 256, dtype: str = "float64", expression=None):
-    """See BodyModel.smplx_forward. Returns (vertices (T,V,3), joints (T,K,3)) NumPy."""
-    tdtype = getattr(torch, dtype)
-    poses = np.asarray(poses, dtype=np.float64)
-    t = poses.shape[0]
-    if poses.shape[1] != 3 * model.num_joints:
-        raise BodyModelError(f"{model.path}: poses have {poses.shape[1]} values per frame, "
-                             f"a {model.model_type} model needs {3 * model.num_joints}")
-    coeffs = shape_components(model, betas, dmpls, t)
-    trans = np.zeros((t, 3)) if trans is None else np.asarray(trans, dtype=np.float64)
-    module = build_smplx_module(model, tdtype)
-    if expression is not None and model.exprdirs is None:
-        raise BodyModelError(f"{model.path}: expression given but the model file has no "
-                             "expression blend shapes")
-
-    def expr(sl):
-        if expression is None:
-            return None
-        e = np.zeros((sl.stop - sl.start, model.exprdirs.shape[2]))
-        part = np.asarray(expression, dtype=np.float64)[sl, : e.shape[1]]
-        e[:, : part.shape[1]] = part
-        return torch.as_tensor(e, dtype=tdtype)
-
-    verts, joints = [], []
-    with torch.no_grad():
-        for s in range(0, t, batch_size):
-            sl = slice(s, min(t, s + batch_size))
-            pose = torch.as_tensor(poses[sl], dtype=tdtype)
-            out = module(betas=torch.as_tensor(coeffs[sl], dtype=tdtype),
-                         transl=torch.as_tensor(trans[sl], dtype=tdtype),
-                         return_verts=True, **_pose_kwargs(model, pose, expr(sl)))
-            verts.append(out.vertices.numpy())
-            joints.append(out.joints[:, : model.num_joints].numpy())
-    return np.concatenate(verts), np.concatenate(joints)

@@ -1,0 +1,79 @@
+"""Test helpers shared by several test files: slow obvious oracles and small fixtures' makers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from mocap_pipeline.body.model import BodyModel
+from mocap_pipeline.body.reference import build_smplx_module, pose_kwargs, shape_components
+from mocap_pipeline.errors import BodyModelError
+
+
+def reference_joints(body_model: BodyModel, regressor, poses: np.ndarray, betas: np.ndarray,
+                     trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
+                     dtype: str = "float64", expression: np.ndarray | None = None,
+                     v_template: np.ndarray | None = None) -> np.ndarray:
+    """The slow, obvious path: smplx's full forward pass, then vertices @ W.T plus the
+    skeleton mixture. regressor: a (J, V) array, or anything with ``vertex_weights``
+    (J, V) and optional ``kinematic_weights`` (J, K). Returns (T, J, 3) metres."""
+    verts, skel = smplx_forward(body_model, poses, betas, trans, dmpls, dtype=dtype,
+                                expression=expression, v_template=v_template)
+    vw = regressor if isinstance(regressor, np.ndarray) else regressor.vertex_weights
+    out = np.einsum("jv,tva->tja", np.asarray(vw, np.float64), verts)
+    kw = getattr(regressor, "kinematic_weights", None)
+    if kw is not None:
+        out = out + np.einsum("jk,tka->tja", np.asarray(kw, np.float64), skel)
+    return out
+
+
+def smplx_forward(model: BodyModel, poses: np.ndarray, betas: np.ndarray,
+                  trans: np.ndarray | None = None, dmpls: np.ndarray | None = None,
+                  batch_size: int = 256, dtype: str = "float64",
+                  expression: np.ndarray | None = None,
+                  v_template: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The slow, obvious forward pass: the full mesh through the smplx package's modules.
+
+    poses: (T, 3K) axis-angle in kinematic order; betas: (B,) or (T, B), B <= S;
+    trans: (T, 3) metres or None; dmpls: (T, D) or None (needs a DMPL file);
+    expression: (T, E) SMPL-X expression coefficients or None; v_template: (V, 3) a
+    subject template replacing the model's, or None.
+    Returns vertices (T, V, 3) and kinematic joints (T, K, 3), metres, with `trans`
+    added, in the frame the root rotation maps to (z-up for AMASS data).
+    """
+    if v_template is not None:
+        model = dataclasses.replace(model, v_template=np.asarray(v_template, dtype=np.float64))
+    tdtype = getattr(torch, dtype)
+    poses = np.asarray(poses, dtype=np.float64)
+    t = poses.shape[0]
+    if poses.shape[1] != 3 * model.num_joints:
+        raise BodyModelError(f"{model.path}: poses have {poses.shape[1]} values per frame, "
+                             f"a {model.model_type} model needs {3 * model.num_joints}")
+    coeffs = shape_components(model, betas, dmpls, t)
+    trans = np.zeros((t, 3)) if trans is None else np.asarray(trans, dtype=np.float64)
+    module = build_smplx_module(model, tdtype)
+    if expression is not None and model.exprdirs is None:
+        raise BodyModelError(f"{model.path}: expression given but the model file has no "
+                             "expression blend shapes")
+
+    def expr(sl):
+        if expression is None:
+            return None
+        e = np.zeros((sl.stop - sl.start, model.exprdirs.shape[2]))
+        part = np.asarray(expression, dtype=np.float64)[sl, : e.shape[1]]
+        e[:, : part.shape[1]] = part
+        return torch.as_tensor(e, dtype=tdtype)
+
+    verts, joints = [], []
+    with torch.no_grad():
+        for s in range(0, t, batch_size):
+            sl = slice(s, min(t, s + batch_size))
+            pose = torch.as_tensor(poses[sl], dtype=tdtype)
+            out = module(betas=torch.as_tensor(coeffs[sl], dtype=tdtype),
+                         transl=torch.as_tensor(trans[sl], dtype=tdtype),
+                         return_verts=True, **pose_kwargs(model, pose, expr(sl)))
+            verts.append(out.vertices.numpy())
+            joints.append(out.joints[:, : model.num_joints].numpy())
+    return np.concatenate(verts), np.concatenate(joints)

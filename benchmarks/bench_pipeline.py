@@ -28,10 +28,10 @@ from mocap_pipeline.body import find_model_file, load_body_model
 from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.config import DATA_DIR, load_config
-from mocap_pipeline.manifest import validate_corpus
 from mocap_pipeline.regressors import load_regressor
 from mocap_pipeline.resample import lerp_frames, sample_positions
 from mocap_pipeline.runner import run
+from mocap_pipeline.shards import validate_corpus
 from mocap_pipeline.sources.amass import list_archive, read_motion
 from mocap_pipeline.synthetic import write_all, write_archive
 

@@ -14,6 +14,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from .errors import PipelineError
+from .files import write_bytes
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -131,7 +132,7 @@ def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress) -
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .manifest import validate_corpus
+    from .shards import validate_corpus
     from .synthetic import write_all, write_demo_archive
 
     out = Path(args.output)
@@ -142,7 +143,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
           f"({len(models)} files)")
     print(f"synthetic AMASS-format archive: {out / 'amass'}")
     cfg_path = out / "demo.yaml"
-    cfg_path.write_text(demo_config_text(args.format or "parquet"))
+    write_bytes(cfg_path, demo_config_text(args.format or "parquet").encode())
     cfg = load_config(cfg_path)
     code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None)
     problems = validate_corpus(cfg.output)
@@ -194,7 +195,7 @@ def cmd_3dhp(args: argparse.Namespace) -> int:
 
 
 def _report_target(m: dict, output: str) -> int:
-    from .manifest import validate_corpus
+    from .shards import validate_corpus
 
     t = m["totals"]
     splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
@@ -207,7 +208,7 @@ def _report_target(m: dict, output: str) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from .manifest import validate_corpus
+    from .shards import validate_corpus
 
     problems = validate_corpus(args.folder, margin_px=args.margin_px)
     for p in problems:

@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .errors import ConfigError
+from .strict_yaml import check_keys, read_mapping
 
 DATA_DIR = Path(__file__).parent / "data"
 
@@ -75,14 +74,7 @@ class PipelineConfig:
         blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 
-    def split_table(self) -> dict[str, Any]:
-        key = (repr(self.splits), self.source)
-        if key not in _SPLIT_CACHE:  # read once per process, not once per input file
-            _SPLIT_CACHE[key] = load_split_table(self.splits, self.source)
-        return _SPLIT_CACHE[key]
 
-
-_SPLIT_CACHE: dict[tuple[str, str], dict[str, Any]] = {}
 _CHOICES = {
     "format": ("parquet", "hdf5"),
     "model_type": ("", "smpl", "smplh", "smplx"),
@@ -98,14 +90,7 @@ _ENV = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 def load_config(path: str | Path, **overrides: Any) -> PipelineConfig:
     """Read a pipeline YAML; `overrides` (e.g. from the command line) replace its values."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML ({exc})") from None
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: top level must be a mapping of settings")
+    raw = read_mapping(path, empty_ok=True)
     overrides = {k: v for k, v in overrides.items() if v is not None}
     raw.update(overrides)
     cfg = _build(PipelineConfig, _expand_env(raw, path), str(path), "")
@@ -144,11 +129,8 @@ def _build(cls: type, raw: Any, source: str, prefix: str) -> Any:
     if not isinstance(raw, dict):
         raise ConfigError(f"{source}: '{prefix.rstrip('.')}' must be a mapping")
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.name != "source"}
-    unknown = sorted(set(raw) - names)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key '{prefix}{unknown[0]}' (known: "
-                          f"{', '.join(sorted(names))})")
+    names = sorted(f.name for f in dataclasses.fields(cls) if f.name != "source")
+    check_keys(raw, names, source, prefix)
     kwargs = {k: _coerce(hints[k], v, source, prefix + k) for k, v in raw.items()}
     return cls(**kwargs)
 
@@ -199,7 +181,7 @@ def _check(cfg: PipelineConfig, path: Path) -> None:
     for subset, fps in cfg.fps_overrides.items():
         if fps <= 0:
             raise ConfigError(f"{path}: key 'fps_overrides.{subset}' must be positive")
-    cfg.split_table()  # fail early on a bad split table
+    load_split_table(cfg.splits, cfg.source)  # fail early on a bad split table
 
 
 def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:
@@ -214,13 +196,9 @@ def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, 
             raise ConfigError(f"{where}: key 'splits' = {spec!r} is neither a shipped table "
                               f"({', '.join(p.stem for p in (DATA_DIR / 'splits').glob('*.yaml'))})"
                               " nor a YAML file")
-        spec = yaml.safe_load(path.read_text()) or {}
+        spec = read_mapping(path, empty_ok=True)
         where = str(path)
-    allowed = {"aliases", "train", "val", "test", "default"}
-    unknown = set(spec) - allowed
-    if unknown:
-        raise ConfigError(f"{where}: unknown key 'splits.{sorted(unknown)[0]}' (known: "
-                          f"{', '.join(sorted(allowed))})")
+    check_keys(spec, ("aliases", "train", "val", "test", "default"), where, "splits.")
     for k in ("train", "val", "test"):
         if not isinstance(spec.get(k) or [], list):
             raise ConfigError(f"{where}: key 'splits.{k}' must be a list of subset names")

@@ -18,12 +18,12 @@ import torch
 from .body import find_dmpl_file, find_model_file, load_body_model
 from .body.joints import JointRegressor
 from .cameras import Rig, load_rig
-from .config import PipelineConfig
-from .errors import BadInput, PipelineError
+from .config import PipelineConfig, load_split_table
+from .errors import BadInput, PipelineError, input_reason
 from .files import sha256_file
 from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
-from .records import Clip, Motion
+from .records import Clip, InputRecord, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
 from .sources.amass import assign_split, read_motion
@@ -45,26 +45,6 @@ def derived_seed(seed: int, relpath: str) -> int:
 
 
 @dataclass
-class InputRecord:
-    """How one input file was accounted for (a row of the manifest's ``inputs``)."""
-
-    relpath: str
-    bytes: int
-    sha256: str
-    status: str = "ok"
-    reason: str | None = None
-    clips: int = 0
-    frames: int = 0
-    source_frames: int = 0
-    source_fps: float | None = None
-    model_type: str | None = None
-    split: str | None = None
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-@dataclass
 class Converter:
     """Turns input files into clips under one resolved config; caches body models,
     regressors and the rig per (model type, gender) for the life of the process."""
@@ -73,6 +53,9 @@ class Converter:
     _joint_set: JointSet | None = None
     _rig: Rig | None = None
     _regressors: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.split_table = load_split_table(self.cfg.splits, self.cfg.source)
 
     @property
     def joint_set(self) -> JointSet:
@@ -106,7 +89,7 @@ class Converter:
         cfg = self.cfg
         subset = relpath.split("/", 1)[0] if "/" in relpath else ""
         m = read_motion(root / relpath, root=root,
-                        split=assign_split(subset, cfg.split_table()))
+                        split=assign_split(subset, self.split_table))
         if cfg.model_type and m.model_type != cfg.model_type:
             raise BadInput(f"{relpath}: a {m.model_type} motion; this pipeline takes only "
                            f"{cfg.model_type} (config key 'model_type')")
@@ -170,7 +153,7 @@ class Converter:
             rec.source_frames, rec.source_fps = source.num_frames, source.fps
             clips, reason = self.clips(self.resample(source))
         except PipelineError as exc:  # BadInput, missing model file, bad regressor...
-            clips, reason = [], _strip(str(exc), relpath)
+            clips, reason = [], input_reason(str(exc), relpath)
         except Exception as exc:  # a bug on one file must not lose a whole shard
             clips, reason = [], f"unexpected error: {type(exc).__name__}: {exc}"
         if reason is not None:
@@ -178,13 +161,6 @@ class Converter:
         rec.clips = len(clips)
         rec.frames = sum(c.num_frames for c in clips)
         return clips, rec
-
-
-def _strip(msg: str, relpath: str) -> str:
-    for prefix in (relpath + ": ",):
-        if msg.startswith(prefix):
-            return msg[len(prefix):]
-    return msg.splitlines()[0] if msg else msg
 
 
 def _chunks(num_frames: int, clip_frames: int, min_frames: int) -> list[tuple[int, int]]:

@@ -15,3 +15,11 @@ class ConfigError(PipelineError):
 
 class BodyModelError(PipelineError):
     """A body-model file is missing an array, has odd shapes, or holds forbidden objects."""
+
+
+def input_reason(message: str, relpath: str) -> str:
+    """The one-line manifest reason of an error about input `relpath`: the message without
+    its leading ``relpath: `` (the manifest row names the file already), first line only."""
+    if message.startswith(relpath + ": "):
+        message = message[len(relpath) + 2:]
+    return message.splitlines()[0] if message else message

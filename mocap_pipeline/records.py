@@ -102,3 +102,23 @@ class Clip:
     @property
     def num_joints(self) -> int:
         return int(self.joints_3d_camera.shape[1])
+
+
+@dataclass
+class InputRecord:
+    """How one input file was accounted for (a row of the manifest's ``inputs``)."""
+
+    relpath: str
+    bytes: int
+    sha256: str
+    status: str = "ok"
+    reason: str | None = None
+    clips: int = 0
+    frames: int = 0
+    source_frames: int = 0
+    source_fps: float | None = None
+    model_type: str | None = None
+    split: str | None = None
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)

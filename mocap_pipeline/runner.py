@@ -21,7 +21,7 @@ import logging
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +31,7 @@ from .convert import Converter, load_pipeline_rig
 from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
-from .shards import FORMATS, SCHEMA_VERSION, write_shard
+from .shards import FORMATS, SCHEMA_VERSION, build_manifest, write_shard
 from .sources.amass import header_frames, list_archive
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
@@ -142,18 +142,6 @@ def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: s
 
 # ---------------------------------------------------------------------- execution
 
-_CONVERTERS: dict[str, Converter] = {}  # per (config, body-model folder)
-
-
-def _converter(cfg: PipelineConfig, files_sha: str) -> Converter:
-    """One Converter per config per process: body models and regressors load once.
-    files_sha: digest of the model and resource files (run() hashes them once)."""
-    key = f"{cfg.sha256()}\0{cfg.body_models}\0{files_sha}"
-    if key not in _CONVERTERS:
-        _CONVERTERS[key] = Converter(cfg)
-    return _CONVERTERS[key]
-
-
 def _load_part(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
@@ -172,12 +160,21 @@ def _resumable(part: dict | None, key: str, out: Path) -> bool:
         shard["sha256"]
 
 
-def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool = False,
+def run_batch(cfg: PipelineConfig, tasks: Sequence[Task], root: str, out: str,
+              force: bool = False, models_sha: str = "") -> list[dict]:
+    """Run tasks one after the other in this process with one Converter, so the body
+    models and regressors load once per batch; returns their part-manifests."""
+    converter = Converter(cfg)
+    return [run_task(converter, t, root, out, force, models_sha) for t in tasks]
+
+
+def run_task(converter: Converter, task: Task, root: str, out: str, force: bool = False,
              models_sha: str = "") -> dict:
     """Convert one task's inputs into one shard; returns its part-manifest (a dict)."""
     import torch
     from threadpoolctl import threadpool_limits
 
+    cfg = converter.cfg
     root_p, out_p = Path(root), Path(out)
     part_path = out_p / "parts" / f"{task.name}.json"
     hashes = [(rel, (root_p / rel).stat().st_size, sha256_file(root_p / rel))
@@ -191,7 +188,7 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
     torch.set_num_threads(1)
     try:
         with threadpool_limits(1):
-            conv = _converter(cfg, models_sha)
+            conv = converter
             clips, inputs = [], []
             for rel, _, sha in hashes:
                 c, rec = conv.convert(root_p, rel, sha)
@@ -215,10 +212,18 @@ def run_task(cfg: PipelineConfig, task: Task, root: str, out: str, force: bool =
     return dict(part, resumed=False)
 
 
+def _batches(tasks: list[Task], workers: int) -> list[list[Task]]:
+    """Consecutive runs of tasks, two per worker: each batch loads the body models once, and
+    several batches per worker keep the workers evenly loaded."""
+    count = min(len(tasks), 2 * max(1, workers))
+    edges = [round(i * len(tasks) / count) for i in range(count + 1)]
+    return [tasks[a:b] for a, b in zip(edges[:-1], edges[1:], strict=False) if b > a]
+
+
 def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, workers: int,
              backend: str, scheduler: str | None, force: bool, models_sha: str
              ) -> Iterator[dict]:
-    """Yield part-manifests as tasks finish (any order)."""
+    """Yield part-manifests as tasks (in one process) or batches (on workers) finish."""
     if backend == "dask":
         try:
             from distributed import Client, as_completed
@@ -228,21 +233,26 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
         if not scheduler:
             raise ConfigError("--backend dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
         with Client(scheduler) as client:
-            futures = [client.submit(run_task, cfg, t, root, out, force, models_sha, pure=False,
-                                     key=f"mocap-{cfg.sha256()[:12]}-{t.name}") for t in tasks]
+            workers = len(client.scheduler_info().get("workers", {})) or workers
+            futures = [client.submit(run_batch, cfg, batch, root, out, force, models_sha,
+                                     pure=False, key=f"mocap-{cfg.sha256()[:12]}-{batch[0].name}")
+                       for batch in _batches(tasks, workers)]
             for fut in as_completed(futures):
-                yield fut.result()
+                yield from fut.result()
         return
     if backend != "joblib":
         raise ConfigError(f"unknown backend {backend!r}; use joblib or dask")
     if workers <= 1:
+        converter = Converter(cfg)
         for t in tasks:
-            yield run_task(cfg, t, root, out, force, models_sha)
+            yield run_task(converter, t, root, out, force, models_sha)
         return
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
-    yield from parallel(delayed(run_task)(cfg, t, root, out, force, models_sha) for t in tasks)
+    for parts in parallel(delayed(run_batch)(cfg, batch, root, out, force, models_sha)
+                          for batch in _batches(tasks, workers)):
+        yield from parts
 
 
 @dataclass
@@ -291,9 +301,7 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     if bar is not None:
         bar.close()
     parts.sort(key=lambda p: p["index"])
-    from .manifest import build_manifest
-
-    manifest = build_manifest(cfg, parts, _converter(cfg, models_sha).joint_set)
+    manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set))
     path = out / "manifest.json"
     write_json(path, manifest)
     if remote:  # shards and parts first, the manifest last

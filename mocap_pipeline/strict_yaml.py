@@ -37,10 +37,11 @@ def read_mapping(path: str | Path, empty_ok: bool = False) -> dict:
     return parse_mapping(text, str(path), empty_ok)
 
 
-def check_keys(data: dict, allowed: Iterable[str], where: str) -> None:
-    """ConfigError naming the unknown keys of `data` and the allowed ones."""
+def check_keys(data: dict, allowed: Iterable[str], where: str, prefix: str = "") -> None:
+    """ConfigError naming the unknown keys of `data` (as ``prefix + key``) and the allowed
+    ones."""
     allowed = tuple(allowed)
-    unknown = sorted(str(k) for k in data if k not in allowed)
+    unknown = sorted(f"{prefix}{k}" for k in data if k not in allowed)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                           f"allowed: {', '.join(allowed)}")

@@ -9,10 +9,9 @@ import h5py
 import numpy as np
 
 from .files import sha256_file, write_json
-from .manifest import build_manifest
-from .records import Clip
+from .records import Clip, InputRecord
 from .regressors import load_joint_set
-from .shards import FORMATS, write_shard
+from .shards import FORMATS, build_manifest, write_shard
 from .sources.h36m import array_digest, h36m_clips, load_positions_2d, load_positions_3d
 
 
@@ -93,15 +92,12 @@ def _pack(clips: list[Clip], per_shard: int) -> list[list[Clip]]:
 def _inputs(group: list[Clip], describe) -> list[dict]:
     """One input record per sequence of the group (all its clips are in it);
     `describe(clip)` gives the sequence's (bytes, sha256, source frames)."""
-    out: dict[str, dict] = {}
+    out: dict[str, InputRecord] = {}
     for c in group:
         if c.relpath not in out:
             size, sha, frames = describe(c)
-            out[c.relpath] = {
-                "relpath": c.relpath, "bytes": int(size), "sha256": sha, "status": "ok",
-                "reason": None, "clips": 0, "frames": 0, "source_frames": int(frames),
-                "source_fps": float(c.fps), "model_type": None, "split": c.split}
-        rec = out[c.relpath]
-        rec["clips"] += 1
-        rec["frames"] += c.num_frames
-    return list(out.values())
+            out[c.relpath] = InputRecord(c.relpath, int(size), sha, source_frames=int(frames),
+                                         source_fps=float(c.fps), split=c.split)
+        out[c.relpath].clips += 1
+        out[c.relpath].frames += c.num_frames
+    return [rec.to_dict() for rec in out.values()]

@@ -335,9 +335,10 @@ def test_user_rig_yaml(tmp_path):
 
 
 @pytest.mark.parametrize("change, message", [
-    (("    cy: 360\n    centre_m", "    cy: 360\n    zoom: 2\n    centre_m"), "'zoom'"),
-    (("name: garage", "name: garage\nlens: wide"), "'lens'"),
-    (("region: {x_m: [-1, 1],", "region: {x_m: [-1, 1], z_m: [0, 1],"), "'z_m'"),
+    (("    cy: 360\n    centre_m", "    cy: 360\n    zoom: 2\n    centre_m"), r"key\(s\) zoom"),
+    (("name: garage", "name: garage\nlens: wide"), r"unknown key\(s\) lens"),
+    (("region: {x_m: [-1, 1],", "region: {x_m: [-1, 1], z_m: [0, 1],"),
+     r"region: unknown key\(s\) z_m"),
     (("    t: [1.0, 1.0, 4.0]\n", ""), "without t"),
     (("    look_at_m: [0, 1, 1]\n", ""), "exactly one pose"),
     (("[0, -1, 0], [0, 0, -1]", "[0, -1, 0], [0, 0, 1]"), "not a rotation"),

@@ -13,7 +13,7 @@ from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main
 from mocap_pipeline.errors import BadInput
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
-from mocap_pipeline.manifest import validate_corpus
+from mocap_pipeline.shards import validate_corpus
 from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
 
 

@@ -9,7 +9,7 @@ import pytest
 from mocap_pipeline.cli import main
 from mocap_pipeline.errors import BadInput
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
-from mocap_pipeline.manifest import validate_corpus
+from mocap_pipeline.shards import validate_corpus
 from mocap_pipeline.sources.mpi_inf_3dhp import clips_of_test_set, read_test_sequence, valid_runs
 
 

@@ -18,9 +18,8 @@ import pytest
 
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
-from mocap_pipeline.manifest import manifest_schema, schema_errors, validate_corpus
 from mocap_pipeline.runner import estimate_frames, plan, run
-from mocap_pipeline.shards import read_shard
+from mocap_pipeline.shards import manifest_schema, read_shard, schema_errors, validate_corpus
 from mocap_pipeline.sources.amass import list_archive
 from mocap_pipeline.synthetic import make_motion, write_all, write_demo_archive
 
@@ -81,7 +80,7 @@ def test_reference_run_accounts_for_every_input(reference, workspace):
     assert m["totals"]["inputs_ok"] + m["totals"]["inputs_skipped"] == len(npz)
     assert all(i["reason"] for i in m["inputs"] if i["status"] == "skipped")
     assert len(m["shards"]) >= 2  # small shard_frames: several tasks
-    assert schema_errors(m, manifest_schema()) == []
+    assert schema_errors(m) == []
     assert validate_corpus(out) == []
     # every shard's clips are the manifest's, and the 2D joints lie inside the image margin
     for s in m["shards"]:
@@ -93,16 +92,16 @@ def test_reference_run_accounts_for_every_input(reference, workspace):
             assert (c.joints_3d_camera[..., 2] > 0.5).all()
 
 
-def test_manifest_schema_agrees_with_jsonschema(reference):
-    jsonschema = pytest.importorskip("jsonschema")
+def test_manifest_schema_errors_name_the_keys(reference):
     m = reference[1].manifest
-    jsonschema.validate(m, manifest_schema())
+    assert manifest_schema()["$schema"].endswith("2020-12/schema")
     broken = json.loads(json.dumps(m))
     broken["inputs"][0]["status"] = "maybe"
     del broken["shards"][0]["sha256"]
-    ours = schema_errors(broken, manifest_schema())
-    theirs = list(jsonschema.Draft202012Validator(manifest_schema()).iter_errors(broken))
-    assert len(ours) == len(theirs) == 2
+    problems = schema_errors(broken)
+    assert len(problems) == 2
+    assert problems[0].startswith("$.inputs[0].status: 'maybe' is not one of")
+    assert problems[1].startswith("$.shards[0]: 'sha256' is a required property")
 
 
 def test_plan_groups_sorted_inputs_by_estimated_frames(workspace):
@@ -276,7 +275,7 @@ def test_config_errors_exit_2(workspace, tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text((workspace / "parquet.yaml").read_text() + "views_per_sequnce: 3\n")
     assert main(["run", str(bad)]) == 2
-    assert "unknown key 'views_per_sequnce'" in capsys.readouterr().err
+    assert "unknown key(s) views_per_sequnce" in capsys.readouterr().err
     bad.write_text((workspace / "parquet.yaml").read_text().replace("fps: 50.0", "fps: fast"))
     assert main(["run", str(bad)]) == 2
     assert "key 'fps' must be float" in capsys.readouterr().err

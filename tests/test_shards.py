@@ -315,7 +315,7 @@ def test_failed_write_leaves_nothing(tmp_path, clips, monkeypatch):
         Path(path).write_bytes(b"PAR1 partial")
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(parquet, "write_parquet", half_then_fail)
+    monkeypatch.setattr(parquet, "write_parquet_data", half_then_fail)
     with pytest.raises(RuntimeError, match="disk full"):
         write(tmp_path, clips, "parquet")
     assert list(tmp_path.iterdir()) == []
@@ -328,7 +328,7 @@ def test_failed_write_keeps_the_previous_shard(tmp_path, clips, monkeypatch):
     def fail(*args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("mocap_pipeline.shards.hdf5.write_hdf5", fail)
+    monkeypatch.setattr("mocap_pipeline.shards.hdf5.write_hdf5_data", fail)
     with pytest.raises(KeyboardInterrupt):
         write(tmp_path, clips[:1], "hdf5")
     assert path.read_bytes() == before and os.listdir(tmp_path) == [path.name]

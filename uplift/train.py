@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, ShardStream, WindowSpec
 
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
@@ -191,9 +192,10 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
         history.append({"epoch": epoch, "steps": step, "parameters": parameters,
                         "train_loss_m": float(np.mean(losses)),
                         "seconds": round(time.perf_counter() - t0, 2), **scores})
-        torch.save({"model": (ema or model).state_dict(), "model_config": asdict(mcfg),
-                    "train_config": asdict(cfg), "epoch": epoch}, out / "checkpoint.pt")
-        (out / "history.json").write_text(json.dumps(history, indent=1))
+        state = {"model": (ema or model).state_dict(), "model_config": asdict(mcfg),
+                 "train_config": asdict(cfg), "epoch": epoch}
+        write_atomic(out / "checkpoint.pt", lambda tmp, state=state: torch.save(state, tmp))
+        write_json(out / "history.json", history)
         if cfg.max_steps and step >= cfg.max_steps:
             break
     return history

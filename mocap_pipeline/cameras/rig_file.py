@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..errors import ConfigError
 from ..rotations import WORLD_UP, look_at_rotation, nearest_rotation, quat_wxyz_to_matrix
+from ..strict_yaml import check_keys, parse_mapping, read_mapping
 from .camera import Camera
 from .rig import Region, Rig, derive_region
 
@@ -74,29 +74,22 @@ def load_rig(name_or_path: str | Path) -> Rig:
                           "by mocap_pipeline.sources.mpi_inf_3dhp.training_rig(path); in a "
                           "pipeline config, give `rig: <path to camera.calibration>`")
     if path.suffix in (".yaml", ".yml") or path.is_file():
-        return _read_rig_yaml(path, path.read_text(encoding="utf-8") if path.is_file() else None)
+        if not path.is_file():
+            raise ConfigError(f"{path}: rig file not found")
+        return rig_from_dict(read_mapping(path), source=str(path))
     resource = resources.files("mocap_pipeline") / "data" / "rigs" / f"{name_or_path}.yaml"
     if not resource.is_file():
         raise ConfigError(f"unknown rig {str(name_or_path)!r}: not a file and not one of "
                           f"{', '.join(builtin_rigs())}")
-    return _read_rig_yaml(Path(str(resource)), resource.read_text(encoding="utf-8"))
-
-
-def _read_rig_yaml(path: Path, text: str | None) -> Rig:
-    if text is None:
-        raise ConfigError(f"{path}: rig file not found")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML ({error})") from None
-    return rig_from_dict(data, source=str(path))
+    text = resource.read_text(encoding="utf-8")
+    return rig_from_dict(parse_mapping(text, str(resource)), source=str(resource))
 
 
 def rig_from_dict(data: Any, source: str = "<rig>", name: str | None = None) -> Rig:
     """Build a ``Rig`` from a dict in the rig YAML schema (see ``load_rig``)."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: a rig file must be a mapping with a `cameras` list")
-    _check_keys(data, _RIG_KEYS, source, "rig")
+    check_keys(data, _RIG_KEYS, source)
     entries = data.get("cameras")
     if not isinstance(entries, list) or not entries:
         raise ConfigError(f"{source}: `cameras` must be a non-empty list")
@@ -111,17 +104,10 @@ def rig_from_dict(data: Any, source: str = "<rig>", name: str | None = None) -> 
     return Rig(rig_name, cameras, _region_from_entry(data["region"], source))
 
 
-def _check_keys(data: Mapping[str, Any], allowed: Sequence[str], source: str, where: str) -> None:
-    for key in data:
-        if key not in allowed:
-            raise ConfigError(f"{source}: {where}: unknown key {key!r} "
-                              f"(allowed: {', '.join(allowed)})")
-
-
 def _region_from_entry(entry: Any, source: str) -> Region:
     if not isinstance(entry, Mapping):
         raise ConfigError(f"{source}: region must be a mapping {{x_m: [min, max], y_m: [...]}}")
-    _check_keys(entry, _REGION_KEYS, source, "region")
+    check_keys(entry, _REGION_KEYS, f"{source}: region")
     missing = [key for key in _REGION_KEYS if key not in entry]
     if missing:
         raise ConfigError(f"{source}: region: missing {missing}")
@@ -136,7 +122,7 @@ def _camera_from_entry(entry: Any, index: int, source: str) -> Camera:
     if not isinstance(entry, Mapping):
         raise ConfigError(f"{source}: {where} must be a mapping")
     where = f"{where} ({entry.get('name', '?')})"
-    _check_keys(entry, _INTRINSIC_KEYS + _POSE_KEYS, source, where)
+    check_keys(entry, _INTRINSIC_KEYS + _POSE_KEYS, f"{source}: {where}")
     missing = [key for key in ("name", "width", "height", "fx", "fy", "cx", "cy")
                if key not in entry]
     if missing:

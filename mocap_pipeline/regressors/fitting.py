@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from ..errors import ConfigError
+from ..files import write_bytes
 from .joint_sets import load_joint_set
 from .matrix import write_matrix_npz
 
@@ -333,14 +334,14 @@ def write_dense_regressor(path: str | Path, weights: np.ndarray, joint_set_name:
                           f"{js.num_joints} joints")
     write_matrix_npz(path, weights)
     meta = {"name": path.stem, "joint_set": joint_set_name, "approximate": False,
-            "source": "mocap_pipeline.fit_regressor",
+            "source": "mocap_pipeline.regressors.fitting",
             "description": description or "sparse non-negative regressor fitted to pairs"}
     if report is not None:
         meta["fit"] = {key: report[key] for key in
                        ("k", "num_pairs", "mean_rms_mm", "max_rms_mm") if key in report}
         if "rms_mm" in report:
             meta["fit"]["rms_mm"] = dict(zip(js.names, report["rms_mm"], strict=True))
-    path.with_suffix(".yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    write_bytes(path.with_suffix(".yaml"), yaml.safe_dump(meta, sort_keys=False).encode())
     return path
 
 

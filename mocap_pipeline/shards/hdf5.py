@@ -31,8 +31,7 @@ import h5py
 import numpy as np
 
 from ..errors import BadInput
-from ..records import Clip
-from .files import file_info, shard_error
+from .files import shard_error
 from .schema import (
     CLIP_COLUMNS,
     FRAME_ARRAYS,
@@ -40,8 +39,6 @@ from .schema import (
     WORLD,
     Column,
     ShardData,
-    clips_and_meta,
-    clips_to_data,
     meta_problems,
 )
 
@@ -51,17 +48,6 @@ LIBVER = ("v110", "v110")
 
 _STRING_DTYPE = h5py.string_dtype("utf-8")
 _STRING_ATTRS = ("schema_version", "joint_set", "package_version", "content_sha256")
-
-
-def write_hdf5(path: str | os.PathLike, clips: Sequence[Clip], joint_set: str,
-               joint_names: Sequence[str], extra: Mapping[str, Any] | None = None) -> dict:
-    """Write clips to an HDF5 shard at ``path`` (not atomic: see ``io.write_shard``).
-
-    Returns {"clips", "frames", "bytes", "sha256"} of the written file.
-    """
-    data = clips_to_data(clips, joint_set, joint_names, extra)
-    write_hdf5_data(path, data)
-    return file_info(path, data)
 
 
 def write_hdf5_data(path: str | os.PathLike, data: ShardData) -> None:
@@ -117,11 +103,6 @@ def _write_frames(group: h5py.Group, name: str, values: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- reading
-
-
-def read_hdf5(path: str | os.PathLike) -> tuple[list[Clip], dict]:
-    """Clips and metadata of an HDF5 shard; BadInput (naming the file) if it is not one."""
-    return clips_and_meta(read_hdf5_data(path), path)
 
 
 def read_hdf5_data(path: str | os.PathLike, only: Sequence[str] | None = None) -> ShardData:

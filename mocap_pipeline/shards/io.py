@@ -13,7 +13,8 @@ from typing import Any
 from ..files import write_atomic
 from ..records import Clip
 from . import hdf5, parquet
-from .schema import ShardData
+from .files import file_info
+from .schema import ShardData, clips_and_meta, clips_to_data
 
 #: Format name -> file suffixes (the first is the one to use for new files).
 FORMATS = {"parquet": (".parquet",), "hdf5": (".h5", ".hdf5")}
@@ -48,15 +49,15 @@ def write_shard(path: str | os.PathLike, clips: Sequence[Clip], format: str | No
                          f"{' or '.join(FORMATS[format])}")
     format = format or shard_format(path)
 
-    writer = parquet.write_parquet if format == "parquet" else hdf5.write_hdf5
-    return write_atomic(path, lambda target: writer(target, clips, joint_set, joint_names, extra))
+    data = clips_to_data(clips, joint_set, joint_names, extra)
+    writer = parquet.write_parquet_data if format == "parquet" else hdf5.write_hdf5_data
+    write_atomic(path, lambda target: writer(target, data))
+    return file_info(path, data)
 
 
 def read_shard(path: str | os.PathLike) -> tuple[list[Clip], dict]:
     """Clips and file metadata of a shard of either format (chosen by suffix)."""
-    if shard_format(path) == "parquet":
-        return parquet.read_parquet(path)
-    return hdf5.read_hdf5(path)
+    return clips_and_meta(read_shard_data(path), path)
 
 
 def read_shard_data(path: str | os.PathLike, verify: bool = False,

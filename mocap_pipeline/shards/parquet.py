@@ -25,16 +25,14 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import BadInput
-from ..records import Clip
-from .files import file_info, shard_error
+from .files import shard_error
 from .schema import (
     CLIP_COLUMNS,
     FRAME_ARRAYS,
@@ -43,8 +41,6 @@ from .schema import (
     WORLD,
     ShardData,
     arrow_schema,
-    clips_and_meta,
-    clips_to_data,
     meta_problems,
 )
 
@@ -52,17 +48,6 @@ ROW_GROUP_CLIPS = 64
 ZSTD_LEVEL = 1  # level 3 is 1 % smaller and 1.6x slower to write
 #: Encode the float32 frame leaves as BYTE_STREAM_SPLIT; False for readers that predate it.
 BYTE_STREAM_SPLIT = True
-
-
-def write_parquet(path: str | os.PathLike, clips: Sequence[Clip], joint_set: str,
-                  joint_names: Sequence[str], extra: Mapping[str, Any] | None = None) -> dict:
-    """Write clips to a Parquet shard at ``path`` (not atomic: see ``io.write_shard``).
-
-    Returns {"clips", "frames", "bytes", "sha256"} of the written file.
-    """
-    data = clips_to_data(clips, joint_set, joint_names, extra)
-    write_parquet_data(path, data)
-    return file_info(path, data)
 
 
 def write_parquet_data(path: str | os.PathLike, data: ShardData) -> None:
@@ -116,11 +101,6 @@ def _frames_to_arrow(values: np.ndarray, offsets: np.ndarray, arrow_type: pa.Dat
 
 
 # --------------------------------------------------------------------------- reading
-
-
-def read_parquet(path: str | os.PathLike) -> tuple[list[Clip], dict]:
-    """Clips and metadata of a Parquet shard; BadInput (naming the file) if it is not one."""
-    return clips_and_meta(read_parquet_data(path), path)
 
 
 def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False,

@@ -20,7 +20,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from ..errors import BadInput
+from ..errors import BadInput, input_reason
 from ..records import Motion, Skipped
 from ..skeleton import NUM_JOINTS
 
@@ -303,11 +303,6 @@ def iter_archive(root: str | Path, splits: Mapping | None = None,
         try:
             yield read_motion(root / rel, root=root, split=assign_split(subset, splits))
         except BadInput as exc:
-            yield Skipped(rel, _reason(exc, rel))
+            yield Skipped(rel, input_reason(str(exc), rel))
         except Exception as exc:  # a reader bug must not kill a 40-hour run: record it
             yield Skipped(rel, f"unexpected error reading file: {type(exc).__name__}: {exc}")
-
-
-def _reason(exc: BadInput, rel: str) -> str:
-    msg = str(exc)
-    return msg[len(rel) + 2:] if msg.startswith(rel + ": ") else msg

@@ -16,11 +16,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from . import __version__
-from .config import PipelineConfig
-from .files import sha256_file
-from .regressors import JointSet
-from .shards import SCHEMA_VERSION, read_shard_data, validate_shard
+import jsonschema
+
+from .. import __version__
+from ..config import PipelineConfig
+from ..files import sha256_file
+from ..regressors import JointSet
+from .io import read_shard_data
+from .schema import SCHEMA_VERSION
+from .validate import validate_shard
 
 
 def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet) -> dict:
@@ -72,49 +76,13 @@ def manifest_schema() -> dict:
     return json.loads(text)
 
 
-# ------------------------------------------------- a small JSON Schema checker
-
-_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
-
-
-def schema_errors(value: Any, schema: dict, where: str = "$") -> list[str]:
-    """Problems of `value` against the subset of JSON Schema our schema uses (type, enum,
-    required, properties, additionalProperties, items, minimum, pattern-free strings).
-    Tests check it agrees with the `jsonschema` package."""
-    errors: list[str] = []
-    types = schema.get("type")
-    if types is not None:
-        types = [types] if isinstance(types, str) else types
-        if not any(_is_type(value, t) for t in types):
-            return [f"{where}: expected {' or '.join(types)}, got {type(value).__name__}"]
-    if "enum" in schema and value not in schema["enum"]:
-        errors.append(f"{where}: {value!r} is not one of {schema['enum']}")
-    if "minimum" in schema and _is_type(value, "number") and value < schema["minimum"]:
-        errors.append(f"{where}: {value} is below the minimum {schema['minimum']}")
-    if isinstance(value, dict):
-        for key in schema.get("required", []):
-            if key not in value:
-                errors.append(f"{where}: missing required key '{key}'")
-        props = schema.get("properties", {})
-        for key, item in value.items():
-            if key in props:
-                errors += schema_errors(item, props[key], f"{where}.{key}")
-            elif schema.get("additionalProperties") is False:
-                errors.append(f"{where}: unexpected key '{key}'")
-            elif isinstance(schema.get("additionalProperties"), dict):
-                errors += schema_errors(item, schema["additionalProperties"], f"{where}.{key}")
-    if isinstance(value, list) and "items" in schema:
-        for i, item in enumerate(value):
-            errors += schema_errors(item, schema["items"], f"{where}[{i}]")
-    return errors
-
-
-def _is_type(value: Any, name: str) -> bool:
-    if name == "integer":
-        return isinstance(value, int) and not isinstance(value, bool)
-    if name == "number":
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, _TYPES[name])
+def schema_errors(manifest: Any) -> list[str]:
+    """Problems of a parsed manifest against the shipped JSON Schema, one line each
+    (``$.path.to.key: message``), by the ``jsonschema`` package."""
+    validator = jsonschema.Draft202012Validator(manifest_schema())
+    errors = sorted(validator.iter_errors(manifest), key=lambda e: list(map(str, e.path)))
+    return [f"${''.join(f'[{p}]' if isinstance(p, int) else f'.{p}' for p in e.path)}: "
+            f"{e.message}" for e in errors]
 
 
 # ------------------------------------------------- corpus validation
@@ -137,7 +105,7 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None) -> list[
         return [f"{path}: missing (not a corpus folder, or the run did not finish)"]
     except ValueError as exc:
         return [f"{path}: not valid JSON ({exc})"]
-    problems = [f"{path}: schema: {e}" for e in schema_errors(manifest, manifest_schema())]
+    problems = [f"{path}: schema: {e}" for e in schema_errors(manifest)]
     if problems:
         return problems
     if margin_px is None:

@@ -11,16 +11,13 @@ import pytest
 
 from mocap_pipeline.body import find_model_file, load_body_model
 from mocap_pipeline.errors import BodyModelError
-from mocap_pipeline.synthetic import write_body_model, write_dmpl
 from tests.helpers import smplx_forward
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    root = tmp_path_factory.mktemp("models")
-    paths = {t: write_body_model(root, t, "female") for t in ("smpl", "smplh", "smplx")}
-    paths["dmpl"] = write_dmpl(root, "female")
-    paths["root"] = root
+def models(model_dir, model_file):
+    paths = {t: model_file(t, "female") for t in ("smpl", "smplh", "smplx", "dmpl")}
+    paths["root"] = model_dir
     return paths
 
 
@@ -35,13 +32,15 @@ def test_load_detects_type_and_keeps_all_betas(models, model_type, v, k, s):
         load_body_model(models[model_type], model_type="smpl" if model_type != "smpl" else "smplx")
 
 
-def test_find_model_file_layouts(models):
+def test_find_model_file_layouts(models, tmp_path):
     root = models["root"]
     assert find_model_file(root, "smplh", "female") == models["smplh"]
     assert find_model_file(root, "smpl", "female") == models["smpl"]
     assert find_model_file(root, "smplx", "female") == models["smplx"]
+    (tmp_path / "smplh" / "female").mkdir(parents=True)
+    (tmp_path / "smplh" / "female" / "model.npz").symlink_to(models["smplh"])
     with pytest.raises(BodyModelError, match="no smplh model for gender 'male'"):
-        find_model_file(root, "smplh", "male")
+        find_model_file(tmp_path, "smplh", "male")
 
 
 @pytest.mark.parametrize("model_type", ["smpl", "smplh", "smplx"])

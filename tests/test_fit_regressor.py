@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import yaml
 
-from mocap_pipeline.body import load_body_model
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.regressors import evaluate, load_regressor
 from mocap_pipeline.regressors.fitting import (
@@ -15,22 +14,20 @@ from mocap_pipeline.regressors.fitting import (
     simplex_lstsq,
     write_dense_regressor,
 )
-from mocap_pipeline.synthetic import write_body_model
 from tests.helpers import smplx_forward
 
 TRAIN = 40
 
 
 @pytest.fixture(scope="module")
-def pairs(tmp_path_factory):
+def pairs(load_model):
     """Posed synthetic SMPL meshes (N, V, 3) and the joints (N, 17, 3) of a known regressor:
     6 random vertices among the 30 nearest each shipped h36m17 rest joint, random weights.
 
     ``vertices`` carry a 3 mm random perturbation per vertex and frame (like soft tissue),
     which makes the true vertex set the only exact one; ``rigid`` are the plain meshes, on
     which many vertex sets of the same body parts fit equally well."""
-    root = tmp_path_factory.mktemp("fit")
-    model = load_body_model(write_body_model(root, "smpl", "male"))
+    model = load_model("smpl", "male")
     rng = np.random.default_rng(11)
     rest = evaluate(load_regressor("h36m17", model), model.v_template[None])[0]
     truth = np.zeros((17, model.num_vertices))

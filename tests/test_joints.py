@@ -11,21 +11,14 @@ from mocap_pipeline.body.joints import JointRegressor, _rodrigues_cols
 from mocap_pipeline.errors import BodyModelError
 from mocap_pipeline.records import Motion
 from mocap_pipeline.rotations import axis_angle_to_matrix
-from mocap_pipeline.synthetic import write_body_model, write_dmpl
 from tests.helpers import reference_joints
 
 T = 24
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    root = tmp_path_factory.mktemp("models")
-    dmpl = write_dmpl(root, "male")
-    out = {}
-    for t in ("smpl", "smplh", "smplx"):
-        out[t] = load_body_model(write_body_model(root, t, "male"),
-                                 dmpl_path=dmpl if t != "smplx" else None)
-    return out
+def models(load_model):
+    return {t: load_model(t, "male", dmpl=t != "smplx") for t in ("smpl", "smplh", "smplx")}
 
 
 def sparse_regressor(model, num_joints=17, per_joint=6, seed=0):

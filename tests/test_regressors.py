@@ -12,7 +12,6 @@ import pytest
 import yaml
 
 from mocap_pipeline import skeleton
-from mocap_pipeline.body import load_body_model
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.regressors import (
     REGRESSOR_DIR,
@@ -27,7 +26,6 @@ from mocap_pipeline.regressors import (
     shipped_joint_sets,
     write_matrix_npz,
 )
-from mocap_pipeline.synthetic import write_body_model
 from tests.helpers import smplx_forward
 
 H36M_LEGS_SWAPPED = [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
@@ -35,11 +33,9 @@ H36M_ARMS_SWAPPED = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 15, 16, 11, 12, 13]
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    root = tmp_path_factory.mktemp("models")
-    out = {t: load_body_model(write_body_model(root, t, "female"))
-           for t in ("smpl", "smplh", "smplx")}
-    out["smplh_male"] = load_body_model(write_body_model(root, "smplh", "male"))
+def models(load_model):
+    out = {t: load_model(t, "female") for t in ("smpl", "smplh", "smplx")}
+    out["smplh_male"] = load_model("smplh", "male")
     return out
 
 

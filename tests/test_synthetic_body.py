@@ -45,14 +45,14 @@ def _sha256(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def root(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("body_models")
+def root(model_dir) -> Path:
+    return model_dir
 
 
 @pytest.fixture(scope="module")
-def files(root) -> dict[tuple[str, str], Path]:
-    """One written file per case, shared by the tests (writing is the slow part)."""
-    return {case: synthetic.write_body_model(root, *case) for case in CASES}
+def files(model_file) -> dict[tuple[str, str], Path]:
+    """The session's written file of each case (writing is the slow part)."""
+    return {case: model_file(*case) for case in CASES}
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from mocap_pipeline.body import find_model_file, load_body_model
-from mocap_pipeline.body.reference import _pose_kwargs, build_smplx_module, shape_components
+from mocap_pipeline.body.reference import pose_kwargs, build_smplx_module, shape_components
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.config import DATA_DIR, load_config
 from mocap_pipeline.regressors import load_regressor
@@ -62,7 +62,7 @@ def baseline(root: Path, models: Path, relpaths: list[str], out: Path, threads: 
                 o = module(betas=torch.as_tensor(coeffs[sl], dtype=torch.float32),
                            transl=torch.as_tensor(m.trans[sl], dtype=torch.float32),
                            return_verts=True,
-                           **_pose_kwargs(model, torch.as_tensor(m.poses[sl],
+                           **pose_kwargs(model, torch.as_tensor(m.poses[sl],
                                                                  dtype=torch.float32)))
                 joints.append(torch.einsum("jv,tva->tja", regs[key], o.vertices).numpy())
         j = np.concatenate(joints).astype(np.float64)
@@ -112,8 +112,8 @@ def main() -> None:
             runs.append(run(cfg, workers=w, force=True, progress=False))
             busy.append(sum(json.loads(p.read_text())["seconds"]
                             for p in out.glob("parts/*.json")))
-        # the first run is cold (fresh workers import torch and load the body models); later
-        # runs reuse the workers and their loaded models, as the tasks of a long run do
+        # the first run is cold (fresh worker processes import torch); later runs reuse the
+        # processes. Every batch of tasks loads its body models once, in both kinds of run.
         cold = runs[0]
         warm = sorted(runs[1:], key=lambda r: r.seconds)[(len(runs) - 1) // 2] if \
             len(runs) > 1 else cold

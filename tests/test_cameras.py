@@ -262,6 +262,25 @@ def test_visible_rejects_points_where_the_lens_folds_back():
     assert strong.visible(np.array([0.0, 0.0, 3.0]))
 
 
+def test_visible_checks_rows_as_well_as_columns():
+    """Oracle: pinhole pixels placed by hand at u = cx and v just inside or outside the image
+    (or its 10 px margin); a point is visible exactly when both u and v are inside."""
+    camera = without_distortion(H36M[0])
+    depth = 4.0
+
+    def at_pixel(u, v):
+        return np.array([(u - camera.cx) / camera.fx * depth,
+                         (v - camera.cy) / camera.fy * depth, depth])
+
+    w, h = camera.width, camera.height
+    cases = {(camera.cx, -5.0): False, (camera.cx, h + 5.0): False,
+             (camera.cx, 5.0): False, (camera.cx, h - 5.0): False,  # in the image, not margin
+             (camera.cx, 15.0): True, (camera.cx, h - 15.0): True,
+             (-5.0, camera.cy): False, (w + 5.0, camera.cy): False}
+    for (u, v), expected in cases.items():
+        assert bool(camera.visible(at_pixel(u, v), margin_px=10)) is expected, (u, v)
+
+
 def test_camera_dict_round_trip_through_yaml():
     for camera in (H36M[0], MPI_TEST[1]):
         data = yaml.safe_load(yaml.safe_dump(camera.to_dict()))

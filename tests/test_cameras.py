@@ -29,10 +29,8 @@ from mocap_pipeline.convert import load_pipeline_rig
 from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.sources.mpi_inf_3dhp import Y_UP_TO_Z_UP, read_3dhp_calibration, training_rig
 
-# The published calibration lives beside the repository (shared/reference), not in it.
-_JSON_PLACES = [Path(__file__).resolve().parents[1] / "shared/reference/h36m_cameras.json",
-                Path(__file__).resolve().parents[2] / "shared/reference/h36m_cameras.json"]
-H36M_JSON = next((p for p in _JSON_PLACES if p.is_file()), _JSON_PLACES[-1])
+# The published Human3.6M calibration, kept as test data in the repository.
+H36M_JSON = Path(__file__).resolve().parent / "data" / "h36m_cameras.json"
 H36M = load_rig("h36m")
 MPI_TEST = load_rig("mpi_inf_3dhp")
 
@@ -195,7 +193,6 @@ def quaternion_rotate(q_wxyz, v):
     return np.array(mul(mul(q, (0.0, *v)), conj)[1:])
 
 
-@pytest.mark.skipif(not H36M_JSON.is_file(), reason="shared/reference/h36m_cameras.json absent")
 def test_h36m_rig_matches_published_json():
     data = json.loads(H36M_JSON.read_text())
     assert len(H36M) == 28

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from mocap_pipeline.cli import main
 from mocap_pipeline.errors import BadInput
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.manifest import validate_corpus
+from mocap_pipeline.shards import read_shard
 from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
 
 
@@ -85,6 +88,29 @@ def test_h36m_corpus_validates_and_loads(h36m_files, tmp_path, with_2d):
     sample = PoseWindows(corpus, WindowSpec(25, 1, (1,)), train=False)[30]
     assert sample["pose_3d"].shape == (25, 17, 3)
     assert torch.isfinite(sample["pose_2d"]).all()
+
+
+def test_data_2d_is_stored_as_given(h36m_files, tmp_path):
+    """With --data-2d each clip's joints_2d is the detection file's array for that camera
+    (camera order of the published calibration), first T frames; the detections carry 3 px
+    noise, so a projection of the 3D would not match."""
+    out = tmp_path / "h36m"
+    det_path = h36m_files / "data_2d_h36m_cpn_ft_h36m_dbb.npz"
+    assert main(["h36m", "--data-3d", str(h36m_files / "data_3d_h36m.npz"), "--data-2d",
+                 str(det_path), "--output", str(out)]) == 0
+    detections = np.load(det_path, allow_pickle=True)["positions_2d"].item()
+    published = json.loads((Path(__file__).parent / "data/h36m_cameras.json").read_text())
+    camera_ids = [intr["id"] for intr in published["intrinsics"]]
+    seen = 0
+    for shard in sorted(out.glob("shard-*.parquet")):
+        for clip in read_shard(shard)[0]:
+            name, camera_id = clip.clip_id.split("#")
+            subject, action = name.split("/")
+            given = detections[subject][action][camera_ids.index(camera_id)]
+            assert clip.joints_2d.shape == (60, 17, 2)
+            np.testing.assert_allclose(clip.joints_2d, given[:60], atol=1e-3, rtol=0)
+            seen += 1
+    assert seen == 2 * 2 * 4  # subjects x actions x cameras
 
 
 def test_finetune_from_a_pretrained_checkpoint(h36m_files, tmp_path):

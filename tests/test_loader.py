@@ -210,3 +210,24 @@ def test_loader_reads_only_its_columns(corpus_dir):
     assert set(part.frames) == {"joints_2d"} and set(part.columns) == {"camera_fx"}
     np.testing.assert_array_equal(part.frames["joints_2d"], full.frames["joints_2d"])
     np.testing.assert_array_equal(part.columns["camera_fx"], full.columns["camera_fx"])
+
+
+def test_shard_arrays_reads_only_what_samples_need(corpus_dir, monkeypatch):
+    """Oracle: a sample is built from the 2D joints, the camera-frame 3D joints and six camera
+    numbers (fx, fy, cx, cy, width, height); the test records what the shard reader hands the
+    loader, so reading ids, world joints or any other column shows up."""
+    import mocap_pipeline.loader as loader_mod
+
+    corpus = Corpus(corpus_dir)
+    real_reader = loader_mod.read_shard_data
+    reads = []
+
+    def recording_reader(path, *args, **kwargs):
+        data = real_reader(path, *args, **kwargs)
+        reads.append((set(data.frames), set(data.columns)))
+        return data
+
+    monkeypatch.setattr(loader_mod, "read_shard_data", recording_reader)
+    corpus.shard_arrays(0)
+    camera = {f"camera_{k}" for k in ("fx", "fy", "cx", "cy", "width", "height")}
+    assert reads == [({"joints_2d", "joints_3d_camera"}, camera)]

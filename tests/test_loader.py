@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -95,17 +97,31 @@ def test_samples_match_the_shard_contents(corpus_dir):
 
 
 def test_flip_mirrors_and_swaps_sides(corpus_dir):
+    """Oracle: the joint names in the manifest. A flipped sample's left_X is the unflipped
+    right_X mirrored (x negated), and the other way round; joints without a side (pelvis,
+    spine, head) are mirrored in place."""
+    names = json.loads((corpus_dir / "manifest.json").read_text())["joint_set"]["names"]
+    index = {name: i for i, name in enumerate(names)}
+    partner = {}
+    for name, i in index.items():
+        for side, other in (("left_", "right_"), ("right_", "left_")):
+            if name.startswith(side):
+                partner[i] = index[other + name[len(side):]]
+    assert len(partner) == 12  # 6 joints per side in h36m17
     corpus = Corpus(corpus_dir)
-    plain = PoseWindows(corpus, train=False)
-    flipped = PoseWindows(corpus, train=False, flip="always")
-    a, b = plain[100], flipped[100]
-    left, right = [4, 5, 6, 11, 12, 13], [1, 2, 3, 14, 15, 16]
-    np.testing.assert_allclose(b["pose_3d"][:, left, 0], -a["pose_3d"][:, right, 0])
-    np.testing.assert_allclose(b["pose_3d"][:, right, 1:], a["pose_3d"][:, left, 1:])
-    m = a["keyframe_mask"]
-    np.testing.assert_allclose(b["pose_2d"][m][:, left, 0], -a["pose_2d"][m][:, right, 0])
+    a = {k: v.numpy() for k, v in PoseWindows(corpus, train=False)[100].items()}
+    b = {k: v.numpy() for k, v in PoseWindows(corpus, train=False, flip="always")[100].items()}
+    mirror_3d, mirror_2d = np.array([-1.0, 1.0, 1.0]), np.array([-1.0, 1.0])
+    keys = a["keyframe_mask"]
+    for j in range(len(names)):
+        source = partner.get(j, j)
+        np.testing.assert_allclose(b["pose_3d"][:, j], a["pose_3d"][:, source] * mirror_3d,
+                                   atol=1e-6, err_msg=names[j])
+        np.testing.assert_allclose(b["pose_2d"][keys][:, j],
+                                   a["pose_2d"][keys][:, source] * mirror_2d,
+                                   atol=1e-6, err_msg=names[j])
+    np.testing.assert_allclose(b["root_3d"], a["root_3d"] * mirror_3d, atol=1e-6)
     assert bool(b["flipped"]) and not bool(a["flipped"])
-
 
 
 @pytest.mark.parametrize("spec", [WindowSpec(81, 2, (4, 10, 20)), WindowSpec(351, 5, (5, 10, 20)),

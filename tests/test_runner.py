@@ -18,10 +18,11 @@ import pytest
 
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
+from mocap_pipeline.errors import BadInput
 from mocap_pipeline.manifest import manifest_schema, schema_errors, validate_corpus
-from mocap_pipeline.runner import estimate_frames, plan, run
+from mocap_pipeline.runner import plan, run
 from mocap_pipeline.shards import read_shard
-from mocap_pipeline.sources.amass import list_archive
+from mocap_pipeline.sources.amass import list_archive, read_motion
 from mocap_pipeline.synthetic import make_motion, write_all, write_demo_archive
 
 CONFIG = """
@@ -105,18 +106,38 @@ def test_manifest_schema_agrees_with_jsonschema(reference):
     assert len(ours) == len(theirs) == 2
 
 
-def test_plan_groups_sorted_inputs_by_estimated_frames(workspace):
+def frames_at_50hz(path: Path, views: int) -> int:
+    """Oracle for a file's output frames: read the motion, count the sample times k / 50 s
+    that fall within its duration (T - 1) / fps by a loop, times the views; 0 for files
+    that are not motions or unreadable."""
+    try:
+        motion = read_motion(path, path.parents[2])
+    except BadInput:
+        return 0
+    fps = round(motion.fps)  # 120.00004577636719 stands for 120 Hz
+    count = 0
+    while count * fps <= (len(motion.poses) - 1) * 50:  # integers: k / 50 <= (T - 1) / fps
+        count += 1
+    return count * views
+
+
+def test_plan_groups_sorted_inputs_by_their_real_frames(workspace):
     """Tasks are consecutive runs of the sorted inputs, each closed once it reaches about
-    shard_frames estimated output frames (the plan takes no worker count at all)."""
+    shard_frames output frames, measured by reading the files (frames_at_50hz); header
+    estimates may differ by about a frame per view and file."""
     cfg = config(workspace, "unused")
     tasks = plan(cfg)
     flat = [r for t in tasks for r in t.relpaths]
     assert flat == sorted(flat) == list_archive(workspace / "amass")
     assert len(tasks) >= 3
-    for t in tasks[:-1]:
-        assert t.estimated_frames >= cfg.shard_frames
-        est = [estimate_frames(workspace / "amass" / r, cfg) for r in t.relpaths]
-        assert sum(est) == t.estimated_frames and sum(est[:-1]) < cfg.shard_frames
+    views = cfg.views_per_sequence
+    for t in tasks:
+        real = [frames_at_50hz(workspace / "amass" / r, views) for r in t.relpaths]
+        slack = 2 * views * len(real)
+        assert abs(t.estimated_frames - sum(real)) <= slack, (t.relpaths, real)
+        if t is not tasks[-1]:
+            assert sum(real) >= cfg.shard_frames - slack
+            assert sum(real[:-1]) < cfg.shard_frames + slack
 
 
 def test_two_workers_give_identical_bytes(reference, workspace):

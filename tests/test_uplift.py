@@ -69,16 +69,8 @@ def test_metrics_against_plain_formulas():
     g = torch.randn(4, 17, 3, dtype=torch.float64)
     p = g + 0.1 * torch.randn_like(g)
     assert float(mpjpe(p, g)) == pytest.approx(_loop_mpjpe(p, g), rel=1e-12)
-    # N-MPJPE removes a global scale; P-MPJPE removes rotation, scale and translation
+    # N-MPJPE removes a global scale
     assert float(n_mpjpe(2.0 * (g - g[:, :1]), g)) == pytest.approx(0.0, abs=1e-9)
-    angle = 0.7
-    rot = torch.tensor([[math.cos(angle), -math.sin(angle), 0], [math.sin(angle),
-                        math.cos(angle), 0], [0, 0, 1]], dtype=torch.float64)
-    moved = 1.3 * g @ rot.T + torch.tensor([0.5, -1.0, 2.0], dtype=torch.float64)
-    assert float(p_mpjpe(moved, g)) == pytest.approx(0.0, abs=1e-9)
-    assert float(p_mpjpe(p, g)) <= float(mpjpe(p, g))
-    aligned = procrustes_align(p, g)
-    assert float((aligned - g).norm(dim=-1).mean()) == pytest.approx(float(p_mpjpe(p, g)))
     mm = 1000 * g
     off = mm.clone()
     off[:, 1:] += torch.tensor([97.0, 0, 0], dtype=torch.float64)  # 97 mm on 16 of 17
@@ -86,6 +78,70 @@ def test_metrics_against_plain_formulas():
     assert float(pck(off, mm, threshold_mm=50.0)) == pytest.approx(1 / 17)
     expect = np.mean([(1 + 16 * (t >= 100)) / 17 for t in range(5, 151, 5)])
     assert float(auc(off, mm)) == pytest.approx(expect)
+
+
+def horn_align(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Oracle: pred (J, 3) moved onto target by the least-squares similarity transform, by
+    Horn's closed form (1987): the best rotation is the unit quaternion of the largest
+    eigenvalue of a symmetric 4x4 matrix (always a rotation, never a reflection; no SVD)."""
+    p, t = pred - pred.mean(0), target - target.mean(0)
+    (xx, xy, xz), (yx, yy, yz), (zx, zy, zz) = p.T @ t
+    n = np.array([[xx + yy + zz, yz - zy, zx - xz, xy - yx],
+                  [yz - zy, xx - yy - zz, xy + yx, zx + xz],
+                  [zx - xz, xy + yx, yy - xx - zz, yz + zy],
+                  [xy - yx, zx + xz, yz + zy, zz - xx - yy]])
+    w, x, y, z = np.linalg.eigh(n)[1][:, -1]
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    scale = np.sum(t * (p @ rot.T)) / np.sum(p * p)
+    return scale * p @ rot.T + target.mean(0)
+
+
+def rotation_about(axis, angle: float) -> np.ndarray:
+    """Rodrigues' formula: rotation by `angle` about the unit vector of `axis`."""
+    k = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * cross + (1 - math.cos(angle)) * cross @ cross
+
+
+def test_p_mpjpe_of_a_similarity_transform_is_zero():
+    """A target that is a known rotation (tilted axis), scale and shift of the prediction
+    is matched exactly."""
+    pred = np.random.default_rng(2).normal(size=(3, 17, 3))
+    rot = rotation_about([1.0, -2.0, 0.5], 2.4)
+    target = 0.8 * pred @ rot.T + [0.3, 1.0, -2.0]
+    assert float(p_mpjpe(torch.from_numpy(pred), torch.from_numpy(target))) == \
+        pytest.approx(0.0, abs=1e-9)
+
+
+def test_p_mpjpe_hand_computed_square_to_rotated_rectangle():
+    """A unit square against a 2 x 1 rectangle turned 90 degrees: after the rotation the
+    best scale is (8 + 4) / 8 = 1.5 and every corner is off by (0.5, 0.5): sqrt(2) / 2.
+    (Scale and shift alone would fit scale 0 and leave sqrt(5).)"""
+    square = np.array([[1.0, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]])
+    rectangle = square * [2.0, 1.0, 1.0] @ rotation_about([0, 0, 1], math.pi / 2).T
+    got = p_mpjpe(torch.from_numpy(square[None]), torch.from_numpy(rectangle[None]))
+    assert float(got) == pytest.approx(math.sqrt(2) / 2, rel=1e-9)
+
+
+def test_p_mpjpe_matches_horns_quaternion_alignment():
+    """Noisy poses, one of them mirrored (the best orthogonal fit would be a reflection,
+    which Procrustes alignment must not use)."""
+    rng = np.random.default_rng(3)
+    target = rng.normal(size=(4, 17, 3))
+    pred = 1.2 * target @ rotation_about([0.2, 1.0, -0.4], 1.1).T + 0.2 * rng.normal(
+        size=target.shape)
+    pred[3, :, 0] *= -1.0
+    expected = [horn_align(p, t) for p, t in zip(pred, target, strict=True)]
+    aligned = procrustes_align(torch.from_numpy(pred), torch.from_numpy(target)).numpy()
+    np.testing.assert_allclose(aligned, expected, atol=1e-9)
+    error = np.mean([np.linalg.norm(e - t, axis=-1).mean()
+                     for e, t in zip(expected, target, strict=True)])
+    assert float(p_mpjpe(torch.from_numpy(pred), torch.from_numpy(target))) == \
+        pytest.approx(error, rel=1e-9)
+    assert float(p_mpjpe(torch.from_numpy(pred), torch.from_numpy(target))) <= \
+        float(mpjpe(torch.from_numpy(pred), torch.from_numpy(target)))
 
 
 def test_short_pretraining_run_learns_and_reloads(tmp_path):

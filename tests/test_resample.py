@@ -55,6 +55,24 @@ def test_constant_angular_velocity_matches_analytic_rotation():
     assert err.max() < 1e-6
 
 
+@pytest.mark.parametrize("only_joints", [None, np.array([0, 5])])
+def test_two_key_rotations_meet_on_the_short_arc(only_joints):
+    """Hand-computed: +3 rad and -3 rad about one tilted axis are 2 pi - 6 = 0.28 rad apart
+    through the half turn, so the midpoint is the rotation by pi about that axis; averaging
+    the axis-angle vectors would give no rotation at all. 3 frames at 75 Hz give 50 Hz
+    frames at source positions 0 and 1.5 (the midpoint of frames 1 and 2)."""
+    axis = np.array([1.0, 2.0, -2.0]) / 3.0
+    poses = np.zeros((3, 52, 3))
+    poses[1, [0, 5]] = 3.0 * axis
+    poses[2, [0, 5]] = -3.0 * axis
+    out = resample(motion(poses.reshape(3, -1), 75.0), 50.0, only_joints=only_joints)
+    assert out.num_frames == 2
+    half_turn = np.pi * axis
+    for joint in (0, 5):
+        got = out.poses[1].reshape(52, 3)[joint]
+        assert rotation_angle_between(got, half_turn) < 1e-9
+
+
 def test_translation_and_dmpls_are_linear():
     fps_in = 100.0
     t = np.arange(301) / fps_in

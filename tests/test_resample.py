@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -94,15 +96,30 @@ def test_identity_when_rates_equal():
     np.testing.assert_array_equal(near.poses, m.poses)
 
 
+def sample_times_within(frames: int, fps_in: Fraction, fps_out: int) -> int:
+    """Oracle: count the output times k / fps_out (k = 0, 1, ...) that fall within the
+    source's duration (frames - 1) / fps_in, in exact fractions."""
+    duration = Fraction(frames - 1) / fps_in
+    count = 0
+    while Fraction(count, fps_out) <= duration:
+        count += 1
+    return count
+
+
 @pytest.mark.parametrize("t,fps_in,fps_out,expect", [
-    (481, 120.0, 50.0, 201),   # 4 s exactly
-    (480, 120.0, 50.0, 200),   # 3.99 s
-    (1001, 250.0, 50.0, 201),
-    (241, 60.0, 50.0, 201),
-    (2, 120.0, 50.0, 1),
+    (481, 120, 50, 201),   # 4 s exactly
+    (480, 120, 50, 200),   # 3.99 s
+    (1001, 250, 50, 201),
+    (241, 60, 50, 201),
+    (2, 120, 50, 1),
+    (2998, "119.88", 50, 1251),  # 2997 intervals at 119.88 Hz: 25 s exactly
+    (2997, "119.88", 50, 1250),  # 24.99 s
+    (481, "119.88", 50, 201),    # 4.004 s
 ])
 def test_output_length(t, fps_in, fps_out, expect):
-    assert output_length(t, fps_in, fps_out) == expect
+    """Hand-computed lengths, and the same count of sample times by a loop."""
+    assert sample_times_within(t, Fraction(fps_in), fps_out) == expect
+    assert output_length(t, float(Fraction(fps_in)), float(fps_out)) == expect
 
 
 def test_rates_below_target_refused_unless_allowed():
@@ -170,7 +187,6 @@ def test_noisy_stored_rate_gives_nominal_length(t, expect):
     assert output_length(t, noisy, 50.0) == expect
     m = resample(motion(np.zeros((t, 156)), noisy), 50.0)
     assert m.num_frames == expect
-    assert output_length(t, 119.88, 50.0) == int(np.floor((t - 1) / 119.88 * 50)) + 1
 
 
 def test_fps_override_matches_whole_path_components():

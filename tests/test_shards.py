@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import time
 from pathlib import Path
 
 import h5py
@@ -145,10 +144,32 @@ def test_parquet_with_several_row_groups(tmp_path, clips, monkeypatch):
 
 def test_same_clips_give_same_bytes(tmp_path, clips):
     first = {fmt: write(tmp_path, clips, fmt, "first") for fmt in SUFFIXES}
-    time.sleep(1.1)  # HDF5 timestamps have 1 s resolution: any stored time would differ
     second = {fmt: write(tmp_path, clips, fmt, "second") for fmt in SUFFIXES}
     for fmt in SUFFIXES:
         assert first[fmt].read_bytes() == second[fmt].read_bytes(), fmt
+
+
+def stored_times(obj) -> tuple[int, int, int, int]:
+    """(access, modification, change, birth) times in an HDF5 object's header; all 0 when
+    the object stores none."""
+    info = h5py.h5o.get_info(obj.id)
+    return info.atime, info.mtime, info.ctime, info.btime
+
+
+def test_hdf5_shard_stores_no_timestamps(tmp_path, clips):
+    """Two writes within the same second give the same bytes whatever is stored, so the
+    clock is checked directly: no object header of the shard holds a time. A dataset
+    written with times shows that the check sees them."""
+    path = write(tmp_path, clips, "hdf5")
+    objects = []
+    with h5py.File(path, "r") as file:
+        file.visititems(lambda name, obj: objects.append((name, stored_times(obj))))
+        objects.append(("/", stored_times(file)))
+    assert len(objects) > 10
+    assert [name for name, times in objects if any(times)] == []
+    with h5py.File(tmp_path / "control.h5", "w") as file:
+        timed = file.create_dataset("timed", data=np.zeros(3), track_times=True)
+        assert any(stored_times(timed))
 
 
 # --------------------------------------------------------------------------- layouts

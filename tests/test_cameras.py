@@ -29,10 +29,8 @@ from mocap_pipeline.convert import load_pipeline_rig
 from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.sources.mpi_inf_3dhp import Y_UP_TO_Z_UP, read_3dhp_calibration, training_rig
 
-# The published calibration lives beside the repository (shared/reference), not in it.
-_JSON_PLACES = [Path(__file__).resolve().parents[1] / "shared/reference/h36m_cameras.json",
-                Path(__file__).resolve().parents[2] / "shared/reference/h36m_cameras.json"]
-H36M_JSON = next((p for p in _JSON_PLACES if p.is_file()), _JSON_PLACES[-1])
+# The published Human3.6M calibration, kept as test data in the repository.
+H36M_JSON = Path(__file__).resolve().parent / "data" / "h36m_cameras.json"
 H36M = load_rig("h36m")
 MPI_TEST = load_rig("mpi_inf_3dhp")
 
@@ -195,7 +193,6 @@ def quaternion_rotate(q_wxyz, v):
     return np.array(mul(mul(q, (0.0, *v)), conj)[1:])
 
 
-@pytest.mark.skipif(not H36M_JSON.is_file(), reason="shared/reference/h36m_cameras.json absent")
 def test_h36m_rig_matches_published_json():
     data = json.loads(H36M_JSON.read_text())
     assert len(H36M) == 28
@@ -260,6 +257,25 @@ def test_visible_rejects_points_where_the_lens_folds_back():
     assert 0 < strong.project(edge)[0] < strong.width
     assert not strong.lens_monotonic(edge) and not strong.visible(edge)
     assert strong.visible(np.array([0.0, 0.0, 3.0]))
+
+
+def test_visible_checks_rows_as_well_as_columns():
+    """Oracle: pinhole pixels placed by hand at u = cx and v just inside or outside the image
+    (or its 10 px margin); a point is visible exactly when both u and v are inside."""
+    camera = without_distortion(H36M[0])
+    depth = 4.0
+
+    def at_pixel(u, v):
+        return np.array([(u - camera.cx) / camera.fx * depth,
+                         (v - camera.cy) / camera.fy * depth, depth])
+
+    w, h = camera.width, camera.height
+    cases = {(camera.cx, -5.0): False, (camera.cx, h + 5.0): False,
+             (camera.cx, 5.0): False, (camera.cx, h - 5.0): False,  # in the image, not margin
+             (camera.cx, 15.0): True, (camera.cx, h - 15.0): True,
+             (-5.0, camera.cy): False, (w + 5.0, camera.cy): False}
+    for (u, v), expected in cases.items():
+        assert bool(camera.visible(at_pixel(u, v), margin_px=10)) is expected, (u, v)
 
 
 def test_camera_dict_round_trip_through_yaml():

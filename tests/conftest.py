@@ -1,6 +1,8 @@
-"""Session-wide test data: the synthetic body models and the demo archive, written once.
+"""Session-wide test data, made once: the synthetic body models, the demo archive, a
+workspace with pipeline configs over both, and one small corpus per shard format.
 
-Corpora and other data that only one test file needs stay in that file's fixtures.
+Tests never modify these (a test that damages or edits one copies it first); data that
+only one test file needs stays in that file's fixtures.
 """
 
 from __future__ import annotations
@@ -13,7 +15,25 @@ import pytest
 
 from mocap_pipeline.body import load_body_model
 from mocap_pipeline.body.model import BodyModel
+from mocap_pipeline.config import load_config
+from mocap_pipeline.runner import RunResult, run
 from mocap_pipeline.synthetic import dmpl_path, model_path, write_all, write_demo_archive
+
+#: the workspace's pipeline config ({fmt}: parquet or hdf5): small shards, so several tasks
+CORPUS_CONFIG = """
+input: amass
+body_models: models
+output: corpus
+regressor: h36m17
+joint_set: h36m17
+fps: 50.0
+splits: amass
+rig: h36m
+views_per_sequence: 2
+format: {fmt}
+shard_frames: 1500
+seed: 7
+"""
 
 
 @pytest.fixture(scope="session")
@@ -53,3 +73,32 @@ def load_model(model_file) -> Callable[..., BodyModel]:
 def demo_archive(tmp_path_factory) -> Path:
     """The synthetic demo archive (every AMASS quirk, three deliberately bad files)."""
     return write_demo_archive(tmp_path_factory.mktemp("demo") / "amass")
+
+
+@pytest.fixture(scope="session")
+def workspace(tmp_path_factory, model_dir, demo_archive) -> Path:
+    """A folder with ``models`` and ``amass`` (links to the session's) and the configs
+    ``parquet.yaml`` and ``hdf5.yaml`` (``CORPUS_CONFIG``) that read them."""
+    root = tmp_path_factory.mktemp("ws")
+    (root / "models").symlink_to(model_dir, target_is_directory=True)
+    (root / "amass").symlink_to(demo_archive, target_is_directory=True)
+    for fmt in ("parquet", "hdf5"):
+        (root / f"{fmt}.yaml").write_text(CORPUS_CONFIG.format(fmt=fmt))
+    return root
+
+
+def _corpus(workspace: Path, fmt: str) -> tuple[Path, RunResult]:
+    cfg = load_config(workspace / f"{fmt}.yaml", output=str(workspace / f"corpus-{fmt}"))
+    return Path(cfg.output), run(cfg, workers=1, progress=False)
+
+
+@pytest.fixture(scope="session")
+def parquet_corpus(workspace) -> tuple[Path, RunResult]:
+    """(folder, run result) of the demo archive converted with ``parquet.yaml``."""
+    return _corpus(workspace, "parquet")
+
+
+@pytest.fixture(scope="session")
+def hdf5_corpus(workspace) -> tuple[Path, RunResult]:
+    """(folder, run result) of the demo archive converted with ``hdf5.yaml``."""
+    return _corpus(workspace, "hdf5")

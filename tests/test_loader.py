@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from mocap_pipeline.cameras import Camera
-from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.loader import (
     Corpus,
@@ -20,29 +19,12 @@ from mocap_pipeline.loader import (
     make_loader,
     window_indices,
 )
-from mocap_pipeline.runner import run
 from mocap_pipeline.shards import read_shard
-from mocap_pipeline.synthetic import write_all, write_demo_archive
-
-CONFIG = """
-input: amass
-body_models: models
-output: corpus
-views_per_sequence: 2
-format: {fmt}
-shard_frames: 1500
-"""
 
 
 @pytest.fixture(scope="module", params=["parquet", "hdf5"])
-def corpus_dir(request, tmp_path_factory):
-    root = tmp_path_factory.mktemp("loader")
-    write_all(root / "models")
-    write_demo_archive(root / "amass")
-    (root / "c.yaml").write_text(CONFIG.format(fmt=request.param))
-    cfg = load_config(root / "c.yaml")
-    run(cfg, progress=False)
-    return root / "corpus"
+def corpus_dir(request):
+    return request.getfixturevalue(f"{request.param}_corpus")[0]
 
 
 def all_clips(folder):

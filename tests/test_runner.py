@@ -22,32 +22,7 @@ from mocap_pipeline.errors import BadInput
 from mocap_pipeline.runner import plan, run
 from mocap_pipeline.shards import manifest_schema, read_shard, schema_errors, validate_corpus
 from mocap_pipeline.sources.amass import list_archive, read_motion
-from mocap_pipeline.synthetic import make_motion, write_all, write_demo_archive
-
-CONFIG = """
-input: amass
-body_models: models
-output: corpus
-regressor: h36m17
-joint_set: h36m17
-fps: 50.0
-splits: amass
-rig: h36m
-views_per_sequence: 2
-format: {fmt}
-shard_frames: 1500
-seed: 7
-"""
-
-
-@pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ws")
-    write_all(root / "models")
-    write_demo_archive(root / "amass")
-    for fmt in ("parquet", "hdf5"):
-        (root / f"{fmt}.yaml").write_text(CONFIG.format(fmt=fmt))
-    return root
+from mocap_pipeline.synthetic import make_motion
 
 
 def config(ws: Path, out: str, fmt: str = "parquet", **over):
@@ -66,10 +41,8 @@ def tree_digest(folder: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def reference(workspace):
-    cfg = config(workspace, "ref")
-    result = run(cfg, workers=1, progress=False)
-    return Path(cfg.output), result
+def reference(parquet_corpus):
+    return parquet_corpus
 
 
 def test_reference_run_accounts_for_every_input(reference, workspace):

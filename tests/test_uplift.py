@@ -144,26 +144,17 @@ def test_p_mpjpe_matches_horns_quaternion_alignment():
         float(mpjpe(torch.from_numpy(pred), torch.from_numpy(target)))
 
 
-def test_short_pretraining_run_learns_and_reloads(tmp_path):
-    from mocap_pipeline.config import load_config
-    from mocap_pipeline.runner import run
-    from mocap_pipeline.synthetic import write_all
+def test_short_pretraining_run_learns_and_reloads(tmp_path, parquet_corpus):
     from uplift.train import TrainConfig, _loaders, evaluate, load_checkpoint, pretrain
 
-    write_all(tmp_path / "models")
-    from mocap_pipeline.synthetic import write_demo_archive
-
-    write_demo_archive(tmp_path / "amass")
-    (tmp_path / "c.yaml").write_text("input: amass\nbody_models: models\noutput: corpus\n"
-                                     "views_per_sequence: 2\n")
-    run(load_config(tmp_path / "c.yaml"), progress=False)
+    corpus = parquet_corpus[0]
     cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), eval_stride=4,
                       batch_size=64, epochs=20, lr=2e-3, max_steps=60, centre_stride=3,
                       model=ModelConfig(**TINY))
-    _, _, _, val, perm = _loaders(tmp_path / "corpus", cfg)
+    _, _, _, val, perm = _loaders(corpus, cfg)
     torch.manual_seed(cfg.seed)
     untrained = evaluate(UpliftUpsample(ModelConfig(tokens=13, **TINY)), val, perm)
-    history = pretrain(tmp_path / "corpus", tmp_path / "run", cfg)
+    history = pretrain(corpus, tmp_path / "run", cfg)
     assert history[-1]["steps"] == 60
     assert all(math.isfinite(h["mpjpe_mm"]) for h in history)
     assert history[-1]["mpjpe_mm"] < 0.7 * untrained["mpjpe_mm"]  # it learned

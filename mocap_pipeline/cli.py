@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -30,14 +31,36 @@ def _parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="generate synthetic models + archive, run, validate")
     demo.add_argument("--output", default="demo_out", help="folder for everything (created)")
-    demo.add_argument("--workers", type=int, default=1)
-    demo.add_argument("--format", choices=["parquet", "hdf5"], default=None)
-    demo.add_argument("--force", action="store_true")
+    demo.add_argument("--workers", type=int, default=1, help="joblib worker processes")
+    demo.add_argument("--format", choices=["parquet", "hdf5"], default=None,
+                      help="shard format (default parquet)")
+    demo.add_argument("--force", action="store_true",
+                      help="redo every task of the demo corpus (no resume)")
 
     val = sub.add_parser("validate", help="check a corpus folder: schema, checksums, values")
     val.add_argument("folder")
     val.add_argument("--margin-px", type=float, default=None,
                      help="2D margin to enforce (default: the one the corpus was made with)")
+    val.add_argument("--schema-only", action="store_true",
+                     help="only the manifest and each shard's size, schema and metadata (no "
+                     "frame data is read: seconds on a corpus of any size)")
+    val.add_argument("--json", action="store_true",
+                     help="print a machine-readable report (problems with file, check and "
+                     "message; totals)")
+    val.add_argument("--max-problems", type=int, default=20,
+                     help="problems to list (0: all); the summary line always comes first")
+    val.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                     help="tqdm bar over the shards (default: when stderr is a terminal)")
+
+    sch = sub.add_parser("schema", help="write the shard schema and the manifest JSON Schema "
+                         "as files a consumer can pin")
+    sch.add_argument("--format", choices=["json", "arrow"], default="json",
+                     help="json: both as JSON Schema / column tables; arrow: the Parquet "
+                     "shards' Arrow schema (IPC) plus the manifest JSON Schema")
+    sch.add_argument("--out", default=".", help="folder to write into (created)")
+    sch.add_argument("--joints", type=int, default=17, help="joints J of the joint set")
+    sch.add_argument("--world", action="store_true",
+                     help="with the optional joints_3d_world column (keep_world: true)")
 
     ins = sub.add_parser("inspect", help="totals, per-split and per-subset table of a corpus")
     ins.add_argument("folder")
@@ -78,6 +101,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help="exit 1 if any input was skipped")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm bar (default: when stderr is a terminal)")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for the Dask scheduler (default 10)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,13 +115,18 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
-               "3dhp-test": cmd_3dhp}[args.command]
+               "3dhp-test": cmd_3dhp, "schema": cmd_schema}[args.command]
     return _guard(lambda: handler(args))
 
 
 def _guard(fn) -> int:
     try:
-        return int(fn() or 0)
+        code = int(fn() or 0)
+        sys.stdout.flush()  # here, not at exit: a closed pipe is then caught below
+        return code
+    except BrokenPipeError:  # `... | head` closed the pipe: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except PipelineError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -114,16 +144,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, input=args.input, output=args.output,
                       body_models=args.body_models, format=args.format)
     return _run_and_report(cfg, args.workers, args.backend, args.scheduler, args.force,
-                           args.strict, args.progress)
+                           args.strict, args.progress, args.connect_timeout)
 
 
-def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress) -> int:
+def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress,
+                    connect_timeout_s: float = 10.0) -> int:
     from .runner import run, summary_table
 
     result = run(cfg, workers=workers, backend=backend, scheduler=scheduler, force=force,
-                 progress=progress)
+                 progress=progress, strict=strict, connect_timeout_s=connect_timeout_s)
     print(summary_table(result))
     print(f"manifest: {result.manifest_path}")
+    failure = result.failure(cfg.max_skipped_fraction)
+    if failure:
+        print(f"error: {failure}", file=sys.stderr)
+        return EXIT_FAILED
     if strict and result.skipped:
         print(f"--strict: {result.skipped} input(s) skipped", file=sys.stderr)
         return EXIT_FAILED
@@ -141,7 +176,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     write_demo_archive(out / "amass")
     print(f"synthetic body models (NOT SMPL, for demos and tests): {out / 'models'} "
           f"({len(models)} files)")
-    print(f"synthetic AMASS-format archive: {out / 'amass'}")
+    print(f"synthetic AMASS-format archive: {out / 'amass'} (it holds 3 deliberately broken "
+          "files, a truncated zip and two shape-only files, to show how skips are reported)")
     cfg_path = out / "demo.yaml"
     write_bytes(cfg_path, demo_config_text(args.format or "parquet").encode())
     cfg = load_config(cfg_path)
@@ -151,7 +187,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(p)
     print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
     print(inspect_text(Path(cfg.output)))
-    print(f"re-run on another archive: mocap-pipeline run {cfg_path} --input ROOT --output DIR")
+    print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
+          "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
+          "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
+          "MODELS_DIR --output DIR` (README: Using it on real AMASS)")
     return code if not problems else EXIT_FAILED
 
 
@@ -210,11 +249,66 @@ def _report_target(m: dict, output: str) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     from .shards import validate_corpus
 
-    problems = validate_corpus(args.folder, margin_px=args.margin_px)
-    for p in problems:
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    problems = validate_corpus(args.folder, margin_px=args.margin_px,
+                               schema_only=args.schema_only, progress=progress and not args.json)
+    what = "schema-only" if args.schema_only else "full"
+    if args.json:
+        print(json.dumps(validation_report(Path(args.folder), problems, what), indent=1))
+        return EXIT_OK if not problems else EXIT_FAILED
+    print(f"{args.folder}: {'OK' if not problems else f'{len(problems)} problem(s)'} "
+          f"({what} check)")
+    shown = problems if args.max_problems <= 0 else problems[:args.max_problems]
+    for p in shown:
         print(p)
-    print(f"{args.folder}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+    if len(shown) < len(problems):
+        print(f"... and {len(problems) - len(shown)} more (--max-problems 0 lists all)")
     return EXIT_OK if not problems else EXIT_FAILED
+
+
+def validation_report(folder: Path, problems: list[str], what: str) -> dict:
+    """The ``validate --json`` document: ok, the check kind, each problem as file / check /
+    message (lines read ``<file>: <check>: <message>``), and the manifest's totals."""
+    rows = []
+    for line in problems:
+        parts = line.split(": ", 2)
+        file, check, message = parts if len(parts) == 3 else (parts[0], "", parts[-1])
+        rows.append({"file": file, "check": check, "message": message})
+    try:
+        totals = json.loads((folder / "manifest.json").read_text())["totals"]
+    except (OSError, ValueError, KeyError, TypeError):
+        totals = None
+    return {"folder": str(folder), "ok": not problems, "check": what,
+            "problems": rows, "totals": totals}
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from .shards import FRAME_ARRAYS, META_KEY, SCHEMA_VERSION, arrow_schema, manifest_schema
+    from .shards.schema import CLIP_COLUMNS
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_bytes(out / "manifest.schema.json",
+                (json.dumps(manifest_schema(), indent=1) + "\n").encode())
+    written = [out / "manifest.schema.json"]
+    if args.format == "json":
+        shard = {"schema_version": SCHEMA_VERSION, "metadata_key": META_KEY,
+                 "num_joints": args.joints,
+                 "clip_columns": [{"name": c.name, "dtype": c.dtype, "size": c.size,
+                                   "unit": c.unit} for c in CLIP_COLUMNS],
+                 "frame_arrays": [{"name": n, "shape": ["T", args.joints, ch], "unit": unit,
+                                   "optional": n == "joints_3d_world"}
+                                  for n, (ch, unit) in FRAME_ARRAYS.items()]}
+        path = out / "shard.schema.json"
+        write_bytes(path, (json.dumps(shard, indent=1) + "\n").encode())
+    else:
+        path = out / "shard.arrow-schema"
+        schema = arrow_schema(args.joints, args.world)
+        write_bytes(path, schema.serialize().to_pybytes())
+    written.append(path)
+    for p in written:
+        print(p)
+    return EXIT_OK
 
 
 def inspect_tables(folder: Path) -> dict:
@@ -239,6 +333,8 @@ def inspect_text(folder: Path) -> str:
     lines = [f"{folder}: {t['shards']} shards, {tot['clips']} clips, {tot['frames']} frames "
              f"({hours:.3f} h at {t['fps']:g} Hz), joint set {t['joint_set']}, "
              f"{tot['inputs_ok']}/{tot['inputs']} inputs ok",
+             *([f"empty corpus: no clip ({tot['inputs']} input(s), all skipped; see "
+                "`skipped_by_reason` in manifest.json)"] if tot["clips"] == 0 else []),
              f"{'split':<12}{'inputs':>8}{'clips':>8}{'frames':>10}"]
     for split, s in tot["per_split"].items():
         lines.append(f"{split:<12}{s['inputs']:>8}{s['clips']:>8}{s['frames']:>10}")
@@ -250,10 +346,16 @@ def inspect_text(folder: Path) -> str:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
+    from .shards import unfinished_run
+
     folder = Path(args.folder)
     if not (folder / "manifest.json").is_file():
         print(f"error: {folder}/manifest.json not found (not a corpus folder)", file=sys.stderr)
         return EXIT_USAGE
+    unfinished = unfinished_run(folder)
+    if unfinished:
+        print(f"warning: {unfinished}; the totals below are the last finished run's",
+              file=sys.stderr)
     if args.json:
         print(json.dumps(inspect_tables(folder), indent=1))
     else:

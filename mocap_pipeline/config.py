@@ -59,6 +59,7 @@ class PipelineConfig:
     shard_frames: int = 500_000
     seed: int = 0
     dtype: str = "float32"
+    max_skipped_fraction: float = 0.5  # a run skipping more of its inputs fails (exit 1)
     source: str = ""  # path of the YAML this came from (set by the loader)
 
     def resolved(self) -> dict[str, Any]:
@@ -70,7 +71,8 @@ class PipelineConfig:
     def sha256(self) -> str:
         """Hash of every setting that shapes the output. Locations (input, output,
         body_models) are left out: the runner hashes the bytes found there instead."""
-        content = {k: v for k, v in self.resolved().items() if k not in _PATH_KEYS}
+        content = {k: v for k, v in self.resolved().items()
+                   if k not in _PATH_KEYS + _RUN_CHECK_KEYS}
         blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -81,6 +83,8 @@ _CHOICES = {
     "dtype": ("float32", "float64"),
 }
 _PATH_KEYS = ("input", "body_models", "output")
+#: settings that judge a run but never change its output (left out of the hash)
+_RUN_CHECK_KEYS = ("max_skipped_fraction",)
 #: keys naming a shipped resource or a file; file-like values resolve like paths
 _RESOURCE_KEYS = ("regressor", "rig", "joint_set", "splits")
 _FILE_SUFFIXES = (".yaml", ".yml", ".npz", ".npy")
@@ -178,6 +182,9 @@ def _check(cfg: PipelineConfig, path: Path) -> None:
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{path}: key '{key}' must be positive, got {value}")
+    if not 0.0 <= cfg.max_skipped_fraction <= 1.0:
+        raise ConfigError(f"{path}: key 'max_skipped_fraction' must be in [0, 1], got "
+                          f"{cfg.max_skipped_fraction}")
     for subset, fps in cfg.fps_overrides.items():
         if fps <= 0:
             raise ConfigError(f"{path}: key 'fps_overrides.{subset}' must be positive")

@@ -53,6 +53,7 @@ class Converter:
     _joint_set: JointSet | None = None
     _rig: Rig | None = None
     _regressors: dict = field(default_factory=dict)
+    _synthetic: dict = field(default_factory=dict)  # (model type, gender) -> synthetic?
 
     def __post_init__(self) -> None:
         self.split_table = load_split_table(self.cfg.splits, self.cfg.source)
@@ -80,6 +81,7 @@ class Converter:
             reg = load_regressor(self.cfg.regressor, model, self.joint_set)
             dtype = torch.float64 if self.cfg.dtype == "float64" else torch.float32
             self._regressors[key] = JointRegressor(model, reg, dtype=dtype)
+            self._synthetic[key] = model.synthetic
         return self._regressors[key]
 
     # ------------------------------------------------------------------ stages
@@ -152,6 +154,7 @@ class Converter:
             rec.model_type, rec.split = source.model_type, source.split
             rec.source_frames, rec.source_fps = source.num_frames, source.fps
             clips, reason = self.clips(self.resample(source))
+            rec.synthetic_model = self._synthetic[(source.model_type, source.gender)]
         except PipelineError as exc:  # BadInput, missing model file, bad regressor...
             clips, reason = [], input_reason(str(exc), relpath)
         except Exception as exc:  # a bug on one file must not lose a whole shard

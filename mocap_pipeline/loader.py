@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset, Sampler, get_
 
 from .errors import ConfigError
 from .regressors import joint_set_from_dict
-from .shards import read_shard_data
+from .shards import SYNTHETIC_NOTICE, read_shard_data, unfinished_run
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,10 @@ def keyframe_mask(grid: np.ndarray, in_stride: int, phase: int) -> np.ndarray:
 # ---------------------------------------------------------------------- the corpus
 
 
+class SyntheticDataWarning(UserWarning):
+    """A corpus made with the synthetic body models (not SMPL) is being read."""
+
+
 @dataclass
 class _Shard:
     path: Path
@@ -118,12 +123,18 @@ class Corpus:
     def __init__(self, folder: str | Path, splits: Sequence[str] | str | None = "train",
                  cache_shards: int = 4) -> None:
         self.folder = Path(folder)
+        unfinished = unfinished_run(self.folder)
+        if unfinished:
+            raise ConfigError(unfinished)
         try:
             self.manifest = json.loads((self.folder / "manifest.json").read_text())
         except OSError:
             raise ConfigError(f"{self.folder}: no manifest.json (not a corpus folder; run "
                               "`mocap-pipeline run` first)") from None
         wanted = {splits} if isinstance(splits, str) else set(splits) if splits else None
+        if self.manifest.get("synthetic_body_models"):
+            warnings.warn(f"{self.folder}: {SYNTHETIC_NOTICE}", SyntheticDataWarning,
+                          stacklevel=2)
         js = joint_set_from_dict(self.manifest["joint_set"], str(self.folder / "manifest.json"))
         self.joint_names: list[str] = js.names
         self.root: int = js.root

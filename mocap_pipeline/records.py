@@ -119,6 +119,7 @@ class InputRecord:
     source_fps: float | None = None
     model_type: str | None = None
     split: str | None = None
+    synthetic_model: bool | None = None  # converted with the synthetic stand-ins (not SMPL)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)

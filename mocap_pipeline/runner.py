@@ -18,21 +18,22 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import sys
 import time
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import __version__
-from .config import DATA_DIR, PipelineConfig
+from .config import DATA_DIR, PipelineConfig, load_split_table
 from .convert import Converter, load_pipeline_rig
 from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
-from .shards import FORMATS, SCHEMA_VERSION, build_manifest, write_shard
-from .sources.amass import header_frames, list_archive
+from .shards import FORMATS, IN_PROGRESS, SCHEMA_VERSION, build_manifest, write_shard
+from .sources.amass import header_frames, list_archive, split_problems
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
@@ -221,8 +222,8 @@ def _batches(tasks: list[Task], workers: int) -> list[list[Task]]:
 
 
 def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, workers: int,
-             backend: str, scheduler: str | None, force: bool, models_sha: str
-             ) -> Iterator[dict]:
+             backend: str, scheduler: str | None, force: bool, models_sha: str,
+             connect_timeout_s: float = 10.0) -> Iterator[dict]:
     """Yield part-manifests as tasks (in one process) or batches (on workers) finish."""
     if backend == "dask":
         try:
@@ -232,7 +233,14 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
                               "pip install 'mocap-pipeline[cluster]'") from None
         if not scheduler:
             raise ConfigError("--backend dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout=connect_timeout_s)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} within "
+                              f"{connect_timeout_s:g} s ({type(exc).__name__}); check the "
+                              "address and that the scheduler runs (--connect-timeout to "
+                              "wait longer)") from None
+        with client:
             workers = len(client.scheduler_info().get("workers", {})) or workers
             futures = [client.submit(run_batch, cfg, batch, root, out, force, models_sha,
                                      pure=False, key=f"mocap-{cfg.sha256()[:12]}-{batch[0].name}")
@@ -257,20 +265,40 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
 
 @dataclass
 class RunResult:
+    """What a run made: its manifest, where it is, how long it took, how many tasks were
+    resumed, and the warnings it printed about its input."""
+
     manifest: dict
     manifest_path: Path
     seconds: float
     resumed_tasks: int
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def skipped(self) -> int:
         return self.manifest["totals"]["inputs_skipped"]
 
+    def failure(self, max_skipped_fraction: float) -> str | None:
+        """Why this run counts as failed (no clip at all, or more than the allowed share of
+        its inputs skipped), or None."""
+        t = self.manifest["totals"]
+        if t["clips"] == 0:
+            return (f"the run produced no clip: all {t['inputs']} input(s) were skipped or "
+                    "gave no placeable clip (reasons above)")
+        if t["inputs"] and t["inputs_skipped"] / t["inputs"] > max_skipped_fraction:
+            return (f"{t['inputs_skipped']} of {t['inputs']} inputs "
+                    f"({100 * t['inputs_skipped'] / t['inputs']:.0f} %) were skipped, more "
+                    f"than max_skipped_fraction = {max_skipped_fraction:g} (reasons above)")
+        return None
+
 
 def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
-        scheduler: str | None = None, force: bool = False, progress: bool | None = None
-        ) -> RunResult:
-    """Run a whole pipeline: every input accounted for, shards and manifest written."""
+        scheduler: str | None = None, force: bool = False, progress: bool | None = None,
+        strict: bool = False, connect_timeout_s: float = 10.0) -> RunResult:
+    """Run a whole pipeline: every input accounted for, shards and manifest written.
+
+    strict: an input that does not look like an archive's top level (see
+    ``sources.amass.split_problems``) is a ConfigError instead of a warning."""
     root = Path(cfg.input)
     remote = remote_filesystem(cfg.output) if is_remote(cfg.output) else None
     out = staging_folder(cfg.output) if remote else local_path(cfg.output)
@@ -284,33 +312,52 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     tasks = plan(cfg, root)
     if not tasks:
         raise ConfigError(f"{root}: no .npz files found under the input root")
+    relpaths = [rel for t in tasks for rel in t.relpaths]
+    warnings = split_problems(root, relpaths, load_split_table(cfg.splits, cfg.source))
+    for line in warnings:
+        log.warning("warning: %s", line)
+    if warnings and strict:
+        raise ConfigError(f"--strict: {warnings[0]}")
+    write_json(out / IN_PROGRESS, {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                   "pid": os.getpid(), "inputs": len(relpaths)})
     _remove_stale(out, tasks, cfg.format)
     bar = _progress(tasks, progress)
     parts = []
     models_sha = models_digest(cfg.body_models) + resources_digest(cfg)
-    for part in _run_all(cfg, tasks, str(root), str(out), workers, backend, scheduler, force,
-                         models_sha):
-        parts.append(part)
-        frames = part["shard"]["frames"] if part["shard"] else 0
-        if bar is not None:
-            bar.update(part["source_frames"])
-        else:
-            log.info("%s: %d inputs, %d frames, %s%s", part["task"], len(part["inputs"]),
-                     frames, part["shard"]["path"] if part["shard"] else "no shard",
-                     " (resumed)" if part.get("resumed") else f" in {part['seconds']:.1f} s")
+    try:
+        for part in _run_all(cfg, tasks, str(root), str(out), workers, backend, scheduler,
+                             force, models_sha, connect_timeout_s):
+            parts.append(part)
+            _report_part(part, bar)
+    except ConfigError:
+        if not parts:  # nothing was written: the folder is as it was
+            (out / IN_PROGRESS).unlink(missing_ok=True)
+        raise
     if bar is not None:
         bar.close()
     parts.sort(key=lambda p: p["index"])
     manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set))
     path = out / "manifest.json"
     write_json(path, manifest)
+    (out / IN_PROGRESS).unlink(missing_ok=True)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \
             [f"parts/{p['task']}.json" for p in parts] + ["manifest.json"]
         upload(out, remote[0], remote[1], names)
         log.info("uploaded %d files to %s", len(names), cfg.output)
     return RunResult(manifest, path, time.perf_counter() - t0,
-                     sum(1 for p in parts if p.get("resumed")))
+                     sum(1 for p in parts if p.get("resumed")), warnings)
+
+
+def _report_part(part: dict, bar) -> None:
+    """One finished task: a step of the bar, or a log line."""
+    if bar is not None:
+        bar.update(len(part["inputs"]))
+        return
+    frames = part["shard"]["frames"] if part["shard"] else 0
+    log.info("%s: %d inputs, %d frames, %s%s", part["task"], len(part["inputs"]), frames,
+             part["shard"]["path"] if part["shard"] else "no shard",
+             " (resumed)" if part.get("resumed") else f" in {part['seconds']:.1f} s")
 
 
 def _progress(tasks: list[Task], progress: bool | None):
@@ -320,8 +367,8 @@ def _progress(tasks: list[Task], progress: bool | None):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=sum(t.estimated_frames for t in tasks), unit="frame", unit_scale=True,
-                desc="source frames", file=sys.stderr)
+    return tqdm(total=sum(len(t.relpaths) for t in tasks), unit="file", desc="inputs",
+                file=sys.stderr)
 
 
 def _clean_temporaries(out: Path) -> None:

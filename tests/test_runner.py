@@ -20,7 +20,13 @@ from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import BadInput
 from mocap_pipeline.runner import plan, run
-from mocap_pipeline.shards import manifest_schema, read_shard, schema_errors, validate_corpus
+from mocap_pipeline.shards import (
+    IN_PROGRESS,
+    manifest_schema,
+    read_shard,
+    schema_errors,
+    validate_corpus,
+)
 from mocap_pipeline.sources.amass import list_archive, read_motion
 from mocap_pipeline.synthetic import make_motion
 
@@ -188,6 +194,7 @@ def test_killed_run_resumes_to_identical_output(workspace, victim):
             os.kill(int(pid), signal.SIGKILL)
     proc.wait(timeout=60)
     assert proc.returncode != 0 and not (out / "manifest.json").exists()
+    assert (out / IN_PROGRESS).is_file()  # readers can tell the run did not finish
     _no_partial_shards(out)
     rerun = _start_cli(args)
     output, _ = rerun.communicate(timeout=300)
@@ -196,6 +203,7 @@ def test_killed_run_resumes_to_identical_output(workspace, victim):
     resumed = text.count("(resumed)")
     assert 1 <= resumed < total, text
     assert tree_digest(out) == tree_digest(Path(ref.manifest_path).parent)
+    assert not (out / IN_PROGRESS).exists()
 
 
 def test_bad_inputs_are_all_accounted_for_and_strict_fails(workspace, tmp_path):

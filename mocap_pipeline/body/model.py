@@ -43,6 +43,8 @@ class BodyModel:
     parents: (K,) int64, parents[0] == -1.
     faces: (F, 3) int64 (may be empty).
     dmpldirs: (V, 3, D) DMPL soft-tissue blend shapes, or None.
+    notice: the file's ``notice`` text ("" when it has none); the project's synthetic
+    stand-ins say there that they are not SMPL (see ``synthetic``).
     """
 
     path: str
@@ -58,6 +60,12 @@ class BodyModel:
     exprdirs: np.ndarray | None = None
     dmpldirs: np.ndarray | None = None
     dmpl_path: str | None = None
+    notice: str = ""
+
+    @property
+    def synthetic(self) -> bool:
+        """True for the project's synthetic stand-ins (not SMPL: not for research)."""
+        return "SYNTHETIC" in self.notice
 
     @property
     def num_betas(self) -> int:
@@ -219,8 +227,11 @@ def _build(path: Path, model_type: str, gender: str, arrays: dict) -> BodyModel:
                                  f"{want} for a {model_type} model")
     shapedirs, exprdirs = _split_expression(model_type, shapedirs)
     faces = np.asarray(arrays.get("f", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    notice = arrays.get("notice")
+    notice = str(np.asarray(notice).reshape(-1)[0]) if notice is not None and \
+        np.asarray(notice).dtype.kind in "US" and np.asarray(notice).size else ""
     return BodyModel(str(path), model_type, gender, v_template, shapedirs, posedirs, j_reg,
-                     weights, parents, faces, exprdirs=exprdirs)
+                     weights, parents, faces, exprdirs=exprdirs, notice=notice)
 
 
 def _split_expression(model_type: str, shapedirs: np.ndarray):

@@ -9,7 +9,15 @@
 """
 
 from .io import FORMATS, convert, read_shard, read_shard_data, shard_format, write_shard
-from .manifest import build_manifest, manifest_schema, schema_errors, validate_corpus
+from .manifest import (
+    IN_PROGRESS,
+    SYNTHETIC_NOTICE,
+    build_manifest,
+    manifest_schema,
+    schema_errors,
+    unfinished_run,
+    validate_corpus,
+)
 from .schema import (
     CLIP_COLUMNS,
     FRAME_ARRAYS,
@@ -26,9 +34,9 @@ from .schema import (
 from .validate import REPROJECTION_TOL_PX, validate_shard
 
 __all__ = [
-    "CLIP_COLUMNS", "FORMATS", "FRAME_ARRAYS", "META_KEY", "REPROJECTION_TOL_PX",
-    "SCHEMA_VERSION", "Column", "ShardData", "arrow_schema", "build_manifest", "clip_to_row",
-    "clips_to_data", "manifest_schema", "schema_errors", "validate_corpus",
-    "convert", "data_to_clips", "read_shard", "read_shard_data",
-    "row_to_clip", "shard_format", "validate_shard", "write_shard",
+    "CLIP_COLUMNS", "FORMATS", "FRAME_ARRAYS", "IN_PROGRESS", "META_KEY", "REPROJECTION_TOL_PX",
+    "SCHEMA_VERSION", "SYNTHETIC_NOTICE", "Column", "ShardData", "arrow_schema",
+    "build_manifest", "clip_to_row", "clips_to_data", "convert", "data_to_clips",
+    "manifest_schema", "read_shard", "read_shard_data", "row_to_clip", "schema_errors",
+    "shard_format", "unfinished_run", "validate_corpus", "validate_shard", "write_shard",
 ]

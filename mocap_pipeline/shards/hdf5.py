@@ -13,11 +13,12 @@ Layout (n clips, N frames in all, J joints)::
     /frames/joints_3d_world    (N, J, 3) float32 metres, optional; NaN for the frames of
                                clips whose has_world is false (keeps one set of offsets)
 
-Frame datasets are chunked by ``CHUNK_FRAMES`` frames, shuffled, gzip-compressed (level
-``GZIP_LEVEL``; gzip rather than lzf so any HDF5 tool can read them) and Fletcher-32
-checksummed. Files use the HDF5 1.10 format (``libver=("v110", "v110")``: checksummed
-metadata, readable by HDF5 >= 1.10) and store no timestamps, so the same clips give the
-same bytes.
+Datasets with a unit (pixels, metres, Hz, radians) carry it as a ``unit`` attribute, the
+same string the Parquet fields carry in their metadata. Frame datasets are chunked by
+``CHUNK_FRAMES`` frames, shuffled, gzip-compressed (level ``GZIP_LEVEL``; gzip rather than
+lzf so any HDF5 tool can read them) and Fletcher-32 checksummed. Files use the HDF5 1.10
+format (``libver=("v110", "v110")``: checksummed metadata, readable by HDF5 >= 1.10) and
+store no timestamps, so the same clips give the same bytes.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def write_hdf5_data(path: str | os.PathLike, data: ShardData) -> None:
             _write_column(clips, column, data.columns[column.name])
         for name in FRAME_ARRAYS:
             if name in data.frames:
-                _write_frames(frames, name, _aligned_frames(data, name, offsets))
+                _write_frames(frames, name, _aligned_frames(data, name, offsets),
+                              FRAME_ARRAYS[name][1])
         if data.has_world is not None:
             clips.create_dataset("has_world", data=np.asarray(data.has_world, dtype=bool),
                                  track_times=False)
@@ -80,7 +82,9 @@ def _write_meta(file: h5py.File, meta: Mapping[str, Any]) -> None:
 
 def _write_column(group: h5py.Group, column: Column, values: np.ndarray) -> None:
     dtype = _STRING_DTYPE if column.dtype == STRING else np.dtype(column.dtype)
-    group.create_dataset(column.name, data=values, dtype=dtype, track_times=False)
+    dataset = group.create_dataset(column.name, data=values, dtype=dtype, track_times=False)
+    if column.unit:  # the same unit the Parquet field metadata carries
+        dataset.attrs.create("unit", column.unit, dtype=_STRING_DTYPE)
 
 
 def _aligned_frames(data: ShardData, name: str, offsets: np.ndarray) -> np.ndarray:
@@ -95,11 +99,13 @@ def _aligned_frames(data: ShardData, name: str, offsets: np.ndarray) -> np.ndarr
     return aligned
 
 
-def _write_frames(group: h5py.Group, name: str, values: np.ndarray) -> None:
+def _write_frames(group: h5py.Group, name: str, values: np.ndarray, unit: str) -> None:
     chunks = (min(CHUNK_FRAMES, len(values)),) + values.shape[1:]
-    group.create_dataset(name, data=values.astype(np.float32, copy=False), chunks=chunks,
-                         compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True,
-                         fletcher32=True, track_times=False)
+    dataset = group.create_dataset(name, data=values.astype(np.float32, copy=False),
+                                   chunks=chunks, compression="gzip",
+                                   compression_opts=GZIP_LEVEL, shuffle=True, fletcher32=True,
+                                   track_times=False)
+    dataset.attrs.create("unit", unit, dtype=_STRING_DTYPE)
 
 
 # --------------------------------------------------------------------------- reading
@@ -127,6 +133,19 @@ def read_hdf5_data(path: str | os.PathLike, only: Sequence[str] | None = None) -
             data.has_world = clips["has_world"][()].astype(bool)
             _compact_world(data)
     return data
+
+
+def check_hdf5_schema(path: str | os.PathLike) -> dict:
+    """The metadata of an HDF5 shard after checking its groups, datasets, dtypes and shapes
+    (no dataset values are read). Raises BadInput naming the file and the check."""
+    try:
+        file = h5py.File(path, "r")
+    except OSError as error:
+        raise shard_error(path, "open", f"not a readable HDF5 file ({error})") from None
+    with file:
+        meta = _read_meta(path, file)
+        _check_layout(path, file, meta["num_joints"])
+    return meta
 
 
 def _read_meta(path: str | os.PathLike, file: h5py.File) -> dict:

@@ -69,6 +69,14 @@ def read_shard_data(path: str | os.PathLike, verify: bool = False,
     return hdf5.read_hdf5_data(path, only=only)
 
 
+def check_shard_schema(path: str | os.PathLike) -> dict:
+    """Metadata of a shard of either format after checking its schema and metadata only
+    (footer / dataset headers: no frame data is read). Raises BadInput."""
+    if shard_format(path) == "parquet":
+        return parquet.check_parquet_schema(path)
+    return hdf5.check_hdf5_schema(path)
+
+
 def convert(src: str | os.PathLike, dst: str | os.PathLike) -> dict:
     """Rewrite shard ``src`` as ``dst`` (formats from the suffixes), atomically.
 

@@ -130,6 +130,18 @@ def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False,
     return data
 
 
+def check_parquet_schema(path: str | os.PathLike) -> dict:
+    """The metadata of a Parquet shard after checking its schema, from the file footer
+    alone (no data page is read). Raises BadInput naming the file and the check."""
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowException) as error:
+        raise shard_error(path, "open", f"not a readable Parquet file ({error})") from None
+    meta = _read_meta(path, schema)
+    _check_schema(path, schema, arrow_schema(meta["num_joints"], WORLD in schema.names))
+    return meta
+
+
 def _read_meta(path: str | os.PathLike, schema: pa.Schema) -> dict:
     raw = (schema.metadata or {}).get(META_KEY.encode())
     if raw is None:

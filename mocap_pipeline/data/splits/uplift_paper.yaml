@@ -9,6 +9,9 @@ aliases:
   MPI_mosh: MoSh
   TCD_handMocap: TCDHands
   MPI_Limits: PosePrior
+train: [ACCAD, BMLhandball, BMLmovi, BioMotionLab_NTroje, CMU, CNRS, DanceDB, DFaust_67,
+        EKUT, Eyes_Japan_Dataset, GRAB, HUMAN4D, KIT, MPI_Limits, SOMA, TCD_handMocap,
+        TotalCapture, WEIZMANN]
 val: [MPI_HDM05, SFU, MPI_mosh]
 test: []
 default: train

@@ -15,10 +15,43 @@ TINY = dict(d_joint=8, d_temp=32, spatial_blocks=1, temporal_blocks=2, heads=2,
             drop_path=0.0)
 
 
-@pytest.mark.parametrize("tokens,published", [(41, 10.36e6), (71, 10.39e6)])
-def test_parameter_count_matches_the_paper(tokens, published):
+@pytest.mark.parametrize("tokens,exact,published", [(41, 10_377_254, 10.36e6),
+                                                    (71, 10_404_902, 10.39e6)])
+def test_parameter_count_matches_the_authors_code(tokens, exact, published):
+    """Exact counts of the authors' TF model (config/h36m_81.json, h36m_351.json); the
+    paper rounds them to 10.36 M / 10.39 M."""
     n = num_parameters(UpliftUpsample(ModelConfig(tokens=tokens)))
-    assert abs(n - published) / published < 0.005
+    assert n == exact
+    assert abs(n - published) / published < 0.002
+
+
+def test_drop_path_activations_norms_and_init_follow_the_authors_code():
+    """What only training sees (the fixtures compare eval outputs): drop path
+    linspace(0, 0.1, depth) in the spatial and temporal stacks and 0 in the strided blocks,
+    GELU only in the spatial MLPs, LayerNorm eps 1e-5 in blocks and 1e-6 after the spatial
+    stack, no other norm, Keras init (Glorot-uniform, zero bias, truncated normal 0.02)."""
+    torch.manual_seed(0)
+    model = UpliftUpsample(ModelConfig(tokens=41))
+    assert [b.drop.p for b in model.spatial] == pytest.approx([0, 0.1 / 3, 0.2 / 3, 0.1])
+    assert [b.drop.p for b in model.temporal] == pytest.approx([0, 0.1 / 3, 0.2 / 3, 0.1])
+    assert [b.drop.p for b in model.strided] == [0.0, 0.0, 0.0]
+    assert all(isinstance(b.mlp[1], torch.nn.GELU) and b.mlp[1].approximate == "none"
+               for b in model.spatial)
+    assert all(isinstance(b.mlp[1], torch.nn.ReLU) for b in model.temporal)
+    norms = {n: m.eps for n, m in model.named_modules() if isinstance(m, torch.nn.LayerNorm)}
+    assert norms.pop("spatial_norm") == 1e-6
+    assert len(norms) == 2 * 11 and set(norms.values()) == {1e-5}
+    params = {n: p.detach() for n, p in model.named_parameters()}
+    q = params["temporal.0.attn.qkv.weight"][:384]  # one (384, 384) Keras Dense
+    assert float(q.abs().max()) <= math.sqrt(6 / 768) and float(q.std()) == pytest.approx(
+        math.sqrt(2 / 768), rel=0.02)
+    conv = params["strided.0.conv2.weight"]  # Conv1D fans include the kernel: 3 * (768 + 384)
+    assert float(conv.std()) == pytest.approx(math.sqrt(2 / (3 * 1152)), rel=0.02)
+    assert all(float(b.abs().max()) == 0 for n, b in params.items()
+               if n.endswith("bias") and "norm" not in n)
+    for name in ("frame_pos", "joint_pos", "upsample_token", "strided.1.pos"):
+        assert float(params[name].abs().max()) <= 0.04
+    assert float(params["frame_pos"].std()) == pytest.approx(0.0176, rel=0.05)  # 2-std cut
 
 
 @pytest.mark.parametrize("tokens,lengths", [(71, [23, 3, 1]), (41, [11, 3, 1]),

@@ -1,0 +1,195 @@
+"""Our model against the authors' TensorFlow model: two small configurations of theirs
+(41 and 71 tokens) with random weights saved as their train.py saves checkpoints, their
+inputs, outputs and intermediates (shared/fixtures/official_uplift/, see its README)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from uplift.model import ModelConfig, UpliftUpsample, num_parameters
+from uplift.weights import (
+    H36M17_FROM_OFFICIAL,
+    OFFICIAL_FROM_H36M17,
+    WeightFileError,
+    config_from_official,
+    load_keras_h5,
+)
+
+
+def _fixture_dir() -> Path | None:
+    here = Path(__file__).resolve()
+    for up in (here.parents[2], here.parents[1]):
+        d = up / "shared" / "fixtures" / "official_uplift"
+        if d.is_dir():
+            return d
+    return None
+
+
+FIXTURES = _fixture_dir()
+NAMES = ["uplift41_s2t2_sd8_td32", "uplift71_s2t2_sd8_td32"]
+TOL = 1e-5
+needs_fixtures = pytest.mark.skipif(FIXTURES is None, reason="official_uplift fixtures absent")
+
+
+def _files(name: str) -> tuple[Path, Path, Path]:
+    return (FIXTURES / f"{name}.weights.h5", FIXTURES / f"{name}.json",
+            FIXTURES / f"{name}.io.npz")
+
+
+def _ours(x_official: np.ndarray) -> torch.Tensor:
+    """(B, M, 17, 2) in H36MOrder17P -> our h36m17 order."""
+    return torch.from_numpy(x_official[:, :, list(H36M17_FROM_OFFICIAL)])
+
+
+def _official(y_ours: torch.Tensor, joint_axis: int) -> np.ndarray:
+    """Our h36m17 joints back to H36MOrder17P."""
+    return np.take(y_ours.detach().numpy(), list(OFFICIAL_FROM_H36M17), axis=joint_axis)
+
+
+def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
+    assert a.shape == b.shape
+    return float(np.abs(a - b).max())
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def case(request):
+    if FIXTURES is None:
+        pytest.skip("official_uplift fixtures absent")
+    weights, config, io = _files(request.param)
+    model = load_keras_h5(weights, config)
+    return request.param, model, dict(np.load(io))
+
+
+@needs_fixtures
+def test_outputs_equal_the_authors_model(case):
+    name, model, io = case
+    assert not model.training
+    with torch.no_grad():
+        sequence, centre = model(_ours(io["keypoints2d"]), torch.from_numpy(io["stride_mask"]))
+    assert _max_diff(_official(sequence, 2), io["full_output"]) < TOL, name
+    assert _max_diff(_official(centre, 1), io["central_output"]) < TOL, name
+    # non-key-frames are replaced by the upsampling token: unzeroed inputs change nothing
+    with torch.no_grad():
+        again = model(_ours(io["keypoints2d_unmasked"]), torch.from_numpy(io["stride_mask"]))
+    assert torch.equal(again[0], sequence) and torch.equal(again[1], centre)
+
+
+@needs_fixtures
+def test_intermediates_equal_the_authors_model(case):
+    """After spatial_to_temporal_fc, after the temporal blocks, the attention weights of
+    temporal block 1 (deferred upsampling-token attention) and after each strided block."""
+    name, model, io = case
+    x, mask = _ours(io["keypoints2d"]), torch.from_numpy(io["stride_mask"])
+    with torch.no_grad():
+        tokens = model.pose_tokens(x)
+        first = model.temporal[0]
+        attn = first.attn.weights(first.norm1(model.temporal_input(tokens, mask)), mask)
+        y = model.temporal_features(x, mask)
+        strided = []
+        for blk in model.strided:
+            strided.append(blk(strided[-1] if strided else y))
+    assert _max_diff(tokens.numpy(), io["inter_after_spatial_to_temporal_fc"]) < TOL, name
+    assert _max_diff(attn.numpy(), io["inter_attention_temporal_block_1"]) < TOL, name
+    assert _max_diff(y.numpy(), io["inter_after_temporal_blocks"]) < TOL, name
+    for i, z in enumerate(strided, 1):
+        assert _max_diff(z.numpy(), io[f"inter_after_strided_temporal_block_{i}"]) < TOL, i
+    # keys at non-key-frames get no weight in block 1: (B, key, head, query) at those keys
+    to_masked_keys = attn.numpy().transpose(0, 3, 1, 2)[~io["stride_mask"]]
+    assert to_masked_keys.size and float(to_masked_keys.max()) == 0.0
+
+
+@needs_fixtures
+def test_their_joint_order_without_permutation(case):
+    """to_h36m17=False keeps their order; both loads describe the same function."""
+    name, _, io = case
+    weights, config, _ = _files(name)
+    model = load_keras_h5(weights, config, to_h36m17=False)
+    with torch.no_grad():
+        sequence, centre = model(torch.from_numpy(io["keypoints2d"]),
+                                 torch.from_numpy(io["stride_mask"]))
+    assert _max_diff(sequence.numpy(), io["full_output"]) < TOL
+    assert _max_diff(centre.numpy(), io["central_output"]) < TOL
+
+
+@needs_fixtures
+@pytest.mark.parametrize("name,expected", [(NAMES[0], 67_238), (NAMES[1], 69_542)])
+def test_parameter_count_of_the_fixture_configurations(name, expected):
+    cfg = config_from_official(_files(name)[1])
+    assert num_parameters(UpliftUpsample(cfg)) == expected
+    assert json.loads(_files(name)[1].read_text())["_fixture"]["num_params"] == expected
+
+
+@pytest.mark.parametrize("tokens,strides,paddings,expected", [
+    (41, [4, 4, 3], [[1, 1], [0, 0], [0, 0]], 10_377_254),
+    (71, [3, 10, 3], [[0, 0], [0, 0], [0, 0]], 10_404_902)])
+def test_parameter_count_of_the_published_configs(tokens, strides, paddings, expected):
+    """The model keys of config/h36m_81.json and config/h36m_351.json."""
+    official = {"SEQUENCE_LENGTH": tokens, "STRIDES": strides, "PADDINGS": paddings,
+                "SPATIAL_EMBED_DIM": 32, "TEMPORAL_EMBED_DIM": 384, "NUM_HEADS": 8,
+                "MASK_STRIDE": [4, 10, 20], "FIRST_STRIDED_TOKEN_ATTENTION_LAYER": 1}
+    cfg = config_from_official(official)
+    assert replace(cfg, strides=(), paddings=()) == ModelConfig(tokens=tokens)
+    assert cfg.schedule() == ModelConfig(tokens=tokens).schedule()
+    assert num_parameters(UpliftUpsample(cfg)) == expected
+
+
+@needs_fixtures
+def test_a_file_of_another_configuration_is_refused():
+    weights41, config41, _ = _files(NAMES[0])
+    with pytest.raises(WeightFileError, match=r"'temporal_pe'.*shape \(41, 32\).*\(71, 32\)"):
+        load_keras_h5(weights41, _files(NAMES[1])[1])
+    deeper = config_from_official(config41)
+    deeper.temporal_blocks = 3
+    with pytest.raises(WeightFileError, match="missing in the file: \\['temporal_block_3'\\]"):
+        load_keras_h5(weights41, deeper)
+    wider = config_from_official(config41)
+    wider.d_joint = 16
+    with pytest.raises(WeightFileError, match="'keypoint_embedding'"):
+        load_keras_h5(weights41, wider)
+
+
+@needs_fixtures
+def test_a_missing_or_extra_weight_is_named(tmp_path):
+    weights, config, _ = _files(NAMES[0])
+    layer = "temporal_block_2"
+    cut = tmp_path / "cut.h5"
+    shutil.copy(weights, cut)
+    with h5py.File(cut, "r+") as f:
+        names = list(f[layer].attrs["weight_names"])
+        f[layer].attrs["weight_names"] = names[:-1]  # drop the last MLP bias
+    with pytest.raises(WeightFileError, match=f"layer '{layer}' stores 15 weights"):
+        load_keras_h5(cut, config)
+    extra = tmp_path / "extra.h5"
+    shutil.copy(weights, extra)
+    with h5py.File(extra, "r+") as f:
+        text = h5py.string_dtype()
+        f.create_group("refine").attrs["weight_names"] = np.array(["refine/kernel:0"], text)
+        f.attrs["layer_names"] = np.array(list(f.attrs["layer_names"]) + ["refine"], text)
+    with pytest.raises(WeightFileError, match=r"not in the model: \['refine'\]"):
+        load_keras_h5(extra, config)
+    swapped = tmp_path / "swapped.h5"
+    shutil.copy(weights, swapped)
+    with h5py.File(swapped, "r+") as f:
+        names = list(f[layer].attrs["weight_names"])
+        names[0], names[1] = names[1], names[0]  # beta where gamma belongs
+        f[layer].attrs["weight_names"] = names
+    with pytest.raises(WeightFileError, match="is a 'beta', the model expects a 'gamma'"):
+        load_keras_h5(swapped, config)
+
+
+def test_unsupported_official_settings_are_refused():
+    base = {"MASK_STRIDE": [5, 10, 20], "SEQUENCE_LENGTH": 71, "STRIDES": [3, 10, 3],
+            "PADDINGS": [[0, 0]] * 3, "TEMPORAL_EMBED_DIM": 384}
+    assert config_from_official(base).tokens == 71
+    for key, value in (("USE_REFINE", True), ("OUTPUT_BN", True), ("DROP_RATE", 0.1),
+                       ("TOKEN_MASK_RATE", 0.2), ("MASK_STRIDE", None)):
+        with pytest.raises(ValueError, match=key):
+            config_from_official({**base, key: value})

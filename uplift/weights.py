@@ -27,14 +27,17 @@ config (``config/h36m_351.json``, ``h36m_351_pt.json``, ``h36m_81.json``, ``amas
 Inputs as their eval.py feeds them: 2D normalised ``X / w * 2 - [1, h / w]``, windows of
 N = 351 frames sampled at s_out = 5 (71 tokens; 81 frames at s_out = 2 for ``h36m_81``),
 key-frames every s_in frames aligned to the global frame index, non-key-frames zeroed;
-outputs are root-relative 3D in metres. Their README reports on Human3.6M (MPJPE, all
-frames, mm): h36m_351 45.7 / 46.1 / 47.8 at s_in = 5 / 10 / 20, h36m_351_pt (AMASS
-pre-training) 42.6 / 43.1 / 45.0, h36m_81 47.4 / 47.9 / 49.9 at s_in = 4 / 10 / 20; the
-paper's Table 1 has 45.7 and 42.6 (s_in = s_out = 5) and 47.8 and 45.0 (s_in = 20), its
-Tables 2 and 6 the N = 81 multi-stride model at 47.4 (s_in = 4), 47.9 (10), 49.9 (20).
-Those numbers also need their evaluation protocol (flip averaging, every frame a centre,
-per-action averaging), which is not part of this module. ``amass_351.h5`` is the AMASS
-pre-training that ``h36m_351_pt`` was fine-tuned from; they report no Human3.6M table for it.
+outputs in the units of their training targets (VideoPose3D's ``data_3d_h36m.npz``), scored
+after subtracting the root joint. Their README reports on Human3.6M (MPJPE, all frames, mm):
+h36m_351 45.7 / 46.1 / 47.8 at s_in = 5 / 10 / 20, h36m_351_pt (AMASS pre-training)
+42.6 / 43.1 / 45.0, h36m_81 47.4 / 47.9 / 49.9 at s_in = 4 / 10 / 20. The paper's Table 1
+has 45.7 and 42.6 (s_in = s_out = 5) and 47.8 and 45.0 (s_in = 20); its N = 81 tables
+(sparse inputs, single- vs multi-stride) have 47.4 (s_in = 4), 47.9 (10), 49.9 (20) for
+the multi-stride model on all frames. Those numbers also need their evaluation protocol,
+which is not part of this module: every frame a window centre, the flip-averaged *centre*
+output (not the sequence output) at multiples of s_out, linear interpolation in between,
+per-action averaging. ``amass_351.h5`` is the AMASS pre-training that ``h36m_351_pt`` was
+fine-tuned from; they report no Human3.6M numbers for it alone.
 """
 
 from __future__ import annotations

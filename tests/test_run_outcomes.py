@@ -80,7 +80,7 @@ def test_input_one_level_too_high_is_named(workspace, tmp_path, capsys):
     assert not (tmp_path / "out" / "manifest.json").exists()
 
 
-def test_input_one_level_too_deep_warns_and_names_the_parent(workspace, tmp_path, capsys):
+def test_input_one_level_too_deep_warns_and_names_the_parent(workspace, tmp_path, caplog):
     subset = tmp_path / "amass" / "CMU"
     shutil.copytree(workspace / "amass" / "CMU" / "01", subset / "01")
     cfg = load_config(workspace / "parquet.yaml", input=str(subset),
@@ -88,7 +88,7 @@ def test_input_one_level_too_deep_warns_and_names_the_parent(workspace, tmp_path
     result = run(cfg, progress=False)
     assert len(result.warnings) == 1
     assert f"one level higher, at {tmp_path / 'amass'}" in result.warnings[0]
-    assert "every clip would be in 'train'" in capsys.readouterr().err
+    assert "every clip would be in 'train'" in caplog.text  # logged as a warning
 
 
 def test_a_split_without_inputs_is_a_warning(workspace, tmp_path):
@@ -230,7 +230,7 @@ def test_other_tools_read_the_corpus_as_the_readme_says(parquet_corpus):
     assert pl.scan_parquet(pattern).select(pl.col("num_frames").sum()).collect().item() == \
         frames
     duckdb = pytest.importorskip("duckdb")
-    got = duckdb.sql(f"SELECT sum(num_frames) FROM '{pattern}'").fetchone()[0]
+    got = duckdb.sql(f"SELECT sum(num_frames) FROM '{pattern}'").fetchall()[0][0]
     assert int(got) == frames
 
 

@@ -25,6 +25,7 @@ image's centre column, not the principal point: off by cx - w / 2, a few pixels)
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import warnings
@@ -93,6 +94,12 @@ class SyntheticDataWarning(UserWarning):
     """A corpus made with the synthetic body models (not SMPL) is being read."""
 
 
+@functools.cache
+def _warn_synthetic(folder: Path) -> None:
+    """Warn once per corpus folder and process, however many loaders (train, val) open it."""
+    warnings.warn(f"{folder}: {SYNTHETIC_NOTICE}", SyntheticDataWarning, stacklevel=3)
+
+
 @dataclass
 class _Shard:
     path: Path
@@ -133,8 +140,7 @@ class Corpus:
                               "`mocap-pipeline run` first)") from None
         wanted = {splits} if isinstance(splits, str) else set(splits) if splits else None
         if self.manifest.get("synthetic_body_models"):
-            warnings.warn(f"{self.folder}: {SYNTHETIC_NOTICE}", SyntheticDataWarning,
-                          stacklevel=2)
+            _warn_synthetic(self.folder.resolve())
         js = joint_set_from_dict(self.manifest["joint_set"], str(self.folder / "manifest.json"))
         self.joint_names: list[str] = js.names
         self.root: int = js.root

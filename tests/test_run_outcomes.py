@@ -7,6 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import h5py
@@ -158,12 +159,18 @@ def test_the_runner_marks_a_run_until_its_manifest_is_written(workspace, tmp_pat
 
 
 def test_synthetic_corpora_say_so(parquet_corpus, hdf5_corpus):
+    import mocap_pipeline.loader as loader_mod
+
+    loader_mod._warn_synthetic.cache_clear()  # other tests may have opened them already
     for folder, _ in (parquet_corpus, hdf5_corpus):
         m = json.loads((folder / "manifest.json").read_text())
         assert m["synthetic_body_models"] is True and "SYNTHETIC" in m["notice"]
         assert all(i["synthetic_model"] for i in m["inputs"] if i["status"] == "ok")
         with pytest.warns(SyntheticDataWarning, match="not SMPL"):
             Corpus(folder)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", SyntheticDataWarning)
+            Corpus(folder, splits="val")  # once per folder: the second loader is quiet
 
 
 def test_demo_announces_its_broken_files_and_does_not_pair_real_data_with_fakes(

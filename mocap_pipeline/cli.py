@@ -10,7 +10,6 @@ import argparse
 import json
 import logging
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 from .errors import PipelineError
@@ -43,9 +42,25 @@ def _parser() -> argparse.ArgumentParser:
     ins.add_argument("folder")
     ins.add_argument("--json", action="store_true", help="print the tables as JSON")
 
-    rep = sub.add_parser("report", help="statistics (and with --plot, a figure) of a corpus")
+    rep = sub.add_parser("report", help="statistics (JSON), and with --plot a figure, with "
+                         "--out an HTML page, of a corpus")
     rep.add_argument("folder")
-    rep.add_argument("--plot", help="write a PNG figure here (needs the viz extra)")
+    rep.add_argument("--plot", help="write an overview PNG figure here (needs the viz extra)")
+    rep.add_argument("--out", metavar="DIR", help="write an HTML page DIR/index.html (figures, "
+                     "tables, skip reasons, clip previews; PNGs beside it; needs the viz "
+                     "extra)")
+    rep.add_argument("--previews", type=int, default=4, metavar="N",
+                     help="clips previewed on the --out page (default 4)")
+
+    pre = sub.add_parser("preview", help="2D and 3D skeletons of one clip as PNG, GIF or MP4")
+    pre.add_argument("folder")
+    pre.add_argument("--clip", required=True, metavar="ID",
+                     help="clip id (the clip_id column, e.g. 'CMU/01/01_01_poses.npz#0-250.0')")
+    pre.add_argument("--out", required=True, metavar="FILE",
+                     help="FILE.png: a few sampled frames; FILE.gif or FILE.mp4: an animation "
+                     "(MP4 needs ffmpeg); needs the viz extra")
+    pre.add_argument("--frames", type=int, metavar="N",
+                     help="frames to sample (default 4 for a PNG, 40 for an animation)")
 
     h36m = sub.add_parser("h36m", help="convert the prepared Human3.6M files into a corpus")
     h36m.add_argument("--data-3d", required=True, help="data_3d_h36m.npz (positions_3d)")
@@ -90,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
-               "3dhp-test": cmd_3dhp}[args.command]
+               "preview": cmd_preview, "3dhp-test": cmd_3dhp}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -164,19 +179,44 @@ def demo_config_text(fmt: str) -> str:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import corpus_statistics, plot_report
+    from .report import collect, corpus_statistics
 
-    if not (Path(args.folder) / "manifest.json").is_file():
-        print(f"error: {args.folder}/manifest.json not found (not a corpus folder)",
+    folder = Path(args.folder)
+    if not (folder / "manifest.json").is_file():
+        print(f"error: {folder}/manifest.json not found (not a corpus folder)",
               file=sys.stderr)
         return EXIT_USAGE
-    print(json.dumps(corpus_statistics(args.folder), indent=1))
-    if args.plot:
-        try:
-            print(f"figure: {plot_report(args.folder, args.plot)}")
-        except ImportError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
+    sample = collect(folder)
+    print(json.dumps(corpus_statistics(folder, sample), indent=1))
+    if not sample.num_clips:
+        print(f"{folder}: empty corpus (no clips)", file=sys.stderr)
+    if args.plot and sample.num_clips:
+        from .report.figures import plot_report
+
+        print(f"figure: {plot_report(folder, args.plot, sample)}")
+    elif args.plot:
+        print(f"--plot: empty corpus, no figure written to {args.plot}", file=sys.stderr)
+    if args.out:
+        from .report.page import write_html_report
+
+        print(f"report: {write_html_report(folder, args.out, max(0, args.previews))}")
+    return EXIT_OK
+
+
+def cmd_preview(args: argparse.Namespace) -> int:
+    from .report.preview import check_output, load_clips, write_preview
+
+    folder = Path(args.folder)
+    if not (folder / "manifest.json").is_file():
+        print(f"error: {folder}/manifest.json not found (not a corpus folder)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    check_output(args.out)                  # suffix, matplotlib, ffmpeg: before any reading
+    if args.frames is not None and args.frames < 1:
+        print("error: --frames must be at least 1", file=sys.stderr)
+        return EXIT_USAGE
+    view = load_clips(folder, [args.clip])[args.clip]
+    print(f"preview: {write_preview(view, args.out, args.frames)}")
     return EXIT_OK
 
 
@@ -218,18 +258,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def inspect_tables(folder: Path) -> dict:
-    manifest = json.loads((folder / "manifest.json").read_text())
-    per_subset: dict[str, dict[str, int]] = defaultdict(
-        lambda: {"inputs": 0, "skipped": 0, "clips": 0, "frames": 0})
-    for i in manifest["inputs"]:
-        s = per_subset[i["relpath"].split("/")[0]]
-        s["inputs"] += 1
-        s["skipped"] += i["status"] != "ok"
-        s["clips"] += i["clips"]
-        s["frames"] += i["frames"]
-    return {"totals": manifest["totals"], "per_subset": dict(sorted(per_subset.items())),
-            "joint_set": manifest["joint_set"]["name"],
-            "fps": manifest["config"]["fps"], "shards": len(manifest["shards"])}
+    from .report.tables import corpus_tables
+
+    return corpus_tables(folder)
 
 
 def inspect_text(folder: Path) -> str:

@@ -1,0 +1,174 @@
+"""The HTML page of ``mocap-pipeline report CORPUS --out DIR``: ``DIR/index.html`` with
+its PNGs beside it (``DIR/figures/``, ``DIR/previews/``), relative links only, so the
+folder can be copied or served as it is.
+
+The page shows the totals, the per-split and per-subset tables (``tables.corpus_tables``,
+the numbers ``mocap-pipeline inspect`` prints), the inputs that gave no clips grouped by
+reason, the figures (``figures.write_figures``), percentiles of the statistics and PNG
+previews of a few clips sampled deterministically (``preview.sample_clip_ids``).
+"""
+
+from __future__ import annotations
+
+import html
+import re
+import shlex
+from pathlib import Path
+from urllib.parse import quote
+
+from .figures import write_figures
+from .preview import load_clips, sample_clip_ids, write_preview
+from .stats import collect, corpus_statistics
+from .tables import corpus_tables, read_manifest, skip_reasons
+
+#: clips previewed on the page unless told otherwise
+PREVIEW_CLIPS = 4
+#: files listed per skip reason (the rest are counted)
+FILES_PER_REASON = 8
+
+_CSS = """
+body { font-family: sans-serif; margin: 1.5em auto; max-width: 1150px; color: #222; }
+h1 { font-size: 1.5em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }
+td.num, th.num { text-align: right; font-variant-numeric: tabular-nums; }
+.tables { display: flex; gap: 2em; flex-wrap: wrap; align-items: flex-start; }
+figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { color: #555; font-size: 0.9em; max-width: 60em; }
+.empty { font-size: 1.3em; color: #a00; font-weight: bold; }
+code { background: #f3f3f3; padding: 0 0.2em; }
+"""
+
+_FIGURES = {
+    "image": "Where the root joint (left) and all joints (right) of every frame fall in "
+             "the image, as fractions of the image width and height (v down, as in the "
+             "image); the dashed square is the image border. Subjects should spread over "
+             "the views and stay inside them.",
+    "depth_size": "Root joint depth from the camera (metres) and the 2D pose box height "
+                  "as a fraction of the image height, one count per frame.",
+    "cameras": "Frames per camera of the rig (counts on the bars).",
+    "yaw_splits": "Placement yaw: the turn of each clip about the world's up axis before "
+                  "it is placed in front of a camera (drawn uniformly, so the bins should "
+                  "be even up to noise), clips per bin; and frames per split.",
+}
+
+
+def _e(value: object) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _table(table_id: str, header: list[str], rows: list[list[object]],
+           numeric: set[int]) -> str:
+    def cell(tag: str, i: int, value: object) -> str:
+        cls = ' class="num"' if i in numeric else ""
+        return f"<{tag}{cls}>{_e(value)}</{tag}>"
+
+    head = "".join(cell("th", i, h) for i, h in enumerate(header))
+    body = "\n".join("<tr>" + "".join(cell("td", i, v) for i, v in enumerate(row)) + "</tr>"
+                     for row in rows)
+    return f'<table id="{table_id}">\n<tr>{head}</tr>\n{body}\n</table>'
+
+
+def preview_name(index: int, clip_id: str) -> str:
+    """File name of the index-th sampled clip's preview: the number keeps names unique,
+    the clip id with characters other than letters, digits, ``.``, ``_``, ``-`` replaced
+    by ``_`` (cut at 80 characters) keeps them readable."""
+    return f"{index:02d}-{re.sub(r'[^A-Za-z0-9._-]+', '_', clip_id)[:80]}.png"
+
+
+def write_html_report(folder: str | Path, out_dir: str | Path,
+                      previews: int = PREVIEW_CLIPS) -> Path:
+    """Write ``out_dir/index.html`` and its PNGs for the corpus in ``folder``; returns the
+    page's path. previews: how many sampled clips get a preview. An empty corpus (no
+    clips) gets a page that says so, with the tables and skip reasons but no figures.
+    Raises VizMissing without matplotlib (unless the corpus is empty)."""
+    folder, out_dir = Path(folder), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(folder)
+    tables = corpus_tables(folder, manifest)
+    sample = collect(folder)
+    parts = [f"<h1>Corpus report: {_e(folder)}</h1>", _summary(tables)]
+    if not sample.num_clips:
+        parts.append('<p class="empty" id="empty">Empty corpus: no clips, so no figures '
+                     'and no previews.</p>')
+    parts += [_tables(tables), _skips(manifest)]
+    if sample.num_clips:
+        figures = write_figures(sample, out_dir / "figures")
+        parts.append("<h2>Figures</h2>")
+        for key, path in figures.items():
+            src = quote(path.relative_to(out_dir).as_posix())
+            parts.append(f'<figure id="figure-{key}"><img src="{src}" alt="{_e(key)}">'
+                         f"<figcaption>{_e(_FIGURES[key])}</figcaption></figure>")
+        parts.append(_percentiles(corpus_statistics(folder, sample)))
+        parts.append(_previews(folder, out_dir, sample_clip_ids(sample.clip_id, previews)))
+    page = out_dir / "index.html"
+    page.write_text("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+                    f"<title>Corpus report: {_e(folder.name)}</title>"
+                    f"<style>{_CSS}</style></head>\n<body>\n" + "\n".join(parts)
+                    + "\n</body></html>\n", encoding="utf-8")
+    return page
+
+
+def _summary(t: dict) -> str:
+    tot = t["totals"]
+    hours = tot["frames"] / t["fps"] / 3600
+    return (f'<p id="summary">{t["shards"]} shards, {tot["clips"]} clips, '
+            f'{tot["frames"]} frames ({hours:.3f} h at {t["fps"]:g} Hz), joint set '
+            f'{_e(t["joint_set"])}, {tot["inputs_ok"]}/{tot["inputs"]} inputs ok, '
+            f'{tot["inputs_skipped"]} skipped.</p>')
+
+
+def _tables(t: dict) -> str:
+    splits = [[name, s["inputs"], s["clips"], s["frames"]]
+              for name, s in t["totals"]["per_split"].items()]
+    subsets = [[name, s["inputs"], s["skipped"], s["clips"], s["frames"]]
+               for name, s in t["per_subset"].items()]
+    return ('<div class="tables"><div><h2>Per split</h2>'
+            + _table("per-split", ["split", "inputs", "clips", "frames"], splits, {1, 2, 3})
+            + "</div><div><h2>Per subset</h2>"
+            + _table("per-subset", ["subset", "inputs", "skipped", "clips", "frames"],
+                     subsets, {1, 2, 3, 4})
+            + "</div></div>")
+
+
+def _skips(manifest: dict) -> str:
+    groups = skip_reasons(manifest)
+    if not groups:
+        return '<h2>Skipped inputs</h2><p id="no-skips">No input was skipped.</p>'
+    rows = []
+    for g in groups:
+        files = g["relpaths"][:FILES_PER_REASON]
+        more = len(g["relpaths"]) - len(files)
+        rows.append([g["count"], g["status"], g["reason"],
+                     "; ".join(files) + (f"; and {more} more" if more else "")])
+    total = sum(g["count"] for g in groups)
+    return (f"<h2>Skipped inputs ({total})</h2>"
+            + _table("skip-reasons", ["inputs", "status", "reason", "files"], rows, {0}))
+
+
+def _percentiles(stats: dict) -> str:
+    rows = []
+    for key, label in (("root_depth_m", "root depth (m)"), ("root_u", "root u / width"),
+                       ("root_v", "root v / height"), ("bbox_area", "2D box area / image")):
+        rows.append([label] + [f"{v:.3f}" for v in stats[key].values()])
+    header = ["per frame"] + list(stats["root_depth_m"])
+    return ("<h2>Percentiles</h2>"
+            + _table("percentiles", header, rows, set(range(1, len(header)))))
+
+
+def _previews(folder: Path, out_dir: Path, ids: list[str]) -> str:
+    views = load_clips(folder, ids)
+    parts = [f'<h2>Sampled clips ({len(ids)})</h2><p>Clips spread evenly over the sorted '
+             "clip ids. 2D skeletons in the image, the image border drawn (top), and 3D "
+             "skeletons in the camera frame, metres (bottom); the subject's left side blue, "
+             "right side red. Click a preview for the full-size PNG; the command under it "
+             "writes an animation.</p>"]
+    for k, clip_id in enumerate(ids):
+        path = write_preview(views[clip_id], out_dir / "previews" / preview_name(k, clip_id))
+        src = quote(path.relative_to(out_dir).as_posix())
+        parts.append(f'<figure class="preview"><a href="{src}"><img src="{src}" '
+                     f'alt="preview of {_e(clip_id)}"></a>'
+                     f"<figcaption>{_e(clip_id)}<br><code>mocap-pipeline preview "
+                     f"{_e(shlex.quote(str(folder)))} --clip {_e(shlex.quote(clip_id))} "
+                     "--out clip.gif</code></figcaption></figure>")
+    return "\n".join(parts)

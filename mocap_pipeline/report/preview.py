@@ -1,0 +1,309 @@
+"""Previews of clips: the 2D skeleton in the camera's image (pixels, y down, the image
+border drawn) beside the 3D skeleton in the camera frame (metres), the subject's left side
+in one colour and the right side in another, so a person sees at a glance that poses look
+human, that the sides are right and that the subject is in view.
+
+Output by suffix: ``.png`` a still of a few sampled frames (2D above 3D), ``.gif`` an
+animation (matplotlib's Pillow writer), ``.mp4`` an animation when matplotlib finds
+ffmpeg. Needs matplotlib (the ``viz`` extra).
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import PipelineError
+from ..shards import read_shard_data
+from .tables import read_manifest
+from .viz import LEFT, MIDDLE, RIGHT, new_figure, side_colours
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+SUFFIXES = (".png", ".gif", ".mp4")
+#: frames a PNG shows / an animation shows at most, unless told otherwise
+STILL_FRAMES, ANIMATION_FRAMES = 4, 40
+_COLUMNS = ("clip_id", "subset", "split", "fps", "camera_name", "camera_width",
+            "camera_height", "joints_2d", "joints_3d_camera")
+
+
+class PreviewError(PipelineError):
+    """A preview cannot be made: unknown clip id, output suffix, or no movie writer."""
+
+
+@dataclass
+class ClipView:
+    """What a preview draws of one clip (T frames, J joints).
+
+    joints_2d: (T, J, 2) pixels in the image (u right, v down); joints_3d: (T, J, 3)
+    metres in the camera frame (x right, y down, z forward); width, height: image size,
+    pixels; fps: frames per second; names, parents: (J,) joint names and parent indices
+    (-1 for the root), from the manifest's joint set.
+    """
+
+    clip_id: str
+    subset: str
+    split: str
+    camera: str
+    width: int
+    height: int
+    fps: float
+    joints_2d: np.ndarray
+    joints_3d: np.ndarray
+    names: list[str]
+    parents: list[int]
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints_2d.shape[0])
+
+
+def clip_ids(folder: str | Path) -> list[str]:
+    """Every clip id of a corpus, sorted (reads only the clip_id column of each shard)."""
+    folder = Path(folder)
+    ids: list[str] = []
+    for shard in read_manifest(folder)["shards"]:
+        ids += [str(x) for x in read_shard_data(folder / shard["path"],
+                                                only=["clip_id"]).columns["clip_id"]]
+    return sorted(ids)
+
+
+def sample_clip_ids(ids: list[str], k: int) -> list[str]:
+    """k clip ids spread evenly over the sorted ids (deterministic; all when fewer)."""
+    ids = sorted(ids)
+    if len(ids) <= k:
+        return ids
+    return [ids[int((i + 0.5) * len(ids) / k)] for i in range(k)]
+
+
+def sample_frames(num_frames: int, k: int) -> np.ndarray:
+    """(<= k,) distinct frame indices spread from the first to the last frame."""
+    return np.unique(np.linspace(0, num_frames - 1, max(1, k)).round().astype(np.int64))
+
+
+def load_clips(folder: str | Path, wanted: list[str]) -> dict[str, ClipView]:
+    """The ClipViews of clip ids ``wanted``; raises PreviewError naming a few valid ids
+    (close matches first) when one is not in the corpus."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    joint_set = manifest["joint_set"]
+    names, parents = list(joint_set["names"]), [int(p) for p in joint_set["parents"]]
+    out: dict[str, ClipView] = {}
+    seen: list[str] = []
+    for shard in manifest["shards"]:
+        path = folder / shard["path"]
+        ids = [str(x) for x in read_shard_data(path, only=["clip_id"]).columns["clip_id"]]
+        seen += ids
+        hits = [i for i, cid in enumerate(ids) if cid in wanted]
+        if not hits:
+            continue
+        data = read_shard_data(path, only=_COLUMNS)
+        c, off = data.columns, data.offsets["joints_2d"]
+        for i in hits:
+            lo, hi = int(off[i]), int(off[i + 1])
+            out[ids[i]] = ClipView(
+                ids[i], str(c["subset"][i]), str(c["split"][i]), str(c["camera_name"][i]),
+                int(c["camera_width"][i]), int(c["camera_height"][i]), float(c["fps"][i]),
+                data.frames["joints_2d"][lo:hi], data.frames["joints_3d_camera"][lo:hi],
+                names, parents)
+    missing = [cid for cid in wanted if cid not in out]
+    if missing:
+        raise PreviewError(_not_found(folder, missing[0], seen))
+    return out
+
+
+def _not_found(folder: Path, clip_id: str, ids: list[str]) -> str:
+    if not ids:
+        return f"clip {clip_id!r}: {folder} is an empty corpus (no clips)"
+    close = difflib.get_close_matches(clip_id, ids, n=5, cutoff=0.6)
+    examples = close or sample_clip_ids(ids, 5)
+    return (f"clip {clip_id!r} is not in {folder} ({len(ids)} clips); "
+            f"{'close matches' if close else 'valid ids are e.g.'}:\n"
+            + "\n".join(f"  {x!r}" for x in examples))
+
+
+def check_output(out: str | Path) -> None:
+    """Fail early on what would stop ``write_preview`` writing ``out``: a suffix other than
+    SUFFIXES (PreviewError), no matplotlib (VizMissing), an MP4 without ffmpeg
+    (PreviewError)."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise PreviewError(f"{out}: a preview is {', '.join(SUFFIXES)}, not {suffix!r}")
+    new_figure("a clip preview")
+    from matplotlib import animation
+
+    if suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        raise PreviewError(f"{out}: MP4 needs ffmpeg, which matplotlib cannot find "
+                           "(install ffmpeg or set rcParams['animation.ffmpeg_path']); "
+                           "write a .gif instead")
+
+
+# ----------------------------------------------------------------------------- drawing
+
+
+def _cube(view: ClipView) -> tuple[np.ndarray, float]:
+    """Centre (3,) and half side (m) of one cube holding every frame's 3D joints, in the
+    plotted axes (x, z, -y), so the 3D view neither jumps nor distorts between frames."""
+    xyz = view.joints_3d.reshape(-1, 3)
+    plotted = np.stack([xyz[:, 0], xyz[:, 2], -xyz[:, 1]], 1)
+    lo, hi = plotted.min(0), plotted.max(0)
+    return (lo + hi) / 2, max(0.6, float((hi - lo).max()) / 2 * 1.1)
+
+
+class SkeletonArtists:
+    """The lines of one skeleton on one Axes, drawn once and moved to a frame by
+    ``show(t)``: 2D (image pixels, y down, the image border) or, with ``cube`` (from
+    ``_cube``), 3D on a 3D Axes (camera frame plotted as x right, z depth, -y up, metres,
+    equal scale, a grey shadow on the floor of the cube). Bones take their child joint's
+    side colour (``side_colours``)."""
+
+    def __init__(self, ax: Axes, view: ClipView,
+                 cube: tuple[np.ndarray, float] | None = None) -> None:
+        self.ax, self.view, self.cube = ax, view, cube
+        colours = side_colours(view.names)
+        self.bones = [(p, j) for j, p in enumerate(view.parents) if p >= 0]
+        self.groups = [(c, np.array([j for j, cj in enumerate(colours) if cj == c]))
+                       for c in (MIDDLE, LEFT, RIGHT) if c in colours]
+        empty: tuple[list, ...] = ([], []) if cube is None else ([], [], [])
+        self.shadow = []
+        if cube is not None:
+            self.shadow = [ax.plot(*empty, color="#b0b0b0", linewidth=2)[0]
+                           for _ in self.bones]
+        self.bone_lines = [ax.plot(*empty, color=colours[j], linewidth=2.6,
+                                   solid_capstyle="round")[0] for _, j in self.bones]
+        self.joint_marks = [ax.plot(*empty, linestyle="none", marker="o", markersize=4,
+                                    color=c)[0] for c, _ in self.groups]
+        self.title = self._axes()
+
+    def _axes(self):
+        ax, view = self.ax, self.view
+        if self.cube is None:
+            from matplotlib.patches import Rectangle
+
+            ax.add_patch(Rectangle((0, 0), view.width, view.height, facecolor="#f4f4f4",
+                                   edgecolor="black", linewidth=1.5, zorder=0))
+            pad = 0.04 * max(view.width, view.height)
+            ax.set_xlim(-pad, view.width + pad)
+            ax.set_ylim(view.height + pad, -pad)
+            ax.set_aspect("equal")
+            ax.set_xlabel("u (px)", fontsize=8)
+            ax.set_ylabel("v (px, down)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            return ax.set_title("", fontsize=9)
+        from matplotlib.ticker import MaxNLocator
+
+        centre, half = self.cube
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=18, azim=-50)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(4))
+        ax.set_xlabel("x (m, right)", fontsize=8)
+        ax.set_ylabel("z (m, depth)", fontsize=8)
+        ax.set_zlabel("-y (m, up)", fontsize=8)
+        ax.tick_params(labelsize=6)
+        return ax.set_title("", fontsize=9)
+
+    def show(self, t: int) -> None:
+        """Move the lines to frame t."""
+        view = self.view
+        if self.cube is None:
+            uv = view.joints_2d[t]
+            for line, (p, j) in zip(self.bone_lines, self.bones, strict=True):
+                line.set_data(uv[[p, j], 0], uv[[p, j], 1])
+            for mark, (_, idx) in zip(self.joint_marks, self.groups, strict=True):
+                mark.set_data(uv[idx, 0], uv[idx, 1])
+            self.title.set_text(f"2D in the image, frame {t} ({t / view.fps:.2f} s)")
+            return
+        xyz = view.joints_3d[t]
+        plotted = np.stack([xyz[:, 0], xyz[:, 2], -xyz[:, 1]], 1)     # x, depth, up
+        floor = self.cube[0][2] - self.cube[1]
+        for line, shadow, (p, j) in zip(self.bone_lines, self.shadow, self.bones,
+                                        strict=True):
+            line.set_data_3d(*plotted[[p, j]].T)
+            shadow.set_data_3d(plotted[[p, j], 0], plotted[[p, j], 1], [floor, floor])
+        for mark, (_, idx) in zip(self.joint_marks, self.groups, strict=True):
+            mark.set_data_3d(*plotted[idx].T)
+        self.title.set_text(f"3D, camera frame (m), frame {t}")
+
+
+def _legend(fig: Figure) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=LEFT, linewidth=3, label="subject's left (left_*)"),
+               Line2D([], [], color=RIGHT, linewidth=3, label="subject's right (right_*)"),
+               Line2D([], [], color=MIDDLE, linewidth=3, label="middle")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, frameon=False)
+
+
+def _title(view: ClipView) -> str:
+    return (f"{view.clip_id}\n{view.subset}, split {view.split}, camera {view.camera} "
+            f"({view.width} x {view.height} px), {view.num_frames} frames at {view.fps:g} Hz")
+
+
+def still_figure(view: ClipView, frames: int = STILL_FRAMES) -> Figure:
+    """A Figure of ``frames`` sampled frames: 2D skeletons in the image above the 3D ones."""
+    picked = sample_frames(view.num_frames, frames)
+    fig = new_figure("a clip preview", figsize=(3.9 * len(picked), 8.4))
+    fig.subplots_adjust(left=0.05, right=0.96, top=0.88, bottom=0.08, wspace=0.35,
+                        hspace=0.15)
+    cube = _cube(view)
+    for k, t in enumerate(picked.tolist()):
+        SkeletonArtists(fig.add_subplot(2, len(picked), k + 1), view).show(t)
+        SkeletonArtists(fig.add_subplot(2, len(picked), len(picked) + k + 1,
+                                        projection="3d"), view, cube).show(t)
+    fig.suptitle(_title(view), fontsize=10)
+    _legend(fig)
+    return fig
+
+
+def write_preview(view: ClipView, out: str | Path, frames: int | None = None,
+                  dpi: int = 90) -> Path:
+    """Write a preview of one clip; the format follows out's suffix (``SUFFIXES``).
+
+    frames: how many frames to sample (PNG default STILL_FRAMES, animations default
+    ANIMATION_FRAMES, played back at the clip's real speed). Raises PreviewError for an
+    unknown suffix or an MP4 without ffmpeg, VizMissing without matplotlib."""
+    out = Path(out)
+    check_output(out)
+    suffix = out.suffix.lower()
+    if suffix == ".png":
+        fig = still_figure(view, frames or STILL_FRAMES)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, dpi=dpi)
+        return out
+    return _write_animation(view, out, frames or ANIMATION_FRAMES, dpi)
+
+
+def _write_animation(view: ClipView, out: Path, frames: int, dpi: int) -> Path:
+    fig = new_figure("a clip preview", figsize=(11, 5.6))
+    from matplotlib import animation
+
+    picked = sample_frames(view.num_frames, frames)
+    span_s = max(view.num_frames - 1, 1) / view.fps
+    fps = max(1.0, (len(picked) - 1) / span_s)      # real speed
+    writer: animation.AbstractMovieWriter = (
+        animation.FFMpegWriter(fps=fps) if out.suffix.lower() == ".mp4"
+        else animation.PillowWriter(fps=fps))
+    fig.subplots_adjust(left=0.07, right=0.97, top=0.84, bottom=0.12, wspace=0.15)
+    skeletons = [SkeletonArtists(fig.add_subplot(1, 2, 1), view),
+                 SkeletonArtists(fig.add_subplot(1, 2, 2, projection="3d"), view,
+                                 _cube(view))]
+    fig.suptitle(_title(view), fontsize=10)
+    _legend(fig)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with writer.saving(fig, str(out), dpi):
+        for t in picked.tolist():
+            for skeleton in skeletons:
+                skeleton.show(t)
+            writer.grab_frame()
+    return out

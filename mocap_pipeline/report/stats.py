@@ -1,0 +1,142 @@
+"""Numbers of a corpus read from its shards: where subjects stand in the views, how far
+from the cameras, how large the 2D poses are, how cameras, splits and yaws are used.
+
+``collect`` reads the shards once (only the columns it needs) into a ``CorpusSample``;
+``corpus_statistics`` turns it into the JSON summary ``mocap-pipeline report`` prints.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..shards import read_shard_data
+from .tables import read_manifest
+
+_PERCENTILES = (0, 5, 25, 50, 75, 95, 100)
+#: clip columns and frame arrays ``collect`` reads
+_COLUMNS = ("clip_id", "camera_name", "camera_width", "camera_height", "split",
+            "placement_yaw_rad", "joints_3d_camera", "joints_2d")
+#: the all-joints image histogram: bins per axis over [-0.05, 1.05] of width / height
+JOINT_BINS = 55
+JOINT_RANGE = (-0.05, 1.05)
+#: the yaw histogram: bins over [-pi, pi)
+YAW_BINS = 12
+
+
+@dataclass
+class CorpusSample:
+    """What the report shows, per frame (N frames in all) and per clip (n clips).
+
+    depth_m: (N,) float64 root joint depth (camera z), metres.
+    root_uv: (N, 2) float64 root joint image position / (width, height), so 0..1 is in view.
+    box_wh: (N, 2) float64 2D pose box (max - min over joints) / (width, height).
+    joints_hist: (JOINT_BINS, JOINT_BINS) int64 count of all joints of all frames by
+        image position (axis 0: u / width, axis 1: v / height, over ``JOINT_RANGE``).
+    clip_id, camera, split: (n,) str; yaw_rad: (n,) placement yaw, radians in [-pi, pi);
+    frames: (n,) frames per clip; shard: (n,) manifest shard path of each clip.
+    """
+
+    depth_m: np.ndarray
+    root_uv: np.ndarray
+    box_wh: np.ndarray
+    joints_hist: np.ndarray
+    clip_id: list[str] = field(default_factory=list)
+    camera: list[str] = field(default_factory=list)
+    split: list[str] = field(default_factory=list)
+    yaw_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    shard: list[str] = field(default_factory=list)
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.clip_id)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.frames.sum())
+
+    @property
+    def bbox_area(self) -> np.ndarray:
+        """(N,) 2D pose box area / image area."""
+        return self.box_wh[:, 0] * self.box_wh[:, 1]
+
+
+def collect(folder: str | Path) -> CorpusSample:
+    """Read every shard of a corpus folder (only the needed columns) into a CorpusSample."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    root = manifest["joint_set"]["root"]
+    depth, root_uv, box = [], [], []
+    hist = np.zeros((JOINT_BINS, JOINT_BINS), dtype=np.int64)
+    clip_id, camera, split, yaw, frames, shard_of = [], [], [], [], [], []
+    for shard in manifest["shards"]:
+        data = read_shard_data(folder / shard["path"], only=_COLUMNS)
+        c, off = data.columns, data.offsets["joints_2d"]
+        j3d, j2d = data.frames["joints_3d_camera"], data.frames["joints_2d"]
+        size = np.repeat(np.stack([c["camera_width"], c["camera_height"]], 1).astype(
+            np.float64), np.diff(off), axis=0)[:, None, :]          # (N_shard, 1, 2) px
+        uv = j2d / size                                              # (N_shard, J, 2)
+        depth.append(j3d[:, root, 2])
+        root_uv.append(uv[:, root])
+        box.append(uv.max(1) - uv.min(1))
+        hist += np.histogram2d(uv[..., 0].ravel(), uv[..., 1].ravel(), bins=JOINT_BINS,
+                               range=[JOINT_RANGE, JOINT_RANGE])[0].astype(np.int64)
+        clip_id += [str(x) for x in c["clip_id"]]
+        camera += [str(x) for x in c["camera_name"]]
+        split += [str(x) for x in c["split"]]
+        yaw += [float(x) for x in c["placement_yaw_rad"]]
+        frames += np.diff(off).tolist()
+        shard_of += [shard["path"]] * data.num_clips
+
+    def cat(parts: list[np.ndarray], width: int) -> np.ndarray:
+        if not parts:
+            return np.zeros((0, width) if width else 0)
+        return np.concatenate(parts).astype(np.float64, copy=False)
+
+    return CorpusSample(cat(depth, 0), cat(root_uv, 2), cat(box, 2), hist, clip_id, camera,
+                        split, np.asarray(yaw, dtype=np.float64),
+                        np.asarray(frames, dtype=np.int64), shard_of)
+
+
+def frames_by(keys: list[str], frames: np.ndarray) -> dict[str, int]:
+    """Frames summed per key (e.g. camera or split of each clip), sorted by key."""
+    counts: Counter[str] = Counter()
+    for key, n in zip(keys, frames.tolist(), strict=True):
+        counts[key] += n
+    return dict(sorted(counts.items()))
+
+
+def yaw_histogram(yaw_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(YAW_BINS,) clip counts and (YAW_BINS + 1,) bin edges (radians) over [-pi, pi)."""
+    return np.histogram(yaw_rad, bins=YAW_BINS, range=(-np.pi, np.pi))
+
+
+def corpus_statistics(folder: str | Path, sample: CorpusSample | None = None) -> dict:
+    """Summary numbers of a corpus folder (JSON-friendly).
+
+    root_depth_m: percentiles of the root joint's camera depth; root_u / root_v: percentiles
+    of its image position as a fraction of width and height; bbox_area: percentiles of the
+    2D pose box area as a fraction of the image; frames_per_camera, frames_per_split; yaw
+    histogram (12 bins over [-pi, pi)). An empty corpus gives ``{"clips": 0}``.
+    sample: an already collected CorpusSample of the folder.
+    """
+    d = collect(folder) if sample is None else sample
+    if not d.num_clips:
+        return {"clips": 0}
+
+    def pct(x: np.ndarray) -> dict[str, float]:
+        return {f"p{p}": round(float(np.percentile(x, p)), 4) for p in _PERCENTILES}
+
+    return {
+        "clips": d.num_clips, "frames": d.num_frames,
+        "root_depth_m": pct(d.depth_m),
+        "root_u": pct(d.root_uv[:, 0]), "root_v": pct(d.root_uv[:, 1]),
+        "bbox_area": pct(d.bbox_area),
+        "frames_per_camera": frames_by(d.camera, d.frames),
+        "frames_per_split": frames_by(d.split, d.frames),
+        "yaw_histogram": yaw_histogram(d.yaw_rad)[0].tolist(),
+    }

@@ -99,7 +99,8 @@ def panel_cameras(ax: Axes, d: CorpusSample) -> None:
     ax.bar_label(bars, labels=[f"{v:,}" for v in values], padding=2, fontsize=7)
     ax.set_yticks(range(len(names)), names, fontsize=7)
     ax.set_xlim(0, max(values) * 1.15)
-    ax.set(title=f"frames per camera ({len(set(d.camera))} cameras)", xlabel="frames")
+    ax.set(title=f"frames per camera ({len(set(d.camera))} cameras)", xlabel="frames",
+           ylabel="camera (rig name)")
 
 
 def panel_splits(ax: Axes, d: CorpusSample) -> None:
@@ -136,16 +137,9 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def plot_report(folder: str | Path, out_png: str | Path,
-                sample: CorpusSample | None = None) -> Path:
-    """One overview PNG of a corpus, 2 x 3 panels: root joint and all joints in the image,
-    root depth, 2D pose height, frames per camera, placement yaw. Returns out_png.
-
-    sample: an already collected CorpusSample of the folder. Raises VizMissing without
-    matplotlib and ValueError for an empty corpus (nothing to plot)."""
-    d = collect(folder) if sample is None else sample
-    if not d.num_clips:
-        raise ValueError(f"{folder}: empty corpus (no clips), nothing to plot")
+def overview_figure(d: CorpusSample, title: str = "") -> Figure:
+    """The 2 x 3 overview: root joint and all joints in the image, placement yaw, root
+    depth, 2D pose height, frames per camera. d must hold at least one clip."""
     fig = new_figure("report --plot", figsize=(17, 10), layout="constrained")
     grid = fig.add_gridspec(2, 3)
     panel_root_image(fig, fig.add_subplot(grid[0, 0]), d)
@@ -154,34 +148,50 @@ def plot_report(folder: str | Path, out_png: str | Path,
     panel_depth(fig.add_subplot(grid[1, 0]), d)
     panel_box(fig.add_subplot(grid[1, 1]), d)
     panel_cameras(fig.add_subplot(grid[1, 2]), d)
-    fig.suptitle(f"{Path(folder).name}: {d.num_clips:,} clips, {d.num_frames:,} frames")
-    return _save(fig, Path(out_png))
+    fig.suptitle(f"{title}: {d.num_clips:,} clips, {d.num_frames:,} frames" if title
+                 else f"{d.num_clips:,} clips, {d.num_frames:,} frames")
+    return fig
 
 
-def write_figures(sample: CorpusSample, folder: str | Path) -> dict[str, Path]:
-    """The HTML page's figures as PNGs in ``folder``: {"image", "depth_size", "cameras",
-    "yaw_splits"} -> path. The sample must hold at least one clip."""
-    folder = Path(folder)
-    d = sample
+def plot_report(folder: str | Path, out_png: str | Path,
+                sample: CorpusSample | None = None) -> Path:
+    """Write the overview figure (``overview_figure``) of a corpus as a PNG; returns
+    out_png. sample: an already collected CorpusSample of the folder. Raises VizMissing
+    without matplotlib and ValueError for an empty corpus (nothing to plot)."""
+    d = collect(folder) if sample is None else sample
+    if not d.num_clips:
+        raise ValueError(f"{folder}: empty corpus (no clips), nothing to plot")
+    return _save(overview_figure(d, Path(folder).name), Path(out_png))
+
+
+def page_figures(d: CorpusSample) -> dict[str, Figure]:
+    """The HTML page's figures: {"image", "depth_size", "cameras", "yaw_splits"} ->
+    Figure. d must hold at least one clip."""
     out = {}
     fig = new_figure("the report page", figsize=(13, 5.2), layout="constrained")
     panel_root_image(fig, fig.add_subplot(1, 2, 1), d)
     panel_joints_image(fig, fig.add_subplot(1, 2, 2), d)
-    out["image"] = _save(fig, folder / "image.png")
+    out["image"] = fig
 
     fig = new_figure("the report page", figsize=(13, 4.5), layout="constrained")
     panel_depth(fig.add_subplot(1, 2, 1), d)
     panel_box(fig.add_subplot(1, 2, 2), d)
-    out["depth_size"] = _save(fig, folder / "depth_size.png")
+    out["depth_size"] = fig
 
     cameras = min(len(set(d.camera)), MAX_CAMERA_BARS)
     fig = new_figure("the report page", figsize=(9, 1.2 + 0.22 * cameras),
                      layout="constrained")
     panel_cameras(fig.add_subplot(1, 1, 1), d)
-    out["cameras"] = _save(fig, folder / "cameras.png")
+    out["cameras"] = fig
 
     fig = new_figure("the report page", figsize=(13, 5.2), layout="constrained")
     panel_yaw(fig.add_subplot(1, 2, 1, projection="polar"), d)
     panel_splits(fig.add_subplot(1, 2, 2), d)
-    out["yaw_splits"] = _save(fig, folder / "yaw_splits.png")
+    out["yaw_splits"] = fig
     return out
+
+
+def write_figures(sample: CorpusSample, folder: str | Path) -> dict[str, Path]:
+    """The page's figures (``page_figures``) as ``folder/<key>.png``: key -> path."""
+    return {key: _save(fig, Path(folder) / f"{key}.png")
+            for key, fig in page_figures(sample).items()}

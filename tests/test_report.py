@@ -1,0 +1,418 @@
+"""What a person looks at: the report page (report --out), its figures and tables, and clip
+previews (preview); also the report without matplotlib and on an empty corpus.
+
+The browser test runs Debian's Chromium headless when /usr/bin/chromium exists (CI has
+none: it is skipped there, saying so).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mocap_pipeline.cli import main
+from mocap_pipeline.report import (
+    clip_ids,
+    collect,
+    corpus_statistics,
+    corpus_tables,
+    load_clips,
+    sample_clip_ids,
+    skip_reasons,
+)
+
+CHROMIUM = Path("/usr/bin/chromium")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+class PageParser(HTMLParser):
+    """Images, links, element ids and the cells of every table (by table id)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.images: list[str] = []
+        self.links: list[str] = []
+        self.ids: set[str] = set()
+        self.tables: dict[str, list[list[str]]] = {}
+        self._table: str | None = None
+        self._cell: list[str] | None = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "img":
+            self.images.append(a["src"])
+        elif tag == "a" and "href" in a:
+            self.links.append(a["href"])
+        elif tag == "table":
+            self._table = a.get("id", "")
+            self.tables[self._table] = []
+        elif tag == "tr" and self._table is not None:
+            self.tables[self._table].append([])
+        elif tag in ("td", "th") and self._table is not None:
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._cell is not None:
+            self.tables[self._table][-1].append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "table":
+            self._table = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def parse(page: Path) -> PageParser:
+    p = PageParser()
+    p.feed(page.read_text(encoding="utf-8"))
+    return p
+
+
+def rgb(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"), dtype=np.int16)
+
+
+def near(image: np.ndarray, colour: str, tol: int = 40) -> int:
+    """Pixels within tol (per channel) of a #rrggbb colour."""
+    want = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return int(np.all(np.abs(image - want) <= tol, axis=-1).sum())
+
+
+@pytest.fixture(scope="module")
+def viz():
+    return pytest.importorskip("matplotlib")
+
+
+@pytest.fixture(scope="module")
+def page(viz, parquet_corpus, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("page")
+    assert main(["report", str(parquet_corpus[0]), "--out", str(out), "--previews", "3"]) == 0
+    return out / "index.html"
+
+
+@pytest.fixture(scope="module")
+def some_clip(parquet_corpus) -> str:
+    return sample_clip_ids(clip_ids(parquet_corpus[0]), 3)[1]
+
+
+# ------------------------------------------------------------------------- the page
+
+
+def test_page_images_exist_and_are_pngs(page):
+    p = parse(page)
+    figures = {f"figure-{k}" for k in ("image", "depth_size", "cameras", "yaw_splits")}
+    assert figures <= p.ids
+    assert len(p.images) == len(figures) + 3          # the figures and 3 previews
+    for src in p.images + p.links:
+        assert not src.startswith(("/", "file:", "http")), src     # relative: copyable
+        path = page.parent / src
+        assert path.is_file(), src
+        assert path.read_bytes()[:8] == PNG_MAGIC, src
+    previews = [src for src in p.images if src.startswith("previews/")]
+    assert len(previews) == 3 and set(previews) <= set(p.links)   # linked full size
+
+
+def test_page_tables_are_the_numbers_inspect_prints(page, parquet_corpus, capsys):
+    folder = parquet_corpus[0]
+    assert main(["inspect", str(folder), "--json"]) == 0
+    inspected = json.loads(capsys.readouterr().out)
+    assert inspected == corpus_tables(folder)
+    tables = parse(page).tables
+    assert tables["per-split"][0] == ["split", "inputs", "clips", "frames"]
+    assert tables["per-split"][1:] == [
+        [name, str(s["inputs"]), str(s["clips"]), str(s["frames"])]
+        for name, s in inspected["totals"]["per_split"].items()]
+    assert tables["per-subset"][1:] == [
+        [name, str(s["inputs"]), str(s["skipped"]), str(s["clips"]), str(s["frames"])]
+        for name, s in inspected["per_subset"].items()]
+    tot = inspected["totals"]
+    summary = page.read_text()
+    assert (f"{inspected['shards']} shards, {tot['clips']} clips, {tot['frames']} frames"
+            in summary)
+    # the percentile table shows the JSON statistics
+    stats = corpus_statistics(folder)
+    depth_row = next(r for r in tables["percentiles"] if r[0] == "root depth (m)")
+    assert depth_row[1:] == [f"{v:.3f}" for v in stats["root_depth_m"].values()]
+
+
+def test_page_lists_every_skipped_input_with_its_reason_and_count(page, parquet_corpus):
+    m = parquet_corpus[1].manifest
+    skipped = [i for i in m["inputs"] if i["status"] != "ok"]
+    assert len(skipped) == 3 and len({i["reason"] for i in skipped}) == 2   # demo archive
+    rows = parse(page).tables["skip-reasons"]
+    assert rows[0] == ["inputs", "status", "reason", "files"]
+    by_reason = {r[2]: r for r in rows[1:]}
+    assert set(by_reason) == {i["reason"] for i in skipped}
+    for reason, row in by_reason.items():
+        mine = [i["relpath"] for i in skipped if i["reason"] == reason]
+        assert row[0] == str(len(mine)) and row[1] == "skipped"
+        assert all(relpath in row[3] for relpath in mine)
+    assert sum(int(r[0]) for r in rows[1:]) == m["totals"]["inputs_skipped"]
+
+
+def test_skip_reasons_group_by_reason_most_frequent_first():
+    inputs = [{"relpath": f"A/{k}.npz", "status": s, "reason": r}
+              for k, (s, r) in enumerate([("ok", None), ("skipped", "b"), ("skipped", "a"),
+                                          ("skipped", "b"), ("skipped", None)])]
+    got = skip_reasons({"inputs": inputs})
+    assert [(g["reason"], g["count"]) for g in got] == [
+        ("b", 2), ("(no reason recorded)", 1), ("a", 1)]
+    assert got[0]["relpaths"] == ["A/1.npz", "A/3.npz"]
+
+
+def _chromium(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", *args],
+        capture_output=True, text=True, timeout=180)
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="no /usr/bin/chromium (Debian's "
+                    "`apt-get install chromium`; CI has none): the page is not rendered")
+def test_page_renders_in_a_headless_browser(page, tmp_path):
+    shot = tmp_path / "shot.png"
+    done = _chromium([f"--screenshot={shot}", "--window-size=1200,2000",
+                      page.resolve().as_uri()], tmp_path)
+    assert shot.is_file(), done.stderr[-2000:]
+    image = rgb(shot)
+    assert image.shape == (2000, 1200, 3)
+    assert image.std() > 30                                      # not blank
+    # the figures drew: many saturated (coloured) pixels; text, tables and broken-image
+    # icons are grey
+    saturation = image.max(-1) - image.min(-1)
+    assert (saturation > 80).mean() > 0.03
+    dom = _chromium(["--dump-dom", page.resolve().as_uri()], tmp_path).stdout
+    p = PageParser()
+    p.feed(dom)
+    assert {"figure-image", "figure-yaw_splits", "per-split", "skip-reasons"} <= p.ids
+    assert len(p.images) == 7
+
+
+# ------------------------------------------------------------------------- figures
+
+
+def test_figures_have_units_counts_colour_bars_and_the_yaw_histogram(viz, parquet_corpus):
+    from mocap_pipeline.report.figures import overview_figure, page_figures
+
+    d = collect(parquet_corpus[0])
+    stats = corpus_statistics(parquet_corpus[0], d)
+    for fig in [overview_figure(d), *page_figures(d).values()]:
+        plots = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+        for ax in plots:
+            assert ax.get_title()
+            if ax.name != "polar":
+                assert ax.get_xlabel() and ax.get_ylabel(), ax.get_title()
+    fig = overview_figure(d)
+    bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert {ax.get_ylabel() for ax in bars} == {"frames per bin",
+                                                "joints per bin (log scale)"}
+    xlabels = " ".join(ax.get_xlabel() for ax in fig.axes)
+    assert "(m)" in xlabels and "image width" in xlabels
+    (polar,) = [ax for ax in fig.axes if ax.name == "polar"]
+    assert [int(t.get_text()) for t in polar.texts] == stats["yaw_histogram"]
+    assert len(polar.patches) == len(stats["yaw_histogram"])
+    (cams,) = [ax for ax in fig.axes if ax.get_title().startswith("frames per camera")]
+    shown = {t.get_text() for t in cams.texts}
+    assert shown == {f"{n:,}" for n in stats["frames_per_camera"].values()}
+
+
+def test_plot_overview_png(viz, parquet_corpus, tmp_path, capsys):
+    out = tmp_path / "overview.png"
+    assert main(["report", str(parquet_corpus[0]), "--plot", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out.split("\nfigure: ")[0])["clips"] > 0
+    image = rgb(out)
+    assert image.std() > 30 and len(np.unique(image.reshape(-1, 3), axis=0)) > 200
+
+
+def test_statistics_are_the_same_from_hdf5(parquet_corpus, hdf5_corpus):
+    assert corpus_statistics(hdf5_corpus[0]) == corpus_statistics(parquet_corpus[0])
+
+
+# ------------------------------------------------------------------------- previews
+
+
+def test_preview_png_draws_both_sides_in_their_colours(viz, parquet_corpus, some_clip,
+                                                       tmp_path, capsys):
+    from mocap_pipeline.report.viz import LEFT, MIDDLE, RIGHT
+
+    out = tmp_path / "clip.png"
+    assert main(["preview", str(parquet_corpus[0]), "--clip", some_clip, "--out",
+                 str(out)]) == 0
+    assert str(out) in capsys.readouterr().out
+    image = rgb(out)
+    assert image.std() > 20                                          # not blank
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 100        # several colours
+    for colour in (LEFT, RIGHT, MIDDLE):
+        assert near(image, colour) > 1000, colour   # 4 frames x (2D + 3D) of each side
+
+
+def test_preview_axes_are_the_image_and_bones_follow_the_joint_names(viz, parquet_corpus,
+                                                                     some_clip):
+    from matplotlib.patches import Rectangle
+
+    from mocap_pipeline.report.preview import still_figure
+    from mocap_pipeline.report.viz import LEFT, MIDDLE, RIGHT
+
+    view = load_clips(parquet_corpus[0], [some_clip])[some_clip]
+    assert view.names == parquet_corpus[1].manifest["joint_set"]["names"]
+    fig = still_figure(view, frames=3)
+    flat = [ax for ax in fig.axes if ax.name != "3d"]
+    assert len(flat) == 3 and len(fig.axes) == 6
+    for ax in flat:
+        x0, x1 = ax.get_xlim()
+        y0, y1 = ax.get_ylim()
+        assert x0 <= 0 < view.width <= x1 and y0 >= view.height > 0 >= y1  # y down
+        (border,) = [p for p in ax.patches if isinstance(p, Rectangle)]
+        assert (border.get_width(), border.get_height()) == (view.width, view.height)
+    # one line per bone, coloured by the child joint's side, at the frame's 2D joints
+    ax, t = flat[0], 0
+    bones = [(p, j) for j, p in enumerate(view.parents) if p >= 0]
+    lines = ax.lines[:len(bones)]
+    for line, (p, j) in zip(lines, bones, strict=True):
+        name = view.names[j]
+        want = LEFT if name.startswith("left_") else RIGHT if name.startswith(
+            "right_") else MIDDLE
+        assert line.get_color() == want, name
+        np.testing.assert_allclose(np.stack(line.get_data(), 1),
+                                   view.joints_2d[t][[p, j]])
+
+
+def test_preview_gif_has_several_frames(viz, parquet_corpus, some_clip, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "clip.gif"
+    assert main(["preview", str(parquet_corpus[0]), "--clip", some_clip, "--out", str(out),
+                 "--frames", "5"]) == 0
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == 5
+        frames = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), dtype=np.int16))
+    assert all(np.abs(frames[k] - frames[k + 1]).sum() > 0 for k in range(4))   # it moves
+
+
+def test_preview_mp4_needs_ffmpeg(viz, parquet_corpus, some_clip, tmp_path, capsys,
+                                  monkeypatch):
+    from matplotlib import animation
+
+    out = tmp_path / "clip.mp4"
+    args = ["preview", str(parquet_corpus[0]), "--clip", some_clip, "--out", str(out),
+            "--frames", "3"]
+    if animation.writers.is_available("ffmpeg"):
+        assert main(args) == 0 and out.stat().st_size > 0
+    monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
+    out.unlink(missing_ok=True)
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "MP4 needs ffmpeg" in capsys.readouterr().err and not out.exists()
+
+
+def test_preview_unknown_clip_exits_2_and_lists_real_ids(parquet_corpus, capsys):
+    folder = parquet_corpus[0]
+    ids = clip_ids(folder)
+    assert main(["preview", str(folder), "--clip", "no/such.npz#0-1.0", "--out",
+                 "x.png"]) == 2
+    err = capsys.readouterr().err
+    assert "'no/such.npz#0-1.0' is not in" in err
+    listed = [i for i in ids if repr(i) in err]
+    assert len(listed) >= 3
+    near_miss = ids[0][:-1] + "9"                 # a view number that does not exist
+    assert main(["preview", str(folder), "--clip", near_miss, "--out", "x.png"]) == 2
+    assert "close matches" in capsys.readouterr().err
+
+
+def test_preview_bad_suffix_exits_2(parquet_corpus, some_clip, capsys):
+    assert main(["preview", str(parquet_corpus[0]), "--clip", some_clip, "--out",
+                 "x.jpg"]) == 2
+    assert ".png, .gif, .mp4" in capsys.readouterr().err
+
+
+def test_load_clips_reads_the_same_clip_from_either_format(parquet_corpus, hdf5_corpus,
+                                                           some_clip):
+    a = load_clips(parquet_corpus[0], [some_clip])[some_clip]
+    b = load_clips(hdf5_corpus[0], [some_clip])[some_clip]
+    np.testing.assert_array_equal(a.joints_2d, b.joints_2d)
+    np.testing.assert_array_equal(a.joints_3d, b.joints_3d)
+    assert (a.width, a.height, a.camera, a.fps) == (b.width, b.height, b.camera, b.fps)
+
+
+def test_sampled_clips_are_deterministic_and_spread():
+    ids = [f"S/{k:03d}.npz#0-10.0" for k in range(100)]
+    picked = sample_clip_ids(list(reversed(ids)), 4)
+    assert picked == sample_clip_ids(ids, 4) == [ids[12], ids[37], ids[62], ids[87]]
+    assert sample_clip_ids(ids[:3], 4) == ids[:3]
+
+
+# ------------------------------------------------------------------------- robustness
+
+
+def test_without_matplotlib_the_error_names_the_viz_extra(parquet_corpus, some_clip,
+                                                          tmp_path, capsys, monkeypatch):
+    for name in [n for n in sys.modules if n.split(".")[0] in ("matplotlib",
+                                                               "mpl_toolkits")]:
+        monkeypatch.setitem(sys.modules, name, None)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    folder = str(parquet_corpus[0])
+    for args in (["preview", folder, "--clip", some_clip, "--out", str(tmp_path / "a.png")],
+                 ["report", folder, "--out", str(tmp_path / "page")],
+                 ["report", folder, "--plot", str(tmp_path / "p.png")]):
+        assert main(args) == 2, args
+        assert "pip install 'mocap-pipeline[viz]'" in capsys.readouterr().err
+    assert main(["report", folder]) == 0            # the JSON needs no matplotlib
+    assert json.loads(capsys.readouterr().out)["clips"] > 0
+
+
+@pytest.fixture()
+def empty_corpus(parquet_corpus, tmp_path) -> Path:
+    """The parquet corpus's manifest with no shards: every input skipped."""
+    m = json.loads(json.dumps(parquet_corpus[1].manifest))
+    for i in m["inputs"]:
+        i.update(status="skipped", clips=0, frames=0, split=None,
+                 reason=i["reason"] or "no camera of the rig sees the trajectory")
+    m["shards"] = []
+    m["totals"].update(clips=0, frames=0, inputs_ok=0, inputs_skipped=len(m["inputs"]),
+                       per_split={}, bytes=0)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "manifest.json").write_text(json.dumps(m))
+    return tmp_path / "empty"
+
+
+def test_empty_corpus_says_so(empty_corpus, tmp_path, capsys):
+    plot = tmp_path / "p.png"
+    assert main(["report", str(empty_corpus), "--plot", str(plot), "--out",
+                 str(tmp_path / "page")]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out.split("\nreport: ")[0]) == {"clips": 0}
+    assert "empty corpus" in err and not plot.exists()
+    p = parse(tmp_path / "page" / "index.html")
+    assert "empty" in p.ids and p.images == []
+    rows = p.tables["skip-reasons"][1:]
+    assert sum(int(r[0]) for r in rows) == len(json.loads(
+        (empty_corpus / "manifest.json").read_text())["inputs"])
+    assert main(["preview", str(empty_corpus), "--clip", "x", "--out",
+                 str(tmp_path / "x.png")]) == 2
+    assert "empty corpus" in capsys.readouterr().err
+
+
+def test_report_imports_without_matplotlib(tmp_path):
+    code = ("import sys; sys.modules['matplotlib'] = None; "
+            "import mocap_pipeline.report, mocap_pipeline.cli; print('ok')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert done.stdout.strip() == "ok", done.stderr[-2000:]

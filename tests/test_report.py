@@ -264,22 +264,28 @@ def test_preview_axes_are_the_image_and_bones_follow_the_joint_names(viz, parque
                                                                      some_clip):
     from matplotlib.patches import Rectangle
 
-    from mocap_pipeline.report.preview import still_figure
+    from mocap_pipeline.report.preview import sample_frames, still_figure
     from mocap_pipeline.report.viz import LEFT, MIDDLE, RIGHT
 
     view = load_clips(parquet_corpus[0], [some_clip])[some_clip]
     assert view.names == parquet_corpus[1].manifest["joint_set"]["names"]
     fig = still_figure(view, frames=3)
-    flat = [ax for ax in fig.axes if ax.name != "3d"]
-    assert len(flat) == 3 and len(fig.axes) == 6
-    for ax in flat:
+    image = [ax for ax in fig.axes if ax.get_title().startswith("2D in the image")]
+    zoom = [ax for ax in fig.axes if ax.get_title().startswith("2D zoomed")]
+    assert len(image) == len(zoom) == 3 and len(fig.axes) == 9
+    for ax in image:
         x0, x1 = ax.get_xlim()
         y0, y1 = ax.get_ylim()
         assert x0 <= 0 < view.width <= x1 and y0 >= view.height > 0 >= y1  # y down
         (border,) = [p for p in ax.patches if isinstance(p, Rectangle)]
         assert (border.get_width(), border.get_height()) == (view.width, view.height)
+    for ax, t in zip(zoom, sample_frames(view.num_frames, 3).tolist(), strict=True):
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        uv = view.joints_2d[t]
+        assert y0 > y1 and x0 < uv[:, 0].min() and uv[:, 0].max() < x1   # y down, all in
+        assert y1 < uv[:, 1].min() and uv[:, 1].max() < y0
     # one line per bone, coloured by the child joint's side, at the frame's 2D joints
-    ax, t = flat[0], 0
+    ax, t = image[0], 0
     bones = [(p, j) for j, p in enumerate(view.parents) if p >= 0]
     lines = ax.lines[:len(bones)]
     for line, (p, j) in zip(lines, bones, strict=True):

@@ -159,8 +159,9 @@ def _percentiles(stats: dict) -> str:
 def _previews(folder: Path, out_dir: Path, ids: list[str]) -> str:
     views = load_clips(folder, ids)
     parts = [f'<h2>Sampled clips ({len(ids)})</h2><p>Clips spread evenly over the sorted '
-             "clip ids. 2D skeletons in the image, the image border drawn (top), and 3D "
-             "skeletons in the camera frame, metres (bottom); the subject's left side blue, "
+             "clip ids. Per sampled frame: the 2D skeleton in the whole image, the image "
+             "border drawn (top), the 2D skeleton zoomed to the pose (middle) and the 3D "
+             "skeleton in the camera frame, metres (bottom); the subject's left side blue, "
              "right side red. Click a preview for the full-size PNG; the command under it "
              "writes an animation.</p>"]
     for k, clip_id in enumerate(ids):

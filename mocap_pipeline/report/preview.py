@@ -148,91 +148,111 @@ def check_output(out: str | Path) -> None:
 # ----------------------------------------------------------------------------- drawing
 
 
-def _cube(view: ClipView) -> tuple[np.ndarray, float]:
-    """Centre (3,) and half side (m) of one cube holding every frame's 3D joints, in the
-    plotted axes (x, z, -y), so the 3D view neither jumps nor distorts between frames."""
-    xyz = view.joints_3d.reshape(-1, 3)
-    plotted = np.stack([xyz[:, 0], xyz[:, 2], -xyz[:, 1]], 1)
-    lo, hi = plotted.min(0), plotted.max(0)
-    return (lo + hi) / 2, max(0.6, float((hi - lo).max()) / 2 * 1.1)
+def _plotted(xyz: np.ndarray) -> np.ndarray:
+    """(..., 3) camera-frame points -> the 3D axes' (x right, z depth, -y up), metres."""
+    return np.stack([xyz[..., 0], xyz[..., 2], -xyz[..., 1]], -1)
+
+
+def _half_side(points: np.ndarray, minimum: float) -> float:
+    """Half the side of a square / cube that holds every frame's joints around the centre
+    of that frame's box, whatever the frame (points: (T, J, C)); at least ``minimum``."""
+    extent = (points.max(1) - points.min(1)).max()
+    return max(minimum, float(extent) / 2 * 1.15)
 
 
 class SkeletonArtists:
-    """The lines of one skeleton on one Axes, drawn once and moved to a frame by
-    ``show(t)``: 2D (image pixels, y down, the image border) or, with ``cube`` (from
-    ``_cube``), 3D on a 3D Axes (camera frame plotted as x right, z depth, -y up, metres,
-    equal scale, a grey shadow on the floor of the cube). Bones take their child joint's
-    side colour (``side_colours``)."""
+    """The lines of one skeleton on one Axes, drawn once and moved to frame t by
+    ``show(t)``. Kinds:
 
-    def __init__(self, ax: Axes, view: ClipView,
-                 cube: tuple[np.ndarray, float] | None = None) -> None:
-        self.ax, self.view, self.cube = ax, view, cube
+    - "image": 2D in the whole image, pixels (u right, v down), the image border drawn;
+    - "zoom": 2D around the pose, pixels, same scale for every frame of the clip;
+    - "3d": on a 3D Axes, the camera frame plotted as x (right), z (depth) and -y (up),
+      metres, equal scale, one cube size for the whole clip centred on the frame's
+      pose, a grey shadow on the cube's floor.
+
+    Bones take their child joint's side colour (``side_colours``); joints are dots."""
+
+    KINDS = ("image", "zoom", "3d")
+
+    def __init__(self, ax: Axes, view: ClipView, kind: str = "image") -> None:
+        if kind not in self.KINDS:
+            raise ValueError(f"kind {kind!r} is not one of {self.KINDS}")
+        self.ax, self.view, self.kind = ax, view, kind
         colours = side_colours(view.names)
         self.bones = [(p, j) for j, p in enumerate(view.parents) if p >= 0]
         self.groups = [(c, np.array([j for j, cj in enumerate(colours) if cj == c]))
                        for c in (MIDDLE, LEFT, RIGHT) if c in colours]
-        empty: tuple[list, ...] = ([], []) if cube is None else ([], [], [])
-        self.shadow = []
-        if cube is not None:
+        empty: tuple[list, ...] = ([], [], []) if kind == "3d" else ([], [])
+        if kind == "3d":
+            self.half = _half_side(_plotted(view.joints_3d), 0.5)
             self.shadow = [ax.plot(*empty, color="#b0b0b0", linewidth=2)[0]
                            for _ in self.bones]
+        else:
+            self.half = _half_side(view.joints_2d, 20.0)
+            self.shadow = []
         self.bone_lines = [ax.plot(*empty, color=colours[j], linewidth=2.6,
                                    solid_capstyle="round")[0] for _, j in self.bones]
         self.joint_marks = [ax.plot(*empty, linestyle="none", marker="o", markersize=4,
                                     color=c)[0] for c, _ in self.groups]
-        self.title = self._axes()
+        self._axes()
+        self.title = ax.set_title("", fontsize=9)
 
-    def _axes(self):
+    def _axes(self) -> None:
         ax, view = self.ax, self.view
-        if self.cube is None:
-            from matplotlib.patches import Rectangle
+        if self.kind == "3d":
+            from matplotlib.ticker import MaxNLocator
 
-            ax.add_patch(Rectangle((0, 0), view.width, view.height, facecolor="#f4f4f4",
-                                   edgecolor="black", linewidth=1.5, zorder=0))
+            ax.set_box_aspect((1, 1, 1))
+            ax.view_init(elev=18, azim=-50)
+            for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+                axis.set_major_locator(MaxNLocator(4))
+            ax.set_xlabel("x (m, right)", fontsize=8)
+            ax.set_ylabel("z (m, depth)", fontsize=8)
+            ax.set_zlabel("-y (m, up)", fontsize=8)
+            ax.tick_params(labelsize=6)
+            return
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((0, 0), view.width, view.height, facecolor="#f4f4f4",
+                               edgecolor="black", linewidth=1.5, zorder=0))
+        if self.kind == "image":
             pad = 0.04 * max(view.width, view.height)
             ax.set_xlim(-pad, view.width + pad)
             ax.set_ylim(view.height + pad, -pad)
-            ax.set_aspect("equal")
-            ax.set_xlabel("u (px)", fontsize=8)
-            ax.set_ylabel("v (px, down)", fontsize=8)
-            ax.tick_params(labelsize=7)
-            return ax.set_title("", fontsize=9)
-        from matplotlib.ticker import MaxNLocator
-
-        centre, half = self.cube
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_zlim(centre[2] - half, centre[2] + half)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=18, azim=-50)
-        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-            axis.set_major_locator(MaxNLocator(4))
-        ax.set_xlabel("x (m, right)", fontsize=8)
-        ax.set_ylabel("z (m, depth)", fontsize=8)
-        ax.set_zlabel("-y (m, up)", fontsize=8)
-        ax.tick_params(labelsize=6)
-        return ax.set_title("", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("u (px)", fontsize=8)
+        ax.set_ylabel("v (px, down)", fontsize=8)
+        ax.tick_params(labelsize=7)
 
     def show(self, t: int) -> None:
-        """Move the lines to frame t."""
+        """Move the lines (and for "zoom" and "3d" the axes) to frame t."""
         view = self.view
-        if self.cube is None:
+        if self.kind != "3d":
             uv = view.joints_2d[t]
             for line, (p, j) in zip(self.bone_lines, self.bones, strict=True):
                 line.set_data(uv[[p, j], 0], uv[[p, j], 1])
             for mark, (_, idx) in zip(self.joint_marks, self.groups, strict=True):
                 mark.set_data(uv[idx, 0], uv[idx, 1])
-            self.title.set_text(f"2D in the image, frame {t} ({t / view.fps:.2f} s)")
+            if self.kind == "image":
+                self.title.set_text(f"2D in the image, frame {t} ({t / view.fps:.2f} s)")
+                return
+            centre = (uv.min(0) + uv.max(0)) / 2
+            self.ax.set_xlim(centre[0] - self.half, centre[0] + self.half)
+            self.ax.set_ylim(centre[1] + self.half, centre[1] - self.half)    # v down
+            self.title.set_text(f"2D zoomed to the pose, frame {t}")
             return
-        xyz = view.joints_3d[t]
-        plotted = np.stack([xyz[:, 0], xyz[:, 2], -xyz[:, 1]], 1)     # x, depth, up
-        floor = self.cube[0][2] - self.cube[1]
+        plotted = _plotted(view.joints_3d[t])                              # (J, 3)
+        centre, half = (plotted.min(0) + plotted.max(0)) / 2, self.half
+        floor = centre[2] - half
         for line, shadow, (p, j) in zip(self.bone_lines, self.shadow, self.bones,
                                         strict=True):
             line.set_data_3d(*plotted[[p, j]].T)
             shadow.set_data_3d(plotted[[p, j], 0], plotted[[p, j], 1], [floor, floor])
         for mark, (_, idx) in zip(self.joint_marks, self.groups, strict=True):
             mark.set_data_3d(*plotted[idx].T)
+        self.ax.set_xlim(centre[0] - half, centre[0] + half)
+        self.ax.set_ylim(centre[1] - half, centre[1] + half)
+        self.ax.set_zlim(centre[2] - half, centre[2] + half)
         self.title.set_text(f"3D, camera frame (m), frame {t}")
 
 
@@ -251,16 +271,18 @@ def _title(view: ClipView) -> str:
 
 
 def still_figure(view: ClipView, frames: int = STILL_FRAMES) -> Figure:
-    """A Figure of ``frames`` sampled frames: 2D skeletons in the image above the 3D ones."""
+    """A Figure of ``frames`` sampled frames, one column each: the 2D skeleton in the
+    whole image, the 2D skeleton zoomed to the pose, the 3D skeleton."""
     picked = sample_frames(view.num_frames, frames)
-    fig = new_figure("a clip preview", figsize=(3.9 * len(picked), 8.4))
-    fig.subplots_adjust(left=0.05, right=0.96, top=0.88, bottom=0.08, wspace=0.35,
-                        hspace=0.15)
-    cube = _cube(view)
+    n = len(picked)
+    fig = new_figure("a clip preview", figsize=(3.7 * n, 11.4))
+    fig.subplots_adjust(left=0.06, right=0.96, top=0.91, bottom=0.06, wspace=0.35,
+                        hspace=0.25)
     for k, t in enumerate(picked.tolist()):
-        SkeletonArtists(fig.add_subplot(2, len(picked), k + 1), view).show(t)
-        SkeletonArtists(fig.add_subplot(2, len(picked), len(picked) + k + 1,
-                                        projection="3d"), view, cube).show(t)
+        SkeletonArtists(fig.add_subplot(3, n, k + 1), view, "image").show(t)
+        SkeletonArtists(fig.add_subplot(3, n, n + k + 1), view, "zoom").show(t)
+        SkeletonArtists(fig.add_subplot(3, n, 2 * n + k + 1, projection="3d"), view,
+                        "3d").show(t)
     fig.suptitle(_title(view), fontsize=10)
     _legend(fig)
     return fig
@@ -285,7 +307,7 @@ def write_preview(view: ClipView, out: str | Path, frames: int | None = None,
 
 
 def _write_animation(view: ClipView, out: Path, frames: int, dpi: int) -> Path:
-    fig = new_figure("a clip preview", figsize=(11, 5.6))
+    fig = new_figure("a clip preview", figsize=(14, 5.4))
     from matplotlib import animation
 
     picked = sample_frames(view.num_frames, frames)
@@ -294,10 +316,10 @@ def _write_animation(view: ClipView, out: Path, frames: int, dpi: int) -> Path:
     writer: animation.AbstractMovieWriter = (
         animation.FFMpegWriter(fps=fps) if out.suffix.lower() == ".mp4"
         else animation.PillowWriter(fps=fps))
-    fig.subplots_adjust(left=0.07, right=0.97, top=0.84, bottom=0.12, wspace=0.15)
-    skeletons = [SkeletonArtists(fig.add_subplot(1, 2, 1), view),
-                 SkeletonArtists(fig.add_subplot(1, 2, 2, projection="3d"), view,
-                                 _cube(view))]
+    fig.subplots_adjust(left=0.05, right=0.97, top=0.84, bottom=0.12, wspace=0.25)
+    skeletons = [SkeletonArtists(fig.add_subplot(1, 3, 1), view, "image"),
+                 SkeletonArtists(fig.add_subplot(1, 3, 2), view, "zoom"),
+                 SkeletonArtists(fig.add_subplot(1, 3, 3, projection="3d"), view, "3d")]
     fig.suptitle(_title(view), fontsize=10)
     _legend(fig)
     out.parent.mkdir(parents=True, exist_ok=True)

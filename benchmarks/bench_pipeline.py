@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from mocap_pipeline.body import find_model_file, load_body_model
-from mocap_pipeline.body.reference import pose_kwargs, build_smplx_module, shape_components
+from mocap_pipeline.body.reference import build_smplx_module, pose_kwargs, shape_components
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.config import DATA_DIR, load_config
 from mocap_pipeline.regressors import load_regressor

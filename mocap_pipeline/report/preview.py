@@ -96,11 +96,12 @@ def load_clips(folder: str | Path, wanted: list[str]) -> dict[str, ClipView]:
     names, parents = list(joint_set["names"]), [int(p) for p in joint_set["parents"]]
     out: dict[str, ClipView] = {}
     seen: list[str] = []
+    wanted_set = set(wanted)
     for shard in manifest["shards"]:
         path = folder / shard["path"]
         ids = [str(x) for x in read_shard_data(path, only=["clip_id"]).columns["clip_id"]]
         seen += ids
-        hits = [i for i, cid in enumerate(ids) if cid in wanted]
+        hits = [i for i, cid in enumerate(ids) if cid in wanted_set]
         if not hits:
             continue
         data = read_shard_data(path, only=_COLUMNS)

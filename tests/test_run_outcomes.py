@@ -123,6 +123,8 @@ def test_a_corpus_mid_rewrite_is_refused_or_flagged(parquet_corpus, tmp_path, ca
     assert run_cli("inspect", out) == 0
     captured = capsys.readouterr()
     assert "warning:" in captured.err and "last finished run" in captured.err
+    assert run_cli("report", out) == 0
+    assert "last finished run" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="interrupted"):
         Corpus(out)
 

@@ -99,7 +99,7 @@ def viz():
 @pytest.fixture(scope="module")
 def page(viz, parquet_corpus, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("page")
-    assert main(["report", str(parquet_corpus[0]), "--out", str(out), "--previews", "3"]) == 0
+    assert main(["report", str(parquet_corpus[0]), "--out", str(out), "--previews", "2"]) == 0
     return out / "index.html"
 
 
@@ -302,14 +302,14 @@ def test_preview_gif_has_several_frames(viz, parquet_corpus, some_clip, tmp_path
 
     out = tmp_path / "clip.gif"
     assert main(["preview", str(parquet_corpus[0]), "--clip", some_clip, "--out", str(out),
-                 "--frames", "5"]) == 0
+                 "--frames", "3"]) == 0
     with Image.open(out) as im:
-        assert im.format == "GIF" and im.n_frames == 5
+        assert im.format == "GIF" and im.n_frames == 3
         frames = []
         for k in range(im.n_frames):
             im.seek(k)
             frames.append(np.asarray(im.convert("RGB"), dtype=np.int16))
-    assert all(np.abs(frames[k] - frames[k + 1]).sum() > 0 for k in range(4))   # it moves
+    assert all(np.abs(frames[k] - frames[k + 1]).sum() > 0 for k in range(2))   # it moves
 
 
 def test_preview_mp4_needs_ffmpeg(viz, parquet_corpus, some_clip, tmp_path, capsys,

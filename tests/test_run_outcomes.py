@@ -104,13 +104,6 @@ def test_a_split_without_inputs_is_a_warning(workspace, tmp_path):
                    tmp_path / "strict", "--strict", "--no-progress") == 2
 
 
-def test_progress_bar_counts_input_files_to_the_end(workspace, tmp_path, capsys):
-    cfg = load_config(workspace / "parquet.yaml", output=str(tmp_path / "out"))
-    run(cfg, progress=True)
-    err = capsys.readouterr().err
-    assert "16/16" in err and "file" in err
-
-
 # ----------------------------------------------------------------- unfinished corpora
 
 
@@ -141,8 +134,8 @@ def test_validate_puts_the_summary_first_and_caps_the_list(parquet_corpus, tmp_p
     assert len(capsys.readouterr().out.splitlines()) == 26
 
 
-def test_the_runner_marks_a_run_until_its_manifest_is_written(workspace, tmp_path,
-                                                              monkeypatch):
+def test_a_run_is_marked_until_its_manifest_is_written_and_its_bar_ends_full(
+        workspace, tmp_path, monkeypatch, capsys):
     import mocap_pipeline.runner as runner
 
     seen = []
@@ -153,8 +146,10 @@ def test_the_runner_marks_a_run_until_its_manifest_is_written(workspace, tmp_pat
 
     build = runner.build_manifest
     monkeypatch.setattr(runner, "build_manifest", spy)
-    run(load_config(workspace / "parquet.yaml", output=str(tmp_path / "out")), progress=False)
+    run(load_config(workspace / "parquet.yaml", output=str(tmp_path / "out")), progress=True)
     assert seen == [True] and not (tmp_path / "out" / IN_PROGRESS).exists()
+    err = capsys.readouterr().err  # the bar counts input files, its total and its steps
+    assert "16/16" in err and "file" in err
 
 
 # ----------------------------------------------------------------- honest labels

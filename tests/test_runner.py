@@ -171,14 +171,20 @@ def _no_partial_shards(out: Path) -> None:
 
 
 @pytest.mark.parametrize("victim", ["parent", "workers"])
-def test_killed_run_resumes_to_identical_output(workspace, victim):
-    """SIGKILL part-way (the whole process group, or only the worker processes); no partial
-    shard is ever visible, and the rerun resumes the finished tasks and redoes the rest."""
+@pytest.fixture(scope="module")
+def small_shards(workspace):
+    """(config path, finished run) of the demo archive in shards of 400 frames."""
     cfg_path = workspace / "small-shards.yaml"
     cfg_path.write_text((workspace / "parquet.yaml").read_text()
                         .replace("shard_frames: 1500", "shard_frames: 400"))
-    ref = run(load_config(cfg_path, output=str(workspace / f"ref-small-{victim}")),
-              progress=False)
+    return cfg_path, run(load_config(cfg_path, output=str(workspace / "ref-small")),
+                         progress=False)
+
+
+def test_killed_run_resumes_to_identical_output(workspace, small_shards, victim):
+    """SIGKILL part-way (the whole process group, or only the worker processes); no partial
+    shard is ever visible, and the rerun resumes the finished tasks and redoes the rest."""
+    cfg_path, ref = small_shards
     total = len(plan(load_config(cfg_path)))
     out = workspace / f"killed-{victim}"
     args = ["run", str(cfg_path), "--output", str(out), "--workers", "2", "--no-progress"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import re
 import types
@@ -171,24 +172,52 @@ def _type_error(source: str, key: str, hint: Any, value: Any) -> ConfigError:
                        f"{value!r}")
 
 
+#: the most views one sequence may ask for (the largest rig has 28 cameras)
+MAX_VIEWS_PER_SEQUENCE = 64
+
+
+def _ranges(cfg: PipelineConfig) -> list[tuple[str, float, float, float, bool]]:
+    """(key, value, low, high, low inclusive) of every numeric setting."""
+    pc, inf = cfg.placement, math.inf
+    out = [("fps", cfg.fps, 0, 10_000, False),
+           ("views_per_sequence", cfg.views_per_sequence, 1, MAX_VIEWS_PER_SEQUENCE, True),
+           ("shard_frames", cfg.shard_frames, 1, inf, True),
+           ("seed", cfg.seed, 0, 2**63 - 1, True),
+           ("max_skipped_fraction", cfg.max_skipped_fraction, 0, 1, True),
+           ("placement.margin_px", pc.margin_px, 0, 10_000, True),
+           ("placement.near_m", pc.near_m, 0, 1_000, False),
+           ("placement.max_retries", pc.max_retries, 1, 100_000, True),
+           ("placement.min_clip_frames", pc.min_clip_frames, 1, inf, True),
+           ("placement.root_slack_m", pc.root_slack_m, 0, 1_000, True),
+           ("placement.clip_frames", pc.clip_frames, 0, inf, True)]
+    out += [(f"fps_overrides.{k}", v, 0, 10_000, False) for k, v in cfg.fps_overrides.items()]
+    return out
+
+
 def _check(cfg: PipelineConfig, path: Path) -> None:
     for key, allowed in _CHOICES.items():
         if getattr(cfg, key) not in allowed:
             raise ConfigError(f"{path}: key '{key}' is {getattr(cfg, key)!r}; expected one of "
                               + ", ".join(repr(a) for a in allowed))
-    positive = {"fps": cfg.fps, "views_per_sequence": cfg.views_per_sequence,
-                "shard_frames": cfg.shard_frames, "placement.max_retries":
-                cfg.placement.max_retries}
-    for key, value in positive.items():
-        if value <= 0:
-            raise ConfigError(f"{path}: key '{key}' must be positive, got {value}")
-    if not 0.0 <= cfg.max_skipped_fraction <= 1.0:
-        raise ConfigError(f"{path}: key 'max_skipped_fraction' must be in [0, 1], got "
-                          f"{cfg.max_skipped_fraction}")
-    for subset, fps in cfg.fps_overrides.items():
-        if fps <= 0:
-            raise ConfigError(f"{path}: key 'fps_overrides.{subset}' must be positive")
+    for key, value, low, high, inclusive in _ranges(cfg):
+        above = value >= low if inclusive else value > low
+        if not (math.isfinite(value) and above and value <= high):
+            bounds = f"{'[' if inclusive else '('}{low:g}, {high:g}]"
+            raise ConfigError(f"{path}: key '{key}' = {value!r} must be a finite number in "
+                              f"{bounds}")
+    _check_output_outside_input(cfg, path)
     load_split_table(cfg.splits, cfg.source)  # fail early on a bad split table
+
+
+def _check_output_outside_input(cfg: PipelineConfig, path: Path) -> None:
+    """The corpus must not be written into the archive it is made from (the walker would
+    find it, and a rerun would read its own output)."""
+    if not cfg.input or not cfg.output or "://" in cfg.output:
+        return
+    source, out = Path(cfg.input).resolve(), Path(cfg.output).resolve()
+    if out == source or source in out.parents:
+        raise ConfigError(f"{path}: key 'output' ({out}) is the input archive or inside it "
+                          f"({source}); write the corpus somewhere else")
 
 
 def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:

@@ -15,6 +15,7 @@ many workers share the machine.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -37,6 +38,8 @@ from .sources.amass import header_frames, list_archive, split_problems
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
+#: the output folder's lock file (it holds the pid of the run writing there)
+LOCK_FILE = ".mocap-pipeline.lock"
 
 
 @dataclass(frozen=True)
@@ -306,6 +309,38 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
         raise ConfigError(f"input root {root} is not a folder; set 'input' in "
                           f"{cfg.source or 'the config'} or pass --input")
     out.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):
+        return _run_locked(cfg, root, out, remote, workers, backend, scheduler, force,
+                           progress, strict, connect_timeout_s)
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the output folder for a whole run: a second run on the
+    same folder would delete the first's temporary files and mix two corpora."""
+    import fcntl
+
+    with open(out / LOCK_FILE, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            holder = lock.read().strip() or "?"
+            raise ConfigError(f"{out}: another run (pid {holder}) is writing here; wait for "
+                              "it to finish or choose another --output") from None
+        lock.seek(0)
+        lock.truncate()
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int,
+                backend: str, scheduler: str | None, force: bool, progress: bool | None,
+                strict: bool, connect_timeout_s: float) -> RunResult:
     _clean_temporaries(out)
     preflight(cfg)
     t0 = time.perf_counter()

@@ -1,0 +1,89 @@
+"""Hostile and broken inputs: config values out of range, two runs on one folder."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mocap_pipeline.cli import main
+from mocap_pipeline.config import load_config
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.runner import LOCK_FILE, run
+from mocap_pipeline.shards import IN_PROGRESS, validate_corpus
+
+
+def config_with(workspace, tmp_path, old: str, new: str):
+    text = (workspace / "parquet.yaml").read_text()
+    assert old in text or old == ""
+    path = tmp_path / "bad.yaml"
+    path.write_text((text.replace(old, new) if old else text + new)
+                    .replace("input: amass", f"input: {workspace / 'amass'}")
+                    .replace("body_models: models", f"body_models: {workspace / 'models'}"))
+    return path
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("fps: 50.0", "fps: .inf", "fps"),
+    ("fps: 50.0", "fps: .nan", "fps"),
+    ("fps: 50.0", "fps: -50.0", "fps"),
+    ("", "fps_overrides: {CMU: .nan}\n", "fps_overrides.CMU"),
+    ("", "placement: {margin_px: .nan}\n", "placement.margin_px"),
+    ("", "placement: {near_m: -0.5}\n", "placement.near_m"),
+    ("", "placement: {min_clip_frames: -1}\n", "placement.min_clip_frames"),
+    ("", "placement: {root_slack_m: .inf}\n", "placement.root_slack_m"),
+    ("views_per_sequence: 2", "views_per_sequence: 100000", "views_per_sequence"),
+    ("shard_frames: 1500", "shard_frames: 0", "shard_frames"),
+    ("seed: 7", "seed: -1", "seed"),
+    ("", "max_skipped_fraction: 1.5\n", "max_skipped_fraction"),
+])
+def test_numeric_settings_must_be_finite_and_in_range(workspace, tmp_path, capsys, old, new,
+                                                      key):
+    path = config_with(workspace, tmp_path, old, new)
+    with pytest.raises(ConfigError, match=rf"key '{key}' = .* must be a finite number in"):
+        load_config(path)
+    assert main(["run", str(path), "--output", str(tmp_path / "out"), "--no-progress"]) == 2
+    assert f"key '{key}'" in capsys.readouterr().err
+
+
+def test_output_inside_the_input_is_refused(workspace, tmp_path):
+    archive = workspace / "amass"
+    for out in (archive, archive / "CMU" / "corpus"):
+        with pytest.raises(ConfigError, match="is the input archive or inside it"):
+            load_config(workspace / "parquet.yaml", output=str(out))
+
+
+def test_a_second_run_on_a_locked_folder_exits_2_naming_the_holder(workspace, tmp_path,
+                                                                   capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK_FILE, "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.write("4242\n")
+        held.flush()
+        code = main(["run", str(workspace / "parquet.yaml"), "--output", str(out),
+                     "--no-progress"])
+    assert code == 2
+    assert "another run (pid 4242) is writing here" in capsys.readouterr().err
+    assert sorted(os.listdir(out)) == [LOCK_FILE]  # nothing of the refused run
+
+
+def test_two_concurrent_runs_the_second_refused_the_first_valid(workspace, tmp_path):
+    out = tmp_path / "out"
+    first = subprocess.Popen([sys.executable, "-m", "mocap_pipeline.cli", "run",
+                              str(workspace / "parquet.yaml"), "--output", str(out),
+                              "--no-progress"], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / IN_PROGRESS).exists():
+        time.sleep(0.02)
+    assert (out / IN_PROGRESS).exists(), "the first run never started"
+    with pytest.raises(ConfigError, match=rf"another run \(pid {first.pid}\)"):
+        run(load_config(workspace / "parquet.yaml", output=str(out)), progress=False)
+    output, _ = first.communicate(timeout=300)
+    assert first.returncode == 0, output.decode()
+    assert validate_corpus(out) == []

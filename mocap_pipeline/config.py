@@ -60,6 +60,7 @@ class PipelineConfig:
     shard_frames: int = 500_000
     seed: int = 0
     dtype: str = "float32"
+    follow_symlinks_outside: bool = False  # read archive symlinks leading outside `input`
     max_skipped_fraction: float = 0.5  # a run skipping more of its inputs fails (exit 1)
     source: str = ""  # path of the YAML this came from (set by the loader)
 

@@ -32,9 +32,16 @@ from .config import DATA_DIR, PipelineConfig, load_split_table
 from .convert import Converter, load_pipeline_rig
 from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
+from .records import InputRecord
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
 from .shards import FORMATS, IN_PROGRESS, SCHEMA_VERSION, build_manifest, write_shard
-from .sources.amass import header_frames, list_archive, split_problems
+from .sources.amass import (
+    display_relpath,
+    entry_problem,
+    header_frames,
+    list_archive,
+    split_problems,
+)
 from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
 
 log = logging.getLogger("mocap_pipeline")
@@ -59,8 +66,10 @@ class Task:
 
 
 def estimate_frames(path: Path, cfg: PipelineConfig) -> int:
-    """Output frames of one file, from its npz headers only (0 when unreadable: the reader
-    reports a bad file, not the planner)."""
+    """Output frames of one file, from its npz headers only (0 when unreadable or not a
+    regular file: the reader reports a bad entry, not the planner)."""
+    if not path.is_file():  # never open a FIFO, socket or device: it could block forever
+        return 0
     try:
         frames, fps = header_frames(path)
     except BadInput:
@@ -75,7 +84,7 @@ def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     tasks: list[Task] = []
     group: list[str] = []
     total = 0
-    for rel in list_archive(root):
+    for rel in list_archive(root, cfg.follow_symlinks_outside):
         group.append(rel)
         total += estimate_frames(root / rel, cfg)
         if total >= cfg.shard_frames:
@@ -146,6 +155,18 @@ def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: s
 
 # ---------------------------------------------------------------------- execution
 
+def _entry(root: Path, rel: str, follow_symlinks_outside: bool) -> InputRecord:
+    """An input's record before conversion: its size and sha256, or skipped with the reason
+    it cannot be read (the record then has size 0 and no hash)."""
+    problem = entry_problem(root, rel, follow_symlinks_outside)
+    if problem is None:
+        try:
+            return InputRecord(rel, (root / rel).stat().st_size, sha256_file(root / rel))
+        except OSError as error:
+            problem = f"cannot read the file ({error.strerror})"
+    return InputRecord(display_relpath(rel), 0, "", status="skipped", reason=problem)
+
+
 def _load_part(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
@@ -181,9 +202,8 @@ def run_task(converter: Converter, task: Task, root: str, out: str, force: bool 
     cfg = converter.cfg
     root_p, out_p = Path(root), Path(out)
     part_path = out_p / "parts" / f"{task.name}.json"
-    hashes = [(rel, (root_p / rel).stat().st_size, sha256_file(root_p / rel))
-              for rel in task.relpaths]
-    key = task_key(cfg.sha256(), hashes, models_sha)
+    entries = [_entry(root_p, rel, cfg.follow_symlinks_outside) for rel in task.relpaths]
+    key = task_key(cfg.sha256(), [(e.relpath, e.bytes, e.sha256) for e in entries], models_sha)
     previous = _load_part(part_path)
     if not force and _resumable(previous, key, out_p):
         return dict(previous, resumed=True)
@@ -194,10 +214,11 @@ def run_task(converter: Converter, task: Task, root: str, out: str, force: bool 
         with threadpool_limits(1):
             conv = converter
             clips, inputs = [], []
-            for rel, _, sha in hashes:
-                c, rec = conv.convert(root_p, rel, sha)
-                clips.extend(c)
-                inputs.append(rec.to_dict())
+            for rel, entry in zip(task.relpaths, entries, strict=True):
+                if entry.status == "ok":
+                    c, entry = conv.convert(root_p, rel, entry.sha256)
+                    clips.extend(c)
+                inputs.append(entry.to_dict())
     finally:
         torch.set_num_threads(threads)
     shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"

@@ -239,11 +239,17 @@ def test_symlinked_files_and_folders_keep_archive_paths(tmp_path):
     (arch / "CMU" / "01" / "walk_poses.npz").symlink_to(store / "blob" / "walk.npz")
     (arch / "SFU").symlink_to(store / "blob", target_is_directory=True)  # a linked subset
     (store / "blob" / "loop").symlink_to(store / "blob", target_is_directory=True)
-    out = list(iter_archive(arch))
+    # git-annex / DataLad / DVC stores link outside the archive: read them when allowed
+    out = list(iter_archive(arch, follow_symlinks_outside=True))
     rels = [m.relpath for m in out]
     assert rels == ["CMU/01/walk_poses.npz", "SFU/walk.npz"]
     assert all(isinstance(m, Motion) for m in out)
     assert out[0].subset == "CMU" and out[0].subject == "01"
+    # by default such links are skipped with the reason and the setting that allows them
+    out = list(iter_archive(arch))
+    assert [m.relpath for m in out] == ["CMU/01/walk_poses.npz", "SFU/"]
+    assert all(isinstance(m, Skipped) and "follow_symlinks_outside: true" in m.reason
+               for m in out)
 
 
 def test_stageii_subject_template_is_read(tmp_path):

@@ -87,3 +87,67 @@ def test_two_concurrent_runs_the_second_refused_the_first_valid(workspace, tmp_p
     output, _ = first.communicate(timeout=300)
     assert first.returncode == 0, output.decode()
     assert validate_corpus(out) == []
+
+
+# ----------------------------------------------------------------- archive entries
+
+
+def _hostile_archive(workspace, root):
+    """The demo's CMU subset plus one entry of every awkward kind."""
+    import shutil
+    import socket
+
+    shutil.copytree(workspace / "amass" / "CMU", root / "CMU")
+    d = root / "CMU" / "01"
+    good = (d / "01_01_poses.npz").read_bytes()
+    (d / "dangling.npz").symlink_to("nowhere.npz")
+    (d / "loop_a.npz").symlink_to("loop_b.npz")
+    (d / "loop_b.npz").symlink_to("loop_a.npz")
+    os.mkfifo(d / "fifo.npz")
+    (d / "zero.npz").symlink_to("/dev/zero")
+    (d / "passwd.npz").symlink_to("/etc/passwd")
+    (d / "inside_poses.npz").symlink_to("01_01_poses.npz")  # a link inside the root: read
+    (d / "a_folder.npz").mkdir()  # a folder is walked (empty here), not an input
+    with socket.socket(socket.AF_UNIX) as sock:
+        sock.bind(str(d / "sock.npz"))
+    (root / "CMU" / os.fsdecode(b"latin1_\xe9_poses.npz")).write_bytes(good)
+    outside = root.parent / "elsewhere"
+    outside.mkdir()
+    (outside / "x_poses.npz").write_bytes(good)
+    (root / "CMU" / "linked").symlink_to(outside, target_is_directory=True)
+    return {
+        "CMU/01/dangling.npz": "dangling symlink",
+        "CMU/01/loop_a.npz": "symlink loop",
+        "CMU/01/loop_b.npz": "symlink loop",
+        "CMU/01/fifo.npz": "not a regular file (a FIFO)",
+        "CMU/01/zero.npz": "symlink leads outside the archive root (to /dev/zero)",
+        "CMU/01/passwd.npz": "symlink leads outside the archive root (to /etc/passwd)",
+        "CMU/01/sock.npz": "not a regular file (a socket)",
+        "CMU/latin1_\\xe9_poses.npz": "file name is not valid UTF-8",
+        "CMU/linked/": "symlinked folder leads outside the archive root",
+        "CMU/01/inside_poses.npz": None,
+    }
+
+
+def test_every_archive_entry_ends_ok_or_skipped_with_its_reason(workspace, tmp_path):
+    archive = tmp_path / "archive"
+    expected = _hostile_archive(workspace, archive)
+    cfg = load_config(workspace / "parquet.yaml", input=str(archive),
+                      output=str(tmp_path / "out"))
+    inputs = {i["relpath"]: i for i in run(cfg, progress=False).manifest["inputs"]}
+    for rel, reason in expected.items():
+        if reason is None:
+            assert inputs[rel]["status"] == "ok", rel
+        else:
+            assert inputs[rel]["status"] == "skipped" and reason in inputs[rel]["reason"], rel
+    assert inputs["CMU/01/01_01_poses.npz"]["status"] == "ok"
+    assert "CMU/01/a_folder.npz" not in inputs
+    assert validate_corpus(tmp_path / "out") == []
+    # allowed outside links are read: /etc/passwd is then a bad file, the folder's file ok
+    cfg = load_config(workspace / "parquet.yaml", input=str(archive),
+                      output=str(tmp_path / "out2"))
+    cfg.follow_symlinks_outside = True
+    inputs = {i["relpath"]: i for i in run(cfg, progress=False).manifest["inputs"]}
+    assert "not a readable .npz" in inputs["CMU/01/passwd.npz"]["reason"]
+    assert "a character device" in inputs["CMU/01/zero.npz"]["reason"]
+    assert inputs["CMU/linked/x_poses.npz"]["status"] == "ok"

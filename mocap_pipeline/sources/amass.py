@@ -12,7 +12,9 @@ are opened with ``allow_pickle=False``: nothing in an input can run code.
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import zipfile
 import zlib
 from collections.abc import Iterator, Mapping
@@ -318,31 +320,107 @@ def split_problems(root: str | Path, relpaths: list[str], splits: Mapping | None
     return problems
 
 
-def list_archive(root: str | Path) -> list[str]:
-    """Sorted relative paths (POSIX) of every ``.npz`` file under `root`."""
+def list_archive(root: str | Path, follow_symlinks_outside: bool = False) -> list[str]:
+    """Sorted relative paths (POSIX) of every ``.npz`` entry under `root`, whatever it is
+    (``entry_problem`` tells what is wrong with one), so every entry is accounted for.
+
+    Symlinked folders are walked (linked subsets), each real folder once. A symlinked
+    folder leading outside the root (unless `follow_symlinks_outside`) and a folder that
+    cannot be listed are not walked but listed as ``"<relpath>/"`` entries."""
     root = Path(root)
     if not root.is_dir():
         raise BadInput(f"{root}: archive root is not a folder; pass --input ROOT")
+    root_real = os.path.realpath(root)
     out, seen = [], set()
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):  # linked subsets too
+
+    def relative(path: str) -> str:
+        return Path(os.path.relpath(path, root)).as_posix()
+
+    def unlistable(error: OSError) -> None:
+        if error.filename and os.path.abspath(error.filename) != os.path.abspath(root):
+            out.append(relative(error.filename) + "/")
+
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True, onerror=unlistable):
         real = os.path.realpath(dirpath)
         if real in seen:  # a link cycle: do not walk it twice
             dirnames.clear()
             continue
         seen.add(real)
-        dirnames.sort()
-        for name in filenames:
-            if name.endswith(".npz"):
-                out.append((Path(dirpath) / name).relative_to(root).as_posix())
+        keep = []
+        for name in sorted(dirnames):
+            full = os.path.join(dirpath, name)
+            if os.path.islink(full) and not follow_symlinks_outside and \
+                    not _inside(os.path.realpath(full), root_real):
+                out.append(relative(full) + "/")
+            else:
+                keep.append(name)
+        dirnames[:] = keep
+        out += [relative(os.path.join(dirpath, n)) for n in filenames if n.endswith(".npz")]
     return sorted(out)
 
 
+def _inside(path: str, folder: str) -> bool:
+    return os.path.commonpath([path, folder]) == folder
+
+
+def display_relpath(relpath: str) -> str:
+    """`relpath` as valid text: bytes of a non-UTF-8 name shown as ``\\xNN`` escapes."""
+    return relpath.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+def entry_problem(root: str | Path, relpath: str,
+                  follow_symlinks_outside: bool = False) -> str | None:
+    """Why an archive entry cannot be read as an input (None: a regular, readable file
+    inside the root, or a symlink to one when allowed). Opens nothing: FIFOs, sockets and
+    devices are refused by their type, before anything could block on them."""
+    root_real = os.path.realpath(root)
+    path = os.path.join(root, relpath.rstrip("/"))
+    if relpath.endswith("/"):
+        if os.path.islink(path):
+            return (f"symlinked folder leads outside the archive root (to "
+                    f"{os.path.realpath(path)}); set follow_symlinks_outside: true to read it")
+        return "folder cannot be listed (permission denied?); fix its permissions"
+    if display_relpath(relpath) != relpath:
+        return "file name is not valid UTF-8; rename the file"
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        return "dangling symlink: its target does not exist" if os.path.islink(path) else \
+            "file vanished while the archive was listed"
+    except OSError as error:
+        if error.errno == errno.ELOOP:
+            return "symlink loop: the link leads back to itself"
+        return f"cannot stat the file ({error.strerror})"
+    target = os.path.realpath(path)
+    if not follow_symlinks_outside and not _inside(target, root_real):
+        return (f"symlink leads outside the archive root (to {target}); set "
+                "follow_symlinks_outside: true to read it")
+    if not stat.S_ISREG(info.st_mode):
+        return (f"not a regular file ({_kind(info.st_mode)}); only regular .npz files "
+                "are read")
+    if not os.access(path, os.R_OK):
+        return "unreadable file (permission denied); fix its permissions"
+    return None
+
+
+def _kind(mode: int) -> str:
+    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+    return next((name for test, name in kinds if test(mode)), "not a file")
+
+
 def iter_archive(root: str | Path, splits: Mapping | None = None,
-                 relpaths: list[str] | None = None) -> Iterator[Motion | Skipped]:
-    """Yield a Motion or a Skipped (with a one-line reason) for every ``.npz`` under `root`,
-    in sorted order. Never raises for a bad file."""
+                 relpaths: list[str] | None = None,
+                 follow_symlinks_outside: bool = False) -> Iterator[Motion | Skipped]:
+    """Yield a Motion or a Skipped (with a one-line reason) for every ``.npz`` entry under
+    `root` (see ``list_archive``), in sorted order. Never raises for a bad entry."""
     root = Path(root)
-    for rel in list_archive(root) if relpaths is None else relpaths:
+    listed = list_archive(root, follow_symlinks_outside) if relpaths is None else relpaths
+    for rel in listed:
+        problem = entry_problem(root, rel, follow_symlinks_outside)
+        if problem:
+            yield Skipped(display_relpath(rel), problem)
+            continue
         subset = PurePosixPath(rel).parts[0] if "/" in rel else ""
         try:
             yield read_motion(root / rel, root=root, split=assign_split(subset, splits))

@@ -61,6 +61,9 @@ class PipelineConfig:
     seed: int = 0
     dtype: str = "float32"
     follow_symlinks_outside: bool = False  # read archive symlinks leading outside `input`
+    max_frames: int = 1_000_000     # frames per input array (refused before reading)
+    max_array_mb: float = 1024.0    # decompressed MiB per input array (refused before reading)
+    max_translation_m: float = 1000.0  # how far an input's `trans` may reach from the origin
     max_skipped_fraction: float = 0.5  # a run skipping more of its inputs fails (exit 1)
     source: str = ""  # path of the YAML this came from (set by the loader)
 
@@ -185,6 +188,9 @@ def _ranges(cfg: PipelineConfig) -> list[tuple[str, float, float, float, bool]]:
            ("shard_frames", cfg.shard_frames, 1, inf, True),
            ("seed", cfg.seed, 0, 2**63 - 1, True),
            ("max_skipped_fraction", cfg.max_skipped_fraction, 0, 1, True),
+           ("max_frames", cfg.max_frames, 1, inf, True),
+           ("max_array_mb", cfg.max_array_mb, 0, inf, False),
+           ("max_translation_m", cfg.max_translation_m, 0, inf, False),
            ("placement.margin_px", pc.margin_px, 0, 10_000, True),
            ("placement.near_m", pc.near_m, 0, 1_000, False),
            ("placement.max_retries", pc.max_retries, 1, 100_000, True),

@@ -26,7 +26,7 @@ from .projection import project_view
 from .records import Clip, InputRecord, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
-from .sources.amass import assign_split, read_motion
+from .sources.amass import ReadLimits, assign_split, read_motion
 from .sources.mpi_inf_3dhp import training_rig
 
 
@@ -57,6 +57,8 @@ class Converter:
 
     def __post_init__(self) -> None:
         self.split_table = load_split_table(self.cfg.splits, self.cfg.source)
+        self.limits = ReadLimits(self.cfg.max_frames, int(self.cfg.max_array_mb * 2**20),
+                                 self.cfg.max_translation_m)
 
     @property
     def joint_set(self) -> JointSet:
@@ -90,8 +92,8 @@ class Converter:
         """Read one file, assign its split, apply the fps override (raises BadInput)."""
         cfg = self.cfg
         subset = relpath.split("/", 1)[0] if "/" in relpath else ""
-        m = read_motion(root / relpath, root=root,
-                        split=assign_split(subset, self.split_table))
+        m = read_motion(root / relpath, root=root, split=assign_split(subset, self.split_table),
+                        limits=self.limits)
         if cfg.model_type and m.model_type != cfg.model_type:
             raise BadInput(f"{relpath}: a {m.model_type} motion; this pipeline takes only "
                            f"{cfg.model_type} (config key 'model_type')")

@@ -1,7 +1,7 @@
 """Strict YAML files: one top-level mapping, unknown keys and wrong types are errors.
 
-Every message names the file (and the key) so a user can fix it; only ``yaml.safe_load``
-is used, so a file can never run code.
+Every message names the file (and the key) so a user can fix it. Files are parsed by a
+``yaml.SafeLoader`` (no file can run code) that also refuses aliases and duplicate keys.
 """
 
 from __future__ import annotations
@@ -15,10 +15,34 @@ import yaml
 from .errors import ConfigError
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader without aliases (a few hundred bytes of nested aliases expand to
+    gigabytes before any key is checked) and without duplicate keys (the last would win
+    silently)."""
+
+    def compose_node(self, parent, index):  # noqa: ANN001 - yaml's own signature
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.constructor.ConstructorError(
+                None, None, f"YAML aliases (*{event.anchor}) are not accepted; write the "
+                "value out", event.start_mark)
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):  # noqa: ANN001 - yaml's own signature
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def parse_mapping(text: str, where: str, empty_ok: bool = False) -> dict:
     """The top-level mapping of YAML `text`; errors name `where` (a file path)."""
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         raise ConfigError(f"{where}: invalid YAML ({exc})") from None
     if data is None and empty_ok:

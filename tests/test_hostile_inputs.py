@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import fcntl
+import io
 import os
+import re
 import subprocess
 import sys
 import time
+import zipfile
 
+import numpy as np
 import pytest
 
 from mocap_pipeline.cli import main
@@ -151,3 +155,76 @@ def test_every_archive_entry_ends_ok_or_skipped_with_its_reason(workspace, tmp_p
     assert "not a readable .npz" in inputs["CMU/01/passwd.npz"]["reason"]
     assert "a character device" in inputs["CMU/01/zero.npz"]["reason"]
     assert inputs["CMU/linked/x_poses.npz"]["status"] == "ok"
+
+
+# ----------------------------------------------------------------- sizes and garbage
+
+
+def _motion_arrays(**changes) -> dict:
+    rng = np.random.default_rng(0)
+    arrays = {"poses": rng.normal(0, 0.2, (40, 156)), "trans": np.zeros((40, 3)) + [0, 0, 0.9],
+              "betas": np.zeros(16), "gender": np.array("male"),
+              "mocap_framerate": np.array(60.0)}
+    arrays.update(changes)
+    return arrays
+
+
+def _declared_frames_npz(path, frames: int) -> None:
+    """An npz whose 'poses' header declares `frames` frames but holds almost no data."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (frames, 156)})
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("poses.npy", header.getvalue() + b"\0" * 64)
+        for key, value in _motion_arrays().items():
+            if key != "poses":
+                member = io.BytesIO()
+                np.lib.format.write_array(member, value)
+                zf.writestr(f"{key}.npy", member.getvalue())
+
+
+@pytest.mark.parametrize("name, make, reason", [
+    ("bomb", lambda p: np.savez_compressed(p, **_motion_arrays(
+        dmpls=np.zeros((40 * 1000, 8 * 50)))), "MiB decompressed, more than 1 MiB"),
+    ("declared", lambda p: _declared_frames_npz(p, 10**9),
+     "declares 1,000,000,000 frames, more than max_frames = 100,000"),
+    ("int8", lambda p: np.savez(p, **_motion_arrays(poses=np.zeros((40, 156), np.int8))),
+     "is not real floats (dtype int8)"),
+    ("complex", lambda p: np.savez(p, **_motion_arrays(poses=np.zeros((40, 156), complex))),
+     "is not real floats (dtype complex128)"),
+    ("far", lambda p: np.savez(p, **_motion_arrays(trans=np.full((40, 3), 1e15))),
+     "reaches 1e+15 m from the origin, beyond max_translation_m = 1000 m"),
+])
+def test_oversized_and_garbage_inputs_are_skipped_before_reading(workspace, tmp_path, name,
+                                                                 make, reason):
+    archive = tmp_path / "archive" / "CMU" / "01"
+    archive.mkdir(parents=True)
+    make(archive / f"{name}_poses.npz")
+    cfg = config_with(workspace, tmp_path, "seed: 7", "seed: 7\nmax_frames: 100000\n"
+                      "max_array_mb: 1\n")
+    cfg = load_config(cfg, input=str(tmp_path / "archive"), output=str(tmp_path / "out"))
+    (record,) = run(cfg, progress=False).manifest["inputs"]
+    assert record["status"] == "skipped" and reason in record["reason"], record["reason"]
+
+
+def test_negative_skinning_weights_are_refused(model_file, tmp_path):
+    from mocap_pipeline.body import load_body_model
+    from mocap_pipeline.errors import BodyModelError
+
+    with np.load(model_file("smpl", "male")) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["weights"][10, 3] = -0.2
+    np.savez(tmp_path / "SMPL_MALE.npz", **arrays)
+    with pytest.raises(BodyModelError, match="negative skinning weight.*vertex 10 joint 3"):
+        load_body_model(tmp_path / "SMPL_MALE.npz")
+
+
+@pytest.mark.parametrize("text, message", [
+    ("a: &big [1, 2]\nb: *big\n", "YAML aliases (*big) are not accepted"),
+    ("fps: 50.0\nfps: 60.0\n", "duplicate key 'fps'"),
+])
+def test_yaml_aliases_and_duplicate_keys_are_refused(tmp_path, text, message):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_config(path)

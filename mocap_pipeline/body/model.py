@@ -225,6 +225,11 @@ def _build(path: Path, model_type: str, gender: str, arrays: dict) -> BodyModel:
         if tuple(got) != want:
             raise BodyModelError(f"{path}: array '{key}' has shape {tuple(got)}, expected "
                                  f"{want} for a {model_type} model")
+    if (weights < 0).any():
+        j, k = np.argwhere(weights < 0)[0]
+        raise BodyModelError(f"{path}: array 'weights' holds {int((weights < 0).sum())} "
+                             f"negative skinning weight(s), e.g. vertex {j} joint {k} = "
+                             f"{weights[j, k]:.3g}; skinning weights must be >= 0")
     shapedirs, exprdirs = _split_expression(model_type, shapedirs)
     faces = np.asarray(arrays.get("f", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
     notice = arrays.get("notice")

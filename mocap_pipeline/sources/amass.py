@@ -18,6 +18,7 @@ import stat
 import zipfile
 import zlib
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 import numpy as np
@@ -36,6 +37,25 @@ MIN_FPS, MAX_FPS = 10.0, 1000.0
 #: the only keys read; marker data (often the largest arrays in a file) is never loaded
 MOTION_KEYS = frozenset({"poses", "trans", "betas", "dmpls", "gender", "surface_model_type",
                          "expression", "v_template", *_FPS_KEYS, *(k for k, _ in _SPLIT_KEYS)})
+#: arrays with a frame axis first, and arrays that must hold real floating-point numbers
+_FRAME_KEYS = frozenset({"poses", "trans", "dmpls", "expression", *(k for k, _ in _SPLIT_KEYS)})
+_REAL_KEYS = _FRAME_KEYS | {"betas", "v_template"}
+
+
+@dataclass(frozen=True)
+class ReadLimits:
+    """What the reader accepts, checked from the zip directory and the ``.npy`` headers
+    before any array is decompressed (a 3 MB file may inflate to gigabytes).
+
+    max_frames: frames per array (1,000,000 is 2.3 h at 120 Hz); max_array_bytes: bytes of
+    one decompressed array; max_translation_m: how far ``trans`` may reach from the origin.
+    """
+
+    max_frames: int = 1_000_000
+    max_array_bytes: int = 1 << 30
+    max_translation_m: float = 1000.0
+
+
 _GENDERS = {"male": "male", "female": "female", "neutral": "neutral",
             "m": "male", "f": "female", "n": "neutral"}
 
@@ -49,19 +69,19 @@ def is_shape_only_name(name: str) -> bool:
 
 
 def read_motion(path: str | Path, root: str | Path | None = None,
-                split: str = "train") -> Motion:
+                split: str = "train", limits: ReadLimits = ReadLimits()) -> Motion:
     """Read one AMASS sequence file.
 
     path: the ``.npz`` file; root: archive root used for the ids and ``relpath`` (default:
     three levels up, i.e. ``<ROOT>/<SUBSET>/<SUBJECT>/<file>``).
     Raises BadInput (one line naming the file, the key and the fix) for unusable files and
-    NotAMotion for shape-only files.
+    NotAMotion for shape-only files. limits: sizes and ranges refused before reading.
     """
     path = Path(path)
     relpath = _relpath(path, root)
     if is_shape_only_name(path.name):
         raise NotAMotion(f"{relpath}: shape-only file (betas, no poses); not a motion")
-    data = _load_npz(path, relpath)
+    data = _load_npz(path, relpath, limits)
     if "poses" not in data and "root_orient" not in data:
         if "betas" in data:
             raise NotAMotion(f"{relpath}: holds betas but no poses; not a motion")
@@ -72,6 +92,11 @@ def read_motion(path: str | Path, root: str | Path | None = None,
     model_type = _model_type(data, poses, relpath)
     t = poses.shape[0]
     trans = _array(data, "trans", relpath, (t, 3))
+    reach = float(np.abs(trans).max())
+    if reach > limits.max_translation_m:
+        raise BadInput(f"{relpath}: key 'trans' reaches {reach:.3g} m from the origin, beyond "
+                       f"max_translation_m = {limits.max_translation_m:g} m (float32 joints "
+                       "lose millimetres there); not a plausible capture")
     betas = _betas(data, relpath)
     dmpls = _array(data, "dmpls", relpath, (t, None)) if "dmpls" in data else None
     expression = _array(data, "expression", relpath, (t, None)) if "expression" in data else None
@@ -108,13 +133,18 @@ def _relpath(path: Path, root: str | Path | None) -> str:
     return Path(rel).as_posix() if not rel.startswith("..") else path.as_posix()
 
 
-def _load_npz(path: Path, relpath: str) -> dict[str, np.ndarray]:
+def _load_npz(path: Path, relpath: str, limits: ReadLimits) -> dict[str, np.ndarray]:
     with open(path, "rb") as fh:
         magic = fh.read(4)
     if magic != b"PK\x03\x04":  # np.load would try to unpickle anything that is not a zip
         what = "empty file" if not magic else "not a zip archive"
         raise BadInput(f"{relpath}: not a readable .npz file ({what}); "
                        "re-download or re-extract it")
+    try:
+        _check_headers(path, relpath, limits)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
+        raise BadInput(f"{relpath}: unreadable .npz directory or array header ({exc}); "
+                       "re-download or re-extract it") from None
     try:
         with np.load(path, allow_pickle=False) as npz:
             if not isinstance(npz, np.lib.npyio.NpzFile):
@@ -133,6 +163,33 @@ def _load_npz(path: Path, relpath: str) -> dict[str, np.ndarray]:
     except (OSError, EOFError, zlib.error) as exc:
         raise BadInput(f"{relpath}: truncated or unreadable file ({exc}); "
                        "re-download or re-extract it") from None
+
+
+def _check_headers(path: Path, relpath: str, limits: ReadLimits) -> None:
+    """Refuse, from the zip directory and the .npy headers alone, arrays too large to
+    decompress, too many frames, and pose-like arrays that are not real floats."""
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            key = info.filename[:-4]
+            if not info.filename.endswith(".npy") or key not in MOTION_KEYS:
+                continue
+            if info.file_size > limits.max_array_bytes:
+                raise BadInput(f"{relpath}: array '{key}' is {info.file_size / 2**20:,.0f} MiB "
+                               f"decompressed, more than {limits.max_array_bytes / 2**20:,.0f} "
+                               "MiB (max_array_mb); refused before reading it")
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, _, dtype = read(fh)
+            if key in _FRAME_KEYS and shape and shape[0] > limits.max_frames:
+                raise BadInput(f"{relpath}: key '{key}' declares {shape[0]:,} frames, more "
+                               f"than max_frames = {limits.max_frames:,}; refused before "
+                               "reading it")
+            if key in _REAL_KEYS and dtype.kind not in "fO":  # O: refused as pickled later
+                what = "is not numeric" if dtype.kind in "USV" else "is not real floats"
+                raise BadInput(f"{relpath}: key '{key}' {what} (dtype {dtype}); expected "
+                               "real floating-point numbers (not text, integers or complex)")
 
 
 def _array(data: Mapping, key: str, relpath: str, shape: tuple) -> np.ndarray:

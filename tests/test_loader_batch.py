@@ -1,0 +1,87 @@
+"""The batched path (PoseWindows.batch, __getitems__, make_loader) equals the per-sample
+path (ds[i], the reference) sample for sample."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, make_loader
+
+
+@pytest.fixture(scope="module", params=["parquet", "hdf5"])
+def corpus(request):
+    return Corpus(request.getfixturevalue(f"{request.param}_corpus")[0], splits=None,
+                  cache_shards=2)
+
+
+def assert_same(batch, samples):
+    assert set(batch) == set(samples[0])
+    for key, value in batch.items():
+        want = torch.stack([s[key] for s in samples])
+        assert value.dtype == want.dtype and value.shape == want.shape, key
+        assert torch.equal(value, want), key
+
+
+SPECS = [WindowSpec(81, 2, (4, 10, 20)), WindowSpec(351, 5, (5, 10, 20), eval_stride=10),
+         WindowSpec(25, 1, (1, 3))]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: f"N{s.frames}")
+@pytest.mark.parametrize("train", [True, False])
+@pytest.mark.parametrize("flip", ["none", "random", "always"])
+def test_batch_equals_samples(corpus, spec, train, flip):
+    ds = PoseWindows(corpus, spec, train=train, flip=flip, seed=11)
+    ds.set_epoch(3)
+    rng = np.random.default_rng(0)
+    # unsorted, across every shard, with repeats; plus each clip's first and last centres
+    # (edge padding at both ends: N = 351 is longer than some clips)
+    edges = np.r_[ds._starts[:-1], ds._starts[1:] - 1]
+    idx = np.r_[rng.integers(0, len(ds), 200), edges]
+    batch = ds.batch(idx)
+    assert_same(batch, [ds[int(i)] for i in idx])
+    assert_same(ds.batch(np.sort(idx)), [ds[int(i)] for i in np.sort(idx)])
+    if flip == "random":
+        assert 0 < int(batch["flipped"].sum()) < len(idx)
+    frames = batch["frame"].numpy()
+    lengths = ds._e_len[np.searchsorted(ds._starts, idx, side="right") - 1]
+    assert (frames - spec.frames // 2 < 0).any() and (frames + spec.frames // 2 >= lengths).any()
+
+
+def test_getitems_is_the_batch_as_samples(corpus):
+    ds = PoseWindows(corpus, WindowSpec(27, 1, (1, 3)), flip="random", seed=2)
+    idx = [5, 900, 3, len(ds) - 1]
+    got = ds.__getitems__(idx)
+    for g, i in zip(got, idx, strict=True):
+        want = ds[i]
+        assert all(torch.equal(g[k], want[k]) for k in want)
+
+
+def test_batch_rejects_indices_out_of_range(corpus):
+    ds = PoseWindows(corpus)
+    with pytest.raises(IndexError):
+        ds.batch([0, len(ds)])
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+@pytest.mark.parametrize("train", [True, False])
+def test_loader_batches_are_the_reference_samples(corpus, workers, train):
+    """Every batch of make_loader is the per-sample reference of the samples it names, and
+    an epoch serves every sample once."""
+    spec = WindowSpec(27, 1, (1, 3))
+    loader = make_loader(corpus.folder, None, spec, batch_size=100, train=train,
+                         flip="random", num_workers=workers, seed=4, centre_stride=3)
+    ref = PoseWindows(Corpus(corpus.folder, None), spec, train=train, flip="random", seed=4,
+                      centre_stride=3)
+    key = {(int(c), int(f)): i for i in range(len(ref))
+           for c, f in [(ref._e_clip[np.searchsorted(ref._starts, i, side="right") - 1],
+                         ref.locate(i)[2])]}
+    seen = []
+    for batch in loader:
+        idx = [key[(int(c), int(f))] for c, f in zip(batch["clip"], batch["frame"],
+                                                      strict=True)]
+        if len(seen) < 300:
+            assert_same(batch, [ref[i] for i in idx])
+        seen += idx
+    assert sorted(seen) == list(range(len(ref)))

@@ -355,7 +355,10 @@ class PoseWindows(Dataset):
     def shard_of(self, index: int) -> int:
         return self.locate(index)[0]
 
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+    def __getitem__(self, index: int | Sequence[int]) -> dict[str, torch.Tensor]:
+        """Sample `index`; a sequence of indices (a batch sampler's batch): ``batch``."""
+        if not isinstance(index, (int, np.integer)):
+            return self.batch(index)
         if not 0 <= index < len(self):
             raise IndexError(index)
         si, ci, centre = self.locate(index)
@@ -513,16 +516,100 @@ class ShardMixSampler(Sampler[int]):
             yield from group.tolist()
 
 
-class ShardStream(IterableDataset):
-    """The samples of a ShardMixSampler epoch as a stream in which each DataLoader worker
-    takes whole shard groups of its own (group g goes to worker g mod workers), so a
-    worker reads only its shards and holds only their cache."""
+class ShardPoolSampler(Sampler[list[int]]):
+    """Batches of sample indices (a batch sampler): every sample once per epoch, drawn
+    across a pool of ``pool_shards`` open shards.
 
-    def __init__(self, dataset: PoseWindows, sampler: ShardMixSampler) -> None:
-        self.dataset, self.sampler = dataset, sampler
+    Shards enter the pool in a random order; each batch takes its samples from the pool's
+    shards in proportion to what each has left (a uniformly random interleaving of the
+    pool's remaining samples), and a shard that runs out is replaced by the next one. So
+    at most ``pool_shards`` shards are needed at a time (the Corpus must cache that many:
+    memory is bounded by ``pool_shards`` shards per process). Each batch's indices are
+    sorted (shard-major), which ``PoseWindows.batch`` gathers fastest. shuffle=False: the
+    samples in order, in consecutive batches.
+    """
+
+    def __init__(self, dataset: PoseWindows, batch_size: int = 512, pool_shards: int = 32,
+                 seed: int = 0, shuffle: bool = True, drop_last: bool = False) -> None:
+        if pool_shards < 1 or batch_size < 1:
+            raise ConfigError("pool_shards and batch_size must be positive")
+        if dataset.corpus.cache_shards < pool_shards:
+            raise ConfigError(f"pool_shards={pool_shards} needs a Corpus with cache_shards >= "
+                              f"{pool_shards} (has {dataset.corpus.cache_shards})")
+        self.dataset, self.batch_size, self.pool = dataset, batch_size, pool_shards
+        self.seed, self.shuffle, self.drop_last, self.epoch = seed, shuffle, drop_last, 0
+        self._ranges = ShardMixSampler(dataset, 1, seed, shuffle)._ranges
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        n = len(self.dataset)
+        return n // self.batch_size if self.drop_last else -(-n // self.batch_size)
+
+    def __iter__(self) -> Iterator[list[int]]:
+        for batch in self.batches():
+            yield batch.tolist()
+
+    def batches(self, worker: int = 0, workers: int = 1) -> Iterator[np.ndarray]:
+        """The epoch's batches (sorted index arrays); with ``workers``, worker ``worker``'s
+        share: the shards order[worker::workers], with a pool of its own."""
+        rng = np.random.default_rng((self.seed, self.epoch))
+        order = rng.permutation(len(self._ranges)) if self.shuffle else \
+            np.arange(len(self._ranges))
+        rng = np.random.default_rng((self.seed, self.epoch, worker))
+        queue = [np.concatenate([np.arange(a, b) for a, b in self._ranges[s]])
+                 for s in order[worker::workers]]
+        if not self.shuffle:
+            flat = np.concatenate(queue) if queue else np.zeros(0, np.int64)
+            for a in range(0, len(flat), self.batch_size):
+                if not self.drop_last or a + self.batch_size <= len(flat):
+                    yield flat[a:a + self.batch_size]
+            return
+        pool: list[np.ndarray] = []
+        nxt, pending = 0, []
+        while True:
+            while len(pool) < self.pool and nxt < len(queue):
+                pool.append(rng.permutation(queue[nxt]))
+                nxt += 1
+            if not pool:
+                break
+            left = np.array([len(p) for p in pool], dtype=np.int64)
+            want = min(self.batch_size - sum(len(x) for x in pending), int(left.sum()))
+            take = rng.multivariate_hypergeometric(left, want)
+            for k in range(len(pool)):
+                pending.append(pool[k][:take[k]])
+                pool[k] = pool[k][take[k]:]
+            pool = [p for p in pool if len(p)]
+            if sum(len(x) for x in pending) == self.batch_size:
+                yield np.sort(np.concatenate(pending))
+                pending = []
+        if pending and not self.drop_last:
+            rest = np.concatenate(pending)
+            if len(rest):
+                yield np.sort(rest)
+
+
+class ShardStream(IterableDataset):
+    """The samples of a sampler's epoch as a stream in which each DataLoader worker takes
+    shards of its own, so a worker reads only its shards and holds only their cache.
+
+    With a ShardMixSampler, group g goes to worker g mod workers and the stream yields
+    single samples (batch them with the DataLoader's ``batch_size``), or whole batches of
+    ``batch_size`` when that is given here. With a ShardPoolSampler, each worker runs a
+    pool over its share of the shards and the stream yields whole batches
+    (``PoseWindows.batch``): use ``DataLoader(stream, batch_size=None)``.
+    """
+
+    def __init__(self, dataset: PoseWindows, sampler: ShardMixSampler | ShardPoolSampler,
+                 batch_size: int | None = None) -> None:
+        self.dataset, self.sampler, self.batch_size = dataset, sampler, batch_size
+
+    def __len__(self) -> int:
+        if isinstance(self.sampler, ShardPoolSampler):
+            return len(self.sampler)
+        return len(self.dataset) if self.batch_size is None else \
+            -(-len(self.dataset) // self.batch_size)
 
     def set_epoch(self, epoch: int) -> None:
         self.dataset.set_epoch(epoch)
@@ -531,26 +618,53 @@ class ShardStream(IterableDataset):
     def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
         info = get_worker_info()
         worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
+        if isinstance(self.sampler, ShardPoolSampler):
+            for batch in self.sampler.batches(worker, workers):
+                yield self.dataset.batch(batch)
+            return
         for g, group in enumerate(self.sampler.groups()):
             if g % workers == worker:
-                for i in group:
-                    yield self.dataset[int(i)]
+                if self.batch_size is None:
+                    for i in group:
+                        yield self.dataset[int(i)]
+                else:
+                    for a in range(0, len(group), self.batch_size):
+                        yield self.dataset.batch(np.sort(group[a:a + self.batch_size]))
 
 
-def make_loader(folder: str | Path, split: str | Sequence[str] = "train",
+def _passthrough(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return batch
+
+
+def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
                 spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
                 flip: str = "none", num_workers: int = 0, seed: int = 0,
-                centre_stride: int = 1, shards_at_once: int = 4,
-                verify: bool = True) -> DataLoader:
-    """A torch DataLoader of PoseWindows batches over a corpus folder. With workers, each
-    worker streams whole shard groups of its own (ShardStream); call
-    ``loader.dataset.set_epoch(e)`` (or the sampler's) before each epoch. verify: see
-    ``Corpus`` (sha256 of every shard against the manifest, Parquet page checksums)."""
-    corpus = Corpus(folder, split, cache_shards=shards_at_once, verify=verify)
+                centre_stride: int = 1, shards_at_once: int | None = None,
+                verify: bool = True, pool_shards: int = 32) -> DataLoader:
+    """A torch DataLoader of PoseWindows batches (dicts of (B, ...) tensors, built whole by
+    ``PoseWindows.batch``) over a corpus folder.
+
+    Order: a ShardPoolSampler over ``pool_shards`` open shards per process (memory: that
+    many shards per worker); ``shards_at_once`` (older behaviour): ShardMixSampler groups
+    of that many shards instead. With workers, each worker streams shards of its own
+    (ShardStream). Call ``loader.dataset.set_epoch(e)`` (or the sampler's) before each
+    epoch. verify: see ``Corpus`` (sha256 of every shard against the manifest, Parquet
+    page checksums), checked here, before any batch.
+    """
+    cache = shards_at_once or pool_shards
+    corpus = Corpus(folder, split, cache_shards=cache, verify=verify)
     ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
                      seed=seed)
-    sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)
+    sampler: ShardMixSampler | ShardPoolSampler
+    if shards_at_once:
+        sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)
+        stream = ShardStream(ds, sampler, batch_size)
+    else:
+        sampler = ShardPoolSampler(ds, batch_size, pool_shards, seed, shuffle=train)
+        stream = ShardStream(ds, sampler)
     if num_workers > 0:  # workers are re-created per epoch, so they see set_epoch
-        return DataLoader(ShardStream(ds, sampler), batch_size=batch_size,
-                          num_workers=num_workers, drop_last=False)
-    return DataLoader(ds, batch_size=batch_size, sampler=sampler, drop_last=False)
+        return DataLoader(stream, batch_size=None, num_workers=num_workers,
+                          collate_fn=_passthrough)
+    if shards_at_once:
+        return DataLoader(stream, batch_size=None, collate_fn=_passthrough)
+    return DataLoader(ds, sampler=sampler, batch_size=None, collate_fn=_passthrough)

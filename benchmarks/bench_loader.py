@@ -1,0 +1,198 @@
+"""Loader throughput, integrity-check cost and shuffle quality on synthetic corpora.
+
+Builds a corpus from a synthetic AMASS-format archive with small shards (the real
+pipeline; at least 50 shards by default), then prints:
+
+- verify cost: Corpus opening time and time to first batch with and without
+  ``verify`` (sha256 of every shard, Parquet page checksums);
+- windows/s of ``make_loader`` for N = 81 and N = 351 with 0, 1 and 2 workers, the
+  per-sample path (``ds[i]``) and a plain vectorised NumPy gather of the same windows from
+  the same arrays in the same process (the ratio our/gather is the figure of merit);
+- distinct source sequences and subsets per batch of 512: ShardMixSampler (4 shards),
+  ShardPoolSampler at several pool sizes, and an ideal global shuffle.
+
+    python benchmarks/bench_loader.py --sequences 120 --seconds 6 --shard-frames 1500
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mocap_pipeline.config import DATA_DIR, load_config
+from mocap_pipeline.loader import (
+    Corpus,
+    PoseWindows,
+    ShardMixSampler,
+    ShardPoolSampler,
+    WindowSpec,
+    make_loader,
+)
+from mocap_pipeline.runner import run
+from mocap_pipeline.shards import read_shard_data
+from mocap_pipeline.synthetic import write_all, write_archive
+
+SPECS = {81: WindowSpec(81, 2, (4, 10, 20)), 351: WindowSpec(351, 5, (5, 10, 20))}
+
+
+def build(work: Path, sequences: int, seconds: float, shard_frames: int) -> Path:
+    out = work / f"corpus_{sequences}_{seconds}_{shard_frames}"
+    if (out / "manifest.json").is_file():
+        return out
+    write_all(work / "models")
+    if not (work / "amass").exists():
+        write_archive(work / "amass", sequences, seconds, seed=0)
+    text = (DATA_DIR / "demo.yaml").read_text().replace(
+        "shard_frames: 5000", f"shard_frames: {shard_frames}")
+    (work / "bench_loader.yaml").write_text(text)
+    run(load_config(work / "bench_loader.yaml", output=str(out)), workers=2, progress=False)
+    return out
+
+
+def gather_rate(ds: PoseWindows, batches: list[np.ndarray]) -> float:
+    """Windows/s of the plain gather: clamped grid indices, then joints_2d[idx] and
+    joints_3d_camera[idx] per shard (no normalisation, masks, flips or tensors)."""
+    offsets, n = ds.spec.offsets(), 0
+    t0 = time.perf_counter()
+    for idx in batches:
+        entry = np.searchsorted(ds._starts, idx, side="right") - 1
+        centre = (idx - ds._starts[entry]) * ds.centre_stride
+        frame = np.clip(centre[:, None] + offsets, 0, ds._e_len[entry][:, None] - 1)
+        shard = ds._e_shard[entry]
+        for s in np.unique(shard):
+            a = ds.corpus.shard_arrays(int(s))
+            sel = shard == s
+            fidx = a["offsets"][ds._e_row[entry[sel]]][:, None] + frame[sel]
+            a["joints_2d"][fidx], a["joints_3d_camera"][fidx]
+        n += len(idx)
+    return n / (time.perf_counter() - t0)
+
+
+def loader_rate(loader, limit: int) -> tuple[float, float]:
+    """(seconds to the first batch, windows/s after it) over at most `limit` batches."""
+    t0 = time.perf_counter()
+    it = iter(loader)
+    first = next(it)
+    t1 = time.perf_counter()
+    n = 0
+    for k, batch in enumerate(it):
+        n += len(batch["frame"])
+        if k + 2 >= limit:
+            break
+    del first
+    return t1 - t0, n / max(time.perf_counter() - t1, 1e-9)
+
+
+def throughput(folder: Path, batches: int) -> None:
+    torch.set_num_threads(1)
+    print(f"threads: torch {torch.get_num_threads()}, OMP_NUM_THREADS="
+          f"{os.environ.get('OMP_NUM_THREADS', 'unset')}; batch 512, train, flip random")
+    for n, spec in SPECS.items():
+        corpus = Corpus(folder, "train", cache_shards=64)
+        ds = PoseWindows(corpus, spec, train=True, flip="random")
+        sampler = ShardPoolSampler(ds, 512, pool_shards=32)
+        order = list(sampler.batches())[:batches]
+        for s in range(len(corpus.shards)):   # warm: every shard in memory, as in training
+            corpus.shard_arrays(s)
+        gather = gather_rate(ds, order)
+        t0 = time.perf_counter()
+        done = sum(len(ds.batch(b)["frame"]) for b in order)
+        ours = done / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        single = order[0][:256]
+        for i in single:
+            ds[int(i)]
+        per_sample = len(single) / (time.perf_counter() - t0)
+        print(f"N={n}: gather {gather:,.0f} windows/s; PoseWindows.batch {ours:,.0f} "
+              f"(ratio {ours / gather:.2f}); per-sample ds[i] {per_sample:,.0f} "
+              f"(ratio {per_sample / gather:.3f})")
+        for workers in (0, 1, 2):
+            loader = make_loader(folder, "train", spec, 512, flip="random",
+                                 num_workers=workers, pool_shards=32)
+            first, rate = loader_rate(loader, batches)
+            print(f"  make_loader, {workers} worker(s): first batch {first:.2f} s, then "
+                  f"{rate:,.0f} windows/s (ratio to the in-process gather {rate / gather:.2f})")
+
+
+def verify_cost(folder: Path, label: str) -> None:
+    for verify in (False, True):
+        t0 = time.perf_counter()
+        Corpus(folder, "train", verify=verify)
+        opened = time.perf_counter() - t0
+        loader = make_loader(folder, "train", SPECS[81], 512, flip="random", verify=verify)
+        t0 = time.perf_counter()
+        first, rate = loader_rate(make_loader(folder, "train", SPECS[81], 512, flip="random",
+                                              verify=verify), 20)
+        total = time.perf_counter() - t0
+        del loader
+        print(f"{label}, verify={verify}: Corpus open {opened:.2f} s; make_loader + first batch "
+              f"{first:.2f} s; then {rate:,.0f} windows/s; 20 batches {total:.2f} s")
+
+
+def diversity(folder: Path, pools: list[int]) -> None:
+    corpus = Corpus(folder, "train", cache_shards=max(pools), verify=False)
+    ds = PoseWindows(corpus, SPECS[81])
+    source, subset = [], []
+    for shard in corpus.shards:
+        cols = read_shard_data(shard.path, only=("relpath", "subset")).columns
+        source += [str(cols["relpath"][c]) for c in shard.clip_ids]
+        subset += [str(cols["subset"][c]) for c in shard.clip_ids]
+    src_id = np.unique(source, return_inverse=True)[1]
+    sub_id = np.unique(subset, return_inverse=True)[1]
+
+    def score(batches: list[np.ndarray]) -> tuple[float, float]:
+        full = [b for b in batches if len(b) == 512]
+        clips = [ds._e_clip[np.searchsorted(ds._starts, b, side="right") - 1] for b in full]
+        return (float(np.mean([len(np.unique(src_id[c])) for c in clips])),
+                float(np.mean([len(np.unique(sub_id[c])) for c in clips])))
+
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(len(ds))
+    g_src, g_sub = score([perm[a:a + 512] for a in range(0, len(perm), 512)])
+    print(f"diversity, {len(corpus.shards)} train shards, {len(set(source))} sequences, "
+          f"{len(set(subset))} subsets, {len(ds):,} windows; per batch of 512 (mean):")
+    print(f"  global shuffle: {g_src:.1f} sequences, {g_sub:.2f} subsets")
+    mix = ShardMixSampler(ds, 4)
+    order = np.fromiter(iter(mix), np.int64)
+    src, sub = score([order[a:a + 512] for a in range(0, len(order), 512)])
+    print(f"  ShardMixSampler (4 shards): {src:.1f} sequences ({src / g_src:.0%}), "
+          f"{sub:.2f} subsets ({sub / g_sub:.0%})")
+    for pool in pools:
+        src, sub = score(list(ShardPoolSampler(ds, 512, pool).batches()))
+        print(f"  ShardPoolSampler (pool {pool}): {src:.1f} sequences ({src / g_src:.0%}), "
+              f"{sub:.2f} subsets ({sub / g_sub:.0%})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sequences", type=int, default=120)
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--shard-frames", type=int, default=1500)
+    ap.add_argument("--batches", type=int, default=30, help="batches timed per setting")
+    ap.add_argument("--pools", type=int, nargs="+", default=[4, 8, 16, 32, 64])
+    ap.add_argument("--demo", help="also measure verify cost on this (demo) corpus folder")
+    ap.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
+    args = ap.parse_args()
+    work = Path(args.keep or tempfile.mkdtemp(prefix="bench_loader_"))
+    t0 = time.perf_counter()
+    folder = build(work, args.sequences, args.seconds, args.shard_frames)
+    size = sum(p.stat().st_size for p in folder.glob("shard-*"))
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"torch {torch.__version__}; corpus {folder} ({len(list(folder.glob('shard-*')))} "
+          f"shards, {size / 1e6:.1f} MB) ready in {time.perf_counter() - t0:.1f} s")
+    if args.demo:
+        verify_cost(Path(args.demo), "demo corpus")
+    verify_cost(folder, "bench corpus")
+    throughput(folder, args.batches)
+    diversity(folder, args.pools)
+
+
+if __name__ == "__main__":
+    main()

@@ -170,7 +170,7 @@ def test_missing_corpus_is_a_clear_error(tmp_path):
 def test_stream_gives_each_worker_its_own_shards(corpus_dir, monkeypatch):
     import types
 
-    import mocap_pipeline.loader as loader_mod
+    import mocap_pipeline.loader.samplers as loader_mod
     from mocap_pipeline.loader import ShardStream
 
     corpus = Corpus(corpus_dir, splits=None, cache_shards=1)
@@ -214,7 +214,7 @@ def test_shard_arrays_reads_only_what_samples_need(corpus_dir, monkeypatch):
     """Oracle: a sample is built from the 2D joints, the camera-frame 3D joints and six camera
     numbers (fx, fy, cx, cy, width, height); the test records what the shard reader hands the
     loader, so reading ids, world joints or any other column shows up."""
-    import mocap_pipeline.loader as loader_mod
+    import mocap_pipeline.loader.corpus as loader_mod
 
     corpus = Corpus(corpus_dir)
     real_reader = loader_mod.read_shard_data

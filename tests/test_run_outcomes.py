@@ -70,8 +70,7 @@ def test_more_skips_than_allowed_fail_the_run(workspace, tmp_path, capsys):
 
 def test_input_one_level_too_high_is_named(workspace, tmp_path, capsys):
     top = tmp_path / "data"
-    top.mkdir()
-    (top / "amass").symlink_to(workspace / "amass", target_is_directory=True)
+    shutil.copytree(workspace / "amass" / "CMU", top / "amass" / "CMU")
     code = run_cli("run", workspace / "parquet.yaml", "--input", top, "--output",
                    tmp_path / "out", "--strict", "--no-progress")
     assert code == 2
@@ -156,7 +155,7 @@ def test_a_run_is_marked_until_its_manifest_is_written_and_its_bar_ends_full(
 
 
 def test_synthetic_corpora_say_so(parquet_corpus, hdf5_corpus):
-    import mocap_pipeline.loader as loader_mod
+    import mocap_pipeline.loader.corpus as loader_mod
 
     loader_mod._warn_synthetic.cache_clear()  # other tests may have opened them already
     for folder, _ in (parquet_corpus, hdf5_corpus):

@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="problems to list (0: all); the summary line always comes first")
     val.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="tqdm bar over the shards (default: when stderr is a terminal)")
+    val.add_argument("--inputs", metavar="ROOT",
+                     help="also re-hash every ok input under the archive ROOT it was made "
+                     "from (sizes and sha256 against the manifest)")
 
     sch = sub.add_parser("schema", help="write the shard schema and the manifest JSON Schema "
                          "as files a consumer can pin")
@@ -293,7 +296,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     problems = validate_corpus(args.folder, margin_px=args.margin_px,
-                               schema_only=args.schema_only, progress=progress and not args.json)
+                               schema_only=args.schema_only, progress=progress and not args.json,
+                               inputs_root=args.inputs)
     what = "schema-only" if args.schema_only else "full"
     if args.json:
         print(json.dumps(validation_report(Path(args.folder), problems, what), indent=1))

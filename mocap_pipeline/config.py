@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .sources.splits import load_split_table
 from .strict_yaml import check_keys, read_mapping
 
 DATA_DIR = Path(__file__).parent / "data"
@@ -225,26 +226,3 @@ def _check_output_outside_input(cfg: PipelineConfig, path: Path) -> None:
     if out == source or source in out.parents:
         raise ConfigError(f"{path}: key 'output' ({out}) is the input archive or inside it "
                           f"({source}); write the corpus somewhere else")
-
-
-def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:
-    """A split table from a shipped name (``amass``, ``uplift_paper``), a YAML path, or a
-    mapping with keys ``aliases``, ``train``, ``val``, ``test``, ``default``."""
-    where = source or "config"
-    if isinstance(spec, str):
-        shipped = DATA_DIR / "splits" / f"{spec}.yaml"
-        path = shipped if shipped.is_file() else Path(source).parent / spec if source else \
-            Path(spec)
-        if not path.is_file():
-            raise ConfigError(f"{where}: key 'splits' = {spec!r} is neither a shipped table "
-                              f"({', '.join(p.stem for p in (DATA_DIR / 'splits').glob('*.yaml'))})"
-                              " nor a YAML file")
-        spec = read_mapping(path, empty_ok=True)
-        where = str(path)
-    check_keys(spec, ("aliases", "train", "val", "test", "default"), where, "splits.")
-    for k in ("train", "val", "test"):
-        if not isinstance(spec.get(k) or [], list):
-            raise ConfigError(f"{where}: key 'splits.{k}' must be a list of subset names")
-    if spec.get("default", "train") not in ("train", "val", "test"):
-        raise ConfigError(f"{where}: key 'splits.default' must be train, val or test")
-    return dict(spec)

@@ -18,7 +18,7 @@ import torch
 from .body import find_dmpl_file, find_model_file, load_body_model
 from .body.joints import JointRegressor
 from .cameras import Rig, load_rig
-from .config import PipelineConfig, load_split_table
+from .config import PipelineConfig
 from .errors import BadInput, PipelineError, input_reason
 from .files import sha256_file
 from .placement import Placement, apply_placement, place_sequence
@@ -26,8 +26,9 @@ from .projection import project_view
 from .records import Clip, InputRecord, Motion
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
-from .sources.amass import ReadLimits, assign_split, read_motion
+from .sources.amass import ReadLimits, read_motion
 from .sources.mpi_inf_3dhp import training_rig
+from .sources.splits import assign_split, load_split_table
 
 
 def load_pipeline_rig(spec: str) -> Rig:

@@ -15,7 +15,6 @@ many workers share the machine.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
@@ -28,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import __version__
-from .config import DATA_DIR, PipelineConfig, load_split_table
+from .config import DATA_DIR, PipelineConfig
 from .convert import Converter, load_pipeline_rig
 from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
@@ -40,13 +39,20 @@ from .sources.amass import (
     entry_problem,
     header_frames,
     list_archive,
-    split_problems,
 )
-from .storage import is_remote, local_path, remote_filesystem, staging_folder, upload
+from .sources.splits import load_split_table, split_problems
+from .storage import (
+    clean_temporaries,
+    exclusive,
+    is_remote,
+    local_path,
+    remote_filesystem,
+    remove_stale,
+    staging_folder,
+    upload,
+)
 
 log = logging.getLogger("mocap_pipeline")
-#: the output folder's lock file (it holds the pid of the run writing there)
-LOCK_FILE = ".mocap-pipeline.lock"
 
 
 @dataclass(frozen=True)
@@ -322,7 +328,7 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     """Run a whole pipeline: every input accounted for, shards and manifest written.
 
     strict: an input that does not look like an archive's top level (see
-    ``sources.amass.split_problems``) is a ConfigError instead of a warning."""
+    ``sources.splits.split_problems``) is a ConfigError instead of a warning."""
     root = Path(cfg.input)
     remote = remote_filesystem(cfg.output) if is_remote(cfg.output) else None
     out = staging_folder(cfg.output) if remote else local_path(cfg.output)
@@ -330,39 +336,15 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
         raise ConfigError(f"input root {root} is not a folder; set 'input' in "
                           f"{cfg.source or 'the config'} or pass --input")
     out.mkdir(parents=True, exist_ok=True)
-    with _exclusive(out):
+    with exclusive(out):
         return _run_locked(cfg, root, out, remote, workers, backend, scheduler, force,
                            progress, strict, connect_timeout_s)
-
-
-@contextlib.contextmanager
-def _exclusive(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on the output folder for a whole run: a second run on the
-    same folder would delete the first's temporary files and mix two corpora."""
-    import fcntl
-
-    with open(out / LOCK_FILE, "a+") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock.seek(0)
-            holder = lock.read().strip() or "?"
-            raise ConfigError(f"{out}: another run (pid {holder}) is writing here; wait for "
-                              "it to finish or choose another --output") from None
-        lock.seek(0)
-        lock.truncate()
-        lock.write(f"{os.getpid()}\n")
-        lock.flush()
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int,
                 backend: str, scheduler: str | None, force: bool, progress: bool | None,
                 strict: bool, connect_timeout_s: float) -> RunResult:
-    _clean_temporaries(out)
+    clean_temporaries(out)
     preflight(cfg)
     t0 = time.perf_counter()
     tasks = plan(cfg, root)
@@ -376,7 +358,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
         raise ConfigError(f"--strict: {warnings[0]}")
     write_json(out / IN_PROGRESS, {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                    "pid": os.getpid(), "inputs": len(relpaths)})
-    _remove_stale(out, tasks, cfg.format)
+    remove_stale(out, {t.name for t in tasks}, FORMATS[cfg.format][0])
     bar = _progress(tasks, progress)
     parts = []
     models_sha = models_digest(cfg.body_models) + resources_digest(cfg)
@@ -425,23 +407,6 @@ def _progress(tasks: list[Task], progress: bool | None):
 
     return tqdm(total=sum(len(t.relpaths) for t in tasks), unit="file", desc="inputs",
                 file=sys.stderr)
-
-
-def _clean_temporaries(out: Path) -> None:
-    """Remove temporary files a killed run left (never visible under a final name)."""
-    for folder in (out, out / "parts"):
-        if folder.is_dir():
-            for p in folder.glob(".*.tmp-*"):
-                p.unlink(missing_ok=True)
-
-
-def _remove_stale(out: Path, tasks: list[Task], fmt: str) -> None:
-    """Shards and parts from an earlier plan (other grouping or format) are removed."""
-    keep = {t.name for t in tasks}
-    for p in list(out.glob("shard-*")) + list((out / "parts").glob("shard-*.json")):
-        name = p.name.split(".")[0]
-        if name not in keep or (p.parent == out and p.suffix != FORMATS[fmt][0]):
-            p.unlink(missing_ok=True)
 
 
 def summary_table(result: RunResult) -> str:

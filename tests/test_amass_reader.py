@@ -13,11 +13,11 @@ from mocap_pipeline.errors import BadInput
 from mocap_pipeline.records import Motion, Skipped
 from mocap_pipeline.sources.amass import (
     NotAMotion,
-    assign_split,
     iter_archive,
     read_motion,
     sequence_name,
 )
+from mocap_pipeline.sources.splits import assign_split
 
 T = 12
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import fcntl
 import io
+import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -17,8 +19,9 @@ import pytest
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.runner import LOCK_FILE, run
+from mocap_pipeline.runner import run
 from mocap_pipeline.shards import IN_PROGRESS, validate_corpus
+from mocap_pipeline.storage import LOCK_FILE
 
 
 def config_with(workspace, tmp_path, old: str, new: str):
@@ -98,7 +101,6 @@ def test_two_concurrent_runs_the_second_refused_the_first_valid(workspace, tmp_p
 
 def _hostile_archive(workspace, root):
     """The demo's CMU subset plus one entry of every awkward kind."""
-    import shutil
     import socket
 
     shutil.copytree(workspace / "amass" / "CMU", root / "CMU")
@@ -228,3 +230,83 @@ def test_yaml_aliases_and_duplicate_keys_are_refused(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ConfigError, match=re.escape(message)):
         load_config(path)
+
+
+# ----------------------------------------------------------------- manifest edits
+
+
+def _edit_first(key, value):
+    def edit(m):
+        m[key][0] = value(m[key][0])
+    return edit
+
+
+def _drop_ok_input(m):
+    m["inputs"].remove(next(i for i in m["inputs"] if i["status"] == "ok"))
+
+
+def _skipped_as_ok(m):
+    i = next(i for i in m["inputs"] if i["status"] == "skipped")
+    i["status"], i["reason"] = "ok", None
+    m["totals"]["inputs_ok"] += 1
+    m["totals"]["inputs_skipped"] -= 1
+
+
+@pytest.mark.parametrize("name, edit, check", [
+    ("dropped ok input", _drop_ok_input, "does not list as an ok input"),
+    ("skipped marked ok", _skipped_as_ok, "an ok input has clips and no reason"),
+    ("totals", lambda m: m["totals"].update(frames=m["totals"]["frames"] + 1), "totals.frames"),
+    ("per_split", lambda m: m["totals"]["per_split"]["train"].update(clips=1),
+     "totals.per_split"),
+    ("fps", lambda m: m["config"].update(fps=25.0), "the manifest's config says 25.0 Hz"),
+    ("schema_version", lambda m: m.update(schema_version="9.9"), "schema_version"),
+    ("root", lambda m: m["joint_set"].update(root=7), "joint_set"),
+    ("flips", lambda m: m["joint_set"].update(flip_left=m["joint_set"]["flip_right"],
+                                              flip_right=m["joint_set"]["flip_left"]),
+     "key 'flip_left' differs from the shipped joint set h36m17"),
+    ("parents", lambda m: m["joint_set"]["parents"].__setitem__(3, 1),
+     "key 'parents' differs from the shipped joint set h36m17"),
+])
+def test_manifest_edits_are_caught(parquet_corpus, tmp_path, name, edit, check):
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    m = json.loads((out / "manifest.json").read_text())
+    edit(m)
+    (out / "manifest.json").write_text(json.dumps(m))
+    problems = validate_corpus(out)
+    assert any(check in p for p in problems), (name, problems)
+
+
+def test_edited_input_hashes_are_caught_against_the_archive(parquet_corpus, workspace, tmp_path,
+                                                            capsys):
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    assert main(["validate", str(out), "--inputs", str(workspace / "amass")]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    first = next(i for i in m["inputs"] if i["status"] == "ok")
+    first["sha256"] = "0" * 64
+    (out / "manifest.json").write_text(json.dumps(m))
+    assert validate_corpus(out) == []  # without the archive the edit cannot be seen
+    assert main(["validate", str(out), "--inputs", str(workspace / "amass")]) == 1
+    assert f"{first['relpath']!r} differs from" in capsys.readouterr().out
+
+
+def test_a_negative_margin_in_the_manifest_does_not_loosen_the_check(parquet_corpus,
+                                                                     tmp_path, monkeypatch):
+    import mocap_pipeline.shards.manifest as manifest_mod
+
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    m = json.loads((out / "manifest.json").read_text())
+    m["config"]["placement"]["margin_px"] = -1e9
+    (out / "manifest.json").write_text(json.dumps(m))
+    seen = []
+    real = manifest_mod.validate_shard
+
+    def spy(path, margin_px=0.0, **kwargs):
+        seen.append(margin_px)
+        return real(path, margin_px=margin_px, **kwargs)
+
+    monkeypatch.setattr(manifest_mod, "validate_shard", spy)
+    validate_corpus(out)
+    assert seen and set(seen) == {0.0}

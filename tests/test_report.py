@@ -115,14 +115,14 @@ def test_page_images_exist_and_are_pngs(page):
     p = parse(page)
     figures = {f"figure-{k}" for k in ("image", "depth_size", "cameras", "yaw_splits")}
     assert figures <= p.ids
-    assert len(p.images) == len(figures) + 3          # the figures and 3 previews
+    assert len(p.images) == len(figures) + 2          # the figures and 2 previews
     for src in p.images + p.links:
         assert not src.startswith(("/", "file:", "http")), src     # relative: copyable
         path = page.parent / src
         assert path.is_file(), src
         assert path.read_bytes()[:8] == PNG_MAGIC, src
     previews = [src for src in p.images if src.startswith("previews/")]
-    assert len(previews) == 3 and set(previews) <= set(p.links)   # linked full size
+    assert len(previews) == 2 and set(previews) <= set(p.links)   # linked full size
 
 
 def test_page_tables_are_the_numbers_inspect_prints(page, parquet_corpus, capsys):
@@ -199,7 +199,7 @@ def test_page_renders_in_a_headless_browser(page, tmp_path):
     p = PageParser()
     p.feed(dom)
     assert {"figure-image", "figure-yaw_splits", "per-split", "skip-reasons"} <= p.ids
-    assert len(p.images) == 7
+    assert len(p.images) == 6
 
 
 # ------------------------------------------------------------------------- figures

@@ -170,7 +170,6 @@ def _no_partial_shards(out: Path) -> None:
         read_shard(p)
 
 
-@pytest.mark.parametrize("victim", ["parent", "workers"])
 @pytest.fixture(scope="module")
 def small_shards(workspace):
     """(config path, finished run) of the demo archive in shards of 400 frames."""
@@ -181,6 +180,7 @@ def small_shards(workspace):
                          progress=False)
 
 
+@pytest.mark.parametrize("victim", ["parent", "workers"])
 def test_killed_run_resumes_to_identical_output(workspace, small_shards, victim):
     """SIGKILL part-way (the whole process group, or only the worker processes); no partial
     shard is ever visible, and the rerun resumes the finished tasks and redoes the rest."""

@@ -17,12 +17,13 @@ from pathlib import Path
 from typing import Any
 
 import jsonschema
+import numpy as np
 
 from .. import __version__
 from ..config import PipelineConfig
-from ..errors import BadInput
+from ..errors import BadInput, ConfigError
 from ..files import sha256_file
-from ..regressors import JointSet
+from ..regressors import JointSet, joint_set_from_dict, load_joint_set, shipped_joint_sets
 from .files import one_line
 from .io import check_shard_schema, read_shard_data
 from .schema import SCHEMA_VERSION
@@ -48,15 +49,6 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
         config, config_sha = cfg.resolved(), cfg.sha256()
     inputs = [i for p in parts for i in p["inputs"]]
     shards = [p["shard"] for p in parts if p["shard"]]
-    per_split: dict[str, dict[str, int]] = {}
-    for i in inputs:
-        if i["status"] == "ok":
-            s = per_split.setdefault(i["split"] or "train", {"inputs": 0, "clips": 0,
-                                                             "frames": 0})
-            s["inputs"] += 1
-            s["clips"] += i["clips"]
-            s["frames"] += i["frames"]
-    ok = sum(1 for i in inputs if i["status"] == "ok")
     synthetic = any(i.get("synthetic_model") for i in inputs)
     labels = {"synthetic_body_models": synthetic}
     if synthetic:
@@ -73,16 +65,30 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
                       "flip_right": list(joint_set.flip_right)},
         "inputs": inputs,
         "shards": shards,
-        "totals": {
-            "inputs": len(inputs), "inputs_ok": ok, "inputs_skipped": len(inputs) - ok,
-            "skipped_by_reason": dict(sorted(Counter(
-                i["reason"] for i in inputs if i["status"] != "ok").items())),
-            "clips": sum(s["clips"] for s in shards),
-            "frames": sum(s["frames"] for s in shards),
-            "source_frames": sum(i["source_frames"] for i in inputs),
-            "bytes": sum(s["bytes"] for s in shards),
-            "per_split": dict(sorted(per_split.items())),
-        },
+        "totals": manifest_totals(inputs, shards),
+    }
+
+
+def manifest_totals(inputs: list[dict], shards: list[dict]) -> dict:
+    """The manifest's ``totals``, computed from its input records and shard entries."""
+    per_split: dict[str, dict[str, int]] = {}
+    for i in inputs:
+        if i["status"] == "ok":
+            s = per_split.setdefault(i["split"] or "train", {"inputs": 0, "clips": 0,
+                                                             "frames": 0})
+            s["inputs"] += 1
+            s["clips"] += i["clips"]
+            s["frames"] += i["frames"]
+    ok = sum(1 for i in inputs if i["status"] == "ok")
+    return {
+        "inputs": len(inputs), "inputs_ok": ok, "inputs_skipped": len(inputs) - ok,
+        "skipped_by_reason": dict(sorted(Counter(
+            i["reason"] for i in inputs if i["status"] != "ok").items())),
+        "clips": sum(s["clips"] for s in shards),
+        "frames": sum(s["frames"] for s in shards),
+        "source_frames": sum(i.get("source_frames", 0) for i in inputs),
+        "bytes": sum(s["bytes"] for s in shards),
+        "per_split": dict(sorted(per_split.items())),
     }
 
 
@@ -116,7 +122,8 @@ def unfinished_run(folder: str | Path) -> str | None:
 
 
 def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
-                    schema_only: bool = False, progress: bool = False) -> list[str]:
+                    schema_only: bool = False, progress: bool = False,
+                    inputs_root: str | Path | None = None) -> list[str]:
     """Every problem of a corpus folder, one line ``<file>: <check>: <detail>`` each.
 
     Checks: no run is in progress; manifest.json parses and matches the JSON Schema; the
@@ -124,9 +131,14 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     shard passes ``validate_shard`` (schema, metadata, finite values, frame counts, 2D
     inside the image margin, 3D/2D agreement); the shard's clips and frames match the
     manifest; no shard file is unlisted; every input's clips add up to its shard's clips.
+    The manifest is not trusted for its own checks: its totals are recomputed from its
+    inputs and shards, its schema version and joint set are compared with this package's
+    and the shards', every clip must belong to an ok input, and the 2D margin never drops
+    below 0 whatever the manifest says.
     schema_only: only the manifest, the shards' sizes, schemas and metadata (no frame data
     is read: seconds for a corpus of any size). progress: a tqdm bar over the shards.
-    Empty list: all checks hold.
+    inputs_root: the archive the corpus was made from: every ok input's size and sha256
+    are checked against its file there. Empty list: all checks hold.
     """
     folder = Path(folder)
     path = folder / "manifest.json"
@@ -142,11 +154,13 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     problems = [f"{path}: schema: {e}" for e in schema_errors(manifest)]
     if problems:
         return problems
+    problems += _manifest_facts(path, manifest)
     if not manifest["shards"] or manifest["totals"]["clips"] == 0:
         problems.append(f"{path}: empty: empty corpus, no clip (every input was skipped: see "
                         "the manifest's `inputs` reasons)")
-    if margin_px is None:
-        margin_px = float(manifest["config"].get("placement", {}).get("margin_px", 0.0))
+    if margin_px is None:  # the file under test may not loosen the check below 0
+        margin_px = max(0.0, float(manifest["config"].get("placement", {})
+                                   .get("margin_px", 0.0)))
     listed = set()
     clips_by_input: Counter[str] = Counter()
     shards = manifest["shards"]
@@ -166,13 +180,65 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
             problems.append(f"{p}: unlisted: shard file not listed in the manifest")
     if schema_only:
         return problems
+    ok_inputs = {i["relpath"] for i in manifest["inputs"] if i["status"] == "ok"}
     for i in manifest["inputs"]:
         if i["status"] == "ok" and clips_by_input.get(i["relpath"], 0) != i["clips"]:
             problems.append(f"{path}: inputs: input {i['relpath']!r} lists {i['clips']} "
                             f"clips, shards hold {clips_by_input.get(i['relpath'], 0)}")
-    totals = manifest["totals"]
-    if totals["clips"] != sum(s["clips"] for s in manifest["shards"]):
-        problems.append(f"{path}: totals: totals.clips disagrees with the shards")
+    for rel, count in sorted(clips_by_input.items()):
+        if rel not in ok_inputs:
+            problems.append(f"{path}: inputs: shards hold {count} clip(s) of {rel!r}, which "
+                            "the manifest does not list as an ok input")
+    if inputs_root is not None:
+        problems += _check_inputs(path, manifest, Path(inputs_root))
+    return problems
+
+
+def _manifest_facts(path: Path, manifest: dict) -> list[str]:
+    """What the manifest says of itself that can be recomputed: schema version, totals,
+    and (for a shipped joint set) the joint tree."""
+    problems = []
+    if manifest["schema_version"] != SCHEMA_VERSION:
+        problems.append(f"{path}: schema_version: manifest says "
+                        f"{manifest['schema_version']!r}, this package writes and reads "
+                        f"{SCHEMA_VERSION!r}")
+    expected = manifest_totals(manifest["inputs"], manifest["shards"])
+    for key, value in expected.items():
+        if manifest["totals"].get(key, value) != value:
+            problems.append(f"{path}: totals: totals.{key} is {manifest['totals'][key]!r}; "
+                            f"the manifest's inputs and shards give {value!r}")
+    for i in manifest["inputs"]:
+        ok = i["status"] == "ok"
+        if ok != (i["reason"] is None) or ok != (i["clips"] > 0):
+            problems.append(f"{path}: inputs: input {i['relpath']!r} is {i['status']!r} with "
+                            f"{i['clips']} clip(s) and reason {i['reason']!r}: an ok input has "
+                            "clips and no reason, a skipped one a reason and no clips")
+    js = manifest["joint_set"]
+    try:
+        joint_set_from_dict(dict(js), f"{path}: joint_set")
+        shipped = load_joint_set(js["name"]) if js["name"] in shipped_joint_sets() else None
+    except ConfigError as exc:
+        return problems + [f"{path}: joint_set: {one_line(exc)}"]
+    if shipped is not None:
+        for key in ("names", "parents", "root", "flip_left", "flip_right"):
+            if js[key] != getattr(shipped, key):
+                problems.append(f"{path}: joint_set: key {key!r} differs from the shipped "
+                                f"joint set {shipped.name}")
+    return problems
+
+
+def _check_inputs(path: Path, manifest: dict, root: Path) -> list[str]:
+    """Every ok input's size and sha256 against its file under the archive `root`."""
+    problems = []
+    for i in manifest["inputs"]:
+        if i["status"] != "ok":
+            continue
+        file = root / i["relpath"]
+        if not file.is_file():
+            problems.append(f"{path}: inputs: {i['relpath']!r} is not in {root}")
+        elif file.stat().st_size != i["bytes"] or sha256_file(file) != i["sha256"]:
+            problems.append(f"{path}: inputs: {i['relpath']!r} differs from {file} (size or "
+                            "sha256): the archive changed, or the manifest was edited")
     return problems
 
 
@@ -208,13 +274,20 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
     if found:
         return problems
     # validate_shard has checked the frames; the counts need only two small columns
-    data = read_shard_data(p, only=["relpath", "num_frames"])
+    data = read_shard_data(p, only=["relpath", "num_frames", "fps"])
     relpaths, frames = data.columns["relpath"], int(data.columns["num_frames"].sum())
     if len(relpaths) != shard["clips"] or frames != shard["frames"]:
         problems.append(f"{p}: counts: holds {len(relpaths)} clips / {frames} frames, "
                         f"manifest says {shard['clips']} / {shard['frames']}")
-    if data.meta.get("joint_set") != manifest["joint_set"]["name"]:
-        problems.append(f"{p}: joint_set: joint set {data.meta.get('joint_set')!r}, "
-                        f"manifest says {manifest['joint_set']['name']!r}")
+    if data.meta.get("joint_set") != manifest["joint_set"]["name"] or \
+            list(data.meta.get("joint_names", [])) != list(manifest["joint_set"]["names"]):
+        problems.append(f"{p}: joint_set: joint set {data.meta.get('joint_set')!r} "
+                        f"({len(data.meta.get('joint_names', []))} names), manifest says "
+                        f"{manifest['joint_set']['name']!r}")
+    fps = manifest["config"].get("fps")
+    if isinstance(fps, (int, float)) and len(relpaths) and \
+            not np.allclose(data.columns["fps"], fps, rtol=0, atol=1e-6):
+        problems.append(f"{p}: fps: clips are at {sorted(set(data.columns['fps']))} Hz, the "
+                        f"manifest's config says {fps} Hz")
     clips_by_input.update(str(r) for r in relpaths)
     return problems

@@ -1,0 +1,96 @@
+"""Split tables: which AMASS subsets are train, val and test (both releases' names), and
+whether an archive's folders look like the subsets the table knows."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..strict_yaml import check_keys, read_mapping
+
+#: the shipped tables (``amass``, ``uplift_paper``)
+SPLITS_DIR = Path(__file__).resolve().parents[1] / "data" / "splits"
+
+
+def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:
+    """A split table from a shipped name (``amass``, ``uplift_paper``), a YAML path, or a
+    mapping with keys ``aliases``, ``train``, ``val``, ``test``, ``default``."""
+    where = source or "config"
+    if isinstance(spec, str):
+        shipped = SPLITS_DIR / f"{spec}.yaml"
+        path = shipped if shipped.is_file() else Path(source).parent / spec if source else \
+            Path(spec)
+        if not path.is_file():
+            raise ConfigError(f"{where}: key 'splits' = {spec!r} is neither a shipped table "
+                              f"({', '.join(p.stem for p in SPLITS_DIR.glob('*.yaml'))})"
+                              " nor a YAML file")
+        spec = read_mapping(path, empty_ok=True)
+        where = str(path)
+    check_keys(spec, ("aliases", "train", "val", "test", "default"), where, "splits.")
+    for k in ("train", "val", "test"):
+        if not isinstance(spec.get(k) or [], list):
+            raise ConfigError(f"{where}: key 'splits.{k}' must be a list of subset names")
+    if spec.get("default", "train") not in ("train", "val", "test"):
+        raise ConfigError(f"{where}: key 'splits.default' must be train, val or test")
+    return dict(spec)
+
+
+def assign_split(subset: str, splits: Mapping | None) -> str:
+    """Split of a subset from a table ``{"aliases": {old: new}, "val": [...], "test": [...],
+    "default": "train"}``; names are compared after mapping through the aliases, so both
+    releases' names (``MPI_HDM05`` / ``HDM05``) land in the same split."""
+    if not splits:
+        return "train"
+    aliases = {k.lower(): v.lower() for k, v in (splits.get("aliases") or {}).items()}
+    canon = aliases.get(subset.lower(), subset.lower())
+    for name in ("train", "val", "test"):
+        members = {aliases.get(s.lower(), s.lower()) for s in (splits.get(name) or [])}
+        if canon in members:
+            return name
+    return str(splits.get("default", "train"))
+
+
+def _canonical(name: str, splits: Mapping) -> str:
+    aliases = {k.lower(): v.lower() for k, v in (splits.get("aliases") or {}).items()}
+    return aliases.get(name.lower(), name.lower())
+
+
+def split_problems(root: str | Path, relpaths: list[str], splits: Mapping | None) -> list[str]:
+    """Signs that `root` is not the level where the archive's subsets start, or that a
+    split the table fills gets no input at all: one warning line each (empty: none).
+
+    The table's names (``train``, ``val``, ``test`` and the aliases) are what an archive at
+    the right level has as its first folders; one level too high, they are the second
+    folders; one level too deep, the root itself is one of them."""
+    if not splits:
+        return []
+    root = Path(root)
+    known = {_canonical(s, splits) for key in ("train", "val", "test")
+             for s in splits.get(key) or []}
+    known |= {_canonical(s, splits) for s in (splits.get("aliases") or {})}
+    firsts = sorted({r.split("/")[0] for r in relpaths if "/" in r})
+    if known and firsts and not any(_canonical(f, splits) in known for f in firsts):
+        seconds = {r.split("/")[0]: r.split("/")[1] for r in relpaths if r.count("/") >= 2
+                   if _canonical(r.split("/")[1], splits) in known}
+        if seconds:
+            hint = "it seems to start one level deeper, at " + ", ".join(
+                str(root / f) for f in sorted(seconds))
+        elif _canonical(root.name, splits) in known:
+            hint = f"it seems to start one level higher, at {root.parent}"
+        else:
+            hint = "pass the folder that holds the subsets (ACCAD, CMU, ...) as --input"
+        default = splits.get("default", "train")
+        return [f"{root}: no subset folder ({', '.join(firsts[:5])}"
+                f"{', ...' if len(firsts) > 5 else ''}) is named in the split table, so "
+                f"every clip would be in '{default}': {hint}"]
+    problems = []
+    present = {_canonical(f, splits) for f in firsts}
+    for key in ("train", "val", "test"):
+        named = [s for s in splits.get(key) or []]
+        if named and not present & {_canonical(s, splits) for s in named}:
+            problems.append(f"{root}: split '{key}' gets no input: none of the subsets the "
+                            f"table names for it ({', '.join(named[:6])}"
+                            f"{', ...' if len(named) > 6 else ''}) is in the archive")
+    return problems

@@ -116,6 +116,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--format", choices=["parquet", "hdf5"])
     p.add_argument("--force", action="store_true", help="redo every task (no resume)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a corpus made from another config in the output folder")
     p.add_argument("--strict", action="store_true", help="exit 1 if any input was skipped")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm bar (default: when stderr is a terminal)")
@@ -163,15 +165,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, input=args.input, output=args.output,
                       body_models=args.body_models, format=args.format)
     return _run_and_report(cfg, args.workers, args.backend, args.scheduler, args.force,
-                           args.strict, args.progress, args.connect_timeout)
+                           args.strict, args.progress, args.connect_timeout, args.overwrite)
 
 
 def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress,
-                    connect_timeout_s: float = 10.0) -> int:
+                    connect_timeout_s: float = 10.0, overwrite: bool = False) -> int:
     from .runner import run, summary_table
 
     result = run(cfg, workers=workers, backend=backend, scheduler=scheduler, force=force,
-                 progress=progress, strict=strict, connect_timeout_s=connect_timeout_s)
+                 progress=progress, strict=strict, connect_timeout_s=connect_timeout_s,
+                 overwrite=overwrite)
     print(summary_table(result))
     print(f"manifest: {result.manifest_path}")
     failure = result.failure(cfg.max_skipped_fraction)
@@ -200,7 +203,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg_path = out / "demo.yaml"
     write_bytes(cfg_path, demo_config_text(args.format or "parquet").encode())
     cfg = load_config(cfg_path)
-    code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None)
+    # the demo's corpus folder is its own: another --format simply replaces it
+    code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None,
+                           overwrite=True)
     problems = validate_corpus(cfg.output)
     for p in problems:
         print(p)

@@ -46,6 +46,7 @@ from .storage import (
     exclusive,
     is_remote,
     local_path,
+    other_corpus,
     remote_filesystem,
     remove_stale,
     staging_folder,
@@ -324,9 +325,11 @@ class RunResult:
 
 def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
         scheduler: str | None = None, force: bool = False, progress: bool | None = None,
-        strict: bool = False, connect_timeout_s: float = 10.0) -> RunResult:
+        strict: bool = False, connect_timeout_s: float = 10.0,
+        overwrite: bool = False) -> RunResult:
     """Run a whole pipeline: every input accounted for, shards and manifest written.
 
+    overwrite: replace a corpus of another config in the output folder (refused otherwise).
     strict: an input that does not look like an archive's top level (see
     ``sources.splits.split_problems``) is a ConfigError instead of a warning."""
     root = Path(cfg.input)
@@ -337,6 +340,12 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
                           f"{cfg.source or 'the config'} or pass --input")
     out.mkdir(parents=True, exist_ok=True)
     with exclusive(out):
+        other = other_corpus(out, cfg.sha256())
+        if other and not overwrite:
+            raise ConfigError(f"{other}; pass --overwrite to replace it, or choose another "
+                              "--output")
+        if other:  # its manifest must not describe the half-new shards of this run
+            (out / "manifest.json").unlink()
         return _run_locked(cfg, root, out, remote, workers, backend, scheduler, force,
                            progress, strict, connect_timeout_s)
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -104,19 +106,51 @@ def exclusive(out: Path) -> Iterator[None]:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+#: the names this tool writes: shards, part-manifests and its temporary files (files.py)
+_SHARD = re.compile(r"shard-\d{5}\.(parquet|h5|hdf5)")
+_PART = re.compile(r"shard-\d{5}\.json")
+_TEMPORARY = re.compile(r"\..+\.tmp-\d+-[0-9a-f]{8}")
+
+
+def shard_files(folder: Path) -> list[Path]:
+    """The files in `folder` named as this tool names shards (``shard-NNNNN.<format>``)."""
+    return sorted(_own_files(folder, _SHARD))
+
+
+def _own_files(folder: Path, pattern: re.Pattern) -> list[Path]:
+    if not folder.is_dir():
+        return []
+    return [p for p in folder.iterdir() if pattern.fullmatch(p.name) and p.is_file()
+            and not p.is_symlink()]
+
+
 def clean_temporaries(out: Path) -> None:
-    """Remove temporary files a killed run left (never visible under a final name)."""
+    """Remove the temporary files a killed run of this tool left (their names carry its
+    marker, ``.<name>.tmp-<pid>-<8 hex>``); nothing else is touched."""
     for folder in (out, out / "parts"):
-        if folder.is_dir():
-            for p in folder.glob(".*.tmp-*"):
-                p.unlink(missing_ok=True)
+        for p in _own_files(folder, _TEMPORARY):
+            p.unlink(missing_ok=True)
 
 
 def remove_stale(out: Path, keep: set[str], suffix: str) -> None:
-    """Shards and parts from an earlier plan (other grouping or format) are removed: every
-    ``shard-*`` not named in `keep` (shard names without suffix) or not ending in
-    `suffix`."""
-    for p in list(out.glob("shard-*")) + list((out / "parts").glob("shard-*.json")):
+    """Remove shards and part-manifests of an earlier plan (other grouping or format): files
+    named as this tool names them (``shard-NNNNN.<format>``, ``parts/shard-NNNNN.json``)
+    that are not in `keep` (shard names without suffix) or do not end in `suffix`. Files
+    and folders of other names (``shard-notes.txt``) are never touched."""
+    for p in _own_files(out, _SHARD) + _own_files(out / "parts", _PART):
         name = p.name.split(".")[0]
         if name not in keep or (p.parent == out and p.suffix != suffix):
             p.unlink(missing_ok=True)
+
+
+def other_corpus(out: Path, config_sha256: str) -> str | None:
+    """A one-line description when `out` holds a corpus made from another config (its
+    manifest's config hash differs), else None."""
+    try:
+        manifest = json.loads((out / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("config_sha256") in (None, config_sha256):
+        return None
+    return (f"{out} holds a corpus made from another config (config_sha256 "
+            f"{str(manifest['config_sha256'])[:12]}..., this run's {config_sha256[:12]}...)")

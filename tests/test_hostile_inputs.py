@@ -310,3 +310,23 @@ def test_a_negative_margin_in_the_manifest_does_not_loosen_the_check(parquet_cor
     monkeypatch.setattr(manifest_mod, "validate_shard", spy)
     validate_corpus(out)
     assert seen and set(seen) == {0.0}
+
+
+def test_cleanup_touches_only_this_tools_files_and_other_corpora_need_overwrite(
+        parquet_corpus, workspace, tmp_path, capsys):
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    (out / "shard-notes.txt").write_text("mine")
+    (out / "shard-dir").mkdir()
+    (out / ".notes.tmp-keep").write_text("mine too")
+    (out / "shard-99999.parquet").write_bytes(b"an old plan's shard")
+    cfg = load_config(workspace / "parquet.yaml", output=str(out))
+    run(cfg, progress=False)  # same config: resumes, cleans only its own names
+    assert (out / "shard-notes.txt").read_text() == "mine" and (out / "shard-dir").is_dir()
+    assert (out / ".notes.tmp-keep").exists() and not (out / "shard-99999.parquet").exists()
+    hdf5 = workspace / "hdf5.yaml"
+    assert main(["run", str(hdf5), "--output", str(out), "--no-progress"]) == 2
+    assert "holds a corpus made from another config" in capsys.readouterr().err
+    assert validate_corpus(out) == []  # the old corpus is intact
+    assert main(["run", str(hdf5), "--output", str(out), "--no-progress", "--overwrite"]) == 0
+    assert json.loads((out / "manifest.json").read_text())["config"]["format"] == "hdf5"

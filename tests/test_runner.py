@@ -18,7 +18,7 @@ import pytest
 
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
-from mocap_pipeline.errors import BadInput
+from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.runner import plan, run
 from mocap_pipeline.shards import (
     IN_PROGRESS,
@@ -153,7 +153,9 @@ def test_config_change_invalidates_resume(reference, workspace):
     shutil.copytree(reference[0], out)
     cfg = load_config(workspace / "parquet.yaml", output=str(out))
     cfg.seed = 8
-    result = run(cfg, progress=False)
+    with pytest.raises(ConfigError, match="holds a corpus made from another config"):
+        run(cfg, progress=False)
+    result = run(cfg, progress=False, overwrite=True)
     assert result.resumed_tasks == 0
     assert tree_digest(out) != tree_digest(reference[0])
 

@@ -24,6 +24,7 @@ from ..config import PipelineConfig
 from ..errors import BadInput, ConfigError
 from ..files import sha256_file
 from ..regressors import JointSet, joint_set_from_dict, load_joint_set, shipped_joint_sets
+from ..storage import shard_files
 from .files import one_line
 from .io import check_shard_schema, read_shard_data
 from .schema import SCHEMA_VERSION
@@ -175,7 +176,7 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
             problems += _check_shard_schema(p, shard, manifest)
         else:
             problems += _check_shard(p, shard, manifest, margin_px, clips_by_input)
-    for p in sorted(folder.glob("shard-*")):
+    for p in shard_files(folder):  # other files (notes, folders) are the user's business
         if p.name not in listed:
             problems.append(f"{p}: unlisted: shard file not listed in the manifest")
     if schema_only:

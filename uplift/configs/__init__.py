@@ -1,0 +1,1 @@
+"""The paper's training recipes as strict YAML files (read by ``uplift.recipe.load_recipe``)."""

@@ -1,0 +1,34 @@
+# Human3.6M fine-tuning of an AMASS pre-training, N = 351 (the authors' config/h36m_351_pt.json).
+# Train S1, S5, S6, S7, S8; checkpoints selected by AW-MPJPE on S9, S11 (split test).
+frames: 351
+out_stride: 5
+in_strides: [5, 10, 20]
+batch_size: 512           # 256 windows + their mirrors
+in_batch_flip: true
+flip: true
+shuffle: global
+steps_per_epoch: 6000
+epochs: 3
+lr: 2.0e-5
+weight_decay: 2.0e-6
+lr_decay: 0.99
+alpha: [0.5, 0.5]
+ema: 0.0
+centre_stride: 1
+val_centre_stride: 4
+val_interval: 1
+val_flip: true
+best_metric: aw_mpjpe_mm
+train_split: train
+val_split: test
+model:                  # the paper's model (10,404,902 parameters at 71 tokens)
+  d_joint: 32
+  d_temp: 384             # the paper's text says 348; the code uses 384
+  spatial_blocks: 4
+  temporal_blocks: 4
+  strided_blocks: 3
+  heads: 8
+  mlp_ratio: 2.0
+  drop_path: [0.1, 0.1, 0.0]
+  qkv_bias: true
+  duta_blocks: 1

@@ -1,0 +1,288 @@
+"""The training recipe: one dataclass, the paper's recipes as strict YAML files, overrides.
+
+The authors' configs (``config/amass_351.json``, ``h36m_351.json``, ``h36m_351_pt.json``,
+``h36m_81.json`` of github.com/goldbricklemon/uplift-upsample-3dhpe) ship as
+``uplift/configs/<name>.yaml`` with this package's key names. What their code does and
+this module reproduces:
+
+- An "epoch" is ``steps_per_epoch`` = 6,000 optimiser steps, not a pass over the data;
+  the data stream runs on across epochs (pass after pass, each its own shuffle).
+- lr and weight decay are both multiplied by ``lr_decay`` = 0.99 every 6,000 steps
+  (Keras ``ExponentialDecay`` with ``staircase``): ``lr_at`` / ``weight_decay_at``.
+- Weight decay is decoupled and not multiplied by lr (tensorflow_addons' AdamW:
+  ``w -= wd * w`` per step); torch's AdamW multiplies, so the trainer hands torch
+  ``weight_decay_at / lr_at`` at every step.
+- EMA (N = 81 recipe): decay ``min(ema, (1 + step) / (10 + step))`` at 0-based step
+  ``step``, applied after the optimiser step (``ema_decay``).
+- ``batch_size`` counts every window of a step, mirrors included: with ``in_batch_flip``
+  a step loads ``batch_size / 2`` windows and appends their mirrors; without it (and
+  ``flip``) every window appears twice per pass, plain and mirrored, as separate samples
+  of one shuffle (half of all samples are mirrored).
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+import types
+import typing
+from dataclasses import asdict, dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.loader import WindowSpec
+from mocap_pipeline.strict_yaml import check_keys, read_mapping
+
+from .model import ModelConfig
+
+#: recipe names shipped in uplift/configs
+RECIPES = ("amass_351", "h36m_351", "h36m_351_pt", "h36m_81")
+SHUFFLES = ("global", "shards")
+METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "aw_mpjpe_mm", "aw_n_mpjpe_mm",
+           "aw_p_mpjpe_mm")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs besides the corpus. Defaults: the AMASS
+    pre-training recipe (``amass_351.yaml``) except ``val_interval`` 1 and ``best_metric``
+    auto. Units: lr per step, weight decay as the
+    fraction of each weight removed per step (decoupled), ``frames`` and strides in
+    frames of the corpus (50 Hz)."""
+
+    frames: int = 351                          # N, frames a window spans
+    out_stride: int = 5                        # s_out
+    in_strides: tuple[int, ...] = (5, 10, 20)  # s_in, drawn per training window
+    eval_stride: int = 0                       # s_in for predict (0: first of in_strides)
+    batch_size: int = 512                      # windows per step, mirrors included
+    in_batch_flip: bool = True                 # each loaded window followed by its mirror
+    flip: bool = True                          # flip augmentation at all
+    shuffle: str = "global"                    # "global" or "shards" (ShardMixSampler)
+    shards_at_once: int = 4                    # shards per group with shuffle "shards"
+    steps_per_epoch: int = 6000
+    epochs: int = 100
+    lr: float = 4e-5
+    weight_decay: float = 4e-6
+    lr_decay: float = 0.99                     # lr and wd factor every steps_per_epoch
+    alpha: tuple[float, float] = (0.5, 0.5)    # sequence, centre loss weights
+    ema: float = 0.0                           # > 0: EMA of the weights, evaluated
+    centre_stride: int = 1                     # every k-th frame a training centre
+    val_centre_stride: int = 8                 # every k-th frame a validation centre
+    val_interval: int = 1                      # validate every k epochs (and at the end)
+    val_flip: bool = True                      # flip-averaged validation
+    best_metric: str = "auto"                  # "auto": aw_mpjpe_mm with actions, else mpjpe
+    max_steps: int = 0                         # > 0: stop after this many steps in all
+    seed: int = 0
+    num_workers: int = 0
+    device: str = "auto"                       # auto, cpu, cuda, cuda:N
+    amp: bool = True                           # mixed precision on CUDA
+    train_split: str = "train"
+    val_split: str = "val"
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def spec(self) -> WindowSpec:
+        return WindowSpec(self.frames, self.out_stride, tuple(self.in_strides),
+                          self.eval_stride or None)
+
+    @property
+    def loaded_per_step(self) -> int:
+        """Windows read from the corpus per step (half the batch with in-batch flips)."""
+        return self.batch_size // 2 if self.flip and self.in_batch_flip else self.batch_size
+
+    @property
+    def total_steps(self) -> int:
+        total = self.epochs * self.steps_per_epoch
+        return min(total, self.max_steps) if self.max_steps else total
+
+    def check(self, where: str = "config") -> None:
+        """ConfigError naming the key when a value is out of range."""
+        def bad(key: str, why: str) -> ConfigError:
+            return ConfigError(f"{where}: {key}: {why}")
+
+        for key in ("batch_size", "steps_per_epoch", "epochs", "centre_stride",
+                    "val_centre_stride", "val_interval", "shards_at_once"):
+            if getattr(self, key) < 1:
+                raise bad(key, f"must be at least 1, got {getattr(self, key)}")
+        if self.flip and self.in_batch_flip and self.batch_size % 2:
+            raise bad("batch_size", f"must be even with in_batch_flip, got {self.batch_size}")
+        if self.lr <= 0:
+            raise bad("lr", f"must be positive, got {self.lr}")
+        if self.weight_decay < 0 or not 0 < self.lr_decay <= 1:
+            raise bad("weight_decay / lr_decay", "weight_decay >= 0 and 0 < lr_decay <= 1")
+        if not 0 <= self.ema < 1:
+            raise bad("ema", f"must be in [0, 1), got {self.ema}")
+        if self.shuffle not in SHUFFLES:
+            raise bad("shuffle", f"one of {', '.join(SHUFFLES)}, got {self.shuffle!r}")
+        if self.best_metric not in ("auto",) + METRICS:
+            raise bad("best_metric", f"one of auto, {', '.join(METRICS)}, got "
+                      f"{self.best_metric!r}")
+        if self.device != "auto" and self.device != "cpu" and \
+                not self.device.split(":")[0] == "cuda":
+            raise bad("device", f"auto, cpu, cuda or cuda:N, got {self.device!r}")
+        if self.max_steps < 0 or self.num_workers < 0:
+            raise bad("max_steps / num_workers", "must not be negative")
+        try:
+            self.spec()
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+
+
+def lr_at(cfg: TrainConfig, step: int) -> float:
+    """Learning rate of 0-based step `step`: ``lr * lr_decay ** (step // steps_per_epoch)``."""
+    return cfg.lr * cfg.lr_decay ** (step // cfg.steps_per_epoch)
+
+
+def weight_decay_at(cfg: TrainConfig, step: int) -> float:
+    """Decoupled weight decay of step `step` (fraction of each weight removed), decayed
+    like lr."""
+    return cfg.weight_decay * cfg.lr_decay ** (step // cfg.steps_per_epoch)
+
+
+def ema_decay(step: int, decay: float) -> float:
+    """The authors' EMA decay with warm-up at 0-based step `step`:
+    ``min(decay, (1 + step) / (10 + step))`` (0.1 at step 0, 0.5 at step 8)."""
+    return min(decay, (1.0 + step) / (10.0 + step))
+
+
+# ------------------------------------------------------------------ strict YAML
+
+
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}s"
+        return f"a list of {len(args)} {_describe(args[0])}s"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in typing.get_args(tp))
+    return {bool: "true or false", int: "integer", float: "number", str: "text"}.get(
+        tp, getattr(tp, "__name__", str(tp)))
+
+
+_EXPONENT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    """`value` as type `tp` (bool, int, float, str, tuple[...], unions of them), or a
+    ConfigError naming `where`."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        for option in typing.get_args(tp):
+            try:
+                return _coerce(value, option, where)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+        return tuple(_coerce(v, a, f"{where}[{i}]")
+                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    ok = {bool: lambda v: isinstance(v, bool),
+          int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+          float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+          str: lambda v: isinstance(v, str)}
+    if tp not in ok:
+        raise TypeError(f"unsupported field type {tp!r}")
+    if tp is float and isinstance(value, str) and _EXPONENT.fullmatch(value.strip()):
+        value = float(value)  # YAML 1.1 (PyYAML) reads 1e-3 as text; YAML 1.2 as a number
+    if not ok[tp](value):
+        raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+    return float(value) if tp is float else value
+
+
+def _model_from_mapping(data: dict, where: str) -> ModelConfig:
+    hints = typing.get_type_hints(ModelConfig)
+    names = [f.name for f in fields(ModelConfig)]
+    check_keys(data, names, where, prefix="model.")
+    kwargs = {}
+    for key, value in data.items():
+        kwargs[key] = _coerce(value, hints[key], f"{where}: model.{key}")
+    return ModelConfig(**kwargs)
+
+
+def config_from_mapping(data: dict, where: str) -> TrainConfig:
+    """A TrainConfig from a YAML-style mapping (``model`` a nested mapping); unknown keys
+    and wrong types are ConfigErrors naming the key and `where` (the file)."""
+    hints = typing.get_type_hints(TrainConfig)
+    names = [f.name for f in fields(TrainConfig)]
+    check_keys(data, names, where)
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "model":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: model: expected a mapping of model keys")
+            kwargs["model"] = _model_from_mapping(value, where)
+        else:
+            kwargs[key] = _coerce(value, hints[key], f"{where}: {key}")
+    cfg = TrainConfig(**kwargs)
+    cfg.check(where)
+    return cfg
+
+
+def recipe_path(name_or_path: str | Path) -> Path:
+    """A shipped recipe name (``amass_351``) or a YAML file path."""
+    text = str(name_or_path)
+    if text in RECIPES:
+        return Path(str(resources.files("uplift.configs").joinpath(f"{text}.yaml")))
+    path = Path(text)
+    if not path.is_file():
+        raise ConfigError(f"{text}: no such config file (shipped recipes: "
+                          f"{', '.join(RECIPES)})")
+    return path
+
+
+def load_recipe(name_or_path: str | Path, overrides: list[str] | None = None) -> TrainConfig:
+    """The recipe of a shipped name or YAML file, with ``key=value`` overrides (values in
+    YAML syntax, nested model keys as ``model.d_temp=64``)."""
+    path = recipe_path(name_or_path)
+    data = read_mapping(path)
+    if overrides:
+        data = apply_overrides(data, overrides)
+    return config_from_mapping(data, str(path))
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """A copy of mapping `data` with each ``key=value`` (``model.key=value``) applied; the
+    value is parsed as YAML (``in_strides=[5, 10]``, ``ema=0.999``)."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"override {item!r}: expected key=value")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"override {item!r}: invalid value ({exc})") from None
+        if key.startswith("model."):
+            model = data.setdefault("model", {})
+            if not isinstance(model, dict):
+                raise ConfigError(f"override {item!r}: model is not a mapping")
+            model[key[len("model."):]] = value
+        else:
+            data[key] = value
+    return data
+
+
+def config_to_mapping(cfg: TrainConfig) -> dict:
+    """Plain YAML/JSON-able mapping of `cfg` (tuples as lists); the inverse of
+    ``config_from_mapping``."""
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple | list):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    return plain(asdict(cfg))

@@ -3,8 +3,11 @@
 MPJPE: mean Euclidean joint error after subtracting the root joint.
 N-MPJPE: per-pose least-squares scale s = <p, g> / <p, p> applied first.
 P-MPJPE: rigid Procrustes alignment with scale applied first.
-PCK / AUC (MPI-INF-3DHP): fraction of joints within 150 mm, and the mean PCK over
-thresholds 5, 10, ..., 150 mm (30 thresholds), on root-relative poses in millimetres.
+PCK / AUC (MPI-INF-3DHP): fraction of joints within 150 mm, and the mean PCK over a
+threshold range, on root-relative poses in millimetres: ``AUC_THRESHOLDS_MATLAB`` (0, 5,
+..., 150 mm: 31 thresholds, the dataset's public evaluation script) or
+``AUC_THRESHOLDS_PAPER`` (5, ..., 150 mm: 30, the paper's text and ``auc``'s default).
+The ``*_per_pose`` functions keep one value per pose (shape ``pred.shape[:-2]``).
 """
 
 from __future__ import annotations
@@ -16,17 +19,39 @@ def root_relative(pose: torch.Tensor, root: int = 0) -> torch.Tensor:
     return pose - pose[..., root: root + 1, :]
 
 
+#: thresholds of the MPI-INF-3DHP evaluation script (mm): 0:5:150, 31 values
+AUC_THRESHOLDS_MATLAB = tuple(float(t) for t in range(0, 151, 5))
+#: thresholds of the paper's text, "5-150 mm": 30 values
+AUC_THRESHOLDS_PAPER = tuple(float(t) for t in range(5, 151, 5))
+
+
+def joint_errors(pred: torch.Tensor, target: torch.Tensor, root: int = 0) -> torch.Tensor:
+    """(..., J) Euclidean error of every joint of root-relative poses."""
+    return (root_relative(pred, root) - root_relative(target, root)).norm(dim=-1)
+
+
+def mpjpe_per_pose(pred: torch.Tensor, target: torch.Tensor, root: int = 0) -> torch.Tensor:
+    """(...,) MPJPE of each pose."""
+    return joint_errors(pred, target, root).mean(-1)
+
+
+def n_mpjpe_per_pose(pred: torch.Tensor, target: torch.Tensor, root: int = 0
+                     ) -> torch.Tensor:
+    """(...,) MPJPE of each pose after its optimal scale s = <p, g> / <p, p> (root-relative)."""
+    p, g = root_relative(pred, root), root_relative(target, root)
+    scale = (p * g).sum((-1, -2), keepdim=True) / (p * p).sum((-1, -2), keepdim=True).clamp_min(
+        1e-12)
+    return (scale * p - g).norm(dim=-1).mean(-1)
+
+
 def mpjpe(pred: torch.Tensor, target: torch.Tensor, root: int = 0) -> torch.Tensor:
     """Mean per-joint position error of root-relative poses (scalar)."""
-    return (root_relative(pred, root) - root_relative(target, root)).norm(dim=-1).mean()
+    return joint_errors(pred, target, root).mean()
 
 
 def n_mpjpe(pred: torch.Tensor, target: torch.Tensor, root: int = 0) -> torch.Tensor:
     """MPJPE after the per-pose optimal scale of the (root-relative) prediction."""
-    p, g = root_relative(pred, root), root_relative(target, root)
-    scale = (p * g).sum((-1, -2), keepdim=True) / (p * p).sum((-1, -2), keepdim=True).clamp_min(
-        1e-12)
-    return (scale * p - g).norm(dim=-1).mean()
+    return n_mpjpe_per_pose(pred, target, root).mean()
 
 
 def procrustes_align(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -43,9 +68,14 @@ def procrustes_align(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return scale * p @ rot + mt
 
 
+def p_mpjpe_per_pose(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(...,) mean joint error of each pose after its Procrustes alignment."""
+    return (procrustes_align(pred, target) - target).norm(dim=-1).mean(-1)
+
+
 def p_mpjpe(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Mean joint error after Procrustes alignment (scale, rotation, translation)."""
-    return (procrustes_align(pred, target) - target).norm(dim=-1).mean()
+    return p_mpjpe_per_pose(pred, target).mean()
 
 
 def pck(pred_mm: torch.Tensor, target_mm: torch.Tensor, threshold_mm: float = 150.0,
@@ -55,10 +85,11 @@ def pck(pred_mm: torch.Tensor, target_mm: torch.Tensor, threshold_mm: float = 15
     return (err <= threshold_mm).float().mean()
 
 
-def auc(pred_mm: torch.Tensor, target_mm: torch.Tensor, root: int = 0) -> torch.Tensor:
-    """Mean PCK over the thresholds 5, 10, ..., 150 mm."""
+def auc(pred_mm: torch.Tensor, target_mm: torch.Tensor, root: int = 0,
+        thresholds_mm: tuple[float, ...] = AUC_THRESHOLDS_PAPER) -> torch.Tensor:
+    """Mean PCK over `thresholds_mm` (default 5, 10, ..., 150 mm)."""
     err = (root_relative(pred_mm, root) - root_relative(target_mm, root)).norm(dim=-1)
-    thresholds = torch.arange(5.0, 151.0, 5.0, dtype=err.dtype, device=err.device)  # 30
+    thresholds = torch.tensor(thresholds_mm, dtype=err.dtype, device=err.device)
     return (err[..., None] <= thresholds).float().mean()
 
 

@@ -1,0 +1,147 @@
+"""Training batches in the authors' order: pass after pass over every window of the corpus.
+
+The stream of a run is a sequence of passes; pass p is an order of all its samples, a
+permutation drawn from ``(seed, p)`` (``shuffle="global"``, as the authors' generators
+shuffle all windows) or the loader's ``ShardMixSampler`` order (``shuffle="shards"``: a
+few shards at a time, for corpora larger than memory; its batches are less diverse, see
+``batch_diversity``). Step k takes stream positions ``[k L, (k + 1) L)``, L =
+``TrainConfig.loaded_per_step``; a batch may run over the end of a pass into the next (as
+the authors' ``dataset.repeat().batch()``), so every sample is used exactly once per
+pass and epochs (6,000 steps) are independent of passes.
+
+Samples: with in-batch flips a sample is a window and the batch is the L windows
+followed by their mirrors (2L rows); with flips as separate samples a pass holds every
+window twice (code ``i`` plain, ``i + n`` mirrored), so half of all rows are mirrored;
+without flips a sample is a window. Key-frame stride and phase come from ``PoseWindows``
+(seeded by seed, ``2 * pass + mirrored`` and the window), so a batch depends on the step
+number alone: resuming at step k needs no other data-order state.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from mocap_pipeline.loader import PoseWindows, ShardMixSampler
+
+
+def mirror(pose_2d: torch.Tensor, pose_3d: torch.Tensor, perm: torch.Tensor
+           ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mirror image of (B, M, J, 2) normalised 2D and (B, M, J, 3) camera-frame 3D:
+    x -> -x and left / right joints swapped (``perm``: the corpus's flip permutation)."""
+    sign2 = torch.tensor([-1.0, 1.0], dtype=pose_2d.dtype, device=pose_2d.device)
+    sign3 = torch.tensor([-1.0, 1.0, 1.0], dtype=pose_3d.dtype, device=pose_3d.device)
+    return pose_2d[:, :, perm] * sign2, pose_3d[:, :, perm] * sign3
+
+
+class WindowStream:
+    """Which samples each training step uses (see the module docstring).
+
+    dataset: the training windows (n of them); per_step: samples per step (L);
+    separate_flips: each window twice per pass, plain and mirrored."""
+
+    def __init__(self, dataset: PoseWindows, per_step: int, separate_flips: bool = False,
+                 shuffle: str = "global", shards_at_once: int = 4, seed: int = 0) -> None:
+        if shuffle not in ("global", "shards"):
+            raise ValueError(f"shuffle must be global or shards, got {shuffle!r}")
+        self.n = len(dataset)
+        if self.n == 0:
+            raise ValueError("the training split has no windows")
+        self.per_step, self.separate_flips = per_step, separate_flips
+        self.shuffle, self.seed = shuffle, seed
+        self.pass_length = 2 * self.n if separate_flips else self.n
+        self._sampler = ShardMixSampler(dataset, shards_at_once, seed) \
+            if shuffle == "shards" else None
+        self._orders: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def pass_order(self, p: int) -> np.ndarray:
+        """(pass_length,) int64 sample codes of pass `p` in the order they are used."""
+        if p in self._orders:
+            return self._orders[p]
+        if self._sampler is None:
+            order = np.random.default_rng((self.seed, p)).permutation(self.pass_length)
+        else:
+            self._sampler.set_epoch(p)
+            parts = []
+            for g, group in enumerate(self._sampler.groups()):
+                if self.separate_flips:
+                    rng = np.random.default_rng((self.seed, p, g))
+                    group = rng.permutation(np.concatenate([group, group + self.n]))
+                parts.append(group)
+            order = np.concatenate(parts).astype(np.int64)
+        self._orders[p] = order
+        while len(self._orders) > 2:  # a batch spans at most two passes
+            self._orders.popitem(last=False)
+        return order
+
+    def codes(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """(sample codes (L,), pass of each (L,)) of 0-based step `step`."""
+        pos = np.arange(step * self.per_step, (step + 1) * self.per_step, dtype=np.int64)
+        passes, offsets = np.divmod(pos, self.pass_length)
+        codes = np.empty_like(pos)
+        for p in np.unique(passes):
+            sel = passes == p
+            codes[sel] = self.pass_order(int(p))[offsets[sel]]
+        return codes, passes
+
+    def windows(self, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(window index (L,), mirrored (L,) bool, pass (L,)) of step `step`."""
+        codes, passes = self.codes(step)
+        return codes % self.n, codes >= self.n, passes
+
+
+class StreamBatches(Dataset):
+    """Map-style dataset whose item k is the whole batch of step k (for a DataLoader with
+    ``batch_size=None``; workers then build whole batches). Items hold ``pose_2d``
+    (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d`` (B, M, J, 3) root-relative metres,
+    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``."""
+
+    def __init__(self, dataset: PoseWindows, stream: WindowStream, in_batch_flip: bool,
+                 flip_perm: np.ndarray | list[int]) -> None:
+        self.dataset, self.stream, self.in_batch_flip = dataset, stream, in_batch_flip
+        self.perm = torch.as_tensor(np.asarray(flip_perm), dtype=torch.long)
+
+    def __len__(self) -> int:  # steps of one pass, for progress bars; any step is valid
+        return -(-self.stream.pass_length // self.stream.per_step)
+
+    def __getitem__(self, step: int) -> dict[str, torch.Tensor]:
+        index, mirrored, passes = self.stream.windows(int(step))
+        rows = []
+        for i, m, p in zip(index.tolist(), mirrored.tolist(), passes.tolist(), strict=True):
+            self.dataset.set_epoch(2 * p + int(m))
+            rows.append(self.dataset[i])
+        batch = {k: torch.stack([r[k] for r in rows])
+                 for k in ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame")}
+        batch["index"] = torch.as_tensor(index)
+        batch["mirrored"] = torch.as_tensor(mirrored)
+        batch["pass"] = torch.as_tensor(passes)
+        if mirrored.any():
+            sel = batch["mirrored"]
+            batch["pose_2d"][sel], batch["pose_3d"][sel] = mirror(
+                batch["pose_2d"][sel], batch["pose_3d"][sel], self.perm)
+        if self.in_batch_flip:
+            f2, f3 = mirror(batch["pose_2d"], batch["pose_3d"], self.perm)
+            batch = {"pose_2d": torch.cat([batch["pose_2d"], f2]),
+                     "pose_3d": torch.cat([batch["pose_3d"], f3]),
+                     "mirrored": torch.cat([batch["mirrored"], ~batch["mirrored"]]),
+                     **{k: torch.cat([batch[k], batch[k]])
+                        for k in ("keyframe_mask", "clip", "frame", "index", "pass")}}
+        return batch
+
+
+def batch_diversity(dataset: PoseWindows, stream: WindowStream, steps: int
+                    ) -> dict[str, float]:
+    """Mean number of distinct clips and distinct shards among the windows loaded by each
+    of the first `steps` steps of `stream` (mirrors not counted twice)."""
+    clips, shards = [], []
+    for step in range(steps):
+        index, _, _ = stream.windows(step)
+        where = {dataset.locate(int(i))[:2] for i in index}  # (shard, clip in shard)
+        clips.append(len(where))
+        shards.append(len({s for s, _ in where}))
+    return {"clips_per_batch": float(np.mean(clips)),
+            "shards_per_batch": float(np.mean(shards)),
+            "windows_per_batch": float(stream.per_step)}

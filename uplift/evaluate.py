@@ -1,0 +1,518 @@
+"""The authors' evaluation protocol (their ``eval.py`` and ``common/dataset/action_wise_eval.py``)
+and their validation during training, on corpora of mocap-pipeline.
+
+Test protocol (``evaluate_sequences``), per key-frame stride s_in:
+
+- Every frame index that is a multiple of s_out is a window centre; key-frames are the
+  frames whose *global* frame index (clip start in its recording + index) is a multiple
+  of s_in; only they carry 2D input.
+- The prediction of a centre is the model's centre output, averaged with the un-mirrored
+  centre output of the mirrored input (``flip``).
+- Frames between two centres are linearly interpolated; frames after the last centre
+  hold its prediction.
+- Scores over all frames (``all_frames``) and over the key-frames only (``key_frames``):
+  MPJPE, N-MPJPE, P-MPJPE in mm, frame-wise (mean over every frame of every clip) and, for
+  Human3.6M, per action with AW = the mean of the action means.
+- MPI-INF-3DHP (``protocol="3dhp"``): the model runs at ``model_fps`` (25 Hz); clips at a
+  higher rate are sampled down (frames whose global index is a multiple of the factor),
+  predicted and upsampled bilinearly back to every frame; PCK at 150 mm and AUC over
+  ``AUC_THRESHOLDS_MATLAB`` (0:5:150 mm, the dataset's script) and ``AUC_THRESHOLDS_PAPER``
+  (5:5:150 mm, the paper's text) on the script's 14 joints (head top, neck, shoulders,
+  elbows, wrists, hips, knees, ankles), MPJPE on all joints, overall and per sequence.
+
+Window edges as theirs: grid frames before the first / after the last frame of a clip
+repeat the first / last frame *of the window's grid* (numpy ``edge`` padding of the
+strided sequence), while the key-frame mask follows the unpadded frame indices.
+
+Validation during training (``ValidationSet``), as their train.py: a centre every
+``centre_stride``-th frame (4 on Human3.6M, 8 on AMASS), key-frames aligned to the centre
+(the centre is a key-frame), s_in drawn per window from the training strides by a fixed
+seed (the same windows at every validation), the flip-averaged centre output scored.
+
+All poses are root-relative in the corpus's camera frame; errors are reported in mm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mocap_pipeline.files import write_atomic
+from mocap_pipeline.loader import Corpus, WindowSpec
+from mocap_pipeline.shards import read_shard_data
+
+from .metrics import (
+    AUC_THRESHOLDS_MATLAB,
+    AUC_THRESHOLDS_PAPER,
+    joint_errors,
+    mpjpe_per_pose,
+    n_mpjpe_per_pose,
+    p_mpjpe_per_pose,
+)
+from .model import UpliftUpsample
+
+#: the 15 Human3.6M actions in the paper's table order (the authors' ``renamed_actions``)
+H36M_ACTIONS = ("Directions", "Discussion", "Eating", "Greeting", "Phoning", "Photo",
+                "Posing", "Purchases", "Sitting", "SittingDown", "Smoking", "Waiting",
+                "WalkDog", "Walking", "WalkTogether")
+#: the paper's column heads for them
+H36M_SHORT = ("Dir.", "Disc.", "Eat", "Greet", "Phone", "Photo", "Pose", "Pur.", "Sit",
+              "SitD.", "Smoke", "Wait", "WalkD.", "Walk", "WalkT.")
+#: names some copies of the dataset use for two of them
+_ACTION_ALIASES = {"TakingPhoto": "Photo", "WalkingDog": "WalkDog"}
+#: MPI-INF-3DHP test-set joints scored by PCK / AUC (its script's 8 joint groups)
+MPI_PCK_JOINTS = ("head_top", "neck", "right_shoulder", "left_shoulder", "right_elbow",
+                  "left_elbow", "right_wrist", "left_wrist", "right_hip", "left_hip",
+                  "right_knee", "left_knee", "right_ankle", "left_ankle")
+PROTOCOLS = ("auto", "h36m", "3dhp", "frames")
+
+
+def action_of(sequence: str) -> str:
+    """The Human3.6M action of a sequence name: ``"Walking 1"`` -> ``"Walking"``,
+    ``"SittingDown 2"`` -> ``"SittingDown"``, ``"TakingPhoto"`` -> ``"Photo"`` (as the
+    authors' ``action.split(' ')[0]``, also for ``.`` / ``_`` suffixes and digits)."""
+    name = re.split(r"[ ._]", sequence.strip(), maxsplit=1)[0].rstrip("0123456789")
+    return _ACTION_ALIASES.get(name, name)
+
+
+# ------------------------------------------------------------------ sequences
+
+
+@dataclass
+class EvalSequence:
+    """One clip to evaluate: ``pose_2d`` (T, J, 2) normalised 2D (``X / w * 2 - [1, h / w]``),
+    ``pose_3d`` (T, J, 3) camera-frame metres; ``frame_start``: index of its first frame
+    in the recording (key-frames align to it); ``fps`` its frame rate (Hz)."""
+
+    pose_2d: np.ndarray
+    pose_3d: np.ndarray
+    name: str = ""
+    subject: str = ""
+    sequence: str = ""
+    subset: str = ""
+    frame_start: int = 0
+    fps: float = 50.0
+
+    @property
+    def action(self) -> str:
+        return action_of(self.sequence)
+
+    def __len__(self) -> int:
+        return len(self.pose_2d)
+
+
+@dataclass
+class JointInfo:
+    """What the protocol needs of a joint set: names, root index, flip permutation."""
+
+    names: list[str]
+    root: int
+    flip_perm: list[int] = field(default_factory=list)
+
+
+_META = ("clip_id", "subject", "sequence", "subset", "fps", "placement_frame_start")
+
+
+def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
+                     ) -> tuple[list[EvalSequence], JointInfo]:
+    """Every clip of `split` of a corpus folder, in manifest order, with its metadata."""
+    corpus = Corpus(folder, split)
+    seqs = []
+    for si, shard in enumerate(corpus.shards):
+        meta = read_shard_data(shard.path, only=_META).columns
+        arrays = corpus.shard_arrays(si)
+        for clip in shard.clip_ids.tolist():
+            lo, hi = int(arrays["offsets"][clip]), int(arrays["offsets"][clip + 1])
+            fx, fy, cx, cy, w, h = arrays["camera"][clip].tolist()
+            p2d = arrays["joints_2d"][lo:hi] / w * 2 - np.array([1.0, h / w], np.float32)
+            seqs.append(EvalSequence(
+                pose_2d=p2d.astype(np.float32),
+                pose_3d=np.asarray(arrays["joints_3d_camera"][lo:hi], np.float32),
+                name=str(meta["clip_id"][clip]), subject=str(meta["subject"][clip]),
+                sequence=str(meta["sequence"][clip]), subset=str(meta["subset"][clip]),
+                frame_start=int(meta["placement_frame_start"][clip]),
+                fps=float(meta["fps"][clip])))
+    return seqs, JointInfo(list(corpus.joint_names), int(corpus.root),
+                          [int(i) for i in corpus.flip_perm])
+
+
+def detect_protocol(seqs: Sequence[EvalSequence]) -> str:
+    """h36m when every clip is Human3.6M, 3dhp when every clip is MPI-INF-3DHP, else
+    frames (frame-wise scores only, as the authors' AMASS validation)."""
+    subsets = {s.subset for s in seqs}
+    if subsets == {"Human3.6M"}:
+        return "h36m"
+    if subsets == {"MPI-INF-3DHP"}:
+        return "3dhp"
+    return "frames"
+
+
+# ------------------------------------------------------------------ windows and predictions
+
+
+def window_inputs(seq: EvalSequence, centres: np.ndarray, in_strides: np.ndarray | int,
+                  spec: WindowSpec, align: str = "global") -> tuple[np.ndarray, np.ndarray]:
+    """Model inputs of the windows centred on `centres` (K,) of `seq`: pose_2d
+    (K, M, J, 2) float32 (zero at non-key-frames) and keyframe_mask (K, M) bool.
+    align "global": key-frames where ``frame_start + frame`` is a multiple of s_in;
+    "centre": where ``frame - centre`` is. Grid frames outside the clip repeat the first
+    / last grid frame inside it."""
+    centres = np.asarray(centres, dtype=np.int64)
+    s_in = np.broadcast_to(np.asarray(in_strides, dtype=np.int64), centres.shape)
+    n, s_out = len(seq), spec.out_stride
+    k = spec.offsets() // s_out                                       # (M,)
+    k_lo, k_hi = -(centres // s_out), (n - 1 - centres) // s_out      # (K,)
+    grid = centres[:, None] + spec.offsets()[None]
+    frames = centres[:, None] + s_out * np.clip(k[None], k_lo[:, None], k_hi[:, None])
+    if align == "global":
+        mask = (grid + seq.frame_start) % s_in[:, None] == 0
+    elif align == "centre":
+        mask = (grid - centres[:, None]) % s_in[:, None] == 0
+    else:
+        raise ValueError(f"align must be global or centre, got {align!r}")
+    pose = np.where(mask[..., None, None], seq.pose_2d[frames], 0.0).astype(np.float32)
+    return pose, mask
+
+
+def _signs(like: torch.Tensor, n: int) -> torch.Tensor:
+    return torch.tensor([-1.0] + [1.0] * (n - 1), dtype=like.dtype, device=like.device)
+
+
+@torch.no_grad()
+def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Tensor,
+                   perm: torch.Tensor, flip_average: bool = True) -> torch.Tensor:
+    """(B, J, 3) centre predictions of (B, M, J, 2) inputs; with `flip_average` the mean
+    of the prediction and the un-mirrored prediction of the mirrored input."""
+    _, centre = model(pose_2d, mask)
+    if not flip_average:
+        return centre
+    _, mirrored = model(pose_2d[:, :, perm] * _signs(pose_2d, 2), mask)
+    return (centre + mirrored[:, perm] * _signs(mirrored, 3)) / 2
+
+
+@dataclass
+class _Job:
+    seq: int                 # index into the sequence list
+    centres: np.ndarray      # (K,)
+    in_strides: np.ndarray   # (K,)
+    align: str
+
+
+def _batches(seqs: Sequence[EvalSequence], jobs: Sequence[_Job], spec: WindowSpec,
+             batch_size: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Model inputs of all jobs' windows in order, in batches of `batch_size`."""
+    pend2, pendm, count = [], [], 0
+    for job in jobs:
+        for a in range(0, len(job.centres), batch_size):
+            p2, m = window_inputs(seqs[job.seq], job.centres[a:a + batch_size],
+                                  job.in_strides[a:a + batch_size], spec, job.align)
+            pend2.append(p2)
+            pendm.append(m)
+            count += len(p2)
+            while count >= batch_size:
+                p2, m = np.concatenate(pend2), np.concatenate(pendm)
+                yield p2[:batch_size], m[:batch_size]
+                pend2, pendm, count = [p2[batch_size:]], [m[batch_size:]], count - batch_size
+    if count:
+        yield np.concatenate(pend2), np.concatenate(pendm)
+
+
+def predict_jobs(model: UpliftUpsample, seqs: Sequence[EvalSequence], jobs: Sequence[_Job],
+                 spec: WindowSpec, flip_perm: Sequence[int], flip_average: bool = True,
+                 batch_size: int = 512, device: str | torch.device = "cpu"
+                 ) -> list[np.ndarray]:
+    """Centre predictions (K, J, 3) float64 of every job's windows."""
+    model.eval()
+    perm = torch.as_tensor(list(flip_perm), dtype=torch.long, device=device)
+    out = []
+    for p2, m in _batches(seqs, jobs, spec, batch_size):
+        pred = predict_centre(model, torch.from_numpy(p2).to(device),
+                              torch.from_numpy(m).to(device), perm, flip_average)
+        out.append(pred.double().cpu().numpy())
+    flat = np.concatenate(out) if out else np.zeros((0, 0, 3))
+    ends = np.cumsum([len(j.centres) for j in jobs])
+    return np.split(flat, ends[:-1]) if len(jobs) else []
+
+
+def interpolate_frames(known: np.ndarray, values: np.ndarray, num_frames: int) -> np.ndarray:
+    """(num_frames, ...) from values (K, ...) at increasing frame indices `known` (K,):
+    linear in between, the first / last value held outside (the authors'
+    ``interpolate_between_keyframes``, and their bilinear upsampling in time)."""
+    known = np.asarray(known, dtype=np.float64)
+    t = np.arange(num_frames, dtype=np.float64)
+    right = np.clip(np.searchsorted(known, t, side="left"), 1, len(known) - 1) \
+        if len(known) > 1 else np.zeros(num_frames, dtype=np.int64)
+    left = np.maximum(right - 1, 0)
+    span = known[right] - known[left]
+    w = np.where(span > 0, (t - known[left]) / np.where(span > 0, span, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0).reshape((-1,) + (1,) * (values.ndim - 1))
+    return values[left] * (1 - w) + values[right] * w
+
+
+def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
+                  model_fps: float | None = None
+                  ) -> tuple[list[EvalSequence], list[_Job], list[np.ndarray]]:
+    """The test windows of every clip at key-frame stride `s_in`: (the clips as the model
+    sees them (sampled down to `model_fps` when given and lower), one job per clip
+    (centres at multiples of s_out, global key-frames), the full-rate frame index of each
+    model-rate frame)."""
+    model_seqs, jobs, times = [], [], []
+    for i, seq in enumerate(seqs):
+        factor = 1 if model_fps is None else max(1, round(seq.fps / model_fps))
+        if factor > 1:  # frames on the model's clock: global index a multiple of factor
+            keep = np.nonzero((np.arange(len(seq)) + seq.frame_start) % factor == 0)[0]
+            sub = EvalSequence(seq.pose_2d[keep], seq.pose_3d[keep], seq.name, seq.subject,
+                               seq.sequence, seq.subset,
+                               (seq.frame_start + int(keep[0])) // factor if len(keep) else 0,
+                               seq.fps / factor)
+        else:
+            keep, sub = np.arange(len(seq)), seq
+        centres = np.arange(0, len(sub), spec.out_stride)
+        model_seqs.append(sub)
+        jobs.append(_Job(i, centres, np.full(len(centres), s_in), "global"))
+        times.append(keep)
+    return model_seqs, jobs, times
+
+
+def full_rate_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence],
+                          spec: WindowSpec, s_in: int, flip_perm: Sequence[int],
+                          flip_average: bool = True, model_fps: float | None = None,
+                          batch_size: int = 512, device: str | torch.device = "cpu"
+                          ) -> list[np.ndarray]:
+    """(T, J, 3) root-relative prediction of every frame of every clip (metres)."""
+    model_seqs, jobs, times = sequence_jobs(seqs, spec, s_in, model_fps)
+    jobs = [_Job(k, j.centres, j.in_strides, j.align) for k, j in enumerate(jobs)]
+    preds = predict_jobs(model, model_seqs, jobs, spec, flip_perm, flip_average, batch_size,
+                         device)
+    out = []
+    for seq, sub, job, pred, keep in zip(seqs, model_seqs, jobs, preds, times, strict=True):
+        dense = interpolate_frames(job.centres, pred, len(sub))   # model-rate frames
+        out.append(interpolate_frames(keep, dense, len(seq)))     # full rate
+    return out
+
+
+# ------------------------------------------------------------------ scores
+
+
+def _pose_errors(pred: np.ndarray, gt: np.ndarray, root: int) -> dict[str, np.ndarray]:
+    """Per-frame MPJPE, N-MPJPE, P-MPJPE (mm) and joint errors (T, J) (mm)."""
+    p, g = torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(
+        np.asarray(gt, np.float64))
+    return {"mpjpe_mm": 1000 * mpjpe_per_pose(p, g, root).numpy(),
+            "n_mpjpe_mm": 1000 * n_mpjpe_per_pose(p, g, root).numpy(),
+            "p_mpjpe_mm": 1000 * p_mpjpe_per_pose(p, g).numpy(),
+            "joints_mm": 1000 * joint_errors(p, g, root).numpy()}
+
+
+_POSE_METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm")
+
+
+def summarise(errors: dict[str, np.ndarray], actions: np.ndarray | None) -> dict[str, Any]:
+    """Frame-wise means of per-frame errors and, with `actions` (F,), per-action means and
+    their mean (``aw_*``, over the actions present)."""
+    out: dict[str, Any] = {"frames": int(len(errors["mpjpe_mm"]))}
+    for key in _POSE_METRICS:
+        out[key] = float(np.mean(errors[key])) if len(errors[key]) else math.nan
+    if actions is not None:
+        per = {}
+        for a in sorted(set(actions.tolist()), key=_action_order):
+            sel = actions == a
+            per[a] = {"frames": int(sel.sum()),
+                      **{k: float(np.mean(errors[k][sel])) for k in _POSE_METRICS}}
+        for key in _POSE_METRICS:
+            out[f"aw_{key}"] = float(np.mean([v[key] for v in per.values()])) \
+                if per else math.nan
+        out["per_action"] = per
+    return out
+
+
+def _action_order(a: str) -> tuple[int, str]:
+    return (H36M_ACTIONS.index(a) if a in H36M_ACTIONS else len(H36M_ACTIONS), a)
+
+
+def pck_scores(joint_err_mm: np.ndarray) -> dict[str, float]:
+    """PCK at 150 mm and both AUCs (percent) and MPJPE of (F, J) joint errors (mm)."""
+    if not joint_err_mm.size:
+        return {"pck150_pct": math.nan, "auc_0_150_pct": math.nan, "auc_5_150_pct": math.nan}
+    e = joint_err_mm[..., None]
+    return {"pck150_pct": 100 * float(np.mean(joint_err_mm <= 150.0)),
+            "auc_0_150_pct": 100 * float(np.mean(e <= np.array(AUC_THRESHOLDS_MATLAB))),
+            "auc_5_150_pct": 100 * float(np.mean(e <= np.array(AUC_THRESHOLDS_PAPER)))}
+
+
+def score_predictions(seqs: Sequence[EvalSequence], preds: Sequence[np.ndarray], s_in: int,
+                      joints: JointInfo, protocol: str) -> dict[str, Any]:
+    """The scores of full-rate predictions: ``all_frames`` and ``key_frames`` (frames with
+    a global index that is a multiple of `s_in`) for protocol h36m / frames, and for 3dhp
+    PCK / AUC / MPJPE overall and ``per_sequence``."""
+    errs = [_pose_errors(p, s.pose_3d, joints.root) for p, s in zip(preds, seqs, strict=True)]
+    cat = {k: np.concatenate([e[k] for e in errs]) if errs else np.zeros(0)
+           for k in ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm")}
+    key = np.concatenate([(np.arange(len(s)) + s.frame_start) % s_in == 0 for s in seqs]) \
+        if seqs else np.zeros(0, bool)
+    result: dict[str, Any] = {"s_in": int(s_in)}
+    if protocol == "3dhp":
+        cols = [joints.names.index(n) for n in MPI_PCK_JOINTS] \
+            if set(MPI_PCK_JOINTS) <= set(joints.names) else list(range(len(joints.names)))
+        jerr = np.concatenate([e["joints_mm"][:, cols] for e in errs])
+        result["all_frames"] = {"frames": int(len(jerr)), **pck_scores(jerr),
+                                "mpjpe_mm": float(np.mean(cat["mpjpe_mm"]))}
+        names = np.concatenate([[s.sequence] * len(s) for s in seqs])
+        result["per_sequence"] = {
+            name: {"frames": int((names == name).sum()), **pck_scores(jerr[names == name]),
+                   "mpjpe_mm": float(np.mean(cat["mpjpe_mm"][names == name]))}
+            for name in sorted(set(names.tolist()))}
+        result["pck_joints"] = [joints.names[c] for c in cols]
+        return result
+    actions = np.concatenate([[s.action] * len(s) for s in seqs]) \
+        if protocol == "h36m" else None
+    result["all_frames"] = summarise(cat, actions)
+    result["key_frames"] = summarise({k: v[key] for k, v in cat.items()},
+                                     None if actions is None else actions[key])
+    return result
+
+
+def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec: WindowSpec,
+                       in_strides: Sequence[int], joints: JointInfo, protocol: str = "auto",
+                       flip_average: bool = True, model_fps: float | None = None,
+                       batch_size: int = 512, device: str | torch.device = "cpu"
+                       ) -> dict[str, Any]:
+    """The test protocol for each s_in in `in_strides` (see the module docstring). 3dhp
+    defaults to ``model_fps`` 25 Hz; the others use the clips' rate."""
+    protocol = detect_protocol(seqs) if protocol == "auto" else protocol
+    if protocol not in PROTOCOLS[1:]:
+        raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    if protocol == "3dhp" and model_fps is None:
+        model_fps = 25.0
+    results = []
+    for s_in in in_strides:
+        preds = full_rate_predictions(model, seqs, spec, int(s_in), joints.flip_perm,
+                                      flip_average, model_fps, batch_size, device)
+        results.append(score_predictions(seqs, preds, int(s_in), joints, protocol))
+    return {"protocol": protocol, "frames": spec.frames, "out_stride": spec.out_stride,
+            "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
+            "results": results}
+
+
+# ------------------------------------------------------------------ validation
+
+
+class ValidationSet:
+    """The authors' validation windows of a split: a centre every `centre_stride`-th frame
+    of every clip, key-frames aligned to the centre, s_in drawn per window from
+    `in_strides` with a fixed seed. ``score`` returns frame-wise MPJPE / N-MPJPE /
+    P-MPJPE (mm) of the flip-averaged centre output and, with actions, the ``aw_*``
+    means."""
+
+    def __init__(self, seqs: Sequence[EvalSequence], spec: WindowSpec,
+                 in_strides: Sequence[int], joints: JointInfo, centre_stride: int = 8,
+                 actions: bool | None = None, seed: int = 0) -> None:
+        self.seqs, self.spec, self.joints = list(seqs), spec, joints
+        self.actions = detect_protocol(self.seqs) == "h36m" if actions is None else actions
+        rng = np.random.default_rng(seed)
+        self.jobs = []
+        for i, seq in enumerate(self.seqs):
+            centres = np.arange(0, len(seq), centre_stride)
+            strides = np.asarray(in_strides)[rng.integers(len(in_strides), size=len(centres))]
+            self.jobs.append(_Job(i, centres, strides, "centre"))
+
+    def __len__(self) -> int:
+        return sum(len(j.centres) for j in self.jobs)
+
+    def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
+              device: str | torch.device = "cpu") -> dict[str, float]:
+        preds = predict_jobs(model, self.seqs, self.jobs, self.spec, self.joints.flip_perm,
+                             flip_average, batch_size, device)
+        errs = [_pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
+                for p, j in zip(preds, self.jobs, strict=True)]
+        cat = {k: np.concatenate([e[k] for e in errs]) for k in _POSE_METRICS}
+        actions = np.concatenate([[self.seqs[j.seq].action] * len(j.centres)
+                                  for j in self.jobs]) if self.actions else None
+        out = summarise(cat, actions)
+        out.pop("per_action", None)
+        out.pop("frames", None)
+        return out
+
+
+# ------------------------------------------------------------------ reports
+
+
+def _fmt(v: Any) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.1f}"
+
+
+def _triple(block: dict, prefix: str = "") -> str:
+    return " / ".join(_fmt(block.get(f"{prefix}{k}")) for k in _POSE_METRICS)
+
+
+def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
+    """The paper's tables: Human3.6M per action (Table 1: MPJPE and P-MPJPE over the 15
+    actions and their average) for each s_in and key-frames vs all frames (Table 3);
+    MPI-INF-3DHP PCK / AUC / MPJPE (Table 2) and per sequence; other corpora frame-wise."""
+    lines = [f"# {title}", ""]
+    meta = {k: report.get(k) for k in ("checkpoint", "corpus", "split", "protocol", "frames",
+                                       "out_stride", "flip_average", "model_fps", "clips")}
+    lines += [", ".join(f"{k}: {v}" for k, v in meta.items() if v is not None), ""]
+    protocol = report["protocol"]
+    if protocol == "3dhp":
+        lines += ["| s_in | PCK (150 mm) ↑ | AUC 0:5:150 mm ↑ | AUC 5:5:150 mm ↑ | MPJPE (mm) ↓ |",
+                  "|---|---|---|---|---|"]
+        for r in report["results"]:
+            a = r["all_frames"]
+            lines.append(f"| {r['s_in']} | {_fmt(a['pck150_pct'])} | {_fmt(a['auc_0_150_pct'])}"
+                         f" | {_fmt(a['auc_5_150_pct'])} | {_fmt(a['mpjpe_mm'])} |")
+        for r in report["results"]:
+            lines += ["", f"Per sequence, s_in = {r['s_in']} (PCK / AUC 0:5:150 / AUC 5:5:150 "
+                      "/ MPJPE):", "", "| sequence | frames | PCK | AUC 0-150 | AUC 5-150 | "
+                      "MPJPE |", "|---|---|---|---|---|---|"]
+            for name, v in r["per_sequence"].items():
+                lines.append(f"| {name} | {v['frames']} | {_fmt(v['pck150_pct'])} | "
+                             f"{_fmt(v['auc_0_150_pct'])} | {_fmt(v['auc_5_150_pct'])} | "
+                             f"{_fmt(v['mpjpe_mm'])} |")
+        lines += ["", "PCK / AUC joints: " + ", ".join(report["results"][0]["pck_joints"])
+                  if report["results"] else ""]
+        return "\n".join(lines) + "\n"
+    aw = "aw_" if protocol == "h36m" else ""
+    label = "action-wise (AW)" if aw else "frame-wise"
+    lines += [f"MPJPE / N-MPJPE / P-MPJPE (mm), {label}:", "",
+              "| s_in | Key-frames | All frames | All frames, frame-wise |", "|---|---|---|---|"]
+    for r in report["results"]:
+        lines.append(f"| {r['s_in']} | {_triple(r['key_frames'], aw)} | "
+                     f"{_triple(r['all_frames'], aw)} | {_triple(r['all_frames'])} |")
+    if protocol == "h36m":
+        head = "| | " + " | ".join(H36M_SHORT) + " | Avg |"
+        rule = "|---" * (len(H36M_SHORT) + 2) + "|"
+        for frames in ("all_frames", "key_frames"):
+            for r in report["results"]:
+                per = r[frames].get("per_action", {})
+                lines += ["", f"s_in = {r['s_in']}, {frames.replace('_', ' ')}:", "", head,
+                          rule]
+                for key, name in (("mpjpe_mm", "MPJPE (mm) ↓"), ("p_mpjpe_mm", "P-MPJPE (mm) ↓"),
+                                  ("n_mpjpe_mm", "N-MPJPE (mm) ↓")):
+                    cells = [_fmt(per.get(a, {}).get(key)) for a in H36M_ACTIONS]
+                    lines.append(f"| {name} | " + " | ".join(cells) +
+                                 f" | {_fmt(r[frames].get('aw_' + key))} |")
+                other = [a for a in per if a not in H36M_ACTIONS]
+                if other:
+                    lines.append(f"\nnot Human3.6M action names (in Avg): {', '.join(other)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict[str, Any], out: str | Path, title: str = "Evaluation"
+                 ) -> tuple[Path, Path]:
+    """Write ``<out>.json`` and ``<out>.md`` (`out` without suffix); returns both paths."""
+    out = Path(out)
+    js, md = out.with_suffix(".json"), out.with_suffix(".md")
+    text = json.dumps(report, indent=2, allow_nan=True) + "\n"
+    write_atomic(js, lambda tmp: tmp.write_text(text))
+    table = markdown_report(report, title)
+    write_atomic(md, lambda tmp: tmp.write_text(table))
+    return js, md

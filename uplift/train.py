@@ -1,97 +1,112 @@
-"""Pre-train the uplifting model on a mocap-pipeline corpus (AMASS shards).
+"""Train the uplifting model on a mocap-pipeline corpus with the authors' recipe.
 
-The paper's recipe: AdamW (lr 4e-5, weight decay 4e-6, both decayed by 0.99 per epoch;
-the weight decay is the paper's per-step decay, not multiplied by lr as torch's AdamW
-does, so torch gets ``weight_decay / lr`` and only lr is decayed),
-loss 0.5 * sequence MPJPE + 0.5 * centre MPJPE, input strides drawn per window, flips as
-within-batch augmentation (the second half of every batch is the mirrored first half),
-evaluation on the centre frame averaged over the original and the mirrored input, and an
-exponential moving average of the weights for evaluation.
+The recipe (``uplift.recipe``, shipped as ``uplift/configs/*.yaml``): AdamW with
+decoupled weight decay, lr and weight decay multiplied by 0.99 every 6,000 steps (one
+"epoch"), loss 0.5 * sequence MPJPE + 0.5 * centre MPJPE, input strides and key-frame
+phases drawn per window, flips in-batch (each loaded window followed by its mirror) or as
+separate samples, an optional EMA of the weights with the authors' warm-up. Batches come
+in the authors' order (``uplift.data``): pass after pass over all windows, each pass one
+shuffle, every window used once per pass. Validation (``uplift.evaluate.ValidationSet``)
+every ``val_interval`` epochs selects ``best.pt`` by ``best_metric`` (AW-MPJPE on
+Human3.6M, MPJPE otherwise).
 
-    python -m uplift.train --corpus demo_out/corpus --out runs/pt --epochs 10
+Files in the output folder: ``checkpoint.pt`` (everything needed to continue: model,
+EMA, optimiser, AMP scaler, step, RNG states, history; written at every epoch end and on
+Ctrl-C), ``best.pt`` (the evaluated weights of the best validation), ``history.json``,
+``config.yaml`` (the full recipe) and with TensorBoard ``tb/``. ``resume=True`` continues
+from ``checkpoint.pt`` to the same weights an uninterrupted run reaches (the batch of a
+step depends on the step number alone; drop path draws from the restored torch RNG).
+
+    uplift train --config amass_351 --corpus demo_out/corpus --out runs/pt
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
 import copy
+import dataclasses
 import json
+import math
+import signal
+import sys
+import threading
 import time
-from dataclasses import asdict, dataclass, field
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+import yaml
+from tqdm import tqdm
 
+from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
-from mocap_pipeline.loader import Corpus, PoseWindows, ShardMixSampler, ShardStream, WindowSpec
+from mocap_pipeline.loader import Corpus, PoseWindows
+from mocap_pipeline.regressors import load_joint_set
 
+from .data import StreamBatches, WindowStream, mirror
+from .evaluate import JointInfo, ValidationSet, corpus_sequences, predict_centre
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
 from .model import ModelConfig, UpliftUpsample, num_parameters
+from .recipe import (
+    TrainConfig,
+    config_from_mapping,
+    config_to_mapping,
+    ema_decay,
+    load_recipe,
+    lr_at,
+    weight_decay_at,
+)
+
+__all__ = ["TrainConfig", "TrainingInterrupted", "evaluate", "finetune", "flip_batch",
+           "load_checkpoint", "predict_centre", "pretrain", "resolve_device", "train"]
+
+CHECKPOINT_FORMAT = "uplift-train-1"
+#: config keys that may differ between a run and its resumed continuation
+_RESUMABLE_CHANGES = ("epochs", "max_steps", "num_workers", "device")
+
+flip_batch = mirror  # the former name
 
 
-@dataclass
-class TrainConfig:
-    frames: int = 81
-    out_stride: int = 2
-    in_strides: tuple[int, ...] = (4, 10, 20)
-    eval_stride: int = 10
-    batch_size: int = 512
-    epochs: int = 10
-    lr: float = 4e-5
-    weight_decay: float = 4e-6
-    lr_decay: float = 0.99
-    alpha: tuple[float, float] = (0.5, 0.5)
-    ema: float = 0.0          # > 0: keep an EMA of the weights with this decay, evaluate it
-    centre_stride: int = 1    # use every k-th frame as a window centre
-    max_steps: int = 0        # > 0: stop after this many steps (smoke runs)
-    seed: int = 0
-    num_workers: int = 0
-    device: str = "cpu"
-    model: ModelConfig = field(default_factory=ModelConfig)
+class TrainingInterrupted(Exception):
+    """Training stopped on request (Ctrl-C or a hook) after `step`; the checkpoint to
+    continue from is `checkpoint`."""
 
-    def spec(self) -> WindowSpec:
-        return WindowSpec(self.frames, self.out_stride, tuple(self.in_strides), self.eval_stride)
+    def __init__(self, step: int, checkpoint: Path) -> None:
+        super().__init__(f"interrupted after step {step}; saved {checkpoint} (continue "
+                         "with --resume)")
+        self.step, self.checkpoint = step, checkpoint
 
 
-def flip_batch(pose_2d: torch.Tensor, pose_3d: torch.Tensor, perm: torch.Tensor
-               ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mirror (B, M, J, 2) normalised 2D and (B, M, J, 3) camera 3D: x -> -x, sides swapped."""
-    sign2 = torch.tensor([-1.0, 1.0], dtype=pose_2d.dtype, device=pose_2d.device)
-    sign3 = torch.tensor([-1.0, 1.0, 1.0], dtype=pose_3d.dtype, device=pose_3d.device)
-    return pose_2d[:, :, perm] * sign2, pose_3d[:, :, perm] * sign3
-
-
-def with_flipped_half(batch: dict, perm: torch.Tensor) -> dict:
-    """Within-batch augmentation: the first half of the batch, then its mirror image."""
-    half = max(1, batch["pose_2d"].shape[0] // 2)
-    p2, p3 = batch["pose_2d"][:half], batch["pose_3d"][:half]
-    f2, f3 = flip_batch(p2, p3, perm)
-    mask = batch["keyframe_mask"][:half]
-    return {"pose_2d": torch.cat([p2, f2]), "pose_3d": torch.cat([p3, f3]),
-            "keyframe_mask": torch.cat([mask, mask])}
-
-
-@torch.no_grad()
-def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Tensor,
-                   perm: torch.Tensor, flip_average: bool = True) -> torch.Tensor:
-    """(B, J, 3) centre predictions, averaged with the un-mirrored prediction of the
-    mirrored input when `flip_average`."""
-    _, centre = model(pose_2d, mask)
-    if not flip_average:
-        return centre
-    sign = torch.tensor([-1.0, 1.0], dtype=pose_2d.dtype, device=pose_2d.device)
-    _, fc = model(pose_2d[:, :, perm] * sign, mask)
-    fc = fc[:, perm] * torch.tensor([-1.0, 1.0, 1.0], dtype=fc.dtype, device=fc.device)
-    return (centre + fc) / 2
+def resolve_device(name: str) -> torch.device:
+    """``auto``: CUDA when torch sees a GPU, else the CPU; ``cuda`` / ``cuda:N`` without
+    CUDA is a ConfigError that says why."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else \
+                f"built for CUDA {torch.version.cuda}, but no GPU is visible"
+            raise ConfigError(f"device {name!r}: CUDA is not available (torch "
+                              f"{torch.__version__} is {build}); use --device cpu or auto")
+        index = int(name.split(":")[1]) if ":" in name else 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"device {name!r}: only {torch.cuda.device_count()} GPU(s)")
+    elif name != "cpu":
+        raise ConfigError(f"device {name!r}: expected auto, cpu, cuda or cuda:N")
+    return torch.device(name)
 
 
 @torch.no_grad()
 def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "cpu",
              flip_average: bool = True, max_batches: int = 0, root: int = 0
              ) -> dict[str, float]:
-    """Centre-frame MPJPE, N-MPJPE, P-MPJPE (mm), PCK at 150 mm and AUC over a loader;
-    `root` is the joint set's root joint."""
+    """Centre-frame MPJPE, N-MPJPE, P-MPJPE (mm), PCK at 150 mm and AUC (5:5:150 mm) over
+    the batches of a PoseWindows loader (a quick score; the paper's protocol is
+    ``uplift.evaluate.evaluate_sequences``); `root` is the joint set's root joint."""
     model.eval()
     keys = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")
     sums, count = dict.fromkeys(keys, 0.0), 0
@@ -111,148 +126,429 @@ def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "c
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
-def _loaders(corpus_dir: str | Path, cfg: TrainConfig, train_split: str = "train",
-             val_split: str = "val"):
-    spec = cfg.spec()
-    train_ds = PoseWindows(Corpus(corpus_dir, train_split), spec, train=True,
-                           centre_stride=cfg.centre_stride, seed=cfg.seed)
-    val_corpus = Corpus(corpus_dir, val_split)
-    val_ds = PoseWindows(val_corpus, spec, train=False, centre_stride=cfg.centre_stride) \
-        if val_corpus.num_clips else None
-    sampler = ShardMixSampler(train_ds, seed=cfg.seed)
-    if cfg.num_workers > 0:  # each worker streams shard groups of its own
-        train = torch.utils.data.DataLoader(ShardStream(train_ds, sampler),
-                                            batch_size=cfg.batch_size,
-                                            num_workers=cfg.num_workers)
-    else:
-        train = torch.utils.data.DataLoader(train_ds, batch_size=cfg.batch_size,
-                                            sampler=sampler)
-    val = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size,
-                                      num_workers=cfg.num_workers) if val_ds else None
-    perm = torch.as_tensor(train_ds.corpus.flip_perm, dtype=torch.long)
-    return train_ds, sampler, train, val, perm
-
-
-def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
-             init: str | Path | None = None, train_split: str = "train",
-             val_split: str = "val") -> list[dict]:
-    """Train on the corpus's `train_split`, evaluate on `val_split` every epoch, and write
-    ``checkpoint.pt`` and ``history.json`` to `out_dir`. `init`: a checkpoint to start
-    from (fine-tuning). Returns the per-epoch history."""
-    cfg = cfg or TrainConfig()
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    train_ds, sampler, train, val, perm = _loaders(corpus_dir, cfg, train_split, val_split)
-    if init is not None:
-        model = load_checkpoint(init, cfg.device)
-        mcfg = model.cfg
-        if (mcfg.tokens, mcfg.num_joints) != (cfg.spec().tokens, len(train_ds.corpus.joint_names)):
-            raise ValueError(f"{init}: model takes {mcfg.tokens} frames x {mcfg.num_joints} "
-                             f"joints; the windows have {cfg.spec().tokens} x "
-                             f"{len(train_ds.corpus.joint_names)}")
-    else:
-        mcfg = copy.deepcopy(cfg.model)
-        mcfg.num_joints, mcfg.tokens = len(train_ds.corpus.joint_names), cfg.spec().tokens
-        model = UpliftUpsample(mcfg).to(cfg.device)
-    parameters = num_parameters(model)
-    ema = copy.deepcopy(model) if cfg.ema > 0 else None
-    # torch's AdamW decays by lr * weight_decay per step: divide so the per-step decay is
-    # the paper's, and decaying lr alone then decays both by lr_decay per epoch
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr,
-                            weight_decay=cfg.weight_decay / cfg.lr)
-    centre = cfg.spec().tokens // 2
-    root = train_ds.corpus.root
-    history, step = [], 0
-    for epoch in range(cfg.epochs):
-        train_ds.set_epoch(epoch)
-        sampler.set_epoch(epoch)
-        model.train()
-        t0, losses = time.perf_counter(), []
-        for batch in train:
-            b = with_flipped_half(batch, perm)
-            seq, cen = model(b["pose_2d"].to(cfg.device), b["keyframe_mask"].to(cfg.device))
-            loss = uplift_loss(seq, cen, b["pose_3d"].to(cfg.device), centre, cfg.alpha, root)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if ema is not None:
-                with torch.no_grad():
-                    for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
-                        pe.mul_(cfg.ema).add_(pm, alpha=1 - cfg.ema)
-            losses.append(float(loss.detach()))
-            step += 1
-            if cfg.max_steps and step >= cfg.max_steps:
-                break
-        for group in opt.param_groups:  # per-step decay = lr * wd follows lr
-            group["lr"] *= cfg.lr_decay
-        scores = evaluate(ema or model, val, perm, cfg.device, root=root) \
-            if val is not None else {}
-        history.append({"epoch": epoch, "steps": step, "parameters": parameters,
-                        "train_loss_m": float(np.mean(losses)),
-                        "seconds": round(time.perf_counter() - t0, 2), **scores})
-        state = {"model": (ema or model).state_dict(), "model_config": asdict(mcfg),
-                 "train_config": asdict(cfg), "epoch": epoch}
-        write_atomic(out / "checkpoint.pt", lambda tmp, state=state: torch.save(state, tmp))
-        write_json(out / "history.json", history)
-        if cfg.max_steps and step >= cfg.max_steps:
-            break
-    return history
-
-
-def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path,
-             cfg: TrainConfig | None = None, val_split: str = "test") -> list[dict]:
-    """Fine-tune a pre-trained checkpoint on a target-dataset corpus (e.g. Human3.6M from
-    ``mocap-pipeline h36m``) with the paper's fine-tuning rates (lr 2e-5, weight decay
-    2e-6 unless `cfg` says otherwise), evaluating on `val_split` (S9, S11: ``test``)."""
-    cfg = cfg or TrainConfig(lr=2e-5, weight_decay=2e-6)
-    return pretrain(corpus_dir, out_dir, cfg, init=checkpoint, val_split=val_split)
-
-
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
-    """The model saved by `pretrain` (weights_only: nothing in the file can run code)."""
+    """The evaluated model of a ``checkpoint.pt`` / ``best.pt`` (the EMA weights when the
+    run kept an EMA). weights_only: nothing in the file can run code."""
     ckpt = torch.load(path, map_location=device, weights_only=True)
-    cfg = ckpt["model_config"]
-    model = UpliftUpsample(ModelConfig(**{**cfg, "strides": tuple(cfg["strides"]),
-                                          "paddings": tuple(cfg["paddings"])}))
+    model = UpliftUpsample(_model_config(ckpt["model_config"]))
     model.load_state_dict(ckpt["model"])
     return model.to(device)
 
 
+def checkpoint_config(path: str | Path) -> TrainConfig | None:
+    """The TrainConfig a checkpoint was trained with (None for files without one)."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    data = ckpt.get("train_config")
+    return None if data is None else _train_config(data, str(path))
+
+
+def checkpoint_joints(path: str | Path) -> JointInfo:
+    """The joint set (names, root, flip permutation) a checkpoint's model was trained on;
+    files without it (17 joints) are taken as ``h36m17``."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if ckpt.get("joints"):
+        j = ckpt["joints"]
+        return JointInfo(list(j["names"]), int(j["root"]), [int(i) for i in j["flip_perm"]])
+    n = int(ckpt["model_config"]["num_joints"])
+    if n != 17:
+        raise ConfigError(f"{path}: no joint set stored and {n} joints (not h36m17)")
+    js = load_joint_set("h36m17")
+    return JointInfo(js.names, js.root, [int(i) for i in js.flip_permutation()])
+
+
+def _model_config(data: dict) -> ModelConfig:
+    data = dict(data)
+    data["strides"] = tuple(data.get("strides", ()))
+    data["paddings"] = tuple(tuple(p) for p in data.get("paddings", ()))
+    return ModelConfig(**data)
+
+
+def _train_config(data: dict, where: str) -> TrainConfig:
+    data = copy.deepcopy(data)
+    data["model"] = {k: v for k, v in data["model"].items()
+                     if k not in ("num_joints", "tokens")}
+    return config_from_mapping(data, where)
+
+
+# ------------------------------------------------------------------ Ctrl-C
+
+
+class _StopRequest:
+    """First SIGINT: stop after the current step (the handler only sets a flag, so no
+    step is cut in half); a second one aborts at once. Installed only in the main
+    thread; restored on exit."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this step (Ctrl-C again to abort without saving)",
+              file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _ignore_sigint(_: int) -> None:
+    """DataLoader workers leave Ctrl-C to the main process, which saves and shuts them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# ------------------------------------------------------------------ state
+
+
+def _rng_state() -> dict[str, Any]:
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
+    a, b = config_to_mapping(saved), config_to_mapping(now)
+    for d in (a, b):
+        d["model"] = {k: v for k, v in d["model"].items() if k not in ("num_joints", "tokens")}
+    return [k for k in a if k not in _RESUMABLE_CHANGES and a[k] != b.get(k)]
+
+
+@dataclasses.dataclass
+class _Run:
+    step: int = 0
+    history: list = dataclasses.field(default_factory=list)
+    best: dict | None = None
+    loss_sum: float = 0.0
+    loss_count: int = 0
+    seconds: float = 0.0
+
+
+def _save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
+                     model, ema, opt, scaler, run: _Run, stream: WindowStream) -> Path:
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "model": (ema or model).state_dict(),
+        "raw_model": model.state_dict() if ema is not None else None,
+        "model_config": asdict(mcfg), "train_config": config_to_mapping(cfg),
+        "joints": asdict(joints), "epoch": run.step // cfg.steps_per_epoch, "step": run.step,
+        "train_state": {
+            "optimizer": opt.state_dict(),
+            "scaler": scaler.state_dict() if scaler is not None else None,
+            "rng": _rng_state(), "history": run.history, "best": run.best,
+            "epoch_loss": [run.loss_sum, run.loss_count], "seconds": run.seconds,
+            "stream": {"step": run.step, "per_step": stream.per_step,
+                       "pass_length": stream.pass_length, "seed": stream.seed,
+                       "shuffle": stream.shuffle},
+        },
+    }
+    path = out / "checkpoint.pt"
+    write_atomic(path, lambda tmp: torch.save(state, tmp))
+    return path
+
+
+# ------------------------------------------------------------------ training
+
+
+def _log_line(row: dict) -> str:
+    def clean(v: Any) -> Any:
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    return json.dumps({k: clean(v) for k, v in row.items()})
+
+
+def _tensorboard(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise ConfigError("TensorBoard logging needs the tensorboard package: pip install "
+                          "'mocap-pipeline[train]' (or pip install tensorboard)") from None
+    return SummaryWriter(str(out / "tb"))
+
+
+def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
+          init: str | Path | None = None, resume: bool = False, progress: bool = False,
+          log: Callable[[str], None] | None = None, tensorboard: bool = False,
+          on_step: Callable[[int], bool | None] | None = None,
+          note: Callable[[str], None] | None = None) -> list[dict]:
+    """Train on the corpus's ``cfg.train_split``, validating on ``cfg.val_split``.
+
+    init: a checkpoint whose weights start the run (fine-tuning); resume: continue the run
+    in `out_dir` from its ``checkpoint.pt`` (the config must match, except epochs,
+    max_steps, workers and device). progress: a tqdm bar per epoch (loss, steps/s).
+    log: called with one JSON line per epoch as it ends; note: with other messages
+    (resuming, selection metric). on_step(step): called after each
+    step; returning True stops the run like Ctrl-C (saves, raises TrainingInterrupted).
+    Returns the history (one dict per epoch; validation scores in mm)."""
+    cfg = copy.deepcopy(cfg or TrainConfig())
+    cfg.check()
+    out = Path(out_dir)
+    device = resolve_device(cfg.device)
+    say = log or (lambda _: None)
+    tell = note or (lambda _: None)
+    ckpt_path = out / "checkpoint.pt"
+    saved = None
+    if resume:
+        if not ckpt_path.is_file():
+            raise ConfigError(f"{ckpt_path}: nothing to resume (no checkpoint.pt)")
+        saved = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if saved.get("format") != CHECKPOINT_FORMAT:
+            raise ConfigError(f"{ckpt_path}: not a resumable training checkpoint")
+        diff = _config_differences(_train_config(saved["train_config"], str(ckpt_path)), cfg)
+        if diff:
+            raise ConfigError(f"{ckpt_path}: the run was made with other values of "
+                              f"{', '.join(diff)}; resume with the same config")
+    elif ckpt_path.is_file():
+        raise ConfigError(f"{out}: holds a training checkpoint already; continue it with "
+                          "--resume or choose another output folder")
+
+    torch.manual_seed(cfg.seed)
+    spec = cfg.spec()
+    corpus = Corpus(corpus_dir, cfg.train_split)
+    if not corpus.num_clips:
+        raise ConfigError(f"{corpus_dir}: no clips in split {cfg.train_split!r}")
+    if cfg.shuffle == "global":  # random access to any window: keep every shard read
+        corpus.cache_shards = max(corpus.cache_shards, len(corpus.shards))
+    windows = PoseWindows(corpus, spec, train=True, centre_stride=cfg.centre_stride,
+                          seed=cfg.seed)
+    stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
+                          cfg.shuffle, cfg.shards_at_once, cfg.seed)
+    batches = StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm)
+    joints = JointInfo(list(corpus.joint_names), int(corpus.root),
+                       [int(i) for i in corpus.flip_perm])
+
+    val_seqs, _ = corpus_sequences(corpus_dir, cfg.val_split)
+    val = None
+    best_metric = cfg.best_metric
+    if not val_seqs:
+        warnings.warn(f"{corpus_dir}: no clips in split {cfg.val_split!r}: no validation; "
+                      "best.pt will be the last weights", stacklevel=2)
+    else:
+        val = ValidationSet(val_seqs, spec, cfg.in_strides, joints, cfg.val_centre_stride,
+                            seed=cfg.seed)
+        if best_metric == "auto":
+            best_metric = "aw_mpjpe_mm" if val.actions else "mpjpe_mm"
+        elif best_metric.startswith("aw_") and not val.actions:
+            best_metric = best_metric[3:]  # as the authors: no actions, no AW
+            tell(f"split {cfg.val_split!r} has no actions: selecting by {best_metric}")
+
+    if init is not None:
+        model = load_checkpoint(init, "cpu")
+        mcfg = model.cfg
+        if (mcfg.tokens, mcfg.num_joints) != (spec.tokens, len(corpus.joint_names)):
+            raise ValueError(f"{init}: model takes {mcfg.tokens} frames x {mcfg.num_joints} "
+                             f"joints; the windows have {spec.tokens} x "
+                             f"{len(corpus.joint_names)}")
+    else:
+        mcfg = copy.deepcopy(cfg.model)
+        mcfg.num_joints, mcfg.tokens = len(corpus.joint_names), spec.tokens
+        model = UpliftUpsample(mcfg)
+    model.to(device)
+    ema = copy.deepcopy(model) if cfg.ema > 0 else None
+    if ema is not None:
+        ema.requires_grad_(False)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, eps=1e-8,
+                            weight_decay=cfg.weight_decay / cfg.lr)
+    amp_dtype = None
+    if device.type == "cuda" and cfg.amp:
+        amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
+
+    run = _Run()
+    if saved is not None:
+        model.load_state_dict(saved["raw_model"] if saved.get("raw_model") else saved["model"])
+        if ema is not None:
+            ema.load_state_dict(saved["model"])
+        ts = saved["train_state"]
+        opt.load_state_dict(ts["optimizer"])
+        if scaler is not None and ts.get("scaler"):
+            scaler.load_state_dict(ts["scaler"])
+        run = _Run(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])
+        _set_rng_state(ts["rng"])
+        tell(f"resuming after step {run.step}")
+    out.mkdir(parents=True, exist_ok=True)
+    config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
+    write_atomic(out / "config.yaml", lambda tmp: tmp.write_text(config_text))
+    writer = _tensorboard(out) if tensorboard else None
+
+    parameters = num_parameters(model)
+    centre, root, total = spec.tokens // 2, corpus.root, cfg.total_steps
+    loader = torch.utils.data.DataLoader(
+        batches, batch_size=None, sampler=range(run.step, total),
+        num_workers=cfg.num_workers, pin_memory=device.type == "cuda",
+        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
+        generator=torch.Generator().manual_seed(cfg.seed))  # not the global torch RNG
+
+    def end_epoch(epoch: int) -> None:
+        e_model = ema or model
+        scores = val.score(e_model, cfg.val_flip, cfg.batch_size, device) \
+            if val is not None and (epoch % cfg.val_interval == 0 or run.step >= total) else {}
+        steps_done = run.step - (epoch - 1) * cfg.steps_per_epoch
+        row = {"epoch": epoch, "steps": run.step, "parameters": parameters,
+               "lr": lr_at(cfg, run.step - 1), "weight_decay": weight_decay_at(cfg, run.step - 1),
+               "train_loss_m": run.loss_sum / max(run.loss_count, 1),
+               "seconds": round(run.seconds, 2),
+               "steps_per_s": round(steps_done / run.seconds, 3) if run.seconds else None,
+               **scores}
+        if scores and best_metric in scores and (
+                run.best is None or scores[best_metric] < run.best["value"]):
+            run.best = {"metric": best_metric, "value": scores[best_metric], "epoch": epoch,
+                        "step": run.step}
+            _save_best(out, e_model, mcfg, joints, cfg, run, scores)
+        elif val is None or not run.best:
+            _save_best(out, e_model, mcfg, joints, cfg, run, scores)
+        run.history.append(row)
+        run.loss_sum, run.loss_count, run.seconds = 0.0, 0, 0.0
+        write_json(out / "history.json", run.history)
+        _save_checkpoint(out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream)
+        say(_log_line(row))
+        if writer is not None:
+            for k, v in row.items():
+                if isinstance(v, int | float) and k not in ("epoch", "parameters"):
+                    writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
+            writer.flush()
+
+    bar = None
+    try:
+        with _StopRequest() as stop:
+            tick = time.perf_counter()
+            model.train()
+            for batch in loader:
+                epoch = run.step // cfg.steps_per_epoch + 1
+                if bar is None:
+                    first = (epoch - 1) * cfg.steps_per_epoch
+                    bar = tqdm(total=min(cfg.steps_per_epoch, total - first),
+                               initial=run.step - first, desc=f"epoch {epoch}/{cfg.epochs}",
+                               unit="step", disable=not progress, dynamic_ncols=True,
+                               leave=False)
+                set_step_rates(opt, cfg, run.step)
+                p2 = batch["pose_2d"].to(device, non_blocking=True)
+                mask = batch["keyframe_mask"].to(device, non_blocking=True)
+                target = batch["pose_3d"].to(device, non_blocking=True)
+                with torch.autocast(device.type, dtype=amp_dtype) if amp_dtype else \
+                        contextlib.nullcontext():
+                    seq, cen = model(p2, mask)
+                loss = uplift_loss(seq.float(), cen.float(), target, centre, cfg.alpha, root)
+                opt.zero_grad(set_to_none=True)
+                if scaler is not None:
+                    scaler.scale(loss).backward()
+                    scaler.step(opt)
+                    scaler.update()
+                else:
+                    loss.backward()
+                    opt.step()
+                if ema is not None:
+                    _ema_update(ema, model, ema_decay(run.step, cfg.ema))
+                run.step += 1
+                run.loss_sum += float(loss.detach())
+                run.loss_count += 1
+                now = time.perf_counter()
+                run.seconds += now - tick
+                tick = now
+                bar.update(1)
+                bar.set_postfix(loss=f"{run.loss_sum / run.loss_count:.4f}")
+                if run.step % cfg.steps_per_epoch == 0 or run.step >= total:
+                    bar.close()
+                    bar = None
+                    end_epoch(epoch)
+                    model.train()
+                    tick = time.perf_counter()
+                if (on_step is not None and on_step(run.step)) or stop.requested:
+                    if run.step < total:
+                        raise TrainingInterrupted(run.step, _save_checkpoint(
+                            out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream))
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
+    return run.history
+
+
+def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
+    """lr and weight decay of step `step` in every param group of a torch AdamW. Torch
+    removes ``lr * weight_decay`` of each weight per step; the authors' (decoupled,
+    tensorflow_addons) AdamW removes ``weight_decay`` itself, so torch gets
+    ``weight_decay_at / lr_at``."""
+    lr = lr_at(cfg, step)
+    for group in opt.param_groups:
+        group["lr"], group["weight_decay"] = lr, weight_decay_at(cfg, step) / lr
+
+
+def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """ema <- decay * ema + (1 - decay) * model, for every parameter and float buffer."""
+    with torch.no_grad():
+        for e, m in zip(ema.state_dict().values(), model.state_dict().values(), strict=True):
+            if e.dtype.is_floating_point:
+                e.mul_(decay).add_(m, alpha=1 - decay)
+            else:
+                e.copy_(m)
+
+
+def _save_best(out: Path, model: torch.nn.Module, mcfg: ModelConfig, joints: JointInfo,
+               cfg: TrainConfig, run: _Run, scores: dict) -> None:
+    state = {"model": model.state_dict(), "model_config": asdict(mcfg), "joints": asdict(joints),
+             "train_config": config_to_mapping(cfg), "step": run.step,
+             "best": run.best, "scores": scores}
+    write_atomic(out / "best.pt", lambda tmp: torch.save(state, tmp))
+
+
+def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
+             init: str | Path | None = None, train_split: str | None = None,
+             val_split: str | None = None, **kwargs: Any) -> list[dict]:
+    """``train`` with the given splits (default: the config's, ``train`` / ``val``); the
+    default config is ``TrainConfig()`` (the AMASS recipe). Writes ``checkpoint.pt``,
+    ``best.pt`` and ``history.json`` to `out_dir`; returns the per-epoch history."""
+    cfg = copy.deepcopy(cfg or TrainConfig())
+    cfg.train_split = train_split or cfg.train_split
+    cfg.val_split = val_split or cfg.val_split
+    return train(corpus_dir, out_dir, cfg, init=init, **kwargs)
+
+
+def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path,
+             cfg: TrainConfig | None = None, val_split: str = "test",
+             **kwargs: Any) -> list[dict]:
+    """Fine-tune a pre-trained checkpoint on a target-dataset corpus (e.g. Human3.6M from
+    ``mocap-pipeline h36m``), by default with the authors' fine-tuning recipe
+    ``h36m_351_pt`` (3 epochs of 6,000 steps, lr 2e-5, weight decay 2e-6), validating
+    and selecting on `val_split` (S9, S11: ``test``)."""
+    cfg = copy.deepcopy(cfg or load_recipe("h36m_351_pt"))
+    cfg.val_split = val_split
+    return train(corpus_dir, out_dir, cfg, init=checkpoint, **kwargs)
+
+
+def baseline_scores(corpus_dir: str | Path, cfg: TrainConfig, split: str = "val"
+                      ) -> dict[str, float]:
+    """Baselines for a learning check: validation MPJPE (mm) of the mean root-relative
+    training pose and of the zero pose, on the centres of ``ValidationSet``."""
+    train_seqs, joints = corpus_sequences(corpus_dir, cfg.train_split)
+    rel = [s.pose_3d - s.pose_3d[:, joints.root: joints.root + 1] for s in train_seqs]
+    mean_pose = np.concatenate(rel).mean(0)
+    val_seqs, _ = corpus_sequences(corpus_dir, split)
+    gts = np.concatenate([s.pose_3d[::cfg.val_centre_stride] for s in val_seqs])
+    g = torch.from_numpy(gts.astype(np.float64))
+    m = torch.from_numpy(np.broadcast_to(mean_pose, gts.shape).astype(np.float64))
+    return {"mean_pose_mpjpe_mm": 1000 * float(mpjpe(m, g, joints.root)),
+            "zero_pose_mpjpe_mm": 1000 * float(mpjpe(torch.zeros_like(g), g, joints.root))}
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="Pre-train the uplifting model on a corpus.")
-    ap.add_argument("--corpus", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    ap.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
-    ap.add_argument("--frames", type=int, default=TrainConfig.frames)
-    ap.add_argument("--out-stride", type=int, default=TrainConfig.out_stride)
-    ap.add_argument("--in-strides", type=int, nargs="+", default=[4, 10, 20])
-    ap.add_argument("--eval-stride", type=int, default=None,
-                    help="input stride for evaluation (default 10 if trained with it, else "
-                         "the first of --in-strides)")
-    ap.add_argument("--lr", type=float, default=None, help="default 4e-5 (2e-5 with --init)")
-    ap.add_argument("--ema", type=float, default=0.0)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--workers", type=int, default=0)
-    ap.add_argument("--init", help="checkpoint to fine-tune (then lr 2e-5, weight decay 2e-6 "
-                    "unless --lr is given, evaluated on --val-split)")
-    ap.add_argument("--val-split", default=None, help="default: val, or test with --init")
-    args = ap.parse_args(argv)
-    lr = args.lr if args.lr is not None else (2e-5 if args.init else 4e-5)
-    eval_stride = args.eval_stride or (10 if 10 in args.in_strides else args.in_strides[0])
-    cfg = TrainConfig(frames=args.frames, out_stride=args.out_stride,
-                      in_strides=tuple(args.in_strides), eval_stride=eval_stride,
-                      batch_size=args.batch_size, epochs=args.epochs, lr=lr,
-                      weight_decay=lr / 10, ema=args.ema, device=args.device,
-                      num_workers=args.workers)
-    val_split = args.val_split or ("test" if args.init else "val")
-    history = finetune(args.init, args.corpus, args.out, cfg, val_split) if args.init else \
-        pretrain(args.corpus, args.out, cfg, val_split=val_split)
-    for row in history:
-        print(json.dumps(row))
-    return 0
+    """``python -m uplift.train ...`` = ``uplift train ...``."""
+    from .cli import main as cli_main
+
+    return cli_main(["train", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -1,0 +1,207 @@
+"""``uplift``: train, fine-tune, evaluate and run the uplifting model.
+
+    uplift train --config amass_351 --corpus amass_corpus --out runs/pt
+    uplift train --out runs/pt --corpus amass_corpus --resume        # after Ctrl-C / a crash
+    uplift finetune --checkpoint runs/pt/best.pt --corpus h36m_corpus --out runs/ft
+    uplift evaluate --checkpoint runs/ft/best.pt --corpus h36m_corpus --split test
+    uplift predict --checkpoint runs/ft/best.pt --input data_2d_h36m_cpn_ft_h36m_dbb.npz \\
+        --output poses_3d.npz
+
+``--config`` takes a shipped recipe (amass_351, h36m_351, h36m_351_pt, h36m_81) or a YAML
+file; ``--set key=value`` (repeatable; ``model.key=value`` for the model) and the
+shortcut flags override single keys. Exit status: 0 done, 2 bad input or config (the
+message says which file / key), 130 interrupted (the checkpoint is saved; continue with
+``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+from mocap_pipeline.errors import PipelineError
+
+from .recipe import RECIPES, apply_overrides, config_from_mapping, config_to_mapping, load_recipe
+
+#: shortcut flag -> config key
+_SHORTCUTS = {"epochs": "epochs", "steps_per_epoch": "steps_per_epoch",
+              "max_steps": "max_steps", "batch_size": "batch_size", "lr": "lr",
+              "weight_decay": "weight_decay", "ema": "ema", "device": "device",
+              "workers": "num_workers", "seed": "seed", "train_split": "train_split",
+              "val_split": "val_split"}
+
+
+def _training_args(p: argparse.ArgumentParser, default_config: str) -> None:
+    p.add_argument("--corpus", required=True, help="corpus folder (manifest.json + shards)")
+    p.add_argument("--out", required=True, help="output folder (checkpoint.pt, best.pt, ...)")
+    p.add_argument("--config", default=None,
+                   help=f"recipe: {', '.join(RECIPES)} or a YAML file (default "
+                        f"{default_config}; with --resume the run's own)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="override one config key (YAML value)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its checkpoint.pt")
+    p.add_argument("--tensorboard", action="store_true", help="write TensorBoard logs to "
+                   "OUT/tb (needs the train extra)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    for flag, key in _SHORTCUTS.items():
+        kind = {"lr": float, "weight_decay": float, "ema": float, "device": str,
+                "train_split": str, "val_split": str}.get(flag, int)
+        p.add_argument("--" + flag.replace("_", "-"), type=kind, default=None,
+                       help=f"= --set {key}=...")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="uplift", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train on a corpus (AMASS pre-training by default)")
+    _training_args(t, "amass_351")
+    t.add_argument("--init", help="start from the weights of this checkpoint")
+    f = sub.add_parser("finetune", help="fine-tune a pre-trained checkpoint")
+    _training_args(f, "h36m_351_pt")
+    f.add_argument("--checkpoint", required=True, help="pre-trained checkpoint (.pt)")
+    e = sub.add_parser("evaluate", help="the paper's evaluation protocol")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--corpus", required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--protocol", default="auto", choices=("auto", "h36m", "3dhp", "frames"))
+    e.add_argument("--in-strides", type=int, nargs="+", default=None,
+                   help="key-frame strides to evaluate (default: those of training)")
+    e.add_argument("--model-fps", type=float, default=None,
+                   help="frame rate the model runs at (3dhp default 25; clips at a higher "
+                        "rate are sampled down and the predictions upsampled)")
+    e.add_argument("--no-flip", action="store_true", help="no flip averaging")
+    e.add_argument("--batch-size", type=int, default=256)
+    e.add_argument("--device", default="auto")
+    e.add_argument("--out", default=None, help="report path without suffix (default: "
+                   "next to the checkpoint, eval_<split>)")
+    r = sub.add_parser("predict", help="3D poses from a 2D keypoint file or a corpus")
+    r.add_argument("--checkpoint", required=True)
+    r.add_argument("--input", required=True, help="VideoPose3D-style .npz or corpus folder")
+    r.add_argument("--output", required=True, help=".npz to write")
+    r.add_argument("--split", default="test", help="corpus split (corpus input)")
+    r.add_argument("--in-stride", type=int, default=None,
+                   help="key-frame stride s_in (default: the smallest of training)")
+    r.add_argument("--width", type=float, default=None, help="image width, pixels")
+    r.add_argument("--height", type=float, default=None, help="image height, pixels")
+    r.add_argument("--no-flip", action="store_true")
+    r.add_argument("--batch-size", type=int, default=256)
+    r.add_argument("--device", default="auto")
+    return ap
+
+
+def _config(args: argparse.Namespace, default: str):
+    from .train import checkpoint_config
+
+    overrides = list(args.overrides)
+    overrides += [f"{key}={getattr(args, flag)}" for flag, key in _SHORTCUTS.items()
+                  if getattr(args, flag) is not None]
+    resumed = Path(args.out) / "checkpoint.pt"
+    if args.config is None and args.resume and resumed.is_file():
+        saved = checkpoint_config(resumed)
+        if saved is not None:
+            data = config_to_mapping(saved)
+            return config_from_mapping(apply_overrides(data, overrides), str(resumed))
+    return load_recipe(args.config or default, overrides)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .train import train
+
+    default = "h36m_351_pt" if args.command == "finetune" else "amass_351"
+    cfg = _config(args, default)
+    init = args.checkpoint if args.command == "finetune" else args.init
+    with warnings.catch_warnings():
+        warnings.simplefilter("once")  # the synthetic-data notice once, not per read
+        history = train(args.corpus, args.out, cfg, init=None if args.resume else init,
+                        resume=args.resume, progress=not args.no_progress and sys.stderr.isatty(),
+                        log=lambda line: print(line, flush=True), tensorboard=args.tensorboard,
+                        note=lambda text: print(f"uplift: {text}", file=sys.stderr))
+    if history:
+        best = history[-1]
+        print(f"done: {best['steps']} steps; outputs in {args.out}", file=sys.stderr)
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import corpus_sequences, evaluate_sequences, write_report
+    from .train import checkpoint_config, checkpoint_joints, load_checkpoint, resolve_device
+
+    device = resolve_device(args.device)
+    model = load_checkpoint(args.checkpoint, str(device))
+    cfg = checkpoint_config(args.checkpoint)
+    spec, strides = _spec(model, cfg, args.in_strides)
+    seqs, joints = corpus_sequences(args.corpus, args.split)
+    if not seqs:
+        raise PipelineError(f"{args.corpus}: no clips in split {args.split!r}")
+    trained = checkpoint_joints(args.checkpoint)
+    if trained.names != joints.names:
+        raise PipelineError(f"{args.checkpoint}: trained on joints {trained.names}; the corpus "
+                            f"has {joints.names}")
+    report = evaluate_sequences(model, seqs, spec, strides, joints, args.protocol,
+                                not args.no_flip, args.model_fps, args.batch_size, device)
+    report.update(checkpoint=str(args.checkpoint), corpus=str(args.corpus), split=args.split)
+    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"eval_{args.split}"
+    js, md = write_report(report, out, f"{Path(args.checkpoint).name} on {args.split}")
+    print(Path(md).read_text())
+    print(f"wrote {js} and {md}", file=sys.stderr)
+    return 0
+
+
+def _spec(model, cfg, strides):
+    from mocap_pipeline.loader import WindowSpec
+
+    if cfg is None:
+        raise PipelineError("the checkpoint stores no training config (frames, strides)")
+    strides = list(strides or cfg.in_strides)
+    spec = WindowSpec(cfg.frames, cfg.out_stride, tuple(strides))
+    if spec.tokens != model.cfg.tokens:
+        raise PipelineError(f"model takes {model.cfg.tokens} tokens, the config "
+                            f"{spec.tokens}")
+    return spec, strides
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from .predict import predict_file
+    from .train import checkpoint_config, checkpoint_joints, load_checkpoint, resolve_device
+
+    device = resolve_device(args.device)
+    model = load_checkpoint(args.checkpoint, str(device))
+    cfg = checkpoint_config(args.checkpoint)
+    s_in = args.in_stride or (cfg.eval_stride if cfg and cfg.eval_stride else None) or \
+        (min(cfg.in_strides) if cfg else None)
+    spec, _ = _spec(model, cfg, [s_in])
+    summary = predict_file(model, args.input, args.output, spec, s_in,
+                           checkpoint_joints(args.checkpoint), args.split, not args.no_flip,
+                           args.width, args.height, args.batch_size, device)
+    print(json.dumps(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``uplift`` console script; returns the exit status."""
+    from .train import TrainingInterrupted
+
+    args = _parser().parse_args(argv)
+    try:
+        if args.command in ("train", "finetune"):
+            return _train(args)
+        if args.command == "evaluate":
+            return _evaluate(args)
+        return _predict(args)
+    except TrainingInterrupted as exc:
+        print(f"uplift: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("uplift: interrupted", file=sys.stderr)
+        return 130
+    except (PipelineError, ValueError) as exc:  # bad input / config: the message says which
+        print(f"uplift: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

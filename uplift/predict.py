@@ -1,0 +1,135 @@
+"""3D poses from 2D keypoints with a trained model, at every frame of every sequence.
+
+Inputs:
+
+- a 2D keypoint file in VideoPose3D's layout (``data_2d_h36m_cpn_ft_h36m_dbb.npz``,
+  ``data_2d_custom_*.npz``): ``positions_2d`` = {subject: {action: [per-camera (T, J, 2)
+  pixels]}} and ``metadata`` (``layout_name``, ``num_joints``, ``keypoints_symmetry``,
+  for custom files ``video_metadata`` = {subject: {"w", "h"}}). The image size comes
+  from ``--width`` / ``--height``, else ``video_metadata``, else the Human3.6M camera of
+  that subject and camera number. The file is read with a restricted unpickler.
+- a corpus folder (``manifest.json``): every clip of a split.
+
+Each sequence is processed as in the test protocol (``uplift.evaluate``): windows centred
+at every multiple of s_out, key-frames every `s_in` frames from the first frame (only
+they are read), flip-averaged centre outputs, linear interpolation in between.
+
+Output (``.npz``): ``positions_3d`` = {subject: {action: [per-camera (T, J, 3)]}}
+root-relative camera-frame metres, as pickled dicts (open with ``allow_pickle=True``),
+and ``metadata`` (``s_in``, joint names, source).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.files import write_atomic
+from mocap_pipeline.loader import WindowSpec
+from mocap_pipeline.sources.h36m import read_npz_object
+
+from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
+from .model import UpliftUpsample
+
+
+@functools.cache
+def _h36m_sizes() -> dict[str, list[tuple[float, float]]]:
+    """{subject: [(width, height) per camera, in the calibration's order]} of Human3.6M."""
+    sizes: dict[str, list[tuple[float, float]]] = {}
+    for c in load_rig("h36m").cameras:
+        sizes.setdefault(c.name.split("/")[0], []).append((float(c.width), float(c.height)))
+    return sizes
+
+
+def _image_size(subject: str, camera: int, meta: dict, width: float | None,
+                height: float | None, where: str) -> tuple[float, float]:
+    if width and height:
+        return float(width), float(height)
+    video = (meta.get("video_metadata") or {}).get(subject) if isinstance(meta, dict) else None
+    if isinstance(video, dict) and "w" in video and "h" in video:
+        return float(video["w"]), float(video["h"])
+    cams = _h36m_sizes().get(subject, [])
+    if camera < len(cams):
+        return cams[camera]
+    raise ConfigError(f"{where}: image size of {subject} camera {camera} unknown: give "
+                      "--width and --height (pixels)")
+
+
+def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | None = None,
+                            height: float | None = None
+                            ) -> dict[str, dict[str, list[EvalSequence]]]:
+    """{subject: {action: [per-camera EvalSequence]}} of a VideoPose3D 2D keypoint file,
+    2D normalised (``X / w * 2 - [1, h / w]``), no 3D (zeros)."""
+    data = read_npz_object(path, "positions_2d")
+    try:
+        meta = read_npz_object(path, "metadata")
+    except Exception:  # optional
+        meta = {}
+    meta = meta if isinstance(meta, dict) else {}
+    layout = meta.get("layout_name")
+    if layout not in (None, "h36m", "custom") or int(meta.get("num_joints", num_joints)) \
+            != num_joints:
+        raise ConfigError(f"{path}: 2D joints in layout {layout!r} with "
+                          f"{meta.get('num_joints')} joints; the model takes {num_joints} "
+                          "joints in its training order (h36m17 for ours)")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: positions_2d is not a dict of subjects")
+    out: dict[str, dict[str, list[EvalSequence]]] = {}
+    for subject, actions in data.items():
+        for action, views in actions.items():
+            seqs = []
+            for ci, view in enumerate(views):
+                view = np.asarray(view, dtype=np.float64)[..., :2]
+                if view.ndim != 3 or view.shape[1] != num_joints:
+                    raise ConfigError(f"{path}: {subject}/{action} camera {ci} has shape "
+                                      f"{view.shape}; expected (T, {num_joints}, 2)")
+                w, h = _image_size(str(subject), ci, meta, width, height, str(path))
+                p2d = (view / w * 2 - [1.0, h / w]).astype(np.float32)
+                seqs.append(EvalSequence(p2d, np.zeros(p2d.shape[:2] + (3,), np.float32),
+                                         name=f"{subject}/{action}#{ci}",
+                                         subject=str(subject), sequence=str(action)))
+            out.setdefault(str(subject), {})[str(action)] = seqs
+    return out
+
+
+def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
+                 spec: WindowSpec, s_in: int, joints: JointInfo, split: str = "test",
+                 flip_average: bool = True, width: float | None = None,
+                 height: float | None = None, batch_size: int = 512,
+                 device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Predict every sequence of a keypoint file or corpus folder `source`; write
+    `output` (.npz); returns a summary (sequences, frames)."""
+    source = Path(source)
+    if source.is_dir():
+        seqs, _ = corpus_sequences(source, split)
+        grouped: dict[str, dict[str, list[EvalSequence]]] = {}
+        for s in seqs:
+            grouped.setdefault(s.subject, {}).setdefault(s.sequence, []).append(s)
+    else:
+        grouped = keypoint_file_sequences(source, model.cfg.num_joints, width, height)
+    flat = [s for acts in grouped.values() for views in acts.values() for s in views]
+    preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
+                                  None, batch_size, device)
+    it = iter(preds)
+    positions = {subject: {action: [next(it).astype(np.float32) for _ in views]
+                           for action, views in acts.items()}
+                 for subject, acts in grouped.items()}
+    meta = {"s_in": int(s_in), "out_stride": spec.out_stride, "frames": spec.frames,
+            "joint_names": list(joints.names), "units": "metres, root-relative, camera frame",
+            "source": str(source), "clip_ids": [s.name for s in flat]}
+    output = Path(output)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, positions_3d=np.array(positions, dtype=object),
+                                metadata=np.array(meta, dtype=object))
+
+    write_atomic(output, write)
+    return {"sequences": len(flat), "frames": int(sum(len(s) for s in flat)),
+            "output": str(output)}

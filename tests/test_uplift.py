@@ -177,21 +177,33 @@ def test_p_mpjpe_matches_horns_quaternion_alignment():
         float(mpjpe(torch.from_numpy(pred), torch.from_numpy(target)))
 
 
-def test_short_pretraining_run_learns_and_reloads(tmp_path, parquet_corpus):
-    from uplift.train import TrainConfig, _loaders, evaluate, load_checkpoint, pretrain
+@pytest.fixture
+def one_thread():
+    """Two threads on a shared 2-core machine are several times slower than one."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_short_pretraining_run_learns_and_reloads(tmp_path, parquet_corpus, one_thread):
+    from uplift.evaluate import ValidationSet, corpus_sequences
+    from uplift.train import TrainConfig, load_checkpoint, pretrain
 
     corpus = parquet_corpus[0]
-    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), eval_stride=4,
-                      batch_size=64, epochs=20, lr=2e-3, max_steps=60, centre_stride=3,
-                      model=ModelConfig(**TINY))
-    _, _, _, val, perm = _loaders(corpus, cfg)
+    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), batch_size=64,
+                      steps_per_epoch=20, epochs=3, lr=2e-3, centre_stride=3,
+                      val_centre_stride=6, device="cpu", model=ModelConfig(**TINY))
+    seqs, joints = corpus_sequences(corpus, "val")
+    val = ValidationSet(seqs, cfg.spec(), cfg.in_strides, joints, cfg.val_centre_stride)
     torch.manual_seed(cfg.seed)
-    untrained = evaluate(UpliftUpsample(ModelConfig(tokens=13, **TINY)), val, perm)
+    untrained = val.score(UpliftUpsample(ModelConfig(tokens=13, **TINY)))
     history = pretrain(corpus, tmp_path / "run", cfg)
     assert history[-1]["steps"] == 60
     assert all(math.isfinite(h["mpjpe_mm"]) for h in history)
     assert history[-1]["mpjpe_mm"] < 0.7 * untrained["mpjpe_mm"]  # it learned
-    model = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
-    again = evaluate(model, val, perm)
-    assert again["mpjpe_mm"] == pytest.approx(history[-1]["mpjpe_mm"], rel=1e-5)
+    model = load_checkpoint(tmp_path / "run" / "best.pt")
+    again = val.score(model)
+    best = min(h["mpjpe_mm"] for h in history)
+    assert again["mpjpe_mm"] == pytest.approx(best, rel=1e-5)
     assert again["p_mpjpe_mm"] <= again["mpjpe_mm"]

@@ -1,0 +1,373 @@
+"""The training recipe equals the authors' (configs, schedule, decoupled weight decay, EMA
+warm-up, flips, data order) and the trainer resumes to identical weights."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import signal
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+from uplift.data import StreamBatches, WindowStream, batch_diversity, mirror
+from uplift.model import ModelConfig
+from uplift.recipe import (
+    RECIPES,
+    TrainConfig,
+    ema_decay,
+    load_recipe,
+    lr_at,
+    recipe_path,
+    weight_decay_at,
+)
+
+TINY = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2,
+            drop_path=0.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Two threads on a shared 2-core machine are several times slower than one."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(autouse=True)
+def no_synthetic_notice():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
+        yield
+
+
+def tiny_config(**kw) -> TrainConfig:
+    base = dict(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16, steps_per_epoch=4,
+                epochs=2, lr=1e-3, weight_decay=1e-4, centre_stride=5, val_centre_stride=16,
+                device="cpu", model=ModelConfig(**TINY))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+# ------------------------------------------------------------------ the recipe files
+
+#: the authors' config/*.json (goldbricklemon/uplift-upsample-3dhpe), in our key names
+AUTHORS = {
+    "amass_351": dict(frames=351, out_stride=5, in_strides=(5, 10, 20), batch_size=512,
+                      in_batch_flip=True, epochs=100, lr=4e-5, weight_decay=4e-6, ema=0.0,
+                      val_centre_stride=8, val_interval=2, best_metric="mpjpe_mm"),
+    "h36m_351": dict(frames=351, out_stride=5, in_strides=(5, 10, 20), batch_size=512,
+                     in_batch_flip=True, epochs=120, lr=4e-5, weight_decay=4e-6, ema=0.0,
+                     val_centre_stride=4, val_interval=1, best_metric="aw_mpjpe_mm"),
+    "h36m_351_pt": dict(frames=351, out_stride=5, in_strides=(5, 10, 20), batch_size=512,
+                        in_batch_flip=True, epochs=3, lr=2e-5, weight_decay=2e-6, ema=0.0,
+                        val_centre_stride=4, val_interval=1, best_metric="aw_mpjpe_mm"),
+    "h36m_81": dict(frames=81, out_stride=2, in_strides=(4, 10, 20), batch_size=256,
+                    in_batch_flip=False, epochs=120, lr=4e-5, weight_decay=4e-6, ema=0.999,
+                    val_centre_stride=4, val_interval=2, best_metric="aw_mpjpe_mm"),
+}
+
+
+@pytest.mark.parametrize("name", RECIPES)
+def test_shipped_recipes_equal_the_authors_configs(name):
+    cfg = load_recipe(name)
+    for key, value in AUTHORS[name].items():
+        assert getattr(cfg, key) == value, key
+    assert (cfg.steps_per_epoch, cfg.lr_decay, cfg.alpha, cfg.flip) == (6000, 0.99,
+                                                                        (0.5, 0.5), True)
+    m = cfg.model
+    assert (m.d_joint, m.d_temp, m.spatial_blocks, m.temporal_blocks, m.strided_blocks,
+            m.heads, m.mlp_ratio, m.drop_path, m.qkv_bias, m.duta_blocks) == \
+        (32, 384, 4, 4, 3, 8, 2.0, (0.1, 0.1, 0.0), True, 1)
+    assert cfg.loaded_per_step == 256  # 256 windows (+ 256 mirrors, or mirrored samples)
+
+
+def test_recipe_files_are_strict(tmp_path):
+    text = recipe_path("h36m_81").read_text()
+    bad_key = tmp_path / "typo.yaml"
+    bad_key.write_text(text + "epoch: 3\n")
+    with pytest.raises(ConfigError, match=r"typo\.yaml.*unknown key\(s\) epoch"):
+        load_recipe(bad_key)
+    bad_type = tmp_path / "type.yaml"
+    bad_type.write_text(text.replace("epochs: 120", "epochs: ten"))
+    with pytest.raises(ConfigError, match=r"type\.yaml: epochs: expected integer, got 'ten'"):
+        load_recipe(bad_type)
+    bad_model = tmp_path / "model.yaml"
+    bad_model.write_text(text.replace("  heads: 8", "  head: 8"))
+    with pytest.raises(ConfigError, match=r"model\.yaml.*unknown key\(s\) model\.head"):
+        load_recipe(bad_model)
+    with pytest.raises(ConfigError, match=r"in_strides\[1\]: expected integer"):
+        load_recipe("h36m_81", ["in_strides=[4, 2.5]"])
+    with pytest.raises(ConfigError, match="flip: expected true or false"):
+        load_recipe("h36m_81", ["flip=1"])
+    with pytest.raises(ConfigError, match="shuffle: one of global, shards"):
+        load_recipe("h36m_81", ["shuffle=random"])
+    cfg = load_recipe("h36m_81", ["epochs=3", "model.d_temp=64", "lr=1e-3"])
+    assert (cfg.epochs, cfg.model.d_temp, cfg.lr) == (3, 64, 1e-3)
+
+
+def test_lr_and_weight_decay_fall_by_0_99_every_6000_steps():
+    cfg = load_recipe("amass_351")
+    for step, k in ((0, 0), (5999, 0), (6000, 1), (11999, 1), (12000, 2), (599_999, 99)):
+        assert lr_at(cfg, step) == pytest.approx(4e-5 * 0.99 ** k, rel=1e-12)
+        assert weight_decay_at(cfg, step) == pytest.approx(4e-6 * 0.99 ** k, rel=1e-12)
+    assert cfg.total_steps == 600_000
+
+
+@pytest.mark.parametrize("lr", [4e-5, 1e-2])
+def test_weight_decay_is_decoupled_from_lr(lr):
+    """With zero gradients an AdamW step only decays: every weight must lose exactly the
+    scheduled weight decay (4e-6 * 0.99 after 6,000 steps), whatever lr is (the authors'
+    tensorflow_addons AdamW; torch's would remove lr * wd)."""
+    from uplift.train import set_step_rates
+
+    cfg = dataclasses.replace(load_recipe("amass_351"), lr=lr)
+    w = torch.nn.Parameter(torch.randn(50, dtype=torch.float64))
+    opt = torch.optim.AdamW([w], lr=cfg.lr, weight_decay=0.0)
+    before = w.detach().clone()
+    set_step_rates(opt, cfg, 6000)
+    w.grad = torch.zeros_like(w)
+    opt.step()
+    assert opt.param_groups[0]["lr"] == pytest.approx(lr * 0.99)
+    torch.testing.assert_close(w.detach(), before * (1 - 4e-6 * 0.99), rtol=1e-15, atol=0)
+
+
+def test_ema_warm_up_values():
+    """The authors' decay min(0.999, (1 + step) / (10 + step)) at 0-based global steps."""
+    assert ema_decay(0, 0.999) == pytest.approx(0.1)
+    assert ema_decay(1, 0.999) == pytest.approx(2 / 11)
+    assert ema_decay(8, 0.999) == pytest.approx(0.5)
+    assert ema_decay(90, 0.999) == pytest.approx(0.91)
+    assert ema_decay(8990, 0.999) == pytest.approx(8991 / 9000)
+    assert ema_decay(8991, 0.999) == 0.999 and ema_decay(10**6, 0.999) == 0.999
+    from uplift.train import _ema_update
+
+    ema, model = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    e0, m0 = ema.weight.detach().clone(), model.weight.detach().clone()
+    _ema_update(ema, model, ema_decay(0, 0.999))
+    torch.testing.assert_close(ema.weight.detach(), 0.1 * e0 + 0.9 * m0)
+
+
+# ------------------------------------------------------------------ data order
+
+
+@pytest.fixture(scope="module")
+def train_windows(parquet_corpus):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        corpus = Corpus(parquet_corpus[0], "train")
+    return PoseWindows(corpus, WindowSpec(9, 2, (2, 4)), train=True, centre_stride=5, seed=3)
+
+
+def test_in_batch_flips_use_every_window_once_per_pass(train_windows):
+    """A batch of 32 = 16 loaded windows + their mirrors; over one pass every window is
+    loaded exactly once (the former code loaded 32 and dropped the second half)."""
+    ds = train_windows
+    n, per_step = len(ds), 16
+    stream = WindowStream(ds, per_step, separate_flips=False, seed=3)
+    batches = StreamBatches(ds, stream, True, ds.corpus.flip_perm)
+    perm = torch.as_tensor(ds.corpus.flip_perm)
+    seen = []
+    steps = -(-n // per_step) + 1  # one pass and a bit of the next
+    for step in range(steps):
+        b = batches[step]
+        assert b["pose_2d"].shape[0] == 2 * per_step
+        half = per_step
+        assert not b["mirrored"][:half].any() and b["mirrored"][half:].all()
+        assert torch.equal(b["index"][:half], b["index"][half:])
+        assert torch.equal(b["keyframe_mask"][:half], b["keyframe_mask"][half:])
+        f2, f3 = mirror(b["pose_2d"][:half], b["pose_3d"][:half], perm)
+        assert torch.equal(f2, b["pose_2d"][half:]) and torch.equal(f3, b["pose_3d"][half:])
+        seen += list(zip(b["index"][:half].tolist(), b["pass"][:half].tolist(), strict=True))
+    first_pass = [i for i, p in seen if p == 0]
+    assert sorted(first_pass) == list(range(n))            # every window, once
+    assert len(seen) - len(first_pass) == steps * per_step - n  # the rest: pass 1
+    # the batch content is the dataset's window (stride and phase of pass 0)
+    b0 = batches[0]
+    ds.set_epoch(0)
+    w = ds[int(b0["index"][0])]
+    assert torch.equal(w["pose_2d"], b0["pose_2d"][0])
+
+
+def test_flips_as_separate_samples_use_each_window_plain_and_mirrored_once(train_windows):
+    """The N = 81 recipe: each window once plain, once mirrored per pass, in one shuffle;
+    mirrored rows are the mirror image of the window (own stride / phase draw)."""
+    ds = train_windows
+    n = len(ds)
+    stream = WindowStream(ds, 16, separate_flips=True, seed=3)
+    batches = StreamBatches(ds, stream, False, ds.corpus.flip_perm)
+    codes = np.concatenate([stream.codes(k)[0] for k in range(-(-2 * n // 16))])[: 2 * n]
+    assert sorted(codes.tolist()) == list(range(2 * n))
+    b = batches[1]
+    assert b["pose_2d"].shape[0] == 16 and 0 < int(b["mirrored"].sum()) < 16
+    row = int(np.nonzero(b["mirrored"].numpy())[0][0])
+    ds.set_epoch(1)  # 2 * pass + mirrored
+    w = ds[int(b["index"][row])]
+    f2, f3 = mirror(w["pose_2d"][None], w["pose_3d"][None], torch.as_tensor(ds.corpus.flip_perm))
+    assert torch.equal(f2[0], b["pose_2d"][row]) and torch.equal(f3[0], b["pose_3d"][row])
+    assert abs(float(np.mean(codes >= n)) - 0.5) < 1e-12
+
+
+def test_passes_are_new_shuffles_and_batches_depend_on_the_step_only(train_windows):
+    ds = train_windows
+    a = WindowStream(ds, 16, seed=3)
+    b = WindowStream(ds, 16, seed=3)
+    assert not np.array_equal(a.pass_order(0), a.pass_order(1))
+    for step in (5, 0, 40, 3):  # any order of access gives the same batches
+        assert np.array_equal(a.codes(step)[0], b.codes(step)[0])
+
+
+def test_global_shuffle_mixes_more_clips_per_batch_than_shard_groups(train_windows):
+    ds = train_windows
+    glob = batch_diversity(ds, WindowStream(ds, 16, seed=0), 20)
+    by_shard = batch_diversity(ds, WindowStream(ds, 16, shuffle="shards", shards_at_once=1,
+                                                seed=0), 20)
+    assert glob["shards_per_batch"] > by_shard["shards_per_batch"]
+    assert by_shard["shards_per_batch"] < 1.5 <= glob["shards_per_batch"]
+    assert glob["clips_per_batch"] > by_shard["clips_per_batch"]
+
+
+# ------------------------------------------------------------------ the trainer
+
+
+def _weights(path):
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    return ckpt
+
+
+def test_resume_after_an_interrupt_reaches_the_same_weights(tmp_path, parquet_corpus):
+    """Stop mid-epoch (step 6 of 4 + 4 + 4), resume: model, EMA, optimiser and history
+    equal those of an uninterrupted run (drop path active, so the RNG must be restored)."""
+    from uplift.train import TrainingInterrupted, train
+
+    corpus = parquet_corpus[0]
+    cfg = tiny_config(epochs=3, ema=0.99, model=ModelConfig(**{**TINY, "drop_path": 0.2}))
+    full = train(corpus, tmp_path / "full", cfg)
+    with pytest.raises(TrainingInterrupted) as stop:
+        train(corpus, tmp_path / "cut", cfg, on_step=lambda step: step == 6)
+    assert stop.value.step == 6
+    assert _weights(tmp_path / "cut" / "checkpoint.pt")["step"] == 6
+    with pytest.raises(ConfigError, match="--resume"):  # no silent overwrite
+        train(corpus, tmp_path / "cut", cfg)
+    with pytest.raises(ConfigError, match="other values of lr"):
+        train(corpus, tmp_path / "cut", dataclasses.replace(cfg, lr=2e-3), resume=True)
+    resumed = train(corpus, tmp_path / "cut", cfg, resume=True)
+    a, b = _weights(tmp_path / "full" / "checkpoint.pt"), _weights(tmp_path / "cut" /
+                                                                  "checkpoint.pt")
+    assert a["step"] == b["step"] == 12
+    for key in ("model", "raw_model"):
+        for name, value in a[key].items():
+            assert torch.equal(value, b[key][name]), (key, name)
+    for sa, sb in zip(a["train_state"]["optimizer"]["state"].values(),
+                      b["train_state"]["optimizer"]["state"].values(), strict=True):
+        assert torch.equal(sa["exp_avg"], sb["exp_avg"])
+    skip = ("seconds", "steps_per_s")
+    assert [{k: v for k, v in r.items() if k not in skip} for r in full] == \
+        [{k: v for k, v in r.items() if k not in skip} for r in resumed]
+    assert len(full) == 3 and "mpjpe_mm" in full[-1]
+
+
+def test_training_run_writes_lines_as_it_goes_and_selects_best(tmp_path, parquet_corpus):
+    from uplift.train import load_checkpoint, train
+
+    lines = []
+    cfg = tiny_config(epochs=3, lr=3e-3)
+    history = train(parquet_corpus[0], tmp_path / "run", cfg,
+                    log=lambda line: lines.append((line, (tmp_path / "run" /
+                                                          "history.json").exists())))
+    assert [json.loads(line)["epoch"] for line, _ in lines] == [1, 2, 3]
+    assert all(written for _, written in lines)  # printed when the epoch ends
+    rows = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert rows == json.loads(json.dumps(history))
+    best = torch.load(tmp_path / "run" / "best.pt", weights_only=True)
+    assert best["best"]["metric"] == "mpjpe_mm"  # AMASS-like: no actions
+    assert best["best"]["value"] == min(r["mpjpe_mm"] for r in history)
+    assert best["scores"]["mpjpe_mm"] == best["best"]["value"]
+    assert load_checkpoint(tmp_path / "run" / "best.pt").cfg.tokens == 5
+    assert history[0]["lr"] == pytest.approx(3e-3) and history[1]["lr"] == pytest.approx(
+        3e-3 * 0.99)
+
+
+def test_no_validation_split_warns_and_cuda_without_gpu_is_a_clear_error(tmp_path,
+                                                                         parquet_corpus):
+    from uplift.train import resolve_device, train
+
+    with pytest.warns(UserWarning, match="no clips in split 'nothing': no validation"):
+        history = train(parquet_corpus[0], tmp_path / "nv",
+                        tiny_config(epochs=1, val_split="nothing"))
+    assert "mpjpe_mm" not in history[0] and (tmp_path / "nv" / "best.pt").is_file()
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    with pytest.raises(ConfigError, match="CUDA is not available"):
+        resolve_device("cuda")
+    assert resolve_device("auto") == torch.device("cpu")
+
+
+def _cli_train_args(corpus, out, *extra):
+    sets = ["frames=9", "out_stride=2", "in_strides=[2, 4]", "steps_per_epoch=4",
+            "centre_stride=5", "val_centre_stride=16", "model.d_joint=8", "model.d_temp=16",
+            "model.spatial_blocks=1", "model.temporal_blocks=1", "model.heads=2",
+            "model.drop_path=0.0"]
+    args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
+            "--epochs", "2", "--batch-size", "16", "--device", "cpu", "--val-split", "val",
+            "--no-progress"]
+    for s in sets:
+        args += ["--set", s]
+    return args + list(extra)
+
+
+def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parquet_corpus,
+                                                                  monkeypatch, capsys):
+    import uplift.train as train_module
+    from uplift.cli import main
+
+    real_loss, calls = train_module.uplift_loss, []
+
+    def loss_then_ctrl_c(*args, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)  # as the terminal does on Ctrl-C
+        return real_loss(*args, **kw)
+
+    monkeypatch.setattr(train_module, "uplift_loss", loss_then_ctrl_c)
+    out = tmp_path / "run"
+    assert main(_cli_train_args(parquet_corpus[0], out)) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after step 3" in err and "--resume" in err and "Traceback" not in err
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == 3
+    monkeypatch.setattr(train_module, "uplift_loss", real_loss)
+    assert main(_cli_train_args(parquet_corpus[0], out, "--resume")) == 0
+    captured = capsys.readouterr()
+    rows = [json.loads(line) for line in captured.out.splitlines() if line.startswith("{")]
+    assert [r["epoch"] for r in rows] == [1, 2] and rows[-1]["steps"] == 8
+    assert "resuming after step 3" in captured.err
+
+
+def test_cli_errors_exit_2_with_a_message(tmp_path, parquet_corpus, capsys):
+    from uplift.cli import main
+
+    assert main(_cli_train_args(tmp_path / "nothing", tmp_path / "o")) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        args = _cli_train_args(parquet_corpus[0], tmp_path / "o2")
+        args[args.index("--device") + 1] = "cuda"
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert "CUDA is not available" in err and "Traceback" not in err
+    assert main(_cli_train_args(parquet_corpus[0], tmp_path / "o3", "--set", "epoch=2")) == 2
+    assert "unknown key(s) epoch" in capsys.readouterr().err
+
+
+def test_finetune_default_recipe_is_the_authors_fine_tuning():
+    from uplift import train as t
+
+    cfg = copy.deepcopy(load_recipe("h36m_351_pt"))
+    assert (cfg.epochs, cfg.lr, cfg.weight_decay, cfg.steps_per_epoch) == (3, 2e-5, 2e-6, 6000)
+    assert t.finetune.__defaults__[1] == "test"  # selected on S9, S11

@@ -371,3 +371,42 @@ def test_finetune_default_recipe_is_the_authors_fine_tuning():
     cfg = copy.deepcopy(load_recipe("h36m_351_pt"))
     assert (cfg.epochs, cfg.lr, cfg.weight_decay, cfg.steps_per_epoch) == (3, 2e-5, 2e-6, 6000)
     assert t.finetune.__defaults__[1] == "test"  # selected on S9, S11
+
+
+def test_loader_workers_give_the_same_weights(tmp_path, parquet_corpus):
+    """Workers build whole batches (item k = batch of step k): same weights as in-process."""
+    from uplift.train import train
+
+    cfg = tiny_config(epochs=1, steps_per_epoch=3)
+    train(parquet_corpus[0], tmp_path / "w0", cfg)
+    train(parquet_corpus[0], tmp_path / "w2", dataclasses.replace(cfg, num_workers=2))
+    a = _weights(tmp_path / "w0" / "checkpoint.pt")["model"]
+    b = _weights(tmp_path / "w2" / "checkpoint.pt")["model"]
+    assert all(torch.equal(v, b[k]) for k, v in a.items())
+
+
+def test_tensorboard_without_the_package_says_how_to_install(tmp_path, parquet_corpus):
+    from uplift.train import train
+
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        with pytest.raises(ConfigError, match=r"mocap-pipeline\[train\]"):
+            train(parquet_corpus[0], tmp_path / "tb", tiny_config(epochs=1), tensorboard=True)
+    else:
+        train(parquet_corpus[0], tmp_path / "tb", tiny_config(epochs=1), tensorboard=True)
+        assert any((tmp_path / "tb" / "tb").iterdir())
+
+
+def test_quick_loader_score_keeps_its_former_interface(parquet_corpus):
+    from mocap_pipeline.loader import make_loader
+    from uplift.model import UpliftUpsample
+    from uplift.train import evaluate
+
+    loader = make_loader(parquet_corpus[0], "val", WindowSpec(9, 2, (2, 4)), batch_size=64,
+                         train=False, centre_stride=8)
+    model = UpliftUpsample(ModelConfig(tokens=5, **TINY))
+    perm = torch.as_tensor(loader.dataset.corpus.flip_perm)
+    scores = evaluate(model, loader, perm, max_batches=2)
+    assert set(scores) == {"mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc"}
+    assert scores["p_mpjpe_mm"] <= scores["mpjpe_mm"]

@@ -18,6 +18,11 @@ this module reproduces:
   a step loads ``batch_size / 2`` windows and appends their mirrors; without it (and
   ``flip``) every window appears twice per pass, plain and mirrored, as separate samples
   of one shuffle (half of all samples are mirrored).
+- ``shuffle``: "global" (the authors': one permutation of all windows per pass) holds the
+  training split in memory (read before DataLoader workers fork, so they share it);
+  "shards" streams a few shards at a time through the loader's ``ShardMixSampler`` for
+  corpora beyond memory, with less diverse batches (``uplift.data.batch_diversity``;
+  figures in ``benchmarks/bench_train.py``).
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ class TrainConfig:
     batch_size: int = 512                      # windows per step, mirrors included
     in_batch_flip: bool = True                 # each loaded window followed by its mirror
     flip: bool = True                          # flip augmentation at all
-    shuffle: str = "global"                    # "global" or "shards" (ShardMixSampler)
+    shuffle: str = "global"                    # "global" (corpus in memory) or "shards"
     shards_at_once: int = 4                    # shards per group with shuffle "shards"
     steps_per_epoch: int = 6000
     epochs: int = 100

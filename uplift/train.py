@@ -319,8 +319,10 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     corpus = Corpus(corpus_dir, cfg.train_split)
     if not corpus.num_clips:
         raise ConfigError(f"{corpus_dir}: no clips in split {cfg.train_split!r}")
-    if cfg.shuffle == "global":  # random access to any window: keep every shard read
+    if cfg.shuffle == "global":  # random access to any window: every shard in memory,
         corpus.cache_shards = max(corpus.cache_shards, len(corpus.shards))
+        for i in range(len(corpus.shards)):  # read before the workers fork (shared pages)
+            corpus.shard_arrays(i)
     windows = PoseWindows(corpus, spec, train=True, centre_stride=cfg.centre_stride,
                           seed=cfg.seed)
     stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,

@@ -397,9 +397,13 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
         preds = full_rate_predictions(model, seqs, spec, int(s_in), joints.flip_perm,
                                       flip_average, model_fps, batch_size, device)
         results.append(score_predictions(seqs, preds, int(s_in), joints, protocol))
-    return {"protocol": protocol, "frames": spec.frames, "out_stride": spec.out_stride,
-            "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
-            "results": results}
+    report = {"protocol": protocol, "frames": spec.frames, "out_stride": spec.out_stride,
+              "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
+              "units": "mm (PCK / AUC: percent), root-relative poses", "results": results}
+    if protocol == "3dhp":
+        report["ground_truth"] = ("the corpus's joints_3d_camera: annot3 (camera frame) for "
+                                  "mocap-pipeline's MPI-INF-3DHP test set, not univ_annot3")
+    return report
 
 
 # ------------------------------------------------------------------ validation

@@ -1,5 +1,5 @@
 # Human3.6M from scratch, N = 351 (the authors' config/h36m_351.json).
-# Train S1, S5, S6, S7, S8; checkpoints selected by AW-MPJPE on S9, S11 (split test).
+# Train S1, S5, S6, S7, S8 (their trainval); validation on S9, S11 (split test).
 frames: 351
 out_stride: 5
 in_strides: [5, 10, 20]
@@ -20,7 +20,9 @@ val_interval: 1
 val_flip: true
 best_metric: aw_mpjpe_mm
 train_split: train
-val_split: test
+val_split: test           # S9, S11. The authors' README trains with --val_subset none and
+                          # evaluates the LAST weights (checkpoint.pt here); best.pt is
+                          # selected by AW-MPJPE on these test subjects
 model:                  # the paper's model (10,404,902 parameters at 71 tokens)
   d_joint: 32
   d_temp: 384             # the paper's text says 348; the code uses 384

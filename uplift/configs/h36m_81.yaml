@@ -21,7 +21,9 @@ val_interval: 2
 val_flip: true
 best_metric: aw_mpjpe_mm
 train_split: train
-val_split: test
+val_split: test           # S9, S11. The authors' README trains with --val_subset none and
+                          # evaluates the LAST weights (checkpoint.pt here); best.pt is
+                          # selected by AW-MPJPE on these test subjects
 model:                  # the paper's model (10,377,254 parameters at 41 tokens)
   d_joint: 32
   d_temp: 384             # the paper's text says 348; the code uses 384

@@ -191,7 +191,7 @@ def test_short_pretraining_run_learns_and_reloads(tmp_path, parquet_corpus, one_
     from uplift.train import TrainConfig, load_checkpoint, pretrain
 
     corpus = parquet_corpus[0]
-    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), batch_size=64,
+    cfg = TrainConfig(frames=25, out_stride=2, in_strides=(2, 4), batch_size=32,
                       steps_per_epoch=20, epochs=3, lr=2e-3, centre_stride=3,
                       val_centre_stride=6, device="cpu", model=ModelConfig(**TINY))
     seqs, joints = corpus_sequences(corpus, "val")

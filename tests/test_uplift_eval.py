@@ -20,11 +20,10 @@ from uplift.evaluate import (
     ValidationSet,
     action_of,
     evaluate_sequences,
-    markdown_report,
-    write_report,
 )
 from uplift.metrics import p_mpjpe
 from uplift.model import ModelConfig
+from uplift.report import markdown_report, write_report
 
 
 @pytest.fixture(autouse=True, scope="module")

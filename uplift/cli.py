@@ -94,7 +94,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace, default: str):
-    from .train import checkpoint_config
+    from .checkpoint import checkpoint_config
 
     overrides = list(args.overrides)
     overrides += [f"{key}={getattr(args, flag)}" for flag, key in _SHORTCUTS.items()
@@ -127,8 +127,10 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from .evaluate import corpus_sequences, evaluate_sequences, write_report
-    from .train import checkpoint_config, checkpoint_joints, load_checkpoint, resolve_device
+    from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
+    from .evaluate import corpus_sequences, evaluate_sequences
+    from .report import write_report
+    from .train import resolve_device
 
     device = resolve_device(args.device)
     model = load_checkpoint(args.checkpoint, str(device))
@@ -165,8 +167,9 @@ def _spec(model, cfg, strides):
 
 
 def _predict(args: argparse.Namespace) -> int:
+    from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
     from .predict import predict_file
-    from .train import checkpoint_config, checkpoint_joints, load_checkpoint, resolve_device
+    from .train import resolve_device
 
     device = resolve_device(args.device)
     model = load_checkpoint(args.checkpoint, str(device))

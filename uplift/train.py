@@ -24,12 +24,9 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import dataclasses
 import json
 import math
-import signal
 import sys
-import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -45,15 +42,24 @@ from tqdm import tqdm
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import Corpus, PoseWindows
-from mocap_pipeline.regressors import load_joint_set
 
+from .checkpoint import (
+    CHECKPOINT_FORMAT,
+    RunState,
+    StopRequest,
+    config_differences,
+    ignore_sigint,
+    load_checkpoint,
+    save_checkpoint,
+    set_rng_state,
+    train_config,
+)
 from .data import StreamBatches, WindowStream, mirror
 from .evaluate import JointInfo, ValidationSet, corpus_sequences, predict_centre
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
 from .model import ModelConfig, UpliftUpsample, num_parameters
 from .recipe import (
     TrainConfig,
-    config_from_mapping,
     config_to_mapping,
     ema_decay,
     load_recipe,
@@ -64,9 +70,6 @@ from .recipe import (
 __all__ = ["TrainConfig", "TrainingInterrupted", "evaluate", "finetune", "flip_batch",
            "load_checkpoint", "predict_centre", "pretrain", "resolve_device", "train"]
 
-CHECKPOINT_FORMAT = "uplift-train-1"
-#: config keys that may differ between a run and its resumed continuation
-_RESUMABLE_CHANGES = ("epochs", "max_steps", "num_workers", "device")
 
 flip_batch = mirror  # the former name
 
@@ -126,140 +129,6 @@ def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "c
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
-def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
-    """The evaluated model of a ``checkpoint.pt`` / ``best.pt`` (the EMA weights when the
-    run kept an EMA). weights_only: nothing in the file can run code."""
-    ckpt = torch.load(path, map_location=device, weights_only=True)
-    model = UpliftUpsample(_model_config(ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
-    return model.to(device)
-
-
-def checkpoint_config(path: str | Path) -> TrainConfig | None:
-    """The TrainConfig a checkpoint was trained with (None for files without one)."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    data = ckpt.get("train_config")
-    return None if data is None else _train_config(data, str(path))
-
-
-def checkpoint_joints(path: str | Path) -> JointInfo:
-    """The joint set (names, root, flip permutation) a checkpoint's model was trained on;
-    files without it (17 joints) are taken as ``h36m17``."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    if ckpt.get("joints"):
-        j = ckpt["joints"]
-        return JointInfo(list(j["names"]), int(j["root"]), [int(i) for i in j["flip_perm"]])
-    n = int(ckpt["model_config"]["num_joints"])
-    if n != 17:
-        raise ConfigError(f"{path}: no joint set stored and {n} joints (not h36m17)")
-    js = load_joint_set("h36m17")
-    return JointInfo(js.names, js.root, [int(i) for i in js.flip_permutation()])
-
-
-def _model_config(data: dict) -> ModelConfig:
-    data = dict(data)
-    data["strides"] = tuple(data.get("strides", ()))
-    data["paddings"] = tuple(tuple(p) for p in data.get("paddings", ()))
-    return ModelConfig(**data)
-
-
-def _train_config(data: dict, where: str) -> TrainConfig:
-    data = copy.deepcopy(data)
-    data["model"] = {k: v for k, v in data["model"].items()
-                     if k not in ("num_joints", "tokens")}
-    return config_from_mapping(data, where)
-
-
-# ------------------------------------------------------------------ Ctrl-C
-
-
-class _StopRequest:
-    """First SIGINT: stop after the current step (the handler only sets a flag, so no
-    step is cut in half); a second one aborts at once. Installed only in the main
-    thread; restored on exit."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous: Any = None
-
-    def __enter__(self) -> _StopRequest:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        print("\nstopping after this step (Ctrl-C again to abort without saving)",
-              file=sys.stderr, flush=True)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-
-def _ignore_sigint(_: int) -> None:
-    """DataLoader workers leave Ctrl-C to the main process, which saves and shuts them."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-# ------------------------------------------------------------------ state
-
-
-def _rng_state() -> dict[str, Any]:
-    state: dict[str, Any] = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def _config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
-    a, b = config_to_mapping(saved), config_to_mapping(now)
-    for d in (a, b):
-        d["model"] = {k: v for k, v in d["model"].items() if k not in ("num_joints", "tokens")}
-    return [k for k in a if k not in _RESUMABLE_CHANGES and a[k] != b.get(k)]
-
-
-@dataclasses.dataclass
-class _Run:
-    step: int = 0
-    history: list = dataclasses.field(default_factory=list)
-    best: dict | None = None
-    loss_sum: float = 0.0
-    loss_count: int = 0
-    seconds: float = 0.0
-
-
-def _save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
-                     model, ema, opt, scaler, run: _Run, stream: WindowStream) -> Path:
-    state = {
-        "format": CHECKPOINT_FORMAT,
-        "model": (ema or model).state_dict(),
-        "raw_model": model.state_dict() if ema is not None else None,
-        "model_config": asdict(mcfg), "train_config": config_to_mapping(cfg),
-        "joints": asdict(joints), "epoch": run.step // cfg.steps_per_epoch, "step": run.step,
-        "train_state": {
-            "optimizer": opt.state_dict(),
-            "scaler": scaler.state_dict() if scaler is not None else None,
-            "rng": _rng_state(), "history": run.history, "best": run.best,
-            "epoch_loss": [run.loss_sum, run.loss_count], "seconds": run.seconds,
-            "stream": {"step": run.step, "per_step": stream.per_step,
-                       "pass_length": stream.pass_length, "seed": stream.seed,
-                       "shuffle": stream.shuffle},
-        },
-    }
-    path = out / "checkpoint.pt"
-    write_atomic(path, lambda tmp: torch.save(state, tmp))
-    return path
-
-
 # ------------------------------------------------------------------ training
 
 
@@ -306,7 +175,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
         saved = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         if saved.get("format") != CHECKPOINT_FORMAT:
             raise ConfigError(f"{ckpt_path}: not a resumable training checkpoint")
-        diff = _config_differences(_train_config(saved["train_config"], str(ckpt_path)), cfg)
+        diff = config_differences(train_config(saved["train_config"], str(ckpt_path)), cfg)
         if diff:
             raise ConfigError(f"{ckpt_path}: the run was made with other values of "
                               f"{', '.join(diff)}; resume with the same config")
@@ -368,7 +237,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
         amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
 
-    run = _Run()
+    run = RunState()
     if saved is not None:
         model.load_state_dict(saved["raw_model"] if saved.get("raw_model") else saved["model"])
         if ema is not None:
@@ -377,8 +246,8 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
         opt.load_state_dict(ts["optimizer"])
         if scaler is not None and ts.get("scaler"):
             scaler.load_state_dict(ts["scaler"])
-        run = _Run(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])
-        _set_rng_state(ts["rng"])
+        run = RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])
+        set_rng_state(ts["rng"])
         tell(f"resuming after step {run.step}")
     out.mkdir(parents=True, exist_ok=True)
     config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
@@ -390,7 +259,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     loader = torch.utils.data.DataLoader(
         batches, batch_size=None, sampler=range(run.step, total),
         num_workers=cfg.num_workers, pin_memory=device.type == "cuda",
-        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
+        worker_init_fn=ignore_sigint if cfg.num_workers else None,
         generator=torch.Generator().manual_seed(cfg.seed))  # not the global torch RNG
 
     def end_epoch(epoch: int) -> None:
@@ -414,7 +283,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
         run.history.append(row)
         run.loss_sum, run.loss_count, run.seconds = 0.0, 0, 0.0
         write_json(out / "history.json", run.history)
-        _save_checkpoint(out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream)
+        save_checkpoint(out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream)
         say(_log_line(row))
         if writer is not None:
             for k, v in row.items():
@@ -424,7 +293,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
 
     bar = None
     try:
-        with _StopRequest() as stop:
+        with StopRequest() as stop:
             tick = time.perf_counter()
             model.train()
             for batch in loader:
@@ -469,7 +338,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
                     tick = time.perf_counter()
                 if (on_step is not None and on_step(run.step)) or stop.requested:
                     if run.step < total:
-                        raise TrainingInterrupted(run.step, _save_checkpoint(
+                        raise TrainingInterrupted(run.step, save_checkpoint(
                             out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream))
     finally:
         if bar is not None:
@@ -500,7 +369,7 @@ def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> N
 
 
 def _save_best(out: Path, model: torch.nn.Module, mcfg: ModelConfig, joints: JointInfo,
-               cfg: TrainConfig, run: _Run, scores: dict) -> None:
+               cfg: TrainConfig, run: RunState, scores: dict) -> None:
     state = {"model": model.state_dict(), "model_config": asdict(mcfg), "joints": asdict(joints),
              "train_config": config_to_mapping(cfg), "step": run.step,
              "best": run.best, "scores": scores}

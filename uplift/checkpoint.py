@@ -1,0 +1,163 @@
+"""Checkpoints and the run state they hold: model, optimiser, schedule, EMA, RNG and data
+order (so ``--resume`` reaches the same weights), and the Ctrl-C request that stops a run
+at the next step."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import signal
+import sys
+import threading
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.files import write_atomic
+from mocap_pipeline.regressors import load_joint_set
+
+from .data import WindowStream
+from .evaluate import JointInfo
+from .model import ModelConfig, UpliftUpsample
+from .recipe import TrainConfig, config_from_mapping, config_to_mapping
+
+CHECKPOINT_FORMAT = "uplift-train-1"
+#: config keys that may differ between a run and its resumed continuation
+RESUMABLE_CHANGES = ("epochs", "max_steps", "num_workers", "device")
+
+
+def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
+    """The evaluated model of a ``checkpoint.pt`` / ``best.pt`` (the EMA weights when the
+    run kept an EMA). weights_only: nothing in the file can run code."""
+    ckpt = torch.load(path, map_location=device, weights_only=True)
+    model = UpliftUpsample(model_config(ckpt["model_config"]))
+    model.load_state_dict(ckpt["model"])
+    return model.to(device)
+
+
+def checkpoint_config(path: str | Path) -> TrainConfig | None:
+    """The TrainConfig a checkpoint was trained with (None for files without one)."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    data = ckpt.get("train_config")
+    return None if data is None else train_config(data, str(path))
+
+
+def checkpoint_joints(path: str | Path) -> JointInfo:
+    """The joint set (names, root, flip permutation) a checkpoint's model was trained on;
+    files without it (17 joints) are taken as ``h36m17``."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if ckpt.get("joints"):
+        j = ckpt["joints"]
+        return JointInfo(list(j["names"]), int(j["root"]), [int(i) for i in j["flip_perm"]])
+    n = int(ckpt["model_config"]["num_joints"])
+    if n != 17:
+        raise ConfigError(f"{path}: no joint set stored and {n} joints (not h36m17)")
+    js = load_joint_set("h36m17")
+    return JointInfo(js.names, js.root, [int(i) for i in js.flip_permutation()])
+
+
+def model_config(data: dict) -> ModelConfig:
+    data = dict(data)
+    data["strides"] = tuple(data.get("strides", ()))
+    data["paddings"] = tuple(tuple(p) for p in data.get("paddings", ()))
+    return ModelConfig(**data)
+
+
+def train_config(data: dict, where: str) -> TrainConfig:
+    data = copy.deepcopy(data)
+    data["model"] = {k: v for k, v in data["model"].items()
+                     if k not in ("num_joints", "tokens")}
+    return config_from_mapping(data, where)
+
+
+# ------------------------------------------------------------------ Ctrl-C
+
+
+class StopRequest:
+    """First SIGINT: stop after the current step (the handler only sets a flag, so no
+    step is cut in half); a second one aborts at once. Installed only in the main
+    thread; restored on exit."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this step (Ctrl-C again to abort without saving)",
+              file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def ignore_sigint(_: int) -> None:
+    """DataLoader workers leave Ctrl-C to the main process, which saves and shuts them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# ------------------------------------------------------------------ state
+
+
+def rng_state() -> dict[str, Any]:
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
+    a, b = config_to_mapping(saved), config_to_mapping(now)
+    for d in (a, b):
+        d["model"] = {k: v for k, v in d["model"].items() if k not in ("num_joints", "tokens")}
+    return [k for k in a if k not in RESUMABLE_CHANGES and a[k] != b.get(k)]
+
+
+@dataclasses.dataclass
+class RunState:
+    step: int = 0
+    history: list = dataclasses.field(default_factory=list)
+    best: dict | None = None
+    loss_sum: float = 0.0
+    loss_count: int = 0
+    seconds: float = 0.0
+
+
+def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
+                     model, ema, opt, scaler, run: RunState, stream: WindowStream) -> Path:
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "model": (ema or model).state_dict(),
+        "raw_model": model.state_dict() if ema is not None else None,
+        "model_config": asdict(mcfg), "train_config": config_to_mapping(cfg),
+        "joints": asdict(joints), "epoch": run.step // cfg.steps_per_epoch, "step": run.step,
+        "train_state": {
+            "optimizer": opt.state_dict(),
+            "scaler": scaler.state_dict() if scaler is not None else None,
+            "rng": rng_state(), "history": run.history, "best": run.best,
+            "epoch_loss": [run.loss_sum, run.loss_count], "seconds": run.seconds,
+            "stream": {"step": run.step, "per_step": stream.per_step,
+                       "pass_length": stream.pass_length, "seed": stream.seed,
+                       "shuffle": stream.shuffle},
+        },
+    }
+    path = out / "checkpoint.pt"
+    write_atomic(path, lambda tmp: torch.save(state, tmp))
+    return path

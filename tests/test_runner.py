@@ -173,12 +173,18 @@ def _no_partial_shards(out: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def small_shards(workspace):
-    """(config path, finished run) of the demo archive in shards of 400 frames."""
-    cfg_path = workspace / "small-shards.yaml"
+def small_shards(workspace, tmp_path_factory):
+    """(config path, finished run) of four subsets of the demo archive in shards of 400
+    frames: several short tasks, so a kill finds some done and some not."""
+    root = tmp_path_factory.mktemp("small")
+    for subset in ("CMU", "KIT", "SFU", "Transitions_mocap"):
+        shutil.copytree(workspace / "amass" / subset, root / "amass" / subset)
+    cfg_path = root / "small-shards.yaml"
     cfg_path.write_text((workspace / "parquet.yaml").read_text()
-                        .replace("shard_frames: 1500", "shard_frames: 400"))
-    return cfg_path, run(load_config(cfg_path, output=str(workspace / "ref-small")),
+                        .replace("shard_frames: 1500", "shard_frames: 400")
+                        .replace("input: amass", f"input: {root / 'amass'}")
+                        .replace("body_models: models", f"body_models: {workspace / 'models'}"))
+    return cfg_path, run(load_config(cfg_path, output=str(root / "ref-small")),
                          progress=False)
 
 
@@ -188,7 +194,7 @@ def test_killed_run_resumes_to_identical_output(workspace, small_shards, victim)
     shard is ever visible, and the rerun resumes the finished tasks and redoes the rest."""
     cfg_path, ref = small_shards
     total = len(plan(load_config(cfg_path)))
-    out = workspace / f"killed-{victim}"
+    out = cfg_path.parent / f"killed-{victim}"
     args = ["run", str(cfg_path), "--output", str(out), "--workers", "2", "--no-progress"]
     proc = _start_cli(args)
     deadline = time.time() + 120

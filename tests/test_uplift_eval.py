@@ -25,13 +25,10 @@ from uplift.metrics import p_mpjpe
 from uplift.model import ModelConfig
 from uplift.report import markdown_report, write_report
 
+# two threads on a shared 2-core machine are several times slower than one
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
 
 
 class Stub(torch.nn.Module):

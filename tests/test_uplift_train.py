@@ -28,17 +28,13 @@ from uplift.recipe import (
     weight_decay_at,
 )
 
+# two threads on a shared 2-core machine are several times slower than one
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 TINY = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2,
             drop_path=0.0)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Two threads on a shared 2-core machine are several times slower than one."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(autouse=True)

@@ -230,9 +230,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .report import collect, corpus_statistics
 
     folder = Path(args.folder)
-    if not (folder / "manifest.json").is_file():
-        print(f"error: {folder}/manifest.json not found (not a corpus folder)",
-              file=sys.stderr)
+    if not _is_corpus(folder):
         return EXIT_USAGE
     _warn_unfinished(folder)
     sample = collect(folder)
@@ -256,9 +254,7 @@ def cmd_preview(args: argparse.Namespace) -> int:
     from .report.preview import check_output, load_clips, write_preview
 
     folder = Path(args.folder)
-    if not (folder / "manifest.json").is_file():
-        print(f"error: {folder}/manifest.json not found (not a corpus folder)",
-              file=sys.stderr)
+    if not _is_corpus(folder):
         return EXIT_USAGE
     check_output(args.out)                  # suffix, matplotlib, ffmpeg: before any reading
     if args.frames is not None and args.frames < 1:
@@ -387,6 +383,14 @@ def inspect_text(folder: Path) -> str:
     return "\n".join(lines)
 
 
+def _is_corpus(folder: Path) -> bool:
+    """True when `folder` has a manifest; else says so on stderr (the caller exits 2)."""
+    if (folder / "manifest.json").is_file():
+        return True
+    print(f"error: {folder}/manifest.json not found (not a corpus folder)", file=sys.stderr)
+    return False
+
+
 def _warn_unfinished(folder: Path) -> None:
     """A warning on stderr when a run is writing `folder` or was interrupted."""
     from .shards import unfinished_run
@@ -399,8 +403,7 @@ def _warn_unfinished(folder: Path) -> None:
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     folder = Path(args.folder)
-    if not (folder / "manifest.json").is_file():
-        print(f"error: {folder}/manifest.json not found (not a corpus folder)", file=sys.stderr)
+    if not _is_corpus(folder):
         return EXIT_USAGE
     _warn_unfinished(folder)
     if args.json:

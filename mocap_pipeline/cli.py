@@ -384,11 +384,25 @@ def inspect_text(folder: Path) -> str:
 
 
 def _is_corpus(folder: Path) -> bool:
-    """True when `folder` has a manifest; else says so on stderr (the caller exits 2)."""
-    if (folder / "manifest.json").is_file():
-        return True
-    print(f"error: {folder}/manifest.json not found (not a corpus folder)", file=sys.stderr)
-    return False
+    """True when `folder` has a readable manifest that matches its JSON Schema; else says
+    what is wrong on stderr (the caller exits 2)."""
+    from .shards import schema_errors
+
+    path = folder / "manifest.json"
+    if not path.is_file():
+        print(f"error: {path} not found (not a corpus folder)", file=sys.stderr)
+        return False
+    try:
+        problems = schema_errors(json.loads(path.read_text()))
+    except (OSError, ValueError) as exc:
+        problems = [f"not valid JSON ({exc})"]
+    if problems:
+        print(f"error: {path} is damaged: {problems[0]}"
+              f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}; run "
+              f"`mocap-pipeline validate {folder}`, or rerun the `mocap-pipeline run` that made "
+              "it", file=sys.stderr)
+        return False
+    return True
 
 
 def _warn_unfinished(folder: Path) -> None:

@@ -330,3 +330,15 @@ def test_cleanup_touches_only_this_tools_files_and_other_corpora_need_overwrite(
     assert validate_corpus(out) == []  # the old corpus is intact
     assert main(["run", str(hdf5), "--output", str(out), "--no-progress", "--overwrite"]) == 0
     assert json.loads((out / "manifest.json").read_text())["config"]["format"] == "hdf5"
+
+
+@pytest.mark.parametrize("command", ["inspect", "report"])
+@pytest.mark.parametrize("damage", ['{"totals": 3}', "not json", '{"inputs": []}'])
+def test_damaged_manifests_give_a_message_not_a_traceback(parquet_corpus, tmp_path, capsys,
+                                                          command, damage):
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    (out / "manifest.json").write_text(damage)
+    assert main([command, str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'manifest.json'} is damaged" in err and "mocap-pipeline validate" in err

@@ -48,6 +48,7 @@ class PipelineConfig:
     model_type: str = ""  # "" = per file; set to refuse other model types
     dmpls: bool = True
     regressor: str = "h36m17"
+    allow_approximate_regressor: bool = False  # approximate regressor with real models
     joint_set: str = "h36m17"
     fps: float = 50.0
     allow_upsample: bool = False
@@ -90,7 +91,7 @@ _CHOICES = {
 }
 _PATH_KEYS = ("input", "body_models", "output")
 #: settings that judge a run but never change its output (left out of the hash)
-_RUN_CHECK_KEYS = ("max_skipped_fraction",)
+_RUN_CHECK_KEYS = ("max_skipped_fraction", "allow_approximate_regressor")
 #: keys naming a shipped resource or a file; file-like values resolve like paths
 _RESOURCE_KEYS = ("regressor", "rig", "joint_set", "splits")
 _FILE_SUFFIXES = (".yaml", ".yml", ".npz", ".npy")

@@ -28,7 +28,7 @@ from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
 from .sources.amass import ReadLimits, read_motion
 from .sources.mpi_inf_3dhp import training_rig
-from .sources.splits import assign_split, load_split_table
+from .sources.splits import SKIP, assign_split, load_split_table, skip_reason
 
 
 def load_pipeline_rig(spec: str) -> Rig:
@@ -93,8 +93,10 @@ class Converter:
         """Read one file, assign its split, apply the fps override (raises BadInput)."""
         cfg = self.cfg
         subset = relpath.split("/", 1)[0] if "/" in relpath else ""
-        m = read_motion(root / relpath, root=root, split=assign_split(subset, self.split_table),
-                        limits=self.limits)
+        split = assign_split(subset, self.split_table)
+        if split == SKIP:  # before reading: the file is accounted for, not converted
+            raise BadInput(skip_reason(subset, self.split_table))
+        m = read_motion(root / relpath, root=root, split=split, limits=self.limits)
         if cfg.model_type and m.model_type != cfg.model_type:
             raise BadInput(f"{relpath}: a {m.model_type} motion; this pipeline takes only "
                            f"{cfg.model_type} (config key 'model_type')")

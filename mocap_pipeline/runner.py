@@ -32,6 +32,7 @@ from .convert import Converter, load_pipeline_rig
 from .errors import BadInput, ConfigError, PipelineError
 from .files import sha256_file, write_json
 from .records import InputRecord
+from .regressor_choice import check_regressor_choice
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
 from .shards import FORMATS, IN_PROGRESS, SCHEMA_VERSION, build_manifest, write_shard
 from .sources.amass import (
@@ -40,7 +41,7 @@ from .sources.amass import (
     header_frames,
     list_archive,
 )
-from .sources.splits import load_split_table, split_problems
+from .sources.splits import NOT_IN_TABLE, load_split_table, split_problems
 from .storage import (
     clean_temporaries,
     exclusive,
@@ -131,8 +132,9 @@ def resources_digest(cfg: PipelineConfig) -> str:
     return h.hexdigest()
 
 
-def preflight(cfg: PipelineConfig) -> None:
-    """Fail fast (ConfigError, exit 2) on settings that would make every input fail."""
+def preflight(cfg: PipelineConfig) -> dict:
+    """Fail fast (ConfigError, exit 2) on settings that would make every input fail;
+    returns the manifest's ``regressor`` block (see regressor_choice)."""
     where = cfg.source or "config"
     if not Path(cfg.body_models).is_dir():
         raise ConfigError(f"{where}: body_models {cfg.body_models!r} is not a folder")
@@ -150,6 +152,7 @@ def preflight(cfg: PipelineConfig) -> None:
         raise ConfigError(f"{where}: key 'regressor' = {reg!r} is neither a shipped "
                           f"regressor ({', '.join(shipped_regressors())}), 'kinematic', nor "
                           "a file path")
+    return check_regressor_choice(cfg)
 
 
 def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: str = "") -> str:
@@ -313,12 +316,16 @@ class RunResult:
         """Why this run counts as failed (no clip at all, or more than the allowed share of
         its inputs skipped), or None."""
         t = self.manifest["totals"]
+        unused = sum(1 for i in self.manifest["inputs"]
+                     if (i.get("reason") or "").startswith(NOT_IN_TABLE))
         if t["clips"] == 0:
             return (f"the run produced no clip: all {t['inputs']} input(s) were skipped or "
                     "gave no placeable clip (reasons above)")
-        if t["inputs"] and t["inputs_skipped"] / t["inputs"] > max_skipped_fraction:
-            return (f"{t['inputs_skipped']} of {t['inputs']} inputs "
-                    f"({100 * t['inputs_skipped'] / t['inputs']:.0f} %) were skipped, more "
+        # files the split table leaves out on purpose are not failures
+        used, failed = t["inputs"] - unused, t["inputs_skipped"] - unused
+        if used and failed / used > max_skipped_fraction:
+            return (f"{failed} of {used} inputs "
+                    f"({100 * failed / used:.0f} %) were skipped, more "
                     f"than max_skipped_fraction = {max_skipped_fraction:g} (reasons above)")
         return None
 
@@ -354,7 +361,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
                 backend: str, scheduler: str | None, force: bool, progress: bool | None,
                 strict: bool, connect_timeout_s: float) -> RunResult:
     clean_temporaries(out)
-    preflight(cfg)
+    regressor = preflight(cfg)
     t0 = time.perf_counter()
     tasks = plan(cfg, root)
     if not tasks:
@@ -383,7 +390,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
     if bar is not None:
         bar.close()
     parts.sort(key=lambda p: p["index"])
-    manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set))
+    manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set), regressor)
     path = out / "manifest.json"
     write_json(path, manifest)
     (out / IN_PROGRESS).unlink(missing_ok=True)

@@ -17,7 +17,7 @@ from mocap_pipeline.sources.amass import (
     read_motion,
     sequence_name,
 )
-from mocap_pipeline.sources.splits import assign_split
+from mocap_pipeline.sources.splits import SKIP, assign_split, load_split_table
 
 T = 12
 
@@ -203,6 +203,40 @@ def test_split_table_maps_release_names():
     assert assign_split("SSM", table) == "test"
     assert assign_split("CMU", table) == "train"
     assert assign_split("CMU", None) == "train"
+
+
+#: the authors' AMASS split (Uplift and Upsample code), in both releases' spellings
+PAPER_TRAIN = {  # SMPL+H release name: SMPL-X release name
+    "CMU": "CMU", "DanceDB": "DanceDB", "MPI_Limits": "PosePrior",
+    "TotalCapture": "TotalCapture", "Eyes_Japan_Dataset": "Eyes_Japan_Dataset",
+    "HUMAN4D": "HUMAN4D", "KIT": "KIT", "BMLhandball": "BMLhandball", "BMLmovi": "BMLmovi",
+    "BioMotionLab_NTroje": "BMLrub", "EKUT": "EKUT", "TCD_handMocap": "TCDHands",
+    "ACCAD": "ACCAD", "Transitions_mocap": "Transitions"}
+PAPER_VAL = {"MPI_HDM05": "HDM05", "SFU": "SFU", "MPI_mosh": "MoSh"}
+UNUSED = ["HumanEva", "SSM_synced", "SSM", "DFaust_67", "DFaust", "GRAB", "SOMA",
+          "WEIZMANN", "CNRS"]
+
+
+def test_uplift_paper_split_is_the_authors():
+    table = load_split_table("uplift_paper")
+    for names, split in ((PAPER_TRAIN, "train"), (PAPER_VAL, "val")):
+        for old, new in names.items():
+            assert (assign_split(old, table), assign_split(new, table)) == (split, split), old
+    for name in UNUSED:
+        assert assign_split(name, table) == SKIP, name
+    wide = load_split_table("uplift_paper_all")  # the older table: unlisted subsets train
+    assert [assign_split(n, wide) for n in UNUSED] == ["train"] * len(UNUSED)
+    assert [assign_split(n, wide) for n in PAPER_VAL.values()] == ["val"] * 3
+
+
+def test_unlisted_subset_is_skipped_with_its_reason(demo_archive):
+    out = list(iter_archive(demo_archive, load_split_table("uplift_paper")))
+    soma = [r for r in out if r.relpath.startswith("SOMA/")]
+    assert soma and all(isinstance(r, Skipped) for r in soma)
+    assert all(r.reason.startswith("not in the split table uplift_paper: subset 'SOMA'")
+               for r in soma)
+    assert any(isinstance(r, Motion) and r.split == "val" for r in out
+               if r.relpath.startswith("HDM05/"))
 
 
 def test_sequence_names():

@@ -40,9 +40,11 @@ SYNTHETIC_NOTICE = ("built with the project's SYNTHETIC body models (not SMPL): 
                     "the tool and testing, never for research results")
 
 
-def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet) -> dict:
+def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet,
+                   regressor: dict | None = None) -> dict:
     """The manifest from part-manifests in task order; `cfg` a PipelineConfig or, for
-    corpora made by other converters (target datasets), a plain dict of settings."""
+    corpora made by other converters (target datasets), a plain dict of settings;
+    `regressor` the block naming the regressor files and whether they are approximate."""
     if isinstance(cfg, dict):
         config = cfg
         config_sha = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()
@@ -60,6 +62,7 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
         "config": config,
         "config_sha256": config_sha,
         **labels,
+        **({"regressor": regressor} if regressor is not None else {}),
         "joint_set": {"name": joint_set.name, "names": list(joint_set.names),
                       "parents": list(joint_set.parents), "root": joint_set.root,
                       "flip_left": list(joint_set.flip_left),

@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import BadInput, input_reason
 from ..records import Motion, Skipped
 from ..skeleton import NUM_JOINTS
-from .splits import assign_split
+from .splits import SKIP, assign_split, skip_reason
 
 #: pose width -> model type
 _WIDTH_TO_TYPE = {3 * k: t for t, k in NUM_JOINTS.items()}
@@ -421,8 +421,12 @@ def iter_archive(root: str | Path, splits: Mapping | None = None,
             yield Skipped(display_relpath(rel), problem)
             continue
         subset = PurePosixPath(rel).parts[0] if "/" in rel else ""
+        split = assign_split(subset, splits)
+        if split == SKIP:
+            yield Skipped(rel, skip_reason(subset, splits or {}))
+            continue
         try:
-            yield read_motion(root / rel, root=root, split=assign_split(subset, splits))
+            yield read_motion(root / rel, root=root, split=split)
         except BadInput as exc:
             yield Skipped(rel, input_reason(str(exc), rel))
         except Exception as exc:  # a reader bug must not kill a 40-hour run: record it

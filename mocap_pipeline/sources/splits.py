@@ -10,15 +10,21 @@ from typing import Any
 from ..errors import ConfigError
 from ..strict_yaml import check_keys, read_mapping
 
-#: the shipped tables (``amass``, ``uplift_paper``)
+#: the shipped tables (``amass``, ``uplift_paper``, ``uplift_paper_all``)
 SPLITS_DIR = Path(__file__).resolve().parents[1] / "data" / "splits"
+#: the "split" of a subset that a table with ``default: skip`` does not name
+SKIP = "skip"
+#: how the skip reason of such a file begins (runs do not count these as failures)
+NOT_IN_TABLE = "not in the split table"
 
 
 def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, Any]:
-    """A split table from a shipped name (``amass``, ``uplift_paper``), a YAML path, or a
-    mapping with keys ``aliases``, ``train``, ``val``, ``test``, ``default``."""
+    """A split table from a shipped name (``amass``, ``uplift_paper``, ...), a YAML path, or
+    a mapping with keys ``aliases``, ``train``, ``val``, ``test``, ``default`` (the split
+    of unlisted subsets: ``train``, ``val``, ``test`` or ``skip``)."""
     where = source or "config"
-    if isinstance(spec, str):
+    named = isinstance(spec, str)
+    if named:
         shipped = SPLITS_DIR / f"{spec}.yaml"
         path = shipped if shipped.is_file() else Path(source).parent / spec if source else \
             Path(spec)
@@ -28,19 +34,22 @@ def load_split_table(spec: str | dict[str, Any], source: str = "") -> dict[str, 
                               " nor a YAML file")
         spec = read_mapping(path, empty_ok=True)
         where = str(path)
-    check_keys(spec, ("aliases", "train", "val", "test", "default"), where, "splits.")
+    check_keys(spec, ("aliases", "train", "val", "test", "default", "name"), where, "splits.")
     for k in ("train", "val", "test"):
         if not isinstance(spec.get(k) or [], list):
             raise ConfigError(f"{where}: key 'splits.{k}' must be a list of subset names")
-    if spec.get("default", "train") not in ("train", "val", "test"):
-        raise ConfigError(f"{where}: key 'splits.default' must be train, val or test")
-    return dict(spec)
+    if spec.get("default", "train") not in ("train", "val", "test", SKIP):
+        raise ConfigError(f"{where}: key 'splits.default' must be train, val, test or skip")
+    table = dict(spec)
+    table.setdefault("name", Path(where).stem if named else "of the config")
+    return table
 
 
 def assign_split(subset: str, splits: Mapping | None) -> str:
     """Split of a subset from a table ``{"aliases": {old: new}, "val": [...], "test": [...],
     "default": "train"}``; names are compared after mapping through the aliases, so both
-    releases' names (``MPI_HDM05`` / ``HDM05``) land in the same split."""
+    releases' names (``MPI_HDM05`` / ``HDM05``) land in the same split. Returns ``SKIP``
+    for an unlisted subset of a table whose default is ``skip``."""
     if not splits:
         return "train"
     aliases = {k.lower(): v.lower() for k, v in (splits.get("aliases") or {}).items()}
@@ -50,6 +59,12 @@ def assign_split(subset: str, splits: Mapping | None) -> str:
         if canon in members:
             return name
     return str(splits.get("default", "train"))
+
+
+def skip_reason(subset: str, splits: Mapping) -> str:
+    """The manifest reason of a file whose subset a ``default: skip`` table leaves out."""
+    return (f"{NOT_IN_TABLE} {splits.get('name', '')!s}: subset {subset or '(none)'!r} is "
+            "unused by it (add the subset to a split of your own table to convert it)")
 
 
 def _canonical(name: str, splits: Mapping) -> str:

@@ -101,6 +101,23 @@ def _parser() -> argparse.ArgumentParser:
     hp.add_argument("--fps", type=float, default=50.0, help="rate recorded with the clips")
     hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
+    chk = sub.add_parser("check-regressor", help="check a regressor file (e.g. a downloaded "
+                         "J_regressor_h36m.npy) against body models: rows, sides, the fix")
+    chk.add_argument("file", help="matrix .npy/.npz (YAML beside it optional) or regressor YAML")
+    chk.add_argument("--body-models", required=True, help="folder with the model files")
+    chk.add_argument("--joint-set", help="joint set of the rows (default: the YAML beside "
+                     "the file, else h36m17)")
+
+    comp = sub.add_parser("compose-regressor", help="a regressor for SMPL-X bodies: a fitted "
+                          "SMPL matrix times smplx's SMPL-X -> SMPL deformation transfer")
+    comp.add_argument("--regressor", required=True,
+                      help="regressor on the SMPL mesh, e.g. J_regressor_h36m.npy")
+    comp.add_argument("--transfer", required=True, help="smplx2smpl_deftrafo_setup.pkl")
+    comp.add_argument("--body-models", required=True,
+                      help="folder with an SMPL-H (or SMPL) and an SMPL-X model file")
+    comp.add_argument("--output", required=True, help="the composed .npz (YAML beside it)")
+    comp.add_argument("--joint-set", help="joint set of the rows (default as check-regressor)")
+
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
     fit.add_argument("rest", nargs=argparse.REMAINDER)
@@ -111,6 +128,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input", help="AMASS archive root (overrides the config)")
     p.add_argument("--output", help="output folder or URI (overrides the config)")
     p.add_argument("--body-models", help="body-model folder (overrides the config)")
+    p.add_argument("--regressor", help="regressor: shipped name or matrix file, e.g. the "
+                   "fitted J_regressor_h36m.npy (overrides the config)")
     p.add_argument("--workers", type=int, default=1, help="joblib worker processes")
     p.add_argument("--backend", choices=["joblib", "dask"], default="joblib")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
@@ -136,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
                "preview": cmd_preview, "3dhp-test": cmd_3dhp,
-               "schema": cmd_schema}[args.command]
+               "schema": cmd_schema, "check-regressor": cmd_check_regressor,
+               "compose-regressor": cmd_compose_regressor}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -163,7 +183,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .config import load_config
 
     cfg = load_config(args.config, input=args.input, output=args.output,
-                      body_models=args.body_models, format=args.format)
+                      body_models=args.body_models, format=args.format,
+                      regressor=args.regressor)
     return _run_and_report(cfg, args.workers, args.backend, args.scheduler, args.force,
                            args.strict, args.progress, args.connect_timeout, args.overwrite)
 
@@ -290,6 +311,22 @@ def _report_target(m: dict, output: str) -> int:
     for p in problems:
         print(p)
     return EXIT_OK if not problems else EXIT_FAILED
+
+
+def cmd_check_regressor(args: argparse.Namespace) -> int:
+    from .regressor_choice import check_regressor_file
+
+    lines, ok = check_regressor_file(args.file, args.body_models, args.joint_set)
+    print("\n".join(lines))
+    return EXIT_OK if ok else EXIT_USAGE
+
+
+def cmd_compose_regressor(args: argparse.Namespace) -> int:
+    from .regressor_choice import compose_regressor_file
+
+    print("\n".join(compose_regressor_file(args.regressor, args.transfer, args.body_models,
+                                           args.output, args.joint_set)))
+    return EXIT_OK
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

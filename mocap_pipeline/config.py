@@ -120,17 +120,26 @@ def load_config(path: str | Path, **overrides: Any) -> PipelineConfig:
     return cfg
 
 
-def _expand_env(value: Any, path: Path) -> Any:
+#: the command-line option that replaces a config key, for the unset-variable message
+_OPTIONS = {"input": "--input", "output": "--output", "body_models": "--body-models",
+            "regressor": "--regressor"}
+
+
+def _expand_env(value: Any, path: Path, key: str = "") -> Any:
+    """Replace ``${VAR}`` in every string of a parsed config; `key` names where we are."""
     if isinstance(value, dict):
-        return {k: _expand_env(v, path) for k, v in value.items()}
+        return {k: _expand_env(v, path, f"{key}.{k}" if key else str(k))
+                for k, v in value.items()}
     if isinstance(value, list):
-        return [_expand_env(v, path) for v in value]
+        return [_expand_env(v, path, key) for v in value]
     if isinstance(value, str):
         def sub(m: re.Match) -> str:
             if m.group(1) not in os.environ:
-                raise ConfigError(f"{path}: environment variable {m.group(1)} is not set "
-                                  "(used in the config); set it or pass the path on the "
-                                  "command line")
+                option = _OPTIONS.get(key)
+                raise ConfigError(
+                    f"{path}: key '{key}': environment variable {m.group(1)} is not set; "
+                    f"set it (export {m.group(1)}=...)"
+                    + (f" or pass {option} on the command line" if option else ""))
             return os.environ[m.group(1)]
         return _ENV.sub(sub, value)
     return value

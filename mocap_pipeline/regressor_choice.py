@@ -12,11 +12,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+import yaml
+
 from .body.model import BodyModel, find_model_file, load_body_model
+from .body.transfer import read_deformation_transfer
 from .config import PipelineConfig
 from .errors import ConfigError, PipelineError
-from .files import sha256_file
-from .regressors import REGRESSOR_DIR, Regressor, load_joint_set, load_regressor
+from .files import sha256_file, write_bytes
+from .regressors import (
+    REGRESSOR_DIR,
+    Regressor,
+    detect_topology,
+    load_joint_set,
+    load_regressor,
+)
+from .regressors.compose import compose
+from .regressors.describe import row_table
+from .regressors.matrix import write_matrix_npz
 
 #: the model types a run can meet, and the genders tried to find one file of each
 MODEL_TYPES = ("smplh", "smplx", "smpl")
@@ -66,7 +79,8 @@ def check_regressor_choice(cfg: PipelineConfig) -> dict:
 
     Returns the manifest's ``regressor`` block ``{"spec", "approximate", "models": [...]}``.
     Raises ConfigError (exit 2) when the regressor fits none of the models (shapes,
-    mirrored rows, ...; one that fits some types only skips the other types' inputs) or when an approximate regressor meets a real (non-synthetic) body model
+    mirrored rows, ...; one that fits some types only skips the other types' inputs), or
+    when an approximate regressor meets a real (non-synthetic) body model
     and ``allow_approximate_regressor`` is false."""
     where = cfg.source or "config"
     joint_set = load_joint_set(cfg.joint_set)
@@ -99,3 +113,98 @@ def _refusal(where: str, reg: Regressor, model: BodyModel, joint_set: str) -> st
             f"{fitted}, as --regressor FILE (pipelines/amass_h36m.yaml reads it from "
             "${H36M_REGRESSOR}), or set `allow_approximate_regressor: true` in the config to "
             "use the approximation knowingly")
+
+
+def check_regressor_file(spec: str, body_models: str | Path,
+                         joint_set: str | None = None) -> tuple[list[str], bool]:
+    """Report on a regressor file against every body model type in `body_models` whose
+    mesh it fits: its rows (weights, sides on the rest pose, nearest joints), then "ok"
+    or the problem with its fix. Returns (lines, ok). Raises ConfigError when no model in
+    the folder has the file's vertex count."""
+    lines, ok, fitted, seen = [], True, 0, set()
+    for model_type, path in model_files(body_models).items():
+        model = load_body_model(path, model_type=model_type)
+        reg = load_regressor(spec, model, _joint_set_of(spec, joint_set), check=False)
+        topology = detect_topology(model)
+        if reg.vertex_weights.shape[1] != model.num_vertices or topology in seen:
+            continue  # another mesh, or one already reported (SMPL-H after SMPL's mesh)
+        seen.add(topology)
+        fitted += 1
+        shape = "x".join(map(str, reg.vertex_weights.shape))
+        lines += [f"{spec}: {shape} regressor, joint set {reg.joint_set.name}, against the "
+                  f"{model_type} model {path}"
+                  + (" (approximate)" if reg.approximate else ""), *row_table(reg, model)]
+        try:
+            load_regressor(reg, model)
+            lines.append(f"ok: rows, weights and sides fit the {model_type} model")
+        except PipelineError as exc:
+            ok = False
+            lines.append(f"problem: {exc}")
+    if not fitted:
+        raise ConfigError(f"{spec}: no body model under {body_models} has this regressor's "
+                          "vertex count; pass --body-models with the SMPL / SMPL-H (6890 "
+                          "vertices) or SMPL-X (10475) model files")
+    return lines, ok
+
+
+def _joint_set_of(spec: str, given: str | None) -> str | None:
+    """The joint set for a file: the one given, else its sidecar's, else ``h36m17`` for a
+    bare matrix (the fitted Human3.6M file has no sidecar)."""
+    if given is not None:
+        return given
+    sidecar = Path(spec).with_suffix(".yaml")
+    return None if sidecar.is_file() or Path(spec).suffix in (".yaml", ".yml") else "h36m17"
+
+
+def compose_regressor_file(regressor: str, transfer: str | Path, body_models: str | Path,
+                           output: str | Path, joint_set: str | None = None) -> list[str]:
+    """Compose a regressor for the source mesh of a deformation transfer (SMPL-X, from
+    ``smplx2smpl_deftrafo_setup.pkl``) from one for its target mesh (SMPL / SMPL-H, e.g.
+    the fitted J_regressor_h36m.npy): writes ``output`` (.npz, coo) and the YAML beside it,
+    checks the result on the SMPL-X model, and returns the lines to print.
+
+    `body_models` must hold an SMPL-H (or SMPL) model, on which the input is checked
+    (mirrored rows are refused with their fix), and the SMPL-X model."""
+    models = model_files(body_models)
+    target_type = next((t for t in ("smplh", "smpl") if t in models), None)
+    if target_type is None or "smplx" not in models:
+        raise ConfigError(f"{body_models}: compose-regressor needs an SMPL-H (or SMPL) and "
+                          "an SMPL-X model file there (to check the input and the result)")
+    target = load_body_model(models[target_type], model_type=target_type)
+    source = load_body_model(models["smplx"], model_type="smplx")
+    reg = load_regressor(regressor, target, _joint_set_of(regressor, joint_set))
+    if reg.kinematic_weights is not None and np.any(reg.kinematic_weights):
+        raise ConfigError(f"{reg.source}: uses the model's skeleton joints, which no vertex "
+                          "transfer carries over; compose a pure vertex regressor (a fitted "
+                          "matrix)")
+    tr = read_deformation_transfer(transfer)
+    if tr.shape != (target.num_vertices, source.num_vertices):
+        raise ConfigError(f"{transfer}: maps {tr.shape[1]} source vertices to {tr.shape[0]} "
+                          f"target ones; this needs {source.num_vertices} (SMPL-X) to "
+                          f"{target.num_vertices} ({target_type}): the smplx2smpl file")
+    matrix = compose(reg.vertex_weights, tr.rows, tr.cols, tr.weights, tr.shape[1])
+    output = Path(output).with_suffix(".npz")
+    write_matrix_npz(output, matrix, sparse=True)
+    sidecar = output.with_suffix(".yaml")
+    write_bytes(sidecar, _sidecar_yaml(reg, regressor, transfer, matrix,
+                                       detect_topology(source)).encode())
+    composed = load_regressor(output, source)  # shapes, weights, sides on SMPL-X
+    return [f"{output}: {matrix.shape[0]}x{matrix.shape[1]} regressor for the SMPL-X mesh "
+            f"(+ {sidecar.name}), composed from {regressor} and {transfer}",
+            *row_table(composed, source),
+            "ok: rows, weights and sides fit the smplx model"]
+
+
+def _sidecar_yaml(reg: Regressor, regressor: str, transfer: str | Path,
+                  matrix: np.ndarray, topology: str) -> str:
+    meta = {
+        "name": f"{reg.joint_set.name}_composed_smplx", "joint_set": reg.joint_set.name,
+        "topology": topology, "num_vertices": int(matrix.shape[1]),
+        "approximate": bool(reg.approximate),
+        "source": f"{Path(regressor).name} (sha256 {sha256_file(reg.source)}) times "
+                  f"{Path(transfer).name} (sha256 {sha256_file(transfer)})",
+        "description": "composed by mocap-pipeline compose-regressor: the input regressor "
+                       "applied to the SMPL mesh that the deformation transfer makes from "
+                       "SMPL-X vertices",
+    }
+    return yaml.safe_dump(meta, sort_keys=False, width=88)

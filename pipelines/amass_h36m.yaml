@@ -5,12 +5,19 @@
 #   BODY_MODELS    folder with smplh/{male,female,neutral}/model.npz (AMASS "Extended
 #                  SMPL+H", 16 betas), dmpls/<gender>/model.npz, smplx/SMPLX_<GENDER>.npz
 #   CORPUS_OUT     output folder or URI
-# The regressor `h36m17` is the shipped hand-annotated approximation; for the widely used
-# fitted matrix give its path instead (see regressors/README.md).
+#   H36M_REGRESSOR the fitted Human3.6M regressor J_regressor_h36m.npy (17 x 6890, for SMPL
+#                  and SMPL-H bodies; distributed with SPIN), or for the SMPL-X release the
+#                  17 x 10475 matrix `mocap-pipeline compose-regressor` makes from it.
+#                  Check a download first: `mocap-pipeline check-regressor FILE
+#                  --body-models DIR` (a circulating copy has its legs mirrored).
+# The shipped hand-annotated `h36m17` regressor is an approximation (joints centimetres
+# from Human3.6M's): with real body models a run refuses it unless you also set
+# `allow_approximate_regressor: true`.
 input: ${AMASS_ROOT}
 body_models: ${BODY_MODELS}
 output: ${CORPUS_OUT}
-regressor: h36m17
+regressor: ${H36M_REGRESSOR}
+allow_approximate_regressor: false
 joint_set: h36m17
 fps: 50.0
 splits: uplift_paper

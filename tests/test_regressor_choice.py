@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from mocap_pipeline.cli import main
 from mocap_pipeline.regressors import REGRESSOR_DIR
@@ -93,3 +94,105 @@ def test_a_fitted_matrix_runs_without_the_flag(real_world, capsys):
     (entry,) = block["models"]
     assert entry["file"] == str(fitted)
     assert entry["sha256"] == hashlib.sha256(fitted.read_bytes()).hexdigest()
+
+
+# ------------------------------------------------------------ check-regressor, compose
+
+
+@pytest.fixture(scope="module")
+def fitted_file(tmp_path_factory) -> Path:
+    """The synthetic mesh's h36m17 matrix as a bare .npy, as a downloaded fitted file."""
+    path = tmp_path_factory.mktemp("fitted") / "J_regressor_h36m.npy"
+    np.save(path, read_matrix(REGRESSOR_DIR / "h36m17_synthetic_smpl.npz"))
+    return path
+
+
+def test_check_regressor_prints_rows_and_passes_a_good_file(fitted_file, model_dir, capsys):
+    assert main(["check-regressor", str(fitted_file), "--body-models", str(model_dir)]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line[:3].strip().isdigit()]
+    assert len(rows) == 17  # one mesh (SMPL and SMPL-H share it) -> one table
+    assert rows[1].split()[1:2] == ["right_hip"] and " right " in rows[1]
+    assert " left " in rows[4] and "<- expected" not in out
+    assert "ok: rows, weights and sides fit" in out
+
+
+def test_check_regressor_finds_mirrored_legs_and_gives_the_fix(fitted_file, tmp_path,
+                                                               model_dir, capsys):
+    mirrored = tmp_path / "J_regressor_h36m.npy"
+    legs = [0, 4, 5, 6, 1, 2, 3, *range(7, 17)]
+    np.save(mirrored, np.load(fitted_file)[legs])
+    assert main(["check-regressor", str(mirrored), "--body-models", str(model_dir)]) == 2
+    out = capsys.readouterr().out
+    assert out.count("<- expected right") == 3 and out.count("<- expected left") == 3
+    assert "left/right swap" in out and f"row_order: {legs}" in out
+    # the fix it prints makes the file pass
+    mirrored.with_suffix(".yaml").write_text(f"joint_set: h36m17\nrow_order: {legs}\n")
+    assert main(["check-regressor", str(mirrored), "--body-models", str(model_dir)]) == 0
+
+
+def _transfer(smpl, smplx, seed=0):
+    """A deformation transfer in smplx's layout: for each SMPL vertex, barycentric weights
+    on the 3 nearest SMPL-X rest vertices, then a normals half (unused) of other weights."""
+    import scipy.sparse
+
+    rng = np.random.default_rng(seed)
+    vs, vx = smpl.v_template, smplx.v_template
+    rows, cols, vals = [], [], []
+    for i in range(len(vs)):
+        near = np.argsort(np.linalg.norm(vx - vs[i], axis=1))[:3]
+        w = rng.random(3) + 0.2
+        rows += [i] * 3
+        cols += list(near)
+        vals += list(w / w.sum())
+    rows, cols, vals = np.array(rows), np.array(cols), np.array(vals)
+    normals = (rows, cols + len(vx), rng.random(len(vals)))
+    mtx = scipy.sparse.csc_matrix(
+        (np.concatenate([vals, normals[2]]), (np.concatenate([rows, normals[0]]),
+                                              np.concatenate([cols, normals[1]]))),
+        shape=(len(vs), 2 * len(vx)))
+    return mtx
+
+
+def test_composed_regressor_equals_the_two_matrices_in_turn(fitted_file, model_dir,
+                                                            load_model, tmp_path, capsys):
+    import pickle
+
+    from mocap_pipeline.body.joints import JointRegressor
+    from mocap_pipeline.regressors import load_regressor
+    from tests.helpers import smplx_forward
+
+    smplh, smplx = load_model("smplh", "neutral"), load_model("smplx", "neutral")
+    mtx = _transfer(smplh, smplx)
+    transfer = tmp_path / "smplx2smpl_deftrafo_setup.pkl"
+    transfer.write_bytes(pickle.dumps({"mtx": mtx}, protocol=2))
+    out = tmp_path / "J_regressor_h36m_smplx.npz"
+    assert main(["compose-regressor", "--regressor", str(fitted_file), "--transfer",
+                 str(transfer), "--body-models", str(model_dir), "--output", str(out)]) == 0
+    assert "17x10475 regressor for the SMPL-X mesh" in capsys.readouterr().out
+    composed = load_regressor(out, smplx)
+    assert composed.vertex_weights.shape == (17, 10475) and not composed.approximate
+
+    rng = np.random.default_rng(4)
+    t = 6
+    poses = rng.normal(0, 0.4, (t, 3 * smplx.num_joints))
+    betas, trans = rng.normal(0, 1.0, smplx.num_betas), rng.normal(0, 1.0, (t, 3))
+    verts_x, _ = smplx_forward(smplx, poses, betas, trans)  # (T, 10475, 3)
+    verts_smpl = np.stack([mtx[:, :10475] @ v for v in verts_x])  # scipy applies M
+    oracle = np.einsum("jv,tvc->tjc", np.load(fitted_file), verts_smpl)
+    fast = JointRegressor(smplx, composed, dtype=torch.float64).evaluate(poses, betas, trans)
+    assert np.abs(fast - oracle).max() < 1e-6  # metres; float64 paths agree to ~1e-8
+
+
+def test_compose_refuses_a_transfer_in_the_wrong_direction(fitted_file, model_dir,
+                                                           load_model, tmp_path, capsys):
+    import pickle
+
+    smplh, smplx = load_model("smplh", "neutral"), load_model("smplx", "neutral")
+    wrong = tmp_path / "smpl2smplx_deftrafo_setup.pkl"
+    wrong.write_bytes(pickle.dumps({"mtx": _transfer(smplx, smplh)}, protocol=2))
+    code = main(["compose-regressor", "--regressor", str(fitted_file), "--transfer",
+                 str(wrong), "--body-models", str(model_dir), "--output",
+                 str(tmp_path / "x.npz")])
+    assert code == 2 and "the smplx2smpl file" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()

@@ -25,8 +25,9 @@ if TYPE_CHECKING:
 
 def load_regressor(spec: str | Path | np.ndarray | Regressor, body_model: BodyModel,
                    joint_set: str | Path | JointSet | None = None,
-                   tolerance: float = DEFAULT_TOLERANCE) -> Regressor:
-    """Build and check a regressor for `body_model`.
+                   tolerance: float = DEFAULT_TOLERANCE, check: bool = True) -> Regressor:
+    """Build and (unless ``check=False``, for tools that report on a bad file) check a
+    regressor for `body_model`.
 
     spec is one of:
     - a shipped name (``h36m17``, ``mpi_inf_3dhp17``): ``regressors/<name>_<topology>.yaml``
@@ -50,6 +51,8 @@ def load_regressor(spec: str | Path | np.ndarray | Regressor, body_model: BodyMo
         reg = _from_skeleton(body_model, joint_set)
     else:
         reg = _from_file(_resolve(spec, body_model), body_model, joint_set)
+    if not check:
+        return reg
     if reg.topology is not None:
         check_topology(reg, body_model)
     check_regressor(reg, body_model, tolerance if reg.tolerance is None else reg.tolerance)

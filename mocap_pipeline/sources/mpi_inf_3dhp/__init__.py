@@ -1,16 +1,34 @@
-"""MPI-INF-3DHP: its calibration files and training rig, and its test set as clips."""
+"""MPI-INF-3DHP: its calibration files and training rig, its training set and its test set
+as clips."""
 
-from .calibration import Y_UP_TO_Z_UP, read_3dhp_calibration, training_rig
+from .calibration import TRAINING_CAMERAS, Y_UP_TO_Z_UP, read_3dhp_calibration, training_rig
 from .test_set import (
+    MODEL_FPS,
     NUM_JOINTS,
+    SEQUENCE_FPS,
     SEQUENCES,
     clips_of_test_set,
     read_test_sequence,
     sequence_camera,
     valid_runs,
 )
+from .training_set import (
+    ALL_JOINTS,
+    KEPT_JOINTS,
+    SEQUENCE_INFO,
+    TRAIN_FPS,
+    find_sequences,
+    parse_cameras,
+    read_annot_mat,
+    require_scipy,
+    resampled_runs,
+    training_sequence_clips,
+)
 
 __all__ = [
-    "NUM_JOINTS", "SEQUENCES", "Y_UP_TO_Z_UP", "clips_of_test_set", "read_3dhp_calibration",
-    "read_test_sequence", "sequence_camera", "training_rig", "valid_runs",
+    "ALL_JOINTS", "KEPT_JOINTS", "MODEL_FPS", "NUM_JOINTS", "SEQUENCES", "SEQUENCE_FPS",
+    "SEQUENCE_INFO", "TRAINING_CAMERAS", "TRAIN_FPS", "Y_UP_TO_Z_UP", "clips_of_test_set",
+    "find_sequences", "parse_cameras", "read_3dhp_calibration", "read_annot_mat",
+    "read_test_sequence", "require_scipy", "resampled_runs", "sequence_camera", "training_rig",
+    "training_sequence_clips", "valid_runs",
 ]

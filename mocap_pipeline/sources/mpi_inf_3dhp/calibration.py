@@ -19,6 +19,10 @@ from ...rotations import nearest_rotation
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
+#: mpii_get_camera_set('vnect') of the dataset's code, 0-based: "chest high, knee high and
+#: 2 cameras angled down", the training cameras of the common convention (training_set.py)
+TRAINING_CAMERAS = (0, 1, 2, 4, 5, 6, 7, 8)
+
 _3DHP_HEADER = "Skeletool Camera Calibration File V1.0"
 _3DHP_KEYS = {"sensor": 2, "size": 2, "animated": 1, "intrinsic": 16, "extrinsic": 16,
               "radial": None}
@@ -122,7 +126,18 @@ def _3dhp_camera(path: Path, block: dict[str, Any], z_up: bool) -> Camera:
         raise BadInput(f"{path}:{line}: {error}") from None
 
 
-def training_rig(path: str | Path, name: str = "mpi_inf_3dhp_train") -> Rig:
-    """The rig of a ``camera.calibration`` file (z-up world), with a derived floor region."""
-    cameras = read_3dhp_calibration(path)
-    return Rig(name=name, cameras=cameras, region=derive_region(cameras), region_derived=True)
+def training_rig(path: str | Path, name: str = "mpi_inf_3dhp_train",
+                 cameras: tuple[int, ...] | None = TRAINING_CAMERAS) -> Rig:
+    """The rig of a ``camera.calibration`` file (z-up world), with a derived floor region.
+
+    cameras: the cameras to keep, by the file's 0-based names; the default is the training
+    set's common camera list (``TRAINING_CAMERAS``; a file holding only some of them keeps
+    those), None keeps every camera of the file. BadInput when none is left.
+    """
+    found = read_3dhp_calibration(path)
+    if cameras is not None:
+        wanted = {str(c) for c in cameras}
+        found = [c for c in found if c.name in wanted]
+        if not found:
+            raise BadInput(f"{path}: none of the cameras {list(cameras)} is in the file")
+    return Rig(name=name, cameras=found, region=derive_region(found), region_derived=True)

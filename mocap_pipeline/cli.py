@@ -98,8 +98,19 @@ def _parser() -> argparse.ArgumentParser:
     hp = sub.add_parser("3dhp-test", help="convert the MPI-INF-3DHP test set into a corpus")
     hp.add_argument("--root", required=True, help="folder with TS1..TS6/annot_data.mat")
     hp.add_argument("--output", required=True)
-    hp.add_argument("--fps", type=float, default=50.0, help="rate recorded with the clips")
+    hp.add_argument("--annot3", choices=["annot3", "univ_annot3"], default="annot3",
+                    help="3D ground truth: camera-frame mm (default) or universal skeleton")
     hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+
+    ht = sub.add_parser("3dhp-train", help="convert the MPI-INF-3DHP training set (annot.mat, "
+                        "camera.calibration) into a 25 Hz corpus")
+    ht.add_argument("--root", required=True, help="folder with S1..S8/Seq1..Seq2/annot.mat")
+    ht.add_argument("--output", required=True)
+    ht.add_argument("--cameras", help="comma-separated camera indices (default 0,1,2,4,5,6,7,8)")
+    ht.add_argument("--annot3", choices=["annot3", "univ_annot3"], default="annot3",
+                    help="3D ground truth: camera-frame mm (default) or universal skeleton")
+    ht.add_argument("--fps", type=float, default=25.0, help="output rate, Hz (default 25)")
+    ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
@@ -135,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     handler = {"run": cmd_run, "demo": cmd_demo, "validate": cmd_validate,
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
-               "preview": cmd_preview, "3dhp-test": cmd_3dhp,
+               "preview": cmd_preview, "3dhp-test": cmd_3dhp, "3dhp-train": cmd_3dhp_train,
                "schema": cmd_schema}[args.command]
     return _guard(lambda: handler(args))
 
@@ -276,7 +287,23 @@ def cmd_3dhp(args: argparse.Namespace) -> int:
     from .targets import write_3dhp_test_corpus
 
     return _report_target(write_3dhp_test_corpus(args.root, args.output, args.format,
-                                                 args.fps), args.output)
+                                                 args.annot3), args.output)
+
+
+def cmd_3dhp_train(args: argparse.Namespace) -> int:
+    from .sources.mpi_inf_3dhp import parse_cameras
+    from .targets import write_3dhp_train_corpus
+
+    m = write_3dhp_train_corpus(args.root, args.output, args.format,
+                                parse_cameras(args.cameras), args.annot3, args.fps)
+    for i in m["inputs"]:
+        if i["status"] != "ok":
+            print(f"skipped {i['relpath']}: {i['reason']}", file=sys.stderr)
+    code = _report_target(m, args.output)
+    if not m["totals"]["clips"]:
+        print(f"error: {args.root}: no sequence gave a clip (reasons above)", file=sys.stderr)
+        return EXIT_FAILED
+    return code
 
 
 def _report_target(m: dict, output: str) -> int:

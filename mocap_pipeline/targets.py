@@ -1,5 +1,5 @@
-"""Corpora of the target datasets (Human3.6M) in the same shards, manifest and checks as
-the AMASS corpora, so the loader and the training code read both alike."""
+"""Corpora of the target datasets (Human3.6M, MPI-INF-3DHP) in the same shards, manifest
+and checks as the AMASS corpora, so the loader and the training code read them alike."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .errors import BadInput, input_reason
 from .files import sha256_file, write_json
 from .records import Clip, InputRecord
 from .regressors import load_joint_set
@@ -40,14 +41,19 @@ def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path 
 
 
 def write_3dhp_test_corpus(root: str | Path, out: str | Path, fmt: str = "parquet",
-                           fps: float = 50.0, clips_per_shard: int = 64) -> dict:
+                           annot3: str = "annot3", clips_per_shard: int = 64) -> dict:
     """Convert the MPI-INF-3DHP test set (``<root>/TS*/annot_data.mat``) into a corpus of
-    valid-frame clips (2D marked ``annotated``); returns the manifest."""
-    from .sources.mpi_inf_3dhp import clips_of_test_set
+    valid-frame clips (2D marked ``annotated``), each at its sequence's full rate
+    (TS1-TS4 25 Hz, TS5-TS6 50 Hz: ``fps_by_relpath``; the model sees 25 Hz, ``fps``);
+    3D from `annot3` (``annot3`` or ``univ_annot3``, recorded). Returns the manifest."""
+    from .sources.mpi_inf_3dhp import MODEL_FPS, SEQUENCE_FPS, clips_of_test_set
 
-    clips = clips_of_test_set(root, fps=fps)
+    clips = clips_of_test_set(root, annot3=annot3)
     config = {"source": "mpi_inf_3dhp_test", "root": Path(root).name, "format": fmt,
-              "fps": fps, "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
+              "fps": MODEL_FPS, "annot3": annot3,
+              "fps_by_relpath": {f"{s}/annot_data.mat": f for s, f in SEQUENCE_FPS.items()
+                                 if f != MODEL_FPS},
+              "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
     def describe(c: Clip) -> tuple[int, str, int]:
         path = Path(root) / c.relpath
         with h5py.File(path, "r") as f:
@@ -55,14 +61,56 @@ def write_3dhp_test_corpus(root: str | Path, out: str | Path, fmt: str = "parque
         return path.stat().st_size, sha256_file(path), frames
 
     return _write_corpus(clips, out, fmt, "mpi_inf_3dhp17", clips_per_shard,
-                         {"source": "mpi_inf_3dhp_test", "joints_2d": "annotated"}, config,
-                         describe)
+                         {"source": "mpi_inf_3dhp_test", "joints_2d": "annotated",
+                          "joints_3d": annot3}, config, describe)
+
+
+def write_3dhp_train_corpus(root: str | Path, out: str | Path, fmt: str = "parquet",
+                            cameras: tuple[int, ...] | None = None, annot3: str = "annot3",
+                            fps: float = 25.0, clips_per_shard: int = 64) -> dict:
+    """Convert the MPI-INF-3DHP training set (``<root>/S*/Seq*/annot.mat`` and
+    ``camera.calibration``) into a corpus (split ``train``, 2D ``annotated``): valid
+    frames of `cameras` (default the common 8), resampled to `fps`. A sequence that
+    cannot be read is skipped with its reason. Returns the manifest."""
+    from .sources.mpi_inf_3dhp import (
+        SEQUENCE_INFO,
+        TRAINING_CAMERAS,
+        find_sequences,
+        require_scipy,
+        training_sequence_clips,
+    )
+
+    require_scipy()
+    cameras = tuple(TRAINING_CAMERAS if cameras is None else cameras)
+    clips, skipped = [], []
+    for subject, sequence in find_sequences(root):
+        relpath = f"{subject}/{sequence}/annot.mat"
+        try:
+            clips += training_sequence_clips(root, subject, sequence, cameras, annot3, fps)
+        except BadInput as exc:
+            path = Path(root) / relpath
+            skipped.append(InputRecord(relpath, path.stat().st_size, sha256_file(path),
+                                       status="skipped", reason=input_reason(str(exc), str(path)),
+                                       split="train").to_dict())
+    config = {"source": "mpi_inf_3dhp_train", "root": Path(root).name, "format": fmt,
+              "fps": float(fps), "cameras": list(cameras), "annot3": annot3,
+              "placement": {"margin_px": 0.0}, "clips_per_shard": clips_per_shard}
+    def describe(c: Clip) -> tuple[int, str, int, float]:
+        path = Path(root) / c.relpath
+        frames, source_fps = SEQUENCE_INFO[(c.subject, c.sequence)]
+        return path.stat().st_size, sha256_file(path), frames, source_fps
+
+    return _write_corpus(clips, out, fmt, "mpi_inf_3dhp17", clips_per_shard,
+                         {"source": "mpi_inf_3dhp_train", "joints_2d": "annotated",
+                          "joints_3d": annot3}, config, describe, skipped)
 
 
 def _write_corpus(clips: list[Clip], out: str | Path, fmt: str, joint_set: str,
-                  clips_per_shard: int, extra: dict, config: dict, describe) -> dict:
+                  clips_per_shard: int, extra: dict, config: dict, describe,
+                  skipped: list[dict] | None = None) -> dict:
     """Shards of `clips` (sequences kept whole), manifest last; `describe(clip)` gives the
-    (bytes, sha256, frames) of the clip's source sequence for its input record."""
+    (bytes, sha256, frames[, fps]) of the clip's source sequence for its input record;
+    `skipped`: input records of inputs that gave no clips."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     js = load_joint_set(joint_set)
@@ -73,6 +121,8 @@ def _write_corpus(clips: list[Clip], out: str | Path, fmt: str, joint_set: str,
                            extra=extra)
         parts.append({"inputs": _inputs(group, describe), "shard": {
             "path": path.name, "format": fmt, **info}})
+    if skipped:
+        parts.append({"inputs": list(skipped), "shard": None})
     manifest = build_manifest(config, parts, js)
     write_json(out / "manifest.json", manifest)
     return manifest
@@ -91,13 +141,15 @@ def _pack(clips: list[Clip], per_shard: int) -> list[list[Clip]]:
 
 def _inputs(group: list[Clip], describe) -> list[dict]:
     """One input record per sequence of the group (all its clips are in it);
-    `describe(clip)` gives the sequence's (bytes, sha256, source frames)."""
+    `describe(clip)` gives the sequence's (bytes, sha256, source frames[, source fps]),
+    the source rate defaulting to the clip's."""
     out: dict[str, InputRecord] = {}
     for c in group:
         if c.relpath not in out:
-            size, sha, frames = describe(c)
+            size, sha, frames, *rate = describe(c)
             out[c.relpath] = InputRecord(c.relpath, int(size), sha, source_frames=int(frames),
-                                         source_fps=float(c.fps), split=c.split)
+                                         source_fps=float(rate[0] if rate else c.fps),
+                                         split=c.split)
         out[c.relpath].clips += 1
         out[c.relpath].frames += c.num_frames
     return [rec.to_dict() for rec in out.values()]

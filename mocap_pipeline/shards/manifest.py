@@ -286,9 +286,16 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
                         f"({len(data.meta.get('joint_names', []))} names), manifest says "
                         f"{manifest['joint_set']['name']!r}")
     fps = manifest["config"].get("fps")
-    if isinstance(fps, (int, float)) and len(relpaths) and \
-            not np.allclose(data.columns["fps"], fps, rtol=0, atol=1e-6):
-        problems.append(f"{p}: fps: clips are at {sorted(set(data.columns['fps']))} Hz, the "
-                        f"manifest's config says {fps} Hz")
+    if isinstance(fps, (int, float)) and len(relpaths):
+        # a corpus may keep some inputs at their own rate (the 3DHP test set's 50 Hz ones)
+        by_relpath = manifest["config"].get("fps_by_relpath") or {}
+        if not isinstance(by_relpath, dict) or not all(
+                isinstance(v, (int, float)) for v in by_relpath.values()):
+            by_relpath = {}  # malformed: every clip is held to the config's fps
+        wanted = np.array([by_relpath.get(str(r), fps) for r in relpaths], dtype=np.float64)
+        if not np.allclose(data.columns["fps"], wanted, rtol=0, atol=1e-6):
+            problems.append(f"{p}: fps: clips are at {sorted(set(data.columns['fps']))} Hz, "
+                            f"the manifest's config says {fps} Hz"
+                            + (f" ({by_relpath} by input)" if by_relpath else ""))
     clips_by_input.update(str(r) for r in relpaths)
     return problems

@@ -1,12 +1,22 @@
 """MPI-INF-3DHP test set: ``<ROOT>/TS<n>/annot_data.mat`` (MATLAB v7.3, i.e. HDF5) as clips.
 
-Arrays read: ``annot3`` (camera-frame 3D, millimetres), ``annot2`` (pixels) and
-``valid_frame``; 17 joints in the test-set order (joint set ``mpi_inf_3dhp17``). MATLAB
+Arrays read: ``annot3`` (camera-frame 3D, millimetres) or, as a labelled choice,
+``univ_annot3`` (the same poses scaled to the "universal" Human3.6M-height skeleton;
+publications differ in which one they score), ``annot2`` (pixels) and ``valid_frame``;
+17 joints in the test-set order (joint set ``mpi_inf_3dhp17``). MATLAB
 stores arrays transposed, so axes are found by size (17 joints, 3 or 2 coordinates,
 singletons dropped) rather than assumed. Invalid frames split a sequence into clips of
 valid runs. Cameras: TS1-TS4 the 2048 x 2048 studio camera, TS5-TS6 the 1920 x 1080
 outdoor camera, as in the published test-set calibration; the data is already in the
 camera frame, so the stored camera has R = I, t = 0.
+
+Rates (``SEQUENCE_FPS``): TS1-TS4 (studio) are 25 Hz, TS5-TS6 (outdoor) 50 Hz (the
+paper: "some test-set videos are at 50 Hz", which are TS5 and TS6).
+Every clip keeps its sequence's full rate: the model sees 25 Hz (the scorer,
+``uplift.evaluate`` with protocol ``3dhp``, takes the frames of TS5-TS6 whose index in
+the recording is even), and the 50 Hz sequences are scored on every valid frame after
+upsampling the predictions, which needs their full-rate ground truth and each clip's
+first frame in the recording (``placement.frame_start``).
 """
 
 from __future__ import annotations
@@ -22,6 +32,11 @@ from ...records import Clip
 
 NUM_JOINTS = 17
 SEQUENCES = tuple(f"TS{i}" for i in range(1, 7))
+#: each test sequence's frame rate, Hz
+SEQUENCE_FPS = {"TS1": 25.0, "TS2": 25.0, "TS3": 25.0, "TS4": 25.0, "TS5": 50.0, "TS6": 50.0}
+#: the rate the model sees
+MODEL_FPS = 25.0
+ANNOT3_CHOICES = ("annot3", "univ_annot3")
 
 
 def _frames_joints_coords(array: np.ndarray, coords: int, where: str) -> np.ndarray:
@@ -37,16 +52,19 @@ def _frames_joints_coords(array: np.ndarray, coords: int, where: str) -> np.ndar
     raise BadInput(f"{where}: shape {a.shape} has no (frames, 17, {coords}) axes")
 
 
-def read_test_sequence(path: str | Path) -> dict[str, np.ndarray]:
-    """{'joints_3d_camera_m': (T, 17, 3), 'joints_2d_px': (T, 17, 2), 'valid': (T,) bool}."""
+def read_test_sequence(path: str | Path, annot3: str = "annot3") -> dict[str, np.ndarray]:
+    """{'joints_3d_camera_m': (T, 17, 3), 'joints_2d_px': (T, 17, 2), 'valid': (T,) bool};
+    the 3D from `annot3` (``annot3`` or ``univ_annot3``), mm -> metres."""
     path = Path(path)
+    if annot3 not in ANNOT3_CHOICES:
+        raise ValueError(f"annot3 must be one of {ANNOT3_CHOICES}, got {annot3!r}")
     try:
         with h5py.File(path, "r") as f:
-            missing = [k for k in ("annot3", "annot2", "valid_frame") if k not in f]
+            missing = [k for k in (annot3, "annot2", "valid_frame") if k not in f]
             if missing:
                 raise BadInput(f"{path}: missing {', '.join(missing)} (not an annot_data.mat "
                                "of the MPI-INF-3DHP test set)")
-            j3d = _frames_joints_coords(f["annot3"][()], 3, f"{path}: annot3") / 1000.0
+            j3d = _frames_joints_coords(f[annot3][()], 3, f"{path}: {annot3}") / 1000.0
             j2d = _frames_joints_coords(f["annot2"][()], 2, f"{path}: annot2")
             valid = np.asarray(f["valid_frame"][()]).reshape(-1) > 0
     except OSError as exc:
@@ -72,22 +90,24 @@ def valid_runs(valid: np.ndarray, min_frames: int = 1) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a >= min_frames]
 
 
-def clips_of_test_set(root: str | Path, min_frames: int = 1, fps: float = 50.0) -> list[Clip]:
-    """Clips of every ``TS*/annot_data.mat`` under `root` (split ``test``); `fps` is
-    recorded with them (the files do not state their rate)."""
+def clips_of_test_set(root: str | Path, min_frames: int = 1,
+                      annot3: str = "annot3") -> list[Clip]:
+    """Clips of every ``TS*/annot_data.mat`` under `root` (split ``test``), each at its
+    sequence's full rate (``SEQUENCE_FPS``; the files do not state it); 3D from
+    `annot3` (``annot3`` or ``univ_annot3``)."""
     root = Path(root)
     clips = []
     found = [s for s in SEQUENCES if (root / s / "annot_data.mat").is_file()]
     if not found:
         raise BadInput(f"{root}: no TS1..TS6/annot_data.mat (MPI-INF-3DHP test set root)")
     for seq in found:
-        data = read_test_sequence(root / seq / "annot_data.mat")
+        data = read_test_sequence(root / seq / "annot_data.mat", annot3)
         cam = sequence_camera(seq)
         for a, b in valid_runs(data["valid"], min_frames):
             clips.append(Clip(
                 clip_id=f"{seq}#{a}-{b}", relpath=f"{seq}/annot_data.mat", subset="MPI-INF-3DHP",
                 subject=seq, sequence=seq, split="test", gender="", model_type="",
-                fps=float(fps), joint_set="mpi_inf_3dhp17", camera=cam.to_dict(),
+                fps=SEQUENCE_FPS[seq], joint_set="mpi_inf_3dhp17", camera=cam.to_dict(),
                 placement={"camera_name": cam.name, "yaw_rad": 0.0, "offset_m": [0.0, 0.0, 0.0],
                            "frame_start": a, "frame_stop": b, "attempts": 0},
                 joints_3d_camera=data["joints_3d_camera_m"][a:b].astype(np.float32),

@@ -1,22 +1,31 @@
-# AMASS -> MPI-INF-3DHP-like corpus: 17 joints in 3DHP test-set order, 50 Hz, 4 views per clip from
-# the 3DHP test-set cameras. Real data paths come from the environment
+# AMASS -> MPI-INF-3DHP-like corpus: 17 joints in 3DHP test-set order, 25 Hz (the rate the
+# paper samples every 3DHP recording to), 4 views per clip drawn from the training cameras of
+# a real 3DHP calibration file. Real data paths come from the environment
 # (or --input / --body-models / --output on the command line):
 #   AMASS_ROOT     the extracted AMASS archive (<ROOT>/<SUBSET>/<SUBJECT>/<SEQ>.npz)
 #   BODY_MODELS    folder with smplh/{male,female,neutral}/model.npz (AMASS "Extended
 #                  SMPL+H", 16 betas), dmpls/<gender>/model.npz, smplx/SMPLX_<GENDER>.npz
 #   CORPUS_OUT     output folder or URI
+#   MPI_INF_3DHP_CALIBRATION  one training sequence's camera.calibration, e.g.
+#                  <3DHP>/S1/Seq1/camera.calibration (the studio's 14 calibrated cameras);
+#                  the rig keeps the training cameras 0, 1, 2, 4, 5, 6, 7, 8 (the dataset's
+#                  'vnect' set: chest high, knee high, two angled down; see
+#                  mocap_pipeline/sources/mpi_inf_3dhp/training_set.py for why)
+# Without the training set: `rig: mpi_inf_3dhp` is the test-set rig, published intrinsics
+# with extrinsics INVENTED for this project (the test set publishes none); say so wherever
+# its corpora are used.
 # The regressor `mpi_inf_3dhp17` is the shipped hand-annotated approximation; for a fitted
-# fitted matrix give its path instead (see regressors/README.md).
+# matrix give its path instead (see regressors/README.md).
 input: ${AMASS_ROOT}
 body_models: ${BODY_MODELS}
 output: ${CORPUS_OUT}
 regressor: mpi_inf_3dhp17
 joint_set: mpi_inf_3dhp17
-fps: 50.0
+fps: 25.0
 splits: uplift_paper
 # AMASS metadata disagrees between releases for some subsets; state the rate you trust.
 fps_overrides: {}
-rig: mpi_inf_3dhp
+rig: ${MPI_INF_3DHP_CALIBRATION}
 views_per_sequence: 4
 placement:
   margin_px: 10.0

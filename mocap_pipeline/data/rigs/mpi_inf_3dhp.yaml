@@ -13,7 +13,7 @@
 # The two cameras belong to different sessions; they only share this world for placement.
 # World: z-up, metres, floor z = 0. Camera frame: x right, y down, z forward.
 name: mpi_inf_3dhp
-description: MPI-INF-3DHP test-set cameras (published intrinsics, plausible extrinsics)
+description: MPI-INF-3DHP test-set cameras (published intrinsics, extrinsics INVENTED for this project)
 world: z-up metres; extrinsics chosen, not published
 region: {x_m: [-1.0, 1.0], y_m: [-1.0, 1.0]}
 cameras:

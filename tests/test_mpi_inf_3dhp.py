@@ -22,7 +22,7 @@ def write_sequence(path, frames=40, matlab_order=True, invalid=(10, 13), seed=0)
     valid[slice(*invalid)] = 0
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:
-        for name, a in (("annot3", j3d), ("annot2", j2d), ("univ_annot3", j3d),
+        for name, a in (("annot3", j3d), ("annot2", j2d), ("univ_annot3", j3d * 0.9),
                         ("valid_frame", valid)):
             f.create_dataset(name, data=a.T if matlab_order else a)
     return j3d[:, 0] / 1000, j2d[:, 0], valid[:, 0] > 0

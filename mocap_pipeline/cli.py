@@ -25,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a pipeline YAML over an AMASS archive")
-    run.add_argument("config", help="pipeline YAML (see pipelines/)")
+    run.add_argument("config", help="pipeline YAML (see pipelines/, or `init-config`)")
     _run_options(run)
 
     demo = sub.add_parser("demo", help="generate synthetic models + archive, run, validate")
@@ -102,6 +102,12 @@ def _parser() -> argparse.ArgumentParser:
                     help="3D ground truth: camera-frame mm (default) or universal skeleton")
     hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
+    ini = sub.add_parser("init-config", help="write a shipped pipeline config (amass_h36m, "
+                         "amass_3dhp, demo) to edit")
+    ini.add_argument("name", help="shipped config name")
+    ini.add_argument("--output", required=True, help="the YAML to write (or a folder)")
+    ini.add_argument("--overwrite", action="store_true", help="replace an existing file")
+
     chk = sub.add_parser("check-regressor", help="check a regressor file (e.g. a downloaded "
                          "J_regressor_h36m.npy) against body models: rows, sides, the fix")
     chk.add_argument("file", help="matrix .npy/.npz (YAML beside it optional) or regressor YAML")
@@ -166,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
                "preview": cmd_preview, "3dhp-test": cmd_3dhp, "3dhp-train": cmd_3dhp_train,
                "schema": cmd_schema, "check-regressor": cmd_check_regressor,
+               "init-config": cmd_init_config,
                "compose-regressor": cmd_compose_regressor}[args.command]
     return _guard(lambda: handler(args))
 
@@ -337,6 +344,14 @@ def _report_target(m: dict, output: str) -> int:
     for p in problems:
         print(p)
     return EXIT_OK if not problems else EXIT_FAILED
+
+
+def cmd_init_config(args: argparse.Namespace) -> int:
+    from .shipped_configs import init_config
+
+    path = init_config(args.name, args.output, args.overwrite)
+    print(f"{path}: written; edit it, then `mocap-pipeline run {path}`")
+    return EXIT_OK
 
 
 def cmd_check_regressor(args: argparse.Namespace) -> int:

@@ -128,6 +128,17 @@ def _parser() -> argparse.ArgumentParser:
     ht.add_argument("--fps", type=float, default=25.0, help="output rate, Hz (default 25)")
     ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
+    exp = sub.add_parser("export", help="write a corpus as files other training code reads "
+                         "(VideoPose3D layout, plain NumPy)")
+    exp.add_argument("folder", help="corpus folder (manifest.json + shards)")
+    exp.add_argument("--format", required=True, choices=["videopose3d", "npz"])
+    exp.add_argument("--output", required=True, metavar="DIR", help="folder to write into")
+    exp.add_argument("--split", default="all", choices=["train", "val", "test", "all"])
+    exp.add_argument("--name", help="dataset name in the VideoPose3D file names (default: "
+                     "the corpus folder's name)")
+    exp.add_argument("--overwrite", action="store_true",
+                     help="write into a folder that is not empty (replaces an earlier export)")
+
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
     fit.add_argument("rest", nargs=argparse.REMAINDER)
@@ -166,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
                "preview": cmd_preview, "3dhp-test": cmd_3dhp, "3dhp-train": cmd_3dhp_train,
                "schema": cmd_schema, "check-regressor": cmd_check_regressor,
-               "compose-regressor": cmd_compose_regressor}[args.command]
+               "compose-regressor": cmd_compose_regressor,
+               "export": cmd_export}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -476,6 +488,17 @@ def _warn_unfinished(folder: Path) -> None:
     if unfinished:
         print(f"warning: {unfinished}; what follows describes the last finished run",
               file=sys.stderr)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export_corpus
+
+    if not _is_corpus(Path(args.folder)):
+        return EXIT_USAGE
+    for path in export_corpus(args.folder, args.format, args.output, args.split,
+                              args.overwrite, args.name):
+        print(path)
+    return EXIT_OK
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:

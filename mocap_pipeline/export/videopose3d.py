@@ -1,0 +1,156 @@
+"""The VideoPose3D layout (``data_3d_<name>.npz``, ``data_2d_<name>_<det>.npz``), plus the
+per-view cameras those files need and do not hold (``cameras_<name>.npz``).
+
+- ``positions_3d[subject][action]``: (T, J, 3) float32, metres, the take's source world
+  (z-up; see ``takes``), as VideoPose3D's prepared Human3.6M file holds world joints.
+- ``positions_2d[subject][action]``: a list, one (T, J, 2) float32 pixel array per camera
+  (view), with lens distortion; ``metadata``: ``layout_name`` (``h36m`` for the h36m17
+  joint order), ``num_joints``, ``keypoints_symmetry`` ([left joints], [right joints]),
+  plus ``joint_names``, ``joint_parents`` and ``fps``.
+- ``cameras[subject][action]``: a list, per view, of dicts: ``R`` (3, 3), ``t`` (3,)
+  metres, source world to camera (``X_cam = R X + t``); VideoPose3D's ``orientation``
+  (w, x, y, z quaternion, camera to world) and ``translation`` (camera centre, metres), so
+  that its ``world_to_camera(X, R=orientation, t=translation)`` gives the same camera
+  frame; ``res_w``, ``res_h``, ``fx``, ``fy``, ``cx``, ``cy`` (pixels), ``k`` (3),
+  ``p`` (2), ``distortion_model``; ``intrinsic`` (9,): VideoPose3D's normalised vector
+  (f / w * 2, c / w * 2 - [1, h / w], k, p); ``name``, ``clip_id``, ``split``.
+  ``splits``: {split: [subjects]}.
+The three hold pickled objects (``np.load(path, allow_pickle=True)[key].item()``), as the
+layout demands; ``sources.h36m`` reads them back with its restricted unpickler.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..files import write_atomic
+from ..rotations import matrix_to_quat
+from .corpus_arrays import CorpusArrays
+from .takes import Take, group_takes, source_extrinsics, take_world
+
+#: the VideoPose3D name of the joint order our ``h36m17`` set has
+LAYOUT_NAMES = {"h36m17": "h36m"}
+
+
+def write_videopose3d(arrays: CorpusArrays, out: Path, name: str) -> list[Path]:
+    """Write the three files into `out` (atomically each); returns their paths."""
+    takes = group_takes(arrays)
+    positions_3d: dict[str, dict[str, np.ndarray]] = {}
+    positions_2d: dict[str, dict[str, list[np.ndarray]]] = {}
+    cameras: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    splits: dict[str, list[str]] = {}
+    for take in takes:
+        positions_3d.setdefault(take.subject, {})[take.action] = take_world(arrays, take)
+        positions_2d.setdefault(take.subject, {})[take.action] = [
+            arrays.clip_frames("joints_2d", int(v)).copy() for v in take.views]
+        cameras.setdefault(take.subject, {})[take.action] = _take_cameras(arrays, take)
+        members = splits.setdefault(take.split, [])
+        if take.subject not in members:
+            members.append(take.subject)
+    det = "det" if arrays.detected_2d else "gt"
+    files = {
+        out / f"data_3d_{name}.npz": {"positions_3d": positions_3d},
+        out / f"data_2d_{name}_{det}.npz": {"positions_2d": positions_2d,
+                                           "metadata": metadata(arrays)},
+        out / f"cameras_{name}.npz": {"cameras": cameras, "splits": splits},
+    }
+    for path, content in files.items():
+        write_atomic(path, lambda target, content=content: _save_objects(target, content))
+    return list(files)
+
+
+def metadata(arrays: CorpusArrays) -> dict[str, Any]:
+    """The 2D file's ``metadata``: what VideoPose3D-style readers use, and our names."""
+    js = arrays.joint_set
+    fps = sorted({float(f) for f in arrays.columns["fps"]})
+    return {"layout_name": LAYOUT_NAMES.get(js["name"], js["name"]),
+            "num_joints": len(js["names"]),
+            "keypoints_symmetry": [list(js["flip_left"]), list(js["flip_right"])],
+            "joint_names": list(js["names"]), "joint_parents": list(js["parents"]),
+            "fps": fps[0] if len(fps) == 1 else fps}
+
+
+def _take_cameras(arrays: CorpusArrays, take: Take) -> list[dict[str, Any]]:
+    return [camera_entry(arrays, int(v)) for v in take.views]
+
+
+def camera_entry(arrays: CorpusArrays, clip: int) -> dict[str, Any]:
+    """One view's camera (see the module docstring): plain floats, ints, str, arrays."""
+    c = arrays.columns
+    rotation, translation = source_extrinsics(arrays, clip)
+    w, h = int(c["camera_width"][clip]), int(c["camera_height"][clip])
+    f = np.array([c["camera_fx"][clip], c["camera_fy"][clip]], dtype=np.float64)
+    centre = np.array([c["camera_cx"][clip], c["camera_cy"][clip]], dtype=np.float64)
+    k = np.asarray(c["camera_k"][clip], dtype=np.float64)
+    p = np.asarray(c["camera_p"][clip], dtype=np.float64)
+    normalised = np.concatenate([f / w * 2, centre / w * 2 - [1.0, h / w], k, p])
+    return {
+        "name": str(c["camera_name"][clip]), "clip_id": str(c["clip_id"][clip]),
+        "split": str(c["split"][clip]), "res_w": w, "res_h": h,
+        "fx": float(f[0]), "fy": float(f[1]), "cx": float(centre[0]), "cy": float(centre[1]),
+        "k": k, "p": p, "distortion_model": str(c["camera_distortion_model"][clip]),
+        "R": rotation, "t": translation,
+        "orientation": matrix_to_quat(rotation.T).astype(np.float32),
+        "translation": (-rotation.T @ translation).astype(np.float32),
+        "intrinsic": normalised.astype(np.float32),
+    }
+
+
+def _save_objects(target: Path, content: dict[str, Any]) -> None:
+    """``np.savez_compressed`` of each value as a 0-d object array (a pickled dict); into
+    an open file, so numpy does not append ``.npz`` to the temporary name."""
+    with open(target, "wb") as stream:
+        np.savez_compressed(stream, **{k: np.array(v, dtype=object) for k, v in content.items()})
+
+
+README = """\
+# VideoPose3D layout export of {corpus}
+
+Made by `mocap-pipeline export --format videopose3d` (split: {split}). {notice}
+
+- `data_3d_{name}.npz`: `positions_3d[subject][action]` (T, {joints}, 3) float32, metres,
+  world frame of the take (z up), joints in the order `metadata["joint_names"]`.
+- `data_2d_{name}_{det}.npz`: `positions_2d[subject][action][camera]` (T, {joints}, 2)
+  float32, pixels (u right, v down, lens distortion applied); `metadata` (`layout_name`,
+  `num_joints`, `keypoints_symmetry` = [left joints, right joints], `joint_names`,
+  `joint_parents`, `fps`). `{det}`: {det_text}.
+- `cameras_{name}.npz`: `cameras[subject][action][camera]`, a dict per camera: `R` (3, 3)
+  and `t` (3,) metres with `X_cam = R @ X_world + t` (camera frame x right, y down, z
+  forward); `orientation` (w, x, y, z, camera to world) and `translation` (camera centre,
+  metres) as VideoPose3D's `world_to_camera(X, R=orientation, t=translation)` takes them;
+  `res_w`, `res_h`, `fx`, `fy`, `cx`, `cy` (pixels), `k` (3), `p` (2),
+  `distortion_model` (`h36m`: tan = p1 x + p2 y, x' = x (radial + tan) + p1 r2, as the
+  Human3.6M calibration; `opencv`: Brown-Conrady), `intrinsic` (VideoPose3D's normalised
+  9-vector), `name`, `clip_id`, `split`. `splits`: {{split: [subjects]}}.
+
+Every view of a corpus clip is one camera of its action: the cameras differ per action
+(virtual cameras sampled per view), so read them from `cameras_{name}.npz`, not from a
+table of fixed cameras per subject. Subjects: {subjects}. Actions: the sequence, with
+` <start>-<stop>` (frames) appended when the sequence was cut into several clips.
+
+```python
+import numpy as np
+pos3d = np.load("data_3d_{name}.npz", allow_pickle=True)["positions_3d"].item()
+pos2d = np.load("data_2d_{name}_{det}.npz", allow_pickle=True)["positions_2d"].item()
+cams = np.load("cameras_{name}.npz", allow_pickle=True)["cameras"].item()
+subject = next(iter(pos3d)); action = next(iter(pos3d[subject]))
+cam = cams[subject][action][0]
+x_cam = pos3d[subject][action] @ cam["R"].T + cam["t"]      # (T, J, 3) camera frame, m
+```
+"""
+
+
+def readme(arrays: CorpusArrays, name: str, split: str) -> str:
+    """The README.md written beside the files."""
+    det = "det" if arrays.detected_2d else "gt"
+    subsets = len(set(arrays.columns["subset"].tolist()))
+    return README.format(
+        corpus=arrays.folder.name, split=split, name=name, det=det,
+        joints=len(arrays.joint_set["names"]), notice=arrays.manifest.get("notice", ""),
+        det_text=("the corpus's 2D joints are detections" if det == "det" else
+                  "the corpus's 2D joints are projections of its 3D joints (or annotations)"),
+        subjects=("`<subset>/<subject>` (the corpus holds several subsets)" if subsets > 1
+                  else "the corpus's subject names"))

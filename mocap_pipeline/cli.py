@@ -138,6 +138,9 @@ def _parser() -> argparse.ArgumentParser:
                      "the corpus folder's name)")
     exp.add_argument("--overwrite", action="store_true",
                      help="write into a folder that is not empty (replaces an earlier export)")
+    exp.add_argument("--h36m32", action="store_true",
+                     help="videopose3d: 3D in Human3.6M's 32-joint layout, as VideoPose3D's "
+                     "and the uplifting authors' Human3.6M loaders index it (h36m17 only)")
 
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
@@ -496,7 +499,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not _is_corpus(Path(args.folder)):
         return EXIT_USAGE
     for path in export_corpus(args.folder, args.format, args.output, args.split,
-                              args.overwrite, args.name):
+                              args.overwrite, args.name, args.h36m32):
         print(path)
     return EXIT_OK
 

@@ -25,16 +25,20 @@ __all__ = ["FORMATS", "INDEX", "CorpusArrays", "Take", "export_corpus", "group_t
 
 
 def export_corpus(corpus: str | Path, fmt: str, output: str | Path, split: str = "all",
-                  overwrite: bool = False, name: str | None = None) -> list[Path]:
+                  overwrite: bool = False, name: str | None = None,
+                  h36m32: bool = False) -> list[Path]:
     """Export `split` ("all": every split) of a corpus folder in format `fmt` into the
     folder `output`; returns the written files (``export.json`` last).
 
     name: the dataset name in the VideoPose3D file names (default: the corpus folder's
-    name, letters, digits, ``-`` and ``_`` kept). Raises ConfigError (one line: file,
+    name, letters, digits, ``-`` and ``_`` kept). h36m32: VideoPose3D 3D in Human3.6M's
+    32-joint layout (``videopose3d.to_h36m32``). Raises ConfigError (one line: file,
     problem, fix) on a bad corpus or output folder.
     """
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r} (expected {', '.join(FORMATS)})")
+    if h36m32 and fmt != "videopose3d":
+        raise ConfigError("--h36m32 applies to --format videopose3d only")
     folder = Path(corpus)
     name = name or re.sub(r"[^A-Za-z0-9_-]+", "_", folder.resolve().name).strip("_") or "corpus"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name):
@@ -43,14 +47,14 @@ def export_corpus(corpus: str | Path, fmt: str, output: str | Path, split: str =
     out = prepare_output(output, folder, overwrite)
     arrays = read_corpus(folder, None if split == "all" else split)
     if fmt == "videopose3d":
-        written = videopose3d.write_videopose3d(arrays, out, name)
-        text = videopose3d.readme(arrays, name, split)
+        written = videopose3d.write_videopose3d(arrays, out, name, h36m32)
+        text = videopose3d.readme(arrays, name, split, h36m32)
     else:
         written = npz.write_split_npz(arrays, out)
         text = npz.readme(arrays, written, split)
     write_bytes(out / "README.md", text.encode())
     written.append(out / "README.md")
-    about = {"format": fmt, "split": split, "corpus": str(folder.resolve()),
+    about = {"format": fmt, "split": split, "h36m32": h36m32, "corpus": str(folder.resolve()),
              "config_sha256": arrays.manifest.get("config_sha256"),
              "synthetic_body_models": bool(arrays.manifest.get("synthetic_body_models")),
              "clips": arrays.num_clips, "frames": int(arrays.offsets[-1])}

@@ -2,7 +2,11 @@
 per-view cameras those files need and do not hold (``cameras_<name>.npz``).
 
 - ``positions_3d[subject][action]``: (T, J, 3) float32, metres, the take's source world
-  (z-up; see ``takes``), as VideoPose3D's prepared Human3.6M file holds world joints.
+  (z-up; see ``takes``), as VideoPose3D's prepared Human3.6M file holds world joints; with
+  ``h36m32`` (T, 32, 3) in that file's 32-joint order, which VideoPose3D's
+  ``Human36mDataset`` and the uplifting authors' Human3.6M loader require (they select the
+  17 joints by those rows; both also use fixed Human3.6M cameras per subject, right only
+  for a corpus made from Human3.6M itself).
 - ``positions_2d[subject][action]``: a list, one (T, J, 2) float32 pixel array per camera
   (view), with lens distortion; ``metadata``: ``layout_name`` (``h36m`` for the h36m17
   joint order), ``num_joints``, ``keypoints_symmetry`` ([left joints], [right joints]),
@@ -26,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..files import write_atomic
 from ..rotations import matrix_to_quat
+from ..sources.h36m import KEPT_JOINTS
 from .corpus_arrays import CorpusArrays
 from .takes import Take, group_takes, source_extrinsics, take_world
 
@@ -35,15 +41,25 @@ from .takes import Take, group_takes, source_extrinsics, take_world
 LAYOUT_NAMES = {"h36m17": "h36m"}
 
 
-def write_videopose3d(arrays: CorpusArrays, out: Path, name: str) -> list[Path]:
-    """Write the three files into `out` (atomically each); returns their paths."""
+def write_videopose3d(arrays: CorpusArrays, out: Path, name: str,
+                      h36m32: bool = False) -> list[Path]:
+    """Write the three files into `out` (atomically each); returns their paths.
+
+    h36m32: 3D in Human3.6M's 32-joint layout (``to_h36m32``), as VideoPose3D's
+    ``Human36mDataset`` and the uplifting authors' loader index it.
+    """
+    if h36m32 and arrays.joint_set["name"] != "h36m17":
+        raise ConfigError(f"{arrays.folder}: --h36m32 needs the h36m17 joint set, the corpus "
+                          f"has {arrays.joint_set['name']!r}; export without --h36m32")
     takes = group_takes(arrays)
     positions_3d: dict[str, dict[str, np.ndarray]] = {}
     positions_2d: dict[str, dict[str, list[np.ndarray]]] = {}
     cameras: dict[str, dict[str, list[dict[str, Any]]]] = {}
     splits: dict[str, list[str]] = {}
     for take in takes:
-        positions_3d.setdefault(take.subject, {})[take.action] = take_world(arrays, take)
+        world = take_world(arrays, take)
+        positions_3d.setdefault(take.subject, {})[take.action] = \
+            to_h36m32(world) if h36m32 else world
         positions_2d.setdefault(take.subject, {})[take.action] = [
             arrays.clip_frames("joints_2d", int(v)).copy() for v in take.views]
         cameras.setdefault(take.subject, {})[take.action] = _take_cameras(arrays, take)
@@ -60,6 +76,15 @@ def write_videopose3d(arrays: CorpusArrays, out: Path, name: str) -> list[Path]:
     for path, content in files.items():
         write_atomic(path, lambda target, content=content: _save_objects(target, content))
     return list(files)
+
+
+def to_h36m32(joints: np.ndarray) -> np.ndarray:
+    """(T, 17, 3) h36m17 joints -> (T, 32, 3) float32 in the Human3.6M release's 32-joint
+    order: the 17 at rows ``KEPT_JOINTS``, NaN in the 15 rows every reader drops at once
+    (feet, toes, hands and duplicates: not measured here)."""
+    full = np.full((len(joints), 32, 3), np.nan, dtype=np.float32)
+    full[:, KEPT_JOINTS] = joints
+    return full
 
 
 def metadata(arrays: CorpusArrays) -> dict[str, Any]:
@@ -111,8 +136,8 @@ README = """\
 
 Made by `mocap-pipeline export --format videopose3d` (split: {split}). {notice}
 
-- `data_3d_{name}.npz`: `positions_3d[subject][action]` (T, {joints}, 3) float32, metres,
-  world frame of the take (z up), joints in the order `metadata["joint_names"]`.
+- `data_3d_{name}.npz`: `positions_3d[subject][action]` (T, {joints3d}, 3) float32, metres,
+  world frame of the take (z up), joints {order3d}.
 - `data_2d_{name}_{det}.npz`: `positions_2d[subject][action][camera]` (T, {joints}, 2)
   float32, pixels (u right, v down, lens distortion applied); `metadata` (`layout_name`,
   `num_joints`, `keypoints_symmetry` = [left joints, right joints], `joint_names`,
@@ -143,13 +168,18 @@ x_cam = pos3d[subject][action] @ cam["R"].T + cam["t"]      # (T, J, 3) camera f
 """
 
 
-def readme(arrays: CorpusArrays, name: str, split: str) -> str:
+def readme(arrays: CorpusArrays, name: str, split: str, h36m32: bool = False) -> str:
     """The README.md written beside the files."""
     det = "det" if arrays.detected_2d else "gt"
     subsets = len(set(arrays.columns["subset"].tolist()))
+    joints = len(arrays.joint_set["names"])
     return README.format(
         corpus=arrays.folder.name, split=split, name=name, det=det,
-        joints=len(arrays.joint_set["names"]), notice=arrays.manifest.get("notice", ""),
+        joints=joints, joints3d=32 if h36m32 else joints,
+        order3d=("in Human3.6M's 32-joint order (`metadata[\"joint_names\"]` at rows "
+                 f"{KEPT_JOINTS}, NaN in the others)" if h36m32 else
+                 "in the order `metadata[\"joint_names\"]`"),
+        notice=arrays.manifest.get("notice", ""),
         det_text=("the corpus's 2D joints are detections" if det == "det" else
                   "the corpus's 2D joints are projections of its 3D joints (or annotations)"),
         subjects=("`<subset>/<subject>` (the corpus holds several subsets)" if subsets > 1

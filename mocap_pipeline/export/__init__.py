@@ -46,6 +46,15 @@ def export_corpus(corpus: str | Path, fmt: str, output: str | Path, split: str =
                           "part of the file names)")
     out = prepare_output(output, folder, overwrite)
     arrays = read_corpus(folder, None if split == "all" else split)
+    try:
+        return _write(arrays, fmt, out, name, split, h36m32)
+    except OSError as error:  # permissions, a full disk: each file is whole or absent
+        raise ConfigError(f"{error.filename or out}: cannot write the export "
+                          f"({error.strerror or error}); check the --output folder") from None
+
+
+def _write(arrays: CorpusArrays, fmt: str, out: Path, name: str, split: str,
+           h36m32: bool) -> list[Path]:
     if fmt == "videopose3d":
         written = videopose3d.write_videopose3d(arrays, out, name, h36m32)
         text = videopose3d.readme(arrays, name, split, h36m32)
@@ -54,7 +63,8 @@ def export_corpus(corpus: str | Path, fmt: str, output: str | Path, split: str =
         text = npz.readme(arrays, written, split)
     write_bytes(out / "README.md", text.encode())
     written.append(out / "README.md")
-    about = {"format": fmt, "split": split, "h36m32": h36m32, "corpus": str(folder.resolve()),
+    about = {"format": fmt, "split": split, "h36m32": h36m32,
+             "corpus": str(arrays.folder.resolve()),
              "config_sha256": arrays.manifest.get("config_sha256"),
              "synthetic_body_models": bool(arrays.manifest.get("synthetic_body_models")),
              "clips": arrays.num_clips, "frames": int(arrays.offsets[-1])}

@@ -85,7 +85,11 @@ def read_corpus(folder: str | Path, split: str | None) -> CorpusArrays:
 def _read_shard(shard) -> tuple[dict, dict, np.ndarray, bool]:
     """(columns, frames, lengths, detected_2d) of the split's clips of one checked shard."""
     path = shard.path
-    stat = path.stat()
+    try:
+        stat = path.stat()
+    except OSError:
+        raise ShardIntegrityError(f"{path}: open: removed after its sha256 was checked; "
+                                  "rerun the export") from None
     if (stat.st_size, stat.st_mtime_ns) != tuple(shard.stat):
         raise ShardIntegrityError(f"{path}: changed: size or modification time changed after "
                                   "its sha256 was checked; rerun the export")

@@ -131,9 +131,12 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export", help="write a corpus as files other training code reads "
                          "(VideoPose3D layout, plain NumPy)")
     exp.add_argument("folder", help="corpus folder (manifest.json + shards)")
-    exp.add_argument("--format", required=True, choices=["videopose3d", "npz"])
+    exp.add_argument("--format", required=True, choices=["videopose3d", "npz"],
+                     help="videopose3d: data_3d / data_2d / cameras .npz (pickled dicts); "
+                     "npz: plain NumPy arrays, one <split>.npz per split")
     exp.add_argument("--output", required=True, metavar="DIR", help="folder to write into")
-    exp.add_argument("--split", default="all", choices=["train", "val", "test", "all"])
+    exp.add_argument("--split", default="all", choices=["train", "val", "test", "all"],
+                     help="which clips (default all)")
     exp.add_argument("--name", help="dataset name in the VideoPose3D file names (default: "
                      "the corpus folder's name)")
     exp.add_argument("--overwrite", action="store_true",

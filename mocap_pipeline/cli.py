@@ -134,6 +134,23 @@ def _parser() -> argparse.ArgumentParser:
     ht.add_argument("--fps", type=float, default=25.0, help="output rate, Hz (default 25)")
     ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
+    exp = sub.add_parser("export", help="write a corpus as files other training code reads "
+                         "(VideoPose3D layout, plain NumPy)")
+    exp.add_argument("folder", help="corpus folder (manifest.json + shards)")
+    exp.add_argument("--format", required=True, choices=["videopose3d", "npz"],
+                     help="videopose3d: data_3d / data_2d / cameras .npz (pickled dicts); "
+                     "npz: plain NumPy arrays, one <split>.npz per split")
+    exp.add_argument("--output", required=True, metavar="DIR", help="folder to write into")
+    exp.add_argument("--split", default="all", choices=["train", "val", "test", "all"],
+                     help="which clips (default all)")
+    exp.add_argument("--name", help="dataset name in the VideoPose3D file names (default: "
+                     "the corpus folder's name)")
+    exp.add_argument("--overwrite", action="store_true",
+                     help="write into a folder that is not empty (replaces an earlier export)")
+    exp.add_argument("--h36m32", action="store_true",
+                     help="videopose3d: 3D in Human3.6M's 32-joint layout, as VideoPose3D's "
+                     "and the uplifting authors' Human3.6M loaders index it (h36m17 only)")
+
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
     fit.add_argument("rest", nargs=argparse.REMAINDER)
@@ -172,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
                "inspect": cmd_inspect, "h36m": cmd_h36m, "report": cmd_report,
                "preview": cmd_preview, "3dhp-test": cmd_3dhp, "3dhp-train": cmd_3dhp_train,
                "schema": cmd_schema, "check-regressor": cmd_check_regressor,
-               "init-config": cmd_init_config,
-               "compose-regressor": cmd_compose_regressor}[args.command]
+               "init-config": cmd_init_config, "compose-regressor": cmd_compose_regressor,
+               "export": cmd_export}[args.command]
     return _guard(lambda: handler(args))
 
 
@@ -491,6 +508,17 @@ def _warn_unfinished(folder: Path) -> None:
     if unfinished:
         print(f"warning: {unfinished}; what follows describes the last finished run",
               file=sys.stderr)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export_corpus
+
+    if not _is_corpus(Path(args.folder)):
+        return EXIT_USAGE
+    for path in export_corpus(args.folder, args.format, args.output, args.split,
+                              args.overwrite, args.name, args.h36m32):
+        print(path)
+    return EXIT_OK
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:

@@ -7,13 +7,13 @@ tests run the real loading code, smplx and every stage on stand-ins made here:
   ``rest_pose``: its joint centres);
 - ``motion``: plausible AMASS-convention motions (``motion_plans``: one plan per kind,
   ``curves``: angle curves and rotations);
-- ``archive``: the demo archive (every AMASS quirk, three deliberately bad files) and
-  benchmark archives of any size.
+- ``archive``: the demo archive (every AMASS quirk, three deliberately bad files), the
+  long-locomotion archive (20 to 60 s sequences) and benchmark archives of any size.
 
 Every byte written is a function of the inputs: never use these files for research results.
 """
 
-from .archive import write_archive, write_demo_archive
+from .archive import write_archive, write_demo_archive, write_long_archive
 from .body_models import (
     NOTICE,
     NUM_BETAS,
@@ -34,4 +34,5 @@ __all__ = [
     "GENDERS", "KINDS", "NOTICE", "NUM_BETAS", "NUM_VERTICES", "build_arrays", "build_dmpl",
     "dmpl_path", "intended_joints", "make_motion", "model_path", "num_frames", "write_all",
     "write_archive", "write_body_model", "write_demo_archive", "write_dmpl",
+    "write_long_archive",
 ]

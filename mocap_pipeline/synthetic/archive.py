@@ -174,6 +174,38 @@ def write_demo_archive(root: str | Path) -> Path:
     return root
 
 
+# ------------------------------------------------------------------ long locomotion
+
+#: 20 to 60 s of locomotion, as real AMASS has it: straight walks and runs that leave any
+#: studio, circles, and walks with turns and standing phases within a 6 m x 6 m floor
+_LONG: tuple[_Entry, ...] = (
+    _Entry("CMU/69/69_01_poses.npz", "walk", 120.0, 20.0, "male"),
+    _Entry("CMU/09/09_01_poses.npz", "run", 120.0, 20.0, "male", True),
+    _Entry("KIT/348/walking_circle01_poses.npz", "circle", 100.0, 30.0, "male"),
+    _Entry("BMLmovi/Subject_11_F_MoSh/Subject_11_F_7_poses.npz", "circle", 120.0, 45.0,
+           "female", True),
+    _Entry("ACCAD/Male2General_c3d/General A1 - Walk With Turns_poses.npz", "wander", 120.0,
+           40.0, "male"),
+    _Entry("CMU/143/143_02_poses.npz", "wander", 120.0, 60.0, "female"),
+    _Entry("TotalCapture/s2/walking3_poses.npz", "wander", 60.0, 50.0, "male"),
+    _Entry("Eyes_Japan_Dataset/hamada/walk-06-circle-hamada_poses.npz", "circle", 120.0, 25.0,
+           "neutral", True),
+)
+
+
+def write_long_archive(root: str | Path) -> Path:
+    """Write the long-locomotion archive under root (8 SMPL+H files, 290 s); returns root.
+
+    Straight walks and runs (20 s each), circles of 1.5-3 m radius (25-45 s) and walks
+    with turns and standing phases (40-60 s), at 60, 100 and 120 Hz: what placement must
+    keep in view for windows of N = 351 frames. Deterministic to the byte.
+    """
+    root = Path(root)
+    for i, entry in enumerate(_LONG):
+        write_bytes(root / entry.relpath, _entry_bytes(entry, seed=3000 + i))
+    return root
+
+
 # ------------------------------------------------------------------ benchmark archive
 
 _BENCH_SUBSETS = ("ACCAD", "BMLmovi", "CMU", "KIT", "MPI_HDM05", "SFU", "Transitions_mocap",

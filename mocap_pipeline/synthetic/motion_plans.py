@@ -16,7 +16,8 @@ import numpy as np
 from ..skeleton import NUM_BODY
 from .curves import keyframes, mirror, relu, set_pair, smoothstep, vec
 
-KINDS = ("walk", "turn", "arm_swing", "squat", "jump", "stand", "run", "walk_long")
+KINDS = ("walk", "turn", "arm_swing", "squat", "jump", "stand", "run", "walk_long", "circle",
+         "wander")
 GRAVITY = 9.81  # m/s^2
 
 # SMPL kinematic joint ids (0..21 are shared by SMPL, SMPL+H and SMPL-X)
@@ -150,17 +151,21 @@ def _leg_wave(u: np.ndarray, amp: float, style: _GaitStyle,
 
 
 def _gait_euler(t: np.ndarray, rng: np.random.Generator, style: _GaitStyle,
-                amp_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                amp_scale: float = 1.0, env: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Joint angles of a gait that starts from standing.
 
-    Returns euler (T, 22, 3) rad, the left leg's stride fraction u (T,) in [0, 1), the
-    envelope (T,) in [0, 1] and the steady speed (m/s) at which the stance foot stays put.
+    env: (T,) in [0, 1], how much of the gait is on (0: standing); default a ramp from
+    standing over ``style.ramp`` seconds. Returns euler (T, 22, 3) rad, the left leg's
+    stride fraction u (T,) in [0, 1), the envelope (T,) and the steady speed (m/s) at
+    which the stance foot stays put.
     """
     freq = rng.uniform(*style.cadence)
     amp = rng.uniform(*style.hip_amp) * amp_scale
     u_left = np.mod(freq * t + rng.uniform(0.0, 1.0), 1.0)
     u_right = np.mod(u_left + 0.5, 1.0)
-    env = smoothstep(t / style.ramp)
+    if env is None:
+        env = smoothstep(t / style.ramp)
     e = _standing_euler(len(t))
     thigh = {}
     for side, u, hip_j, knee_j in (("l", u_left, L_HIP, L_KNEE), ("r", u_right, R_HIP, R_KNEE)):
@@ -201,9 +206,11 @@ def _stance_speed(e: np.ndarray, steady: np.ndarray, dt: float) -> np.ndarray:
 
 
 def _gait_plan(t: np.ndarray, rng: np.random.Generator, style: _GaitStyle,
-               facing: np.ndarray, start: np.ndarray, amp_scale: float = 1.0) -> Plan:
-    """A gait along the (time-varying) heading facing (T,) rad from start (2,) m."""
-    e, u_left, env, speed = _gait_euler(t, rng, style, amp_scale)
+               facing: np.ndarray, start: np.ndarray, amp_scale: float = 1.0,
+               env: np.ndarray | None = None) -> Plan:
+    """A gait along the (time-varying) heading facing (T,) rad from start (2,) m; env as in
+    ``_gait_euler``."""
+    e, u_left, env, speed = _gait_euler(t, rng, style, amp_scale, env)
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
     path = _integrate_path(start, _stance_speed(e, speed * env, dt), facing, dt)
     # the pelvis shifts over the stance leg: most to the left at the left mid-stance
@@ -248,6 +255,84 @@ def _turn(t: np.ndarray, rng: np.random.Generator) -> Plan:
     plan = _gait_plan(t, rng, _WALK, facing, start, amp_scale=0.7)
     look = np.sign(delta) * 0.3 * np.sin(np.pi * np.clip(t / t_end - 0.1, 0.0, 0.6) / 0.6)
     plan.euler[:, NECK, 1] += look  # the head leads the turn
+    return plan
+
+
+def _circle(t: np.ndarray, rng: np.random.Generator) -> Plan:
+    """Walk round a circle of 1.5-3 m radius (seeded side), as in a capture studio."""
+    h0, start = _start(rng)
+    radius = rng.uniform(1.5, 3.0)
+    rate = rng.choice([-1.0, 1.0]) * _NOMINAL_WALK_SPEED / radius  # rad/s once under way
+    env = smoothstep(t / _WALK.ramp)
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    facing = h0 + rate * np.concatenate([[0.0], np.cumsum(0.5 * (env[1:] + env[:-1]) * dt)])
+    return _gait_plan(t, rng, _WALK, facing, start, env=env)
+
+
+#: walking speed the path planners assume (m/s); the gait's own is 1.0-1.4
+_NOMINAL_WALK_SPEED = 1.2
+#: half-width (m) of the square floor area a wandering subject keeps to (a mocap studio)
+_STUDIO_HALF_M = 3.0
+
+
+def _wander_keys(rng: np.random.Generator, t_end: float) -> tuple[list[float], list[float],
+                                                                  list[float]]:
+    """Keyframe times (s), headings (rad) and gait envelope (0 stand, 1 walk) of a walk
+    with turns and standing phases that stays within about +-_STUDIO_HALF_M of its start.
+
+    Straight legs of 2-6 s (shorter where the studio's edge is nearer) alternate with
+    turns, now and then after a stop of 1.5-4 s; a turn heads back towards the start when
+    the planned position is near the edge, else turns a seeded 60-150 deg either way.
+    """
+    times, heading, gait = [0.0], [float(rng.uniform(-np.pi, np.pi))], [0.0]
+    pos, clock = np.zeros(2), 0.0
+    while clock < t_end:
+        ahead = np.array([math.cos(heading[-1]), math.sin(heading[-1])])
+        walk = min(rng.uniform(2.0, 6.0), max(1.0, _to_edge(pos, ahead) - 1.5)
+                   / _NOMINAL_WALK_SPEED)
+        pos = pos + _NOMINAL_WALK_SPEED * walk * ahead
+        clock += walk
+        times.append(clock)
+        heading.append(heading[-1])
+        gait.append(1.0)
+        if rng.uniform() < 0.3:  # slow down within 0.8 s, then stand for a while
+            for pause in (0.8, rng.uniform(1.5, 4.0)):
+                clock += pause
+                times.append(clock)
+                heading.append(heading[-1])
+                gait.append(0.0)
+        if np.abs(pos).max() > _STUDIO_HALF_M - 1.5:
+            back = math.atan2(-pos[1], -pos[0]) + rng.uniform(-0.4, 0.4)
+            turn = (back - heading[-1] + np.pi) % (2 * np.pi) - np.pi
+        else:
+            turn = rng.choice([-1.0, 1.0]) * rng.uniform(np.pi / 3, 5 * np.pi / 6)
+        duration = 1.0 + abs(turn) / np.pi  # turning takes 1-2 s while walking on
+        middle = heading[-1] + 0.5 * turn
+        pos = pos + 0.6 * _NOMINAL_WALK_SPEED * duration * np.array([math.cos(middle),
+                                                                    math.sin(middle)])
+        clock += duration
+        times.append(clock)
+        heading.append(heading[-1] + turn)
+        gait.append(1.0)
+    return times, heading, gait
+
+
+def _to_edge(pos: np.ndarray, ahead: np.ndarray) -> float:
+    """Distance (m) from pos (2,) along the unit vector ahead (2,) to the studio's edge."""
+    limits = [(np.sign(a) * _STUDIO_HALF_M - p) / a for p, a in zip(pos, ahead, strict=True)
+              if abs(a) > 1e-9]
+    return float(max(0.0, min(limits)))
+
+
+def _wander(t: np.ndarray, rng: np.random.Generator) -> Plan:
+    """Walking with turns and standing phases within a studio-sized floor area."""
+    _, start = _start(rng)
+    times, heading, gait = _wander_keys(rng, float(t[-1]))
+    env = keyframes(t, times, gait) * smoothstep(t / _WALK.ramp)
+    facing = keyframes(t, times, heading)
+    plan = _gait_plan(t, rng, _WALK, facing, start, env=env)
+    turn_rate = np.gradient(facing, t) if len(t) > 1 else np.zeros_like(t)
+    plan.euler[:, NECK, 1] += 0.25 * np.tanh(turn_rate)  # the head leads each turn
     return plan
 
 
@@ -370,7 +455,8 @@ def _jump(t: np.ndarray, rng: np.random.Generator) -> Plan:
 
 BUILDERS: dict[str, Callable[[np.ndarray, np.random.Generator], Plan]] = {
     "walk": _walk, "turn": _turn, "arm_swing": _arm_swing, "squat": _squat, "jump": _jump,
-    "stand": _stand, "run": _run, "walk_long": _walk_long,
+    "stand": _stand, "run": _run, "walk_long": _walk_long, "circle": _circle,
+    "wander": _wander,
 }
 
 

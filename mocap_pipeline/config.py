@@ -36,6 +36,11 @@ class PlacementConfig:
     min_clip_frames: int = 81     # shortest clip a split may make
     root_slack_m: float = 1.0     # how far the root may leave the rig's floor region
     clip_frames: int = 0          # > 0: cut sequences into clips of at most this many frames
+    # "region": the root stays in the rig's floor region (+ root_slack_m); "view": it may
+    # leave it while every joint stays in the image and the root's depth in the range below
+    method: str = "region"
+    min_root_depth_m: float = 3.0  # view: nearest root depth (camera z), metres
+    max_root_depth_m: float = 10.0  # view: farthest root depth, metres
 
 
 @dataclass
@@ -197,7 +202,9 @@ def _ranges(cfg: PipelineConfig) -> list[tuple[str, float, float, float, bool]]:
            ("placement.max_retries", pc.max_retries, 1, 100_000, True),
            ("placement.min_clip_frames", pc.min_clip_frames, 1, inf, True),
            ("placement.root_slack_m", pc.root_slack_m, 0, 1_000, True),
-           ("placement.clip_frames", pc.clip_frames, 0, inf, True)]
+           ("placement.clip_frames", pc.clip_frames, 0, inf, True),
+           ("placement.min_root_depth_m", pc.min_root_depth_m, 0, 1_000, False),
+           ("placement.max_root_depth_m", pc.max_root_depth_m, 0, 1_000, False)]
     out += [(f"fps_overrides.{k}", v, 0, 10_000, False) for k, v in cfg.fps_overrides.items()]
     return out
 
@@ -213,8 +220,23 @@ def _check(cfg: PipelineConfig, path: Path) -> None:
             bounds = f"{'[' if inclusive else '('}{low:g}, {high:g}]"
             raise ConfigError(f"{path}: key '{key}' = {value!r} must be a finite number in "
                               f"{bounds}")
+    _check_placement(cfg.placement, path)
     _check_output_outside_input(cfg, path)
     load_split_table(cfg.splits, cfg.source)  # fail early on a bad split table
+
+
+#: placement.method values (see placement.py)
+PLACEMENT_METHODS = ("region", "view")
+
+
+def _check_placement(pc: PlacementConfig, path: Path) -> None:
+    if pc.method not in PLACEMENT_METHODS:
+        raise ConfigError(f"{path}: key 'placement.method' is {pc.method!r}; expected one of "
+                          + ", ".join(repr(m) for m in PLACEMENT_METHODS))
+    if pc.min_root_depth_m >= pc.max_root_depth_m:
+        raise ConfigError(f"{path}: key 'placement.min_root_depth_m' ({pc.min_root_depth_m}) "
+                          f"must be below 'placement.max_root_depth_m' "
+                          f"({pc.max_root_depth_m}); raise the maximum or lower the minimum")
 
 
 def _check_output_outside_input(cfg: PipelineConfig, path: Path) -> None:

@@ -11,10 +11,24 @@ that centre to a floor point sampled inside the rig's region. A placement is acc
 every joint of every frame is more than ``near_m`` in front of the camera and projects,
 both without and with lens distortion, inside the image with ``margin_px`` to spare.
 
-Sequences too large for the rig (a 20 m walk) are cut into clips (contiguous frame ranges):
-first greedily, so that each clip's root path fits in a square of the allowed area's
-shorter side (any yaw then fits), then by halving clips that still cannot be placed, never
-below ``min_clip_frames``. Frames of clips that cannot be placed are dropped and counted.
+Two rules say where the clip may stand (``placement.method``):
+
+- ``region`` (the default): the root's trajectory centre is in the rig's floor region and
+  the root within ``root_slack_m`` of it. Sequences too large for the rig (a 20 m walk)
+  are cut into clips (contiguous frame ranges): first greedily, so that each clip's root
+  path fits in a square of the allowed area's shorter side (any yaw then fits), then by
+  halving clips that still cannot be placed, never below ``min_clip_frames``.
+- ``view``: the root may leave the region; what must hold is the visibility above and a
+  root depth in [``min_root_depth_m``, ``max_root_depth_m``]. For a camera and a yaw the
+  floor offsets that satisfy it form a convex polygon (``view_offsets``), so whether a
+  clip fits is decided exactly (pinhole; distortion is checked after) over a grid of
+  yaws that includes the two that run the path's main direction along the camera's
+  viewing direction. Each clip is the longest that fits from where the previous one
+  ended (found by bisection); a tail shorter than ``min_clip_frames`` becomes a clip of
+  that length overlapping the previous one. Each clip is placed on its own: a yaw drawn
+  among the grid's fitting ones, the offset drawn uniformly from its polygon.
+
+Frames of clips that cannot be placed are dropped and counted.
 """
 
 from __future__ import annotations
@@ -29,6 +43,7 @@ import numpy as np
 
 from .cameras import Camera, Rig
 from .config import PlacementConfig
+from .view_offsets import ViewBounds, depth_feasible, half_planes, polygon, sample
 
 #: Failure causes counted per attempt (see PlacementResult.failures).
 FAIL_REGION = "trajectory larger than the region at this yaw"
@@ -154,6 +169,8 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
                                dropped_frames=joints.shape[0])
     search = _Search(settings, root_joint, candidates)
     min_len = max(1, min(int(settings.min_clip_frames), joints.shape[0]))
+    if settings.method == "view":
+        return _place_in_view(joints, rig, rng, views_per_sequence, search, min_len)
     allowed = np.min(rig.region.size_m) + 2 * settings.root_slack_m
     pending = _spatial_clips(joints[:, root_joint, :2], allowed, min_len)
     result = PlacementResult([])
@@ -225,14 +242,16 @@ def _spatial_clips(root_xy: np.ndarray, extent_m: float, min_len: int) -> list[t
 
 def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
                  rng: np.random.Generator, views: int, search: _Search,
-                 failures: Counter[str]) -> list[Placement]:
+                 failures: Counter[str], place: Any = None) -> list[Placement]:
     """Up to ``views`` placements of frames [start, stop), on distinct cameras while any
-    are left; empty when the first view fails (the caller then splits the clip)."""
+    are left; empty when the first view fails (the caller then splits the clip).
+    place: the one-view search (default ``_place_clip``, the region rule)."""
+    place = place or _place_clip
     placed: list[Placement] = []
     for _ in range(views):
         used = {p.camera_name for p in placed}
         pool = [c for c in rig.cameras if c.name not in used] or list(rig.cameras)
-        placement = _place_clip(joints, start, stop, pool, rig, rng, search, failures)
+        placement = place(joints, start, stop, pool, rig, rng, search, failures)
         if placement is None:
             if not placed:
                 return []
@@ -306,3 +325,170 @@ def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
     if not ok.any():
         return None
     return targets[int(np.argmax(ok))]
+
+
+# ------------------------------------------------------------------ the view rule
+
+#: yaws (evenly spaced) tried per camera, besides the two along the path's main direction:
+#: when placing a view, and when testing whether a clip fits at all
+_GRID_YAWS, _FIT_YAWS = 24, 12
+#: frames (evenly spread, ends included) the fit test looks at; the placement uses all
+_FIT_FRAMES = 48
+#: extra pixels the fit test keeps from the border, for the motion between its frames
+_FIT_SLACK_PX = 2.0
+#: room (m) a clip must leave around its offset to pass the fit test: a clip that only
+#: just fits one camera would seldom fit the others, nor leave the offset any freedom
+_FIT_ROOM_M = 0.1
+
+
+def _bounds(settings: PlacementConfig, extra_px: float = 0.0) -> ViewBounds:
+    return ViewBounds(settings.margin_px + extra_px, settings.near_m,
+                      settings.min_root_depth_m, settings.max_root_depth_m)
+
+
+def _place_in_view(joints: np.ndarray, rig: Rig, rng: np.random.Generator, views: int,
+                   search: _Search, min_len: int) -> PlacementResult:
+    """``place_sequence`` under the view rule: longest fitting clips, each placed alone."""
+    result = PlacementResult([])
+    failures: Counter[str] = Counter()
+    covered = np.zeros(len(joints), dtype=bool)
+    for start, stop in _view_clips(joints, rig, search, min_len):
+        while True:
+            placed = _place_views(joints, start, stop, rig, rng, views, search, failures,
+                                  place=_place_clip_in_view)
+            if placed or stop - start <= min_len:
+                break
+            # the fit test looked at some frames only: try a little shorter
+            stop = max(start + min_len, start + (stop - start) * 4 // 5)
+        if placed:
+            result.placements.extend(placed)
+            result.clips.append((start, stop))
+            result.failed_views += views - len(placed)
+            covered[start:stop] = True
+    result.dropped_frames = int((~covered).sum())
+    result.failures = dict(failures)
+    if not result.placements:
+        result.skipped_reason = _skip_reason(rig, min_len, search.settings.max_retries,
+                                             failures)
+    return result
+
+
+def _view_clips(joints: np.ndarray, rig: Rig, search: _Search,
+                min_len: int) -> list[tuple[int, int]]:
+    """Frame ranges under the view rule: from each start the longest clip that fits some
+    camera (lengths doubled from min_len until one fails, then bisected to 2 %); a start
+    where even min_len frames do not fit is skipped by a quarter of min_len; a tail under
+    min_len becomes the last min_len frames, overlapping the clip before it."""
+    total = len(joints)
+    clips: list[tuple[int, int]] = []
+    start = 0
+    while start < total:
+        if total - start < min_len:  # only after a clip
+            tail = (total - min_len, total)
+            if _fits(joints, *tail, rig, search):
+                clips.append(tail)
+            break
+        if not _fits(joints, start, start + min_len, rig, search):
+            start += max(1, min_len // 4)
+            continue
+        good, bad = start + min_len, None
+        while bad is None and good < total:
+            longer = min(total, start + 2 * (good - start))
+            if _fits(joints, start, longer, rig, search):
+                good = longer
+            else:
+                bad = longer
+        while bad is not None and bad - good > max(1, (good - start) // 50):
+            middle = (good + bad) // 2
+            good, bad = (middle, bad) if _fits(joints, start, middle, rig, search) \
+                else (good, middle)
+        clips.append((start, good))
+        start = good
+    return clips
+
+
+def _fit_frames(start: int, stop: int) -> np.ndarray:
+    """Up to _FIT_FRAMES evenly spread frame indices of [start, stop), ends included."""
+    return start + np.unique(np.linspace(0, stop - start - 1,
+                                         min(stop - start, _FIT_FRAMES)).round().astype(int))
+
+
+def _grid_yaws(root_xy: np.ndarray, camera: Camera, phase: float,
+               count: int = _GRID_YAWS) -> np.ndarray:
+    """(2 + count,) yaws (rad, in [-pi, pi)): first the two that turn the root path's
+    main direction (root_xy (T, 2)) onto the camera's floor viewing direction, then an
+    even grid of count starting at phase."""
+    centred = root_xy - root_xy.mean(0)
+    main = np.linalg.eigh(centred.T @ centred)[1][:, -1]        # largest spread
+    view = camera.axis_world[:2]
+    along = math.atan2(view[1], view[0]) - math.atan2(main[1], main[0])
+    yaws = np.concatenate([[along, along + math.pi],
+                           phase + 2 * math.pi * np.arange(count) / count])
+    return (yaws + math.pi) % (2 * math.pi) - math.pi
+
+
+def _turns(yaws: np.ndarray) -> np.ndarray:
+    """(Y, 3, 3) rotations about world z by the yaws (Y,) rad."""
+    return np.stack([yaw_matrix(float(y)) for y in yaws])
+
+
+def _fitting_yaws(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
+                  first_only: bool = False, room_m: float = 0.0) -> list[int]:
+    """Indices of the yaws (Y,) for which some floor offset keeps points (T, J, 3) in
+    view of camera (fit-test margin), with every offset within room_m of it fine too;
+    with first_only, stop at the first."""
+    normals, b = half_planes(points, _turns(yaws), search.root_joint, camera,
+                             _bounds(search.settings, _FIT_SLACK_PX))
+    b = b - room_m * np.linalg.norm(normals, axis=1)  # the polygon shrunk by room_m
+    found = []
+    for i in np.flatnonzero(depth_feasible(b)):
+        if len(polygon(normals, b[i])) >= 3:
+            found.append(int(i))
+            if first_only:
+                break
+    return found
+
+
+def _fits(joints: np.ndarray, start: int, stop: int, rig: Rig, search: _Search) -> bool:
+    """Whether frames [start, stop) fit some camera of the rig at some grid yaw."""
+    points = joints[_fit_frames(start, stop)]
+    root_xy = joints[start:stop, search.root_joint, :2]
+    return any(_fitting_yaws(points, camera, _grid_yaws(root_xy, camera, 0.0, _FIT_YAWS),
+                             search, True, _FIT_ROOM_M) for camera in rig.cameras)
+
+
+def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera],
+                        rig: Rig, rng: np.random.Generator, search: _Search,
+                        failures: Counter[str]) -> Placement | None:
+    """One placement of frames [start, stop) under the view rule, or None: per attempt a
+    camera of pool, a yaw among the fitting ones of a grid at a random phase, an offset
+    drawn uniformly from the polygon of all frames, then the exact check."""
+    settings = search.settings
+    clip = joints[start:stop]
+    points = joints[_fit_frames(start, stop)]
+    for attempt in range(1, settings.max_retries + 1):
+        camera = pool[int(rng.integers(len(pool)))]
+        yaws = _grid_yaws(clip[:, search.root_joint, :2], camera,
+                          float(rng.uniform(-math.pi, math.pi)))
+        fitting = _fitting_yaws(points, camera, yaws, search)
+        if not fitting:
+            failures[FAIL_VIEW] += 1
+            continue
+        yaw = float(yaws[fitting[int(rng.integers(len(fitting)))]])
+        # half a pixel to spare: the exact check below must not fail on rounding
+        normals, b = half_planes(clip, _turns([yaw]), search.root_joint, camera,
+                                 _bounds(settings, 0.5))
+        poly = polygon(normals, b[0])
+        if len(poly) < 3:
+            failures[FAIL_FULL] += 1
+            continue
+        offset = np.append(sample(poly, rng), 0.0)
+        placement = Placement(camera, yaw, offset, start, stop, attempt)
+        placed = apply_placement(joints, placement)
+        depth = camera.world_to_camera(placed[:, search.root_joint])[:, 2]
+        if (joints_visible(placed, camera, settings.margin_px, settings.near_m)
+                and depth.min() >= settings.min_root_depth_m
+                and depth.max() <= settings.max_root_depth_m):
+            return placement
+        failures[FAIL_FULL] += 1
+    return None

@@ -25,6 +25,12 @@ placement:
   min_clip_frames: 81
   root_slack_m: 1.0
   clip_frames: 0
+  # view: the root may leave the rig's floor region as long as every joint stays in the
+  # image and the root's depth in [min_root_depth_m, max_root_depth_m]; long walks then
+  # stay whole clips far more often (benchmarks/bench_placement.py). region: the old rule.
+  method: view
+  min_root_depth_m: 3.0
+  max_root_depth_m: 10.0
 format: parquet
 shard_frames: 500000
 seed: 0

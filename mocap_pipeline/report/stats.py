@@ -13,13 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..convert import load_pipeline_rig
+from ..errors import PipelineError
+from ..resample import output_length
 from ..shards import read_shard_data
+from .padding import REPORT_WINDOWS, depth_against, rig_depth_range, window_padding
 from .tables import read_manifest
 
 _PERCENTILES = (0, 5, 25, 50, 75, 95, 100)
 #: clip columns and frame arrays ``collect`` reads
 _COLUMNS = ("clip_id", "camera_name", "camera_width", "camera_height", "split",
-            "placement_yaw_rad", "joints_3d_camera", "joints_2d")
+            "placement_yaw_rad", "relpath", "placement_frame_start", "placement_frame_stop",
+            "joints_3d_camera", "joints_2d")
 #: the all-joints image histogram: bins per axis over [-0.05, 1.05] of width / height
 JOINT_BINS = 55
 JOINT_RANGE = (-0.05, 1.05)
@@ -38,6 +43,8 @@ class CorpusSample:
         image position (axis 0: u / width, axis 1: v / height, over ``JOINT_RANGE``).
     clip_id, camera, split: (n,) str; yaw_rad: (n,) placement yaw, radians in [-pi, pi);
     frames: (n,) frames per clip; shard: (n,) manifest shard path of each clip.
+    relpath: (n,) input of each clip; frame_start, frame_stop: (n,) int64 its frame range
+    in the resampled sequence; sequence_frames: (n,) int64 that sequence's length.
     """
 
     depth_m: np.ndarray
@@ -50,6 +57,10 @@ class CorpusSample:
     yaw_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     shard: list[str] = field(default_factory=list)
+    relpath: list[str] = field(default_factory=list)
+    frame_start: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    frame_stop: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    sequence_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def num_clips(self) -> int:
@@ -73,6 +84,7 @@ def collect(folder: str | Path) -> CorpusSample:
     depth, root_uv, box = [], [], []
     hist = np.zeros((JOINT_BINS, JOINT_BINS), dtype=np.int64)
     clip_id, camera, split, yaw, frames, shard_of = [], [], [], [], [], []
+    relpath, span = [], []
     for shard in manifest["shards"]:
         data = read_shard_data(folder / shard["path"], only=_COLUMNS)
         c, off = data.columns, data.offsets["joints_2d"]
@@ -91,15 +103,29 @@ def collect(folder: str | Path) -> CorpusSample:
         yaw += [float(x) for x in c["placement_yaw_rad"]]
         frames += np.diff(off).tolist()
         shard_of += [shard["path"]] * data.num_clips
+        relpath += [str(x) for x in c["relpath"]]
+        span += list(zip(c["placement_frame_start"].tolist(),
+                         c["placement_frame_stop"].tolist(), strict=True))
 
     def cat(parts: list[np.ndarray], width: int) -> np.ndarray:
         if not parts:
             return np.zeros((0, width) if width else 0)
         return np.concatenate(parts).astype(np.float64, copy=False)
 
+    spans = np.asarray(span, dtype=np.int64).reshape(-1, 2)
     return CorpusSample(cat(depth, 0), cat(root_uv, 2), cat(box, 2), hist, clip_id, camera,
                         split, np.asarray(yaw, dtype=np.float64),
-                        np.asarray(frames, dtype=np.int64), shard_of)
+                        np.asarray(frames, dtype=np.int64), shard_of, relpath, spans[:, 0],
+                        spans[:, 1], _sequence_frames(manifest, relpath))
+
+
+def _sequence_frames(manifest: dict, relpaths: list[str]) -> np.ndarray:
+    """(n,) int64 length at the corpus rate of each clip's source sequence, from the
+    manifest's record of the input (frames and rate as read, after any fps override)."""
+    fps = float(manifest["config"]["fps"])
+    length = {i["relpath"]: output_length(int(i["source_frames"]), float(i["source_fps"]), fps)
+              for i in manifest["inputs"] if i["status"] == "ok" and i.get("source_fps")}
+    return np.asarray([length[r] for r in relpaths], dtype=np.int64)
 
 
 def frames_by(keys: list[str], frames: np.ndarray) -> dict[str, int]:
@@ -121,7 +147,11 @@ def corpus_statistics(folder: str | Path, sample: CorpusSample | None = None) ->
     root_depth_m: percentiles of the root joint's camera depth; root_u / root_v: percentiles
     of its image position as a fraction of width and height; bbox_area: percentiles of the
     2D pose box area as a fraction of the image; frames_per_camera, frames_per_split; yaw
-    histogram (12 bins over [-pi, pi)). An empty corpus gives ``{"clips": 0}``.
+    histogram (12 bins over [-pi, pi)); window_padding: per window length N (81, 351)
+    the shares of window frames padded beyond the sequences' ends and beyond clip cuts;
+    root_depth_vs_rig: shares of root depths below, inside and above the rig's own range
+    (and the configured range of ``placement.method: view``). An empty corpus gives
+    ``{"clips": 0}``.
     sample: an already collected CorpusSample of the folder.
     """
     d = collect(folder) if sample is None else sample
@@ -139,4 +169,23 @@ def corpus_statistics(folder: str | Path, sample: CorpusSample | None = None) ->
         "frames_per_camera": frames_by(d.camera, d.frames),
         "frames_per_split": frames_by(d.split, d.frames),
         "yaw_histogram": yaw_histogram(d.yaw_rad)[0].tolist(),
+        "window_padding": {str(n): window_padding(d.frame_start, d.frame_stop,
+                                                  d.sequence_frames, n)
+                           for n in REPORT_WINDOWS},
+        "root_depth_vs_rig": depth_ranges(read_manifest(folder)["config"], d.depth_m),
     }
+
+
+def depth_ranges(config: dict, depth_m: np.ndarray) -> dict:
+    """Root depths (N,) m against the rig's own range (``rig``) and, for view placement,
+    the configured one (``configured``); the rig's entry says why when it cannot load."""
+    out: dict = {}
+    try:
+        out["rig"] = depth_against(depth_m, rig_depth_range(load_pipeline_rig(config["rig"])))
+    except (PipelineError, OSError, KeyError, ValueError) as exc:
+        out["rig"] = {"unavailable": f"rig {config.get('rig')!r} did not load: {exc}"}
+    placement = config.get("placement", {})
+    if placement.get("method") == "view":
+        out["configured"] = depth_against(depth_m, (placement["min_root_depth_m"],
+                                                    placement["max_root_depth_m"]))
+    return out

@@ -183,3 +183,113 @@ def test_every_returned_placement_is_visible(length, heading, height, margin, fr
         assert joints_visible(apply_placement(joints, p), rig.camera(p.camera_name),
                               margin, NEAR_M)
     assert_on_screen(joints, rig, result, margin=margin)
+
+
+# ----------------------------------------------------------------- the view rule
+
+VIEW = dict(method="view", min_root_depth_m=3.0, max_root_depth_m=10.0)
+
+
+def pinhole_ok(points_world_m, camera, margin, near, depth_lo, depth_hi, root=0) -> bool:
+    """The plain formula, written out: every point in front of the camera by near and
+    inside the pinhole image by margin; the root's depth in [depth_lo, depth_hi]."""
+    cam = points_world_m @ camera.R.T + camera.t
+    z = cam[..., 2]
+    if not np.all(z > near):
+        return False
+    u = camera.fx * cam[..., 0] / z + camera.cx
+    v = camera.fy * cam[..., 1] / z + camera.cy
+    inside = (u >= margin) & (u <= camera.width - margin) & (v >= margin) \
+        & (v <= camera.height - margin)
+    return bool(inside.all() and z[..., root].min() >= depth_lo
+                and z[..., root].max() <= depth_hi)
+
+
+@pytest.mark.parametrize("yaw", [0.3, 2.0])
+def test_offset_polygon_is_where_the_plain_pinhole_check_holds(yaw):
+    from mocap_pipeline.placement import yaw_matrix
+    from mocap_pipeline.view_offsets import ViewBounds, half_planes, polygon
+
+    joints = walk(3.0, 40, heading_rad=0.7, start=(4.0, -2.0))
+    camera = H36M["S5/58860488"]
+    bounds = ViewBounds(MARGIN_PX, NEAR_M, 3.0, 8.0)
+    normals, b = half_planes(joints, yaw_matrix(yaw)[None], 0, camera, bounds)
+    poly = polygon(normals, b[0])
+    assert len(poly) >= 3
+    turned = joints @ yaw_matrix(yaw).T
+    rng = np.random.default_rng(0)
+    centre = poly.mean(0)
+    offsets = centre + rng.uniform(-6.0, 6.0, size=(300, 2))
+    inside = np.all(offsets @ normals.T <= b[0], axis=1)
+    plain = [pinhole_ok(turned + [o[0], o[1], 0.0], camera, MARGIN_PX, NEAR_M, 3.0, 8.0)
+             for o in offsets]
+    assert inside.any() and not inside.all()
+    np.testing.assert_array_equal(inside, plain)
+    for vertex in poly:  # the vertices are on the boundary: inside up to rounding
+        assert np.all(normals @ vertex <= b[0] + 1e-6)
+
+
+def test_view_rule_keeps_a_long_walk_in_longer_clips():
+    joints = walk(26.0, 1000, heading_rad=0.4)  # 26 m at 1.3 m/s, 50 Hz
+    region = place_sequence(joints, H36M, np.random.default_rng(1), settings_(),
+                            views_per_sequence=2)
+    view = place_sequence(joints, H36M, np.random.default_rng(1), settings_(**VIEW),
+                          views_per_sequence=2)
+    assert view.skipped_reason is None and view.dropped_frames == 0
+    assert len(view.clips) < len(region.clips)
+    assert min(b - a for a, b in view.clips) >= 81
+    assert_on_screen(joints, H36M, view)
+    for p in view.placements:
+        depth = p.camera.world_to_camera(apply_placement(joints, p)[:, 0])[:, 2]
+        assert depth.min() >= 3.0 and depth.max() <= 10.0
+    placed_root = np.concatenate([apply_placement(joints, p)[:, 0] for p in view.placements])
+    assert not H36M.region.contains(placed_root).all()  # it did leave the region
+    again = place_sequence(joints, H36M, np.random.default_rng(1), settings_(**VIEW),
+                           views_per_sequence=2)
+    assert [p.to_dict() for p in again.placements] == [p.to_dict() for p in view.placements]
+
+
+def test_view_rule_skips_what_cannot_fit_the_depth_range():
+    joints = np.repeat(stick_figure()[None], 100, axis=0)
+    # a 1.75 m person cannot fill the H36M image from within 1.2 m of the camera
+    result = place_sequence(joints, H36M, np.random.default_rng(0),
+                            settings_(method="view", min_root_depth_m=0.6,
+                                      max_root_depth_m=1.2, max_retries=4))
+    assert not result.placements and "h36m" in result.skipped_reason
+    assert result.dropped_frames == 100
+
+
+@settings(max_examples=10, deadline=None)
+@given(length=st.floats(0.0, 15.0), heading=st.floats(-np.pi, np.pi),
+       margin=st.floats(0.0, 60.0), frames=st.integers(20, 300),
+       seed=st.integers(0, 2**32 - 1), rig_index=st.integers(0, 1))
+def test_every_view_rule_placement_is_visible(length, heading, margin, frames, seed,
+                                              rig_index):
+    rig = (H36M, MPI_TEST)[rig_index]
+    rng = np.random.default_rng(seed)
+    joints = walk(length, frames, heading) + [*rng.normal(0, 5, 2), 0.0]
+    result = place_sequence(joints, rig, rng,
+                            settings_(margin_px=margin, min_clip_frames=10, **VIEW),
+                            views_per_sequence=2)
+    for p in result.placements:
+        placed = apply_placement(joints, p)
+        assert joints_visible(placed, p.camera, margin, NEAR_M)
+        depth = p.camera.world_to_camera(placed[:, 0])[:, 2]
+        assert depth.min() >= 3.0 and depth.max() <= 10.0
+    assert_on_screen(joints, rig, result, margin=margin)
+
+
+@pytest.mark.parametrize("block, key", [
+    ("{method: nearby}", "placement.method"),
+    ("{method: view, min_root_depth_m: 5.0, max_root_depth_m: 4.0}",
+     "placement.min_root_depth_m"),
+    ("{max_root_depth_m: -1.0}", "placement.max_root_depth_m"),
+])
+def test_bad_view_settings_name_the_key(tmp_path, block, key):
+    from mocap_pipeline.config import load_config
+    from mocap_pipeline.errors import ConfigError
+
+    path = tmp_path / "p.yaml"
+    path.write_text(f"placement: {block}\n")
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_config(path)

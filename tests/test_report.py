@@ -8,6 +8,7 @@ none: it is skipped there, saying so).
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -422,3 +423,80 @@ def test_report_imports_without_matplotlib(tmp_path):
                           timeout=120, cwd=tmp_path,
                           env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
     assert done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+# ------------------------------------------------------------- window padding and depth
+
+
+def padding_by_loop(clips, window):
+    """(padded beyond sequence ends, padded beyond clip cuts, window frames): one window
+    of `window` frames centred on every frame of every clip, every frame looked at."""
+    half = window // 2
+    ends = cuts = frames = 0
+    for start, stop, total in clips:
+        for centre in range(start, stop):
+            for index in range(centre - half, centre + half + 1):
+                frames += 1
+                if index < 0 or index >= total:
+                    ends += 1
+                elif index < start or index >= stop:
+                    cuts += 1
+    return ends, cuts, frames
+
+
+@pytest.mark.parametrize("window", [1, 7, 81])
+def test_window_padding_matches_a_loop_over_windows(window):
+    from mocap_pipeline.report.padding import window_padding
+
+    rng = np.random.default_rng(window)
+    clips = [(0, 5, 5), (0, 300, 300), (10, 60, 200), (150, 200, 200), (3, 4, 9)]
+    for _ in range(12):
+        total = int(rng.integers(1, 400))
+        start = int(rng.integers(0, total))
+        clips.append((start, int(rng.integers(start + 1, total + 1)), total))
+    got = window_padding(*np.array(clips).T, window)
+    ends, cuts, frames = padding_by_loop(clips, window)
+    assert got["window_frames"] == frames
+    assert got["sequence_ends"] == pytest.approx(ends / frames, abs=1e-6)
+    assert got["clip_cuts"] == pytest.approx(cuts / frames, abs=1e-6)
+    assert window == 1 or got["clip_cuts"] > 0
+
+
+def test_report_prints_window_padding_and_depth_against_the_rig(parquet_corpus, capsys):
+    import pyarrow.parquet as pq
+
+    from mocap_pipeline.cameras import load_rig
+
+    folder = parquet_corpus[0]
+    assert main(["report", str(folder)]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    length = {i["relpath"]: math.floor((i["source_frames"] - 1) / round(i["source_fps"])
+                                       * 50 + 1e-9) + 1
+              for i in manifest["inputs"] if i["status"] == "ok"}
+    clips, depth = [], []
+    for shard in manifest["shards"]:
+        t = pq.read_table(folder / shard["path"]).to_pylist()
+        clips += [(r["placement_frame_start"], r["placement_frame_stop"], length[r["relpath"]])
+                  for r in t]
+        depth += [f[0][2] for r in t for f in r["joints_3d_camera"]]
+    for n in ("81", "351"):
+        ends, cuts, frames = padding_by_loop(clips, int(n))
+        assert stats["window_padding"][n]["window_frames"] == frames
+        assert stats["window_padding"][n]["sequence_ends"] == pytest.approx(ends / frames,
+                                                                            abs=1e-6)
+        assert stats["window_padding"][n]["clip_cuts"] == pytest.approx(cuts / frames,
+                                                                        abs=1e-6)
+    rig = load_rig("h36m")
+    grid = np.array([[x, y, 0.9] for x in np.linspace(*rig.region.x_m, 9)
+                     for y in np.linspace(*rig.region.y_m, 9)])
+    seen = np.concatenate([c.world_to_camera(grid)[:, 2] for c in rig])
+    got = stats["root_depth_vs_rig"]["rig"]
+    assert got["range_m"] == pytest.approx([seen.min(), seen.max()], abs=1e-4)
+    depth = np.array(depth)
+    below = np.mean(depth < seen.min())
+    above = np.mean(depth > seen.max())
+    assert got["below"] == pytest.approx(below, abs=1e-5)
+    assert got["above"] == pytest.approx(above, abs=1e-5)
+    assert got["inside"] == pytest.approx(1 - below - above, abs=1e-5)
+    assert "configured" not in stats["root_depth_vs_rig"]  # the region rule: no range

@@ -289,3 +289,55 @@ def test_bad_arguments():
         synthetic.make_motion("moonwalk", 60.0, 1.0, 0)
     with pytest.raises(ValueError, match="model_type"):
         synthetic.make_motion("walk", 60.0, 1.0, 0, model_type="mano")
+
+
+# ------------------------------------------------------------------ long locomotion
+
+
+def floor_speed(m, fps):
+    """(T - 1,) pelvis floor speed, m/s."""
+    return np.linalg.norm(np.diff(m["trans"][:, :2], axis=0), axis=1) * fps
+
+
+def test_circle_walks_round_a_circle():
+    fps = 30.0
+    m = synthetic.make_motion("circle", fps, 30.0, seed=4)
+    xy = m["trans"][int(2 * fps):, :2]                     # under way after the start
+    # least-squares circle: x^2 + y^2 = 2 a x + 2 b y + c
+    a = np.column_stack([2 * xy, np.ones(len(xy))])
+    (cx, cy, c), *_ = np.linalg.lstsq(a, (xy ** 2).sum(1), rcond=None)
+    radius = np.sqrt(c + cx ** 2 + cy ** 2)
+    distance = np.linalg.norm(xy - [cx, cy], axis=1)
+    assert 1.3 < radius < 3.3 and np.abs(distance - radius).max() < 0.25
+    angle = np.unwrap(np.arctan2(xy[:, 1] - cy, xy[:, 0] - cx))
+    assert abs(angle[-1] - angle[0]) > 4 * np.pi            # more than two rounds
+
+
+def test_wander_turns_stops_and_stays_in_the_studio():
+    fps = 30.0
+    m = synthetic.make_motion("wander", fps, 60.0, seed=2)
+    xy = m["trans"][:, :2]
+    assert np.abs(xy - xy[0]).max() < 4.5                  # a 6 m studio, give or take
+    speed = floor_speed(m, fps)
+    still = speed < 0.1
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], still, [0]]))))[::2]
+    assert runs.max() >= 1.0 * fps                         # standing for a second or more
+    assert np.percentile(speed, 75) > 0.9                  # mostly walking
+    heading = np.unwrap(np.arctan2(*forward_axis(m["poses"]).T[::-1]))
+    assert np.abs(np.diff(heading[::int(fps)])).max() > np.radians(40)   # real turns
+    joints = forward_kinematics(m["poses"], m["trans"])
+    lowest = joints[:, FEET, 2].min(axis=1)
+    assert np.abs(lowest - lowest[0]).max() < 0.15         # feet stay on the floor
+
+
+def test_long_archive_holds_20_to_60_s_of_each_kind(tmp_path):
+    root = synthetic.write_long_archive(tmp_path / "long")
+    files = sorted(root.rglob("*.npz"))
+    kinds = set()
+    for path in files:
+        d = load(path)
+        seconds = (len(d["poses"]) - 1) / float(d["mocap_framerate"])
+        assert 20.0 <= seconds <= 60.0, path
+        travel = np.linalg.norm(np.ptp(d["trans"][:, :2], axis=0))
+        kinds.add("straight" if travel > 20 else "confined")
+    assert len(files) == 8 and kinds == {"straight", "confined"}

@@ -269,7 +269,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
           "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
           "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
-          "MODELS_DIR --output DIR` (README: Using it on real AMASS)")
+          "MODELS_DIR --regressor J_regressor_h36m.npy --output DIR` (README: Real data)")
     return code if not problems else EXIT_FAILED
 
 

@@ -462,9 +462,8 @@ def inspect_tables(folder: Path) -> dict:
 def inspect_text(folder: Path) -> str:
     t = inspect_tables(folder)
     tot = t["totals"]
-    hours = tot["frames"] / t["fps"] / 3600
     lines = [f"{folder}: {t['shards']} shards, {tot['clips']} clips, {tot['frames']} frames "
-             f"({hours:.3f} h at {t['fps']:g} Hz), joint set {t['joint_set']}, "
+             f"({t['hours']:.3f} h at {t['fps']:g} Hz), joint set {t['joint_set']}, "
              f"{tot['inputs_ok']}/{tot['inputs']} inputs ok",
              *([f"empty corpus: no clip ({tot['inputs']} input(s), all skipped; see "
                 "`skipped_by_reason` in manifest.json)"] if tot["clips"] == 0 else []),

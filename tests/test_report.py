@@ -500,3 +500,14 @@ def test_report_prints_window_padding_and_depth_against_the_rig(parquet_corpus, 
     assert got["above"] == pytest.approx(above, abs=1e-5)
     assert got["inside"] == pytest.approx(1 - below - above, abs=1e-5)
     assert "configured" not in stats["root_depth_vs_rig"]  # the region rule: no range
+
+
+def test_hours_count_each_input_at_its_own_rate():
+    from mocap_pipeline.report.tables import corpus_hours
+
+    manifest = {"config": {"fps": 25.0, "fps_by_relpath": {"TS5/annot_data.mat": 50.0}},
+                "inputs": [{"relpath": "TS1/annot_data.mat", "frames": 9000},
+                           {"relpath": "TS5/annot_data.mat", "frames": 18000}]}
+    assert corpus_hours(manifest) == pytest.approx((9000 / 25 + 18000 / 50) / 3600)
+    manifest["config"].pop("fps_by_relpath")  # AMASS corpora: one rate
+    assert corpus_hours(manifest) == pytest.approx(27000 / 25 / 3600)

@@ -218,6 +218,9 @@ def test_3dhp_upsampling_pck_and_both_auc_ranges_equal_a_hand_written_loop():
                        rng.normal(0, 0.07, fulls[-1].shape)).astype(np.float32)
     report = evaluate_sequences(model, seqs, spec, [4], joints)
     assert report["protocol"] == "3dhp" and report["model_fps"] == 25.0
+    assert report["ground_truth"].startswith("the corpus's joints_3d_camera: annot3 ")
+    univ = evaluate_sequences(model, seqs, spec, [4], joints, annot3="univ_annot3")
+    assert "univ_annot3 (camera frame)" in univ["ground_truth"]
     per_seq_err, per_seq_mpjpe = {}, {}
     for seq, full in zip(seqs, fulls, strict=True):
         err, mp = [], []

@@ -143,14 +143,24 @@ def _evaluate(args: argparse.Namespace) -> int:
     if trained.names != joints.names:
         raise PipelineError(f"{args.checkpoint}: trained on joints {trained.names}; the corpus "
                             f"has {joints.names}")
+    annot3 = _corpus_config(args.corpus).get("annot3", "annot3")
     report = evaluate_sequences(model, seqs, spec, strides, joints, args.protocol,
-                                not args.no_flip, args.model_fps, args.batch_size, device)
+                                not args.no_flip, args.model_fps, args.batch_size, device,
+                                annot3=annot3)
     report.update(checkpoint=str(args.checkpoint), corpus=str(args.corpus), split=args.split)
     out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"eval_{args.split}"
     js, md = write_report(report, out, f"{Path(args.checkpoint).name} on {args.split}")
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)
     return 0
+
+
+def _corpus_config(corpus: str) -> dict:
+    """The settings a corpus was made with (its manifest's ``config``; the manifest was
+    checked when its clips were read)."""
+    import json
+
+    return json.loads((Path(corpus) / "manifest.json").read_text()).get("config", {})
 
 
 def _spec(model, cfg, strides):

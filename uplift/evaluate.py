@@ -376,10 +376,11 @@ def score_predictions(seqs: Sequence[EvalSequence], preds: Sequence[np.ndarray],
 def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec: WindowSpec,
                        in_strides: Sequence[int], joints: JointInfo, protocol: str = "auto",
                        flip_average: bool = True, model_fps: float | None = None,
-                       batch_size: int = 512, device: str | torch.device = "cpu"
-                       ) -> dict[str, Any]:
+                       batch_size: int = 512, device: str | torch.device = "cpu",
+                       annot3: str = "annot3") -> dict[str, Any]:
     """The test protocol for each s_in in `in_strides` (see the module docstring). 3dhp
-    defaults to ``model_fps`` 25 Hz; the others use the clips' rate."""
+    defaults to ``model_fps`` 25 Hz; the others use the clips' rate. annot3: which 3DHP
+    array the corpus's 3D came from (its manifest's ``config.annot3``), for the report."""
     protocol = detect_protocol(seqs) if protocol == "auto" else protocol
     if protocol not in PROTOCOLS[1:]:
         raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
@@ -394,8 +395,9 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
               "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
               "units": "mm (PCK / AUC: percent), root-relative poses", "results": results}
     if protocol == "3dhp":
-        report["ground_truth"] = ("the corpus's joints_3d_camera: annot3 (camera frame) for "
-                                  "mocap-pipeline's MPI-INF-3DHP test set, not univ_annot3")
+        other = "univ_annot3" if annot3 == "annot3" else "annot3"
+        report["ground_truth"] = (f"the corpus's joints_3d_camera: {annot3} (camera frame) "
+                                  f"of the MPI-INF-3DHP test set, not {other}")
     return report
 
 

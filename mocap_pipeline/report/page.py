@@ -111,9 +111,8 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
 
 def _summary(t: dict) -> str:
     tot = t["totals"]
-    hours = tot["frames"] / t["fps"] / 3600
     return (f'<p id="summary">{t["shards"]} shards, {tot["clips"]} clips, '
-            f'{tot["frames"]} frames ({hours:.3f} h at {t["fps"]:g} Hz), joint set '
+            f'{tot["frames"]} frames ({t["hours"]:.3f} h at {t["fps"]:g} Hz), joint set '
             f'{_e(t["joint_set"])}, {tot["inputs_ok"]}/{tot["inputs"]} inputs ok, '
             f'{tot["inputs_skipped"]} skipped.</p>')
 

@@ -37,7 +37,16 @@ def corpus_tables(folder: str | Path, manifest: dict[str, Any] | None = None) ->
         s["frames"] += i["frames"]
     return {"totals": m["totals"], "per_subset": dict(sorted(per_subset.items())),
             "joint_set": m["joint_set"]["name"],
-            "fps": m["config"]["fps"], "shards": len(m["shards"])}
+            "fps": m["config"]["fps"], "hours": corpus_hours(m), "shards": len(m["shards"])}
+
+
+def corpus_hours(manifest: dict[str, Any]) -> float:
+    """Hours of motion in a corpus's clips (every view counted), each input's frames at the
+    rate it was stored at (``config.fps_by_relpath`` where a corpus mixes rates)."""
+    cfg = manifest["config"]
+    rates = cfg.get("fps_by_relpath") or {}
+    return sum(i["frames"] / rates.get(i["relpath"], cfg["fps"]) for i in manifest["inputs"]
+               ) / 3600
 
 
 def skip_reasons(manifest: dict[str, Any]) -> list[dict[str, Any]]:

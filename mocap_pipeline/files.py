@@ -80,15 +80,17 @@ def write_json(path: str | os.PathLike, data: Any) -> None:
     write_bytes(path, (json.dumps(data, indent=1, sort_keys=True) + "\n").encode())
 
 
-def npz_bytes(arrays: Mapping[str, np.ndarray], compress: bool = False) -> bytes:
+def npz_bytes(arrays: Mapping[str, np.ndarray], compress: bool = False,
+              allow_pickle: bool = False) -> bytes:
     """The bytes of an ``.npz`` of `arrays`, as np.savez (compress: np.savez_compressed)
-    lays it out, identical on every run (fixed member dates; deflate level 6)."""
+    lays it out, identical on every run (fixed member dates; deflate level 6).
+    allow_pickle: write object arrays (pickled), for layouts other tools require."""
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         for key, value in arrays.items():
             member = io.BytesIO()
-            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=allow_pickle)
             info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
             info.create_system = _UNIX
             info.external_attr = 0o644 << 16  # a plain rw-r--r-- file, as numpy writes

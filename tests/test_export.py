@@ -141,6 +141,10 @@ def corpus_folder(request) -> Path:
 def test_videopose3d_export_equals_the_shards(corpus_folder, tmp_path):
     folder = corpus_folder
     assert export(folder, "--format", "videopose3d", "--output", tmp_path, "--name", "amass") == 0
+    again = tmp_path.parent / f"{tmp_path.name}_again"  # the same export, the same bytes
+    assert export(folder, "--format", "videopose3d", "--output", again, "--name", "amass") == 0
+    for name in ("data_3d_amass.npz", "data_2d_amass_gt.npz", "cameras_amass.npz"):
+        assert (again / name).read_bytes() == (tmp_path / name).read_bytes(), name
     load = lambda name, key: np.load(tmp_path / name, allow_pickle=True)[key].item()  # noqa: E731
     pos3d = load("data_3d_amass.npz", "positions_3d")
     pos2d = load("data_2d_amass_gt.npz", "positions_2d")

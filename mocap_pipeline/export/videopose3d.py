@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import write_atomic
+from ..files import npz_bytes, write_bytes
 from ..rotations import matrix_to_quat
 from ..sources.h36m import KEPT_JOINTS
 from .corpus_arrays import CorpusArrays
@@ -74,7 +74,7 @@ def write_videopose3d(arrays: CorpusArrays, out: Path, name: str,
         out / f"cameras_{name}.npz": {"cameras": cameras, "splits": splits},
     }
     for path, content in files.items():
-        write_atomic(path, lambda target, content=content: _save_objects(target, content))
+        write_bytes(path, _object_npz(content))
     return list(files)
 
 
@@ -124,11 +124,17 @@ def camera_entry(arrays: CorpusArrays, clip: int) -> dict[str, Any]:
     }
 
 
-def _save_objects(target: Path, content: dict[str, Any]) -> None:
-    """``np.savez_compressed`` of each value as a 0-d object array (a pickled dict); into
-    an open file, so numpy does not append ``.npz`` to the temporary name."""
-    with open(target, "wb") as stream:
-        np.savez_compressed(stream, **{k: np.array(v, dtype=object) for k, v in content.items()})
+def _object_npz(content: dict[str, Any]) -> bytes:
+    """The compressed ``.npz`` of each value as a 0-d object array (a pickled dict), as
+    ``np.savez_compressed`` writes it but with fixed member dates: the same export gives
+    the same bytes."""
+    def boxed(value: Any) -> np.ndarray:
+        box = np.empty((), dtype=object)
+        box[()] = value
+        return box
+
+    return npz_bytes({k: boxed(v) for k, v in content.items()}, compress=True,
+                     allow_pickle=True)
 
 
 README = """\

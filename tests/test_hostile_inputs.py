@@ -6,8 +6,10 @@ import fcntl
 import io
 import json
 import os
+import pickle
 import re
 import shutil
+import struct
 import subprocess
 import sys
 import time
@@ -96,70 +98,9 @@ def test_two_concurrent_runs_the_second_refused_the_first_valid(workspace, tmp_p
     assert validate_corpus(out) == []
 
 
-# ----------------------------------------------------------------- archive entries
-
-
-def _hostile_archive(workspace, root):
-    """The demo's CMU subset plus one entry of every awkward kind."""
-    import socket
-
-    shutil.copytree(workspace / "amass" / "CMU", root / "CMU")
-    d = root / "CMU" / "01"
-    good = (d / "01_01_poses.npz").read_bytes()
-    (d / "dangling.npz").symlink_to("nowhere.npz")
-    (d / "loop_a.npz").symlink_to("loop_b.npz")
-    (d / "loop_b.npz").symlink_to("loop_a.npz")
-    os.mkfifo(d / "fifo.npz")
-    (d / "zero.npz").symlink_to("/dev/zero")
-    (d / "passwd.npz").symlink_to("/etc/passwd")
-    (d / "inside_poses.npz").symlink_to("01_01_poses.npz")  # a link inside the root: read
-    (d / "a_folder.npz").mkdir()  # a folder is walked (empty here), not an input
-    with socket.socket(socket.AF_UNIX) as sock:
-        sock.bind(str(d / "sock.npz"))
-    (root / "CMU" / os.fsdecode(b"latin1_\xe9_poses.npz")).write_bytes(good)
-    outside = root.parent / "elsewhere"
-    outside.mkdir()
-    (outside / "x_poses.npz").write_bytes(good)
-    (root / "CMU" / "linked").symlink_to(outside, target_is_directory=True)
-    return {
-        "CMU/01/dangling.npz": "dangling symlink",
-        "CMU/01/loop_a.npz": "symlink loop",
-        "CMU/01/loop_b.npz": "symlink loop",
-        "CMU/01/fifo.npz": "not a regular file (a FIFO)",
-        "CMU/01/zero.npz": "symlink leads outside the archive root (to /dev/zero)",
-        "CMU/01/passwd.npz": "symlink leads outside the archive root (to /etc/passwd)",
-        "CMU/01/sock.npz": "not a regular file (a socket)",
-        "CMU/latin1_\\xe9_poses.npz": "file name is not valid UTF-8",
-        "CMU/linked/": "symlinked folder leads outside the archive root",
-        "CMU/01/inside_poses.npz": None,
-    }
-
-
-def test_every_archive_entry_ends_ok_or_skipped_with_its_reason(workspace, tmp_path):
-    archive = tmp_path / "archive"
-    expected = _hostile_archive(workspace, archive)
-    cfg = load_config(workspace / "parquet.yaml", input=str(archive),
-                      output=str(tmp_path / "out"))
-    inputs = {i["relpath"]: i for i in run(cfg, progress=False).manifest["inputs"]}
-    for rel, reason in expected.items():
-        if reason is None:
-            assert inputs[rel]["status"] == "ok", rel
-        else:
-            assert inputs[rel]["status"] == "skipped" and reason in inputs[rel]["reason"], rel
-    assert inputs["CMU/01/01_01_poses.npz"]["status"] == "ok"
-    assert "CMU/01/a_folder.npz" not in inputs
-    assert validate_corpus(tmp_path / "out") == []
-    # allowed outside links are read: /etc/passwd is then a bad file, the folder's file ok
-    cfg = load_config(workspace / "parquet.yaml", input=str(archive),
-                      output=str(tmp_path / "out2"))
-    cfg.follow_symlinks_outside = True
-    inputs = {i["relpath"]: i for i in run(cfg, progress=False).manifest["inputs"]}
-    assert "not a readable .npz" in inputs["CMU/01/passwd.npz"]["reason"]
-    assert "a character device" in inputs["CMU/01/zero.npz"]["reason"]
-    assert inputs["CMU/linked/x_poses.npz"]["status"] == "ok"
-
-
-# ----------------------------------------------------------------- sizes and garbage
+# ----------------------------------------------------------------- one run, every bad entry
+# Points 1, 2 and 8 of the issue: every kind of archive entry, the memory cases (with small
+# configured limits) and the garbage cases sit in one archive, converted by one run.
 
 
 def _motion_arrays(**changes) -> dict:
@@ -185,28 +126,221 @@ def _declared_frames_npz(path, frames: int) -> None:
                 zf.writestr(f"{key}.npy", member.getvalue())
 
 
-@pytest.mark.parametrize("name, make, reason", [
-    ("bomb", lambda p: np.savez_compressed(p, **_motion_arrays(
-        dmpls=np.zeros((40 * 1000, 8 * 50)))), "MiB decompressed, more than 1 MiB"),
-    ("declared", lambda p: _declared_frames_npz(p, 10**9),
+def _symlink(target, directory=False):
+    return lambda path, root: path.symlink_to(target, target_is_directory=directory)
+
+
+def _loop(path, root):
+    path.symlink_to(path.with_name("loop_b.npz"))
+    path.with_name("loop_b.npz").symlink_to(path)
+
+
+def _socket(path, root):
+    import socket
+
+    with socket.socket(socket.AF_UNIX) as sock:
+        sock.bind(str(path))
+
+
+def _outside_folder(path, root):
+    outside = root.parent / "elsewhere"
+    outside.mkdir()
+    shutil.copy(root / "CMU" / "01" / "01_01_poses.npz", outside / "x_poses.npz")
+    path.symlink_to(outside, target_is_directory=True)
+
+
+def _latin1_name(path, root):
+    shutil.copy(root / "CMU" / "01" / "01_01_poses.npz",
+                path.parent / os.fsdecode(b"latin1_\xe9_poses.npz"))
+
+
+def _npz(**changes):
+    return lambda path, root: np.savez(path, **_motion_arrays(**changes))
+
+
+#: (entry, how to make it, the manifest's reason: None for an ok input). Paths are under
+#: the archive root; the demo's CMU subset is there too (its files stay ok).
+ENTRIES = [
+    ("CMU/01/dangling.npz", _symlink("nowhere.npz"), "dangling symlink"),
+    ("CMU/01/loop_a.npz", _loop, "symlink loop"),
+    ("CMU/01/loop_b.npz", None, "symlink loop"),  # made with loop_a
+    ("CMU/01/fifo.npz", lambda path, root: os.mkfifo(path), "not a regular file (a FIFO)"),
+    ("CMU/01/sock.npz", _socket, "not a regular file (a socket)"),
+    ("CMU/01/zero.npz", _symlink("/dev/zero"),
+     "symlink leads outside the archive root (to /dev/zero)"),
+    ("CMU/01/passwd.npz", _symlink("/etc/passwd"),
+     "symlink leads outside the archive root (to /etc/passwd)"),
+    ("CMU/linked/", _outside_folder, "symlinked folder leads outside the archive root"),
+    ("CMU/latin1_\\xe9_poses.npz", _latin1_name, "file name is not valid UTF-8"),
+    ("CMU/01/inside_poses.npz", _symlink("01_01_poses.npz"), None),  # inside the root: read
+    ("CMU/01/bomb_poses.npz", lambda path, root: np.savez_compressed(
+        path, **_motion_arrays(dmpls=np.zeros((40 * 1000, 8 * 50)))),
+     "MiB decompressed, more than 8 MiB"),
+    ("CMU/01/declared7_poses.npz", lambda path, root: _declared_frames_npz(path, 10**7),
+     "declares 10,000,000 frames, more than max_frames = 100,000"),
+    ("CMU/01/declared9_poses.npz", lambda path, root: _declared_frames_npz(path, 10**9),
      "declares 1,000,000,000 frames, more than max_frames = 100,000"),
-    ("int8", lambda p: np.savez(p, **_motion_arrays(poses=np.zeros((40, 156), np.int8))),
+    ("CMU/01/int8_poses.npz", _npz(poses=np.zeros((40, 156), np.int8)),
      "is not real floats (dtype int8)"),
-    ("complex", lambda p: np.savez(p, **_motion_arrays(poses=np.zeros((40, 156), complex))),
+    ("CMU/01/complex_poses.npz", _npz(poses=np.zeros((40, 156), complex)),
      "is not real floats (dtype complex128)"),
-    ("far", lambda p: np.savez(p, **_motion_arrays(trans=np.full((40, 3), 1e15))),
+    ("CMU/01/far_poses.npz", _npz(trans=np.full((40, 3), 1e15)),
      "reaches 1e+15 m from the origin, beyond max_translation_m = 1000 m"),
-])
-def test_oversized_and_garbage_inputs_are_skipped_before_reading(workspace, tmp_path, name,
-                                                                 make, reason):
-    archive = tmp_path / "archive" / "CMU" / "01"
-    archive.mkdir(parents=True)
-    make(archive / f"{name}_poses.npz")
-    cfg = config_with(workspace, tmp_path, "seed: 7", "seed: 7\nmax_frames: 100000\n"
-                      "max_array_mb: 1\n")
-    cfg = load_config(cfg, input=str(tmp_path / "archive"), output=str(tmp_path / "out"))
-    (record,) = run(cfg, progress=False).manifest["inputs"]
-    assert record["status"] == "skipped" and reason in record["reason"], record["reason"]
+]
+
+HOSTILE_LIMITS = "max_frames: 100000\nmax_array_mb: 8\nmax_skipped_fraction: 1.0\n"
+
+
+def _config_file(workspace, folder, extra: str):
+    text = ((workspace / "parquet.yaml").read_text()
+            .replace("input: amass", f"input: {workspace / 'amass'}")
+            .replace("body_models: models", f"body_models: {workspace / 'models'}"))
+    path = folder / "hostile.yaml"
+    path.write_text(text + extra)
+    return path
+
+
+@pytest.fixture(scope="module")
+def hostile_run(workspace, tmp_path_factory):
+    """(exit code, manifest inputs by relpath, output folder) of one CLI run over an archive
+    holding every entry of ENTRIES beside the demo's CMU subset."""
+    base = tmp_path_factory.mktemp("hostile")
+    root = base / "archive"
+    shutil.copytree(workspace / "amass" / "CMU", root / "CMU")
+    (root / "CMU" / "01" / "a_folder.npz").mkdir()  # a folder is walked, not an input
+    for rel, make, _ in ENTRIES:
+        if make is not None:
+            make(root / rel.rstrip("/"), root)
+    config = _config_file(workspace, base, HOSTILE_LIMITS)
+    code = main(["run", str(config), "--input", str(root), "--output", str(base / "out"),
+                 "--no-progress"])
+    manifest = json.loads((base / "out" / "manifest.json").read_text())
+    return code, {i["relpath"]: i for i in manifest["inputs"]}, base
+
+
+@pytest.mark.parametrize("rel, make, reason", ENTRIES, ids=[e[0] for e in ENTRIES])
+def test_every_bad_entry_is_accounted_for_with_its_reason(hostile_run, rel, make, reason):
+    _, inputs, _ = hostile_run
+    if reason is None:
+        assert inputs[rel]["status"] == "ok", inputs[rel]
+    else:
+        assert inputs[rel]["status"] == "skipped" and reason in inputs[rel]["reason"], \
+            inputs[rel]
+
+
+def test_the_run_over_every_bad_entry_finishes_and_accounts_for_each(hostile_run, workspace):
+    code, inputs, base = hostile_run
+    assert code == 0
+    good = {f"CMU/{p.relative_to(workspace / 'amass' / 'CMU').as_posix()}"
+            for p in (workspace / "amass" / "CMU").rglob("*.npz")}
+    assert set(inputs) == good | {rel for rel, _, _ in ENTRIES}  # each one, nothing else
+    assert inputs["CMU/01/01_01_poses.npz"]["status"] == "ok"
+    assert validate_corpus(base / "out") == []
+
+
+def test_outside_links_are_read_when_the_config_allows(hostile_run, workspace):
+    _, _, base = hostile_run
+    cfg = load_config(_config_file(workspace, base, HOSTILE_LIMITS), input=str(base / "archive"),
+                      output=str(base / "out2"))
+    cfg.follow_symlinks_outside = True
+    inputs = {i["relpath"]: i for i in run(cfg, progress=False).manifest["inputs"]}
+    assert "not a readable .npz" in inputs["CMU/01/passwd.npz"]["reason"]
+    assert "a character device" in inputs["CMU/01/zero.npz"]["reason"]
+    assert inputs["CMU/linked/x_poses.npz"]["status"] == "ok"
+
+
+# ----------------------------------------------------------------- body-model files
+
+
+P2 = b"\x80\x02"  # protocol 2, as the official SMPL pickles
+
+
+def _global(module: str, name: str) -> bytes:
+    return b"c" + f"{module}\n{name}\n".encode()
+
+
+def _name(text: str) -> bytes:  # SHORT_BINSTRING: a Python 2 str, read as latin-1
+    return b"U" + bytes([len(text)]) + text.encode()
+
+
+def _model_dict(key: str, value_ops: bytes) -> bytes:
+    """A pickled {key: value}; `value_ops` are the opcodes that push the value."""
+    return P2 + b"}(" + _name(key) + value_ops + b"u."
+
+
+def _stand_in(module: str, name: str, state: dict) -> bytes:
+    """Opcodes pushing copy_reg._reconstructor(module.name, object, None) with `state`."""
+    return (_global("copy_reg", "_reconstructor") + b"(" + _global(module, name)
+            + _global("__builtin__", "object") + b"NtR" + pickle.dumps(state, protocol=2)[2:-1]
+            + b"b")
+
+
+_CHUMPY_LOOP = (_global("copy_reg", "_reconstructor") + b"(" + _global("chumpy.ch", "Ch")
+                + _global("__builtin__", "object") + b"NtRq\x01}(" + _name("x") + b"h\x01ub")
+_HUGE = b"\x8a\x05\x00\xe8\x76\x48\x17"  # LONG1: 10**11
+
+
+def _sparse(shape, data, indices, indptr) -> bytes:
+    return _model_dict("J_regressor", _stand_in("scipy.sparse.csc", "csc_matrix", {
+        "_shape": shape, "data": data, "indices": indices, "indptr": indptr}))
+
+
+def _cut_model_pickle() -> bytes:
+    data = pickle.dumps({"v_template": np.zeros((100, 3)), "weights": np.zeros((100, 24))},
+                        protocol=2)
+    return data[: len(data) // 2]
+
+
+#: hostile body-model pickles, built opcode by opcode, and the reason each must give
+PICKLES = [
+    ("bytes of 2**50", b"\x80\x04\x8e" + struct.pack("<Q", 1 << 50) + b"abc",
+     "declares an object too large for memory"),
+    ("text of 2**40", b"\x80\x04\x8d" + struct.pack("<Q", 1 << 40) + b"abc",
+     "declares an object too large for memory"),
+    ("frame of 2**50", b"\x80\x04\x95" + struct.pack("<Q", 1 << 50) + b"}.",
+     "declares an object too large for memory"),
+    ("array of 10**11", _model_dict("v_template", _global("numpy.core.multiarray",
+                                                          "_reconstruct") + b"("
+                                    + _global("numpy", "ndarray") + _HUGE + b"\x85" +
+                                    _name("O") + b"tR"),
+     "an array declares the shape (100000000000,) (800,000,000,000 bytes), more than"),
+    ("ndarray called", _model_dict("v_template", _global("numpy", "ndarray") + b"(" + _HUGE
+                                   + b"\x85tR"), "calls numpy.ndarray directly"),
+    ("sparse of 2**32 values", _sparse((1 << 16, 1 << 16), [], [], []),
+     "larger than any model matrix"),
+    ("sparse index out of range", _sparse((2, 2), [1.0], [5], [0, 1, 1]),
+     "an index lies outside 0..1"),
+    ("sparse offsets falling", _sparse((2, 2), [1.0], [0], [0, 1, 0]),
+     "indptr is not 3 rising offsets from 0"),
+    ("chumpy loop", _model_dict("v_template", _CHUMPY_LOOP), "wrapped more than 8 deep"),
+    ("huge decimal", P2 + b"(" + _name("k") + b"L" + b"9" * 10**5 + b"L\nd.",
+     "not a readable pickle (Exceeds the limit"),
+    ("key of nested tuples", P2 + b"}()" + b"\x85" * 10**5 + b"K\x01u.", "a key of type tuple"),
+    ("truncated", _cut_model_pickle(), "pickle data was truncated"),
+    ("empty", b"", "the pickle is empty or cut short"),
+    ("garbage", b"\x00\x01\x02hello", "invalid load key"),
+    ("bad memo", P2 + b"}h\x05.", "Memo value not found at index 5"),
+    ("protocol 9", b"\x80\x09}.", "unsupported pickle protocol: 9"),
+    ("forbidden global", _model_dict("v_template", _global("os", "system") + b"(" +
+                                     _name("true") + b"tR"), "forbidden object os.system"),
+    ("not a dict", pickle.dumps([1, 2, 3], protocol=2), "expected a dict of arrays, found list"),
+    ("missing keys", pickle.dumps({"v_template": np.zeros((4, 3))}, protocol=2),
+     "missing array(s) shapedirs, posedirs"),
+]
+
+
+@pytest.mark.parametrize("name, data, reason", PICKLES, ids=[p[0] for p in PICKLES])
+def test_hostile_model_pickles_give_a_one_line_reason(tmp_path, name, data, reason):
+    from mocap_pipeline.body import load_body_model
+    from mocap_pipeline.errors import BodyModelError
+
+    path = tmp_path / "SMPL_MALE.pkl"
+    path.write_bytes(data)
+    with pytest.raises(BodyModelError) as caught:
+        load_body_model(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: ") and reason in message, message
+    assert "\n" not in message and "MemoryError" not in message
 
 
 def test_negative_skinning_weights_are_refused(model_file, tmp_path):

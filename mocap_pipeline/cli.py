@@ -1,7 +1,8 @@
 """The ``mocap-pipeline`` command line.
 
-Exit codes: 0 success; 1 a failed check, or (with ``--strict``) a skipped input;
-2 a usage or config error.
+Exit codes: 0 success; 1 a failed check, (with ``--strict``) a skipped input, or a run
+the environment stopped (a killed worker process, a full disk: rerun to resume); 2 a
+usage or config error. Every error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import PipelineError
+from .errors import PipelineError, RunFailure
 from .files import write_bytes
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -148,6 +149,9 @@ def _guard(fn) -> int:
     except BrokenPipeError:  # `... | head` closed the pipe: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except RunFailure as exc:  # the environment, not the user: a killed worker, a full disk
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except PipelineError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -193,7 +197,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .synthetic import write_all, write_demo_archive
 
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
+    _make_output(out)
     models = write_all(out / "models")
     write_demo_archive(out / "amass")
     print(f"synthetic body models (NOT SMPL, for demos and tests): {out / 'models'} "
@@ -265,9 +269,17 @@ def cmd_preview(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _make_output(folder: str | Path) -> None:
+    """Create an --output folder before any work; ConfigError (exit 2) when it is a file."""
+    from .storage import make_output_folder
+
+    make_output_folder(Path(folder))
+
+
 def cmd_h36m(args: argparse.Namespace) -> int:
     from .targets import write_h36m_corpus
 
+    _make_output(args.output)
     return _report_target(write_h36m_corpus(args.data_3d, args.output, args.data_2d,
                                             args.format), args.output)
 
@@ -275,6 +287,7 @@ def cmd_h36m(args: argparse.Namespace) -> int:
 def cmd_3dhp(args: argparse.Namespace) -> int:
     from .targets import write_3dhp_test_corpus
 
+    _make_output(args.output)
     return _report_target(write_3dhp_test_corpus(args.root, args.output, args.format,
                                                  args.fps), args.output)
 

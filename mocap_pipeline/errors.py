@@ -17,6 +17,11 @@ class BodyModelError(PipelineError):
     """A body-model file is missing an array, has odd shapes, or holds forbidden objects."""
 
 
+class RunFailure(PipelineError):
+    """The environment stopped a run (a worker process killed, the disk full): exit 1, not
+    a usage error. What was finished is kept on disk, so rerunning the command resumes."""
+
+
 def input_reason(message: str, relpath: str) -> str:
     """The one-line manifest reason of an error about input `relpath`: the message without
     its leading ``relpath: `` (the manifest row names the file already), first line only."""

@@ -6,8 +6,12 @@
 - Execute: each task converts its files and writes one shard under a temporary name,
   renamed when complete, then a part-manifest ``parts/<shard>.json`` (also atomic).
 - Resume: a task whose part-manifest records the same task key (config hash, package and
-  schema version, every input's size and sha256) and whose shard still has the recorded
-  sha256 is not redone; ``force`` redoes everything.
+  schema version, every input's size and sha256), whose recorded inputs and config hash
+  agree with the inputs' current size and sha256 and this config, and whose shard still
+  has the recorded sha256 and clip count is not redone; any disagreement redoes the task
+  with a warning saying why. ``force`` redoes everything.
+- Failures: a killed worker process or a full disk is a RunFailure (exit 1) naming the
+  file and the fix; finished shards and part-manifests stay, so a rerun resumes.
 - Manifest: ``manifest.json`` is written last, from the part-manifests in task order.
 Every worker runs torch and BLAS on one thread, so float results do not depend on how
 many workers share the machine.
@@ -19,6 +23,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import sys
 import time
 from collections import Counter
@@ -29,7 +34,7 @@ from pathlib import Path
 from . import __version__
 from .config import DATA_DIR, PipelineConfig
 from .convert import Converter, load_pipeline_rig
-from .errors import BadInput, ConfigError, PipelineError
+from .errors import BadInput, ConfigError, PipelineError, RunFailure
 from .files import sha256_file, write_json
 from .records import InputRecord
 from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
@@ -46,11 +51,13 @@ from .storage import (
     exclusive,
     is_remote,
     local_path,
+    make_output_folder,
     other_corpus,
     remote_filesystem,
     remove_stale,
     staging_folder,
     upload,
+    writing,
 )
 
 log = logging.getLogger("mocap_pipeline")
@@ -175,21 +182,64 @@ def _entry(root: Path, rel: str, follow_symlinks_outside: bool) -> InputRecord:
 
 
 def _load_part(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+    """The part-manifest at `path`, None when there is none, {} when it is unreadable."""
+    if not path.exists():
         return None
+    try:
+        part = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return part if isinstance(part, dict) else {}
 
 
-def _resumable(part: dict | None, key: str, out: Path) -> bool:
-    if not part or part.get("task_key") != key:
-        return False
-    shard = part.get("shard")
-    if shard is None:
-        return True
-    p = out / shard["path"]
-    return p.is_file() and p.stat().st_size == shard["bytes"] and sha256_file(p) == \
-        shard["sha256"]
+def _resume_problem(part: dict | None, key: str, cfg_sha: str, entries: Sequence[InputRecord],
+                    out: Path) -> str | None:
+    """Why a task's part-manifest cannot be reused as it is, or None when it can ("" when
+    there is no part at all: nothing to warn about). The part is checked against the
+    inputs it names (their current size and sha256), the config hash and its shard; the
+    task key alone would trust whatever the part says of its inputs."""
+    if part is None:
+        return ""
+    recorded = part.get("inputs")
+    if not isinstance(recorded, list) or not all(isinstance(i, dict) for i in recorded):
+        return "its part-manifest is unreadable or lists no inputs"
+    names = [i.get("relpath") for i in recorded]
+    if names != [e.relpath for e in entries]:
+        return "its part-manifest lists other inputs than the plan gives this task"
+    for old, now in zip(recorded, entries, strict=True):
+        if (old.get("bytes"), old.get("sha256")) != (now.bytes, now.sha256):
+            return (f"input {now.relpath!r} is not what its part-manifest records "
+                    f"({old.get('bytes')} bytes, sha256 {str(old.get('sha256'))[:12]}...; "
+                    f"now {now.bytes} bytes, {now.sha256[:12] or 'unreadable'}...)")
+        if now.status == "skipped" and old.get("status") != "skipped":
+            return f"input {now.relpath!r} is recorded as ok but cannot be read now"
+    if part.get("config_sha256", cfg_sha) != cfg_sha:  # older parts: the task key has it
+        return "its part-manifest was made with another config"
+    if part.get("task_key") != key:
+        return "the body models, regressors, rigs or package version changed"
+    return _shard_problem(part.get("shard"), recorded, out)
+
+
+def _shard_problem(shard, inputs: list[dict], out: Path) -> str | None:
+    """Why a part's shard entry does not match its shard file and its inputs, or None."""
+    try:
+        clips = sum(int(i.get("clips") or 0) for i in inputs)
+        frames = sum(int(i.get("frames") or 0) for i in inputs)
+        if shard is None:
+            return None if clips == 0 else "its part-manifest has clips but no shard"
+        p = out / shard["path"]
+        size, sha = int(shard["bytes"]), str(shard["sha256"])
+        counts = (int(shard["clips"]), int(shard["frames"]))
+    except (TypeError, KeyError, ValueError):
+        return "its part-manifest's shard entry or clip counts are malformed"
+    if Path(shard["path"]).name != shard["path"] or not p.is_file():
+        return f"its shard {shard['path']} is missing"
+    if counts != (clips, frames):
+        return (f"its shard entry says {counts[0]} clips / {counts[1]} frames, its inputs "
+                f"{clips} / {frames}")
+    if p.stat().st_size != size or sha256_file(p) != sha:
+        return f"its shard {shard['path']} differs from the sha256 its part-manifest records"
+    return None
 
 
 def run_batch(cfg: PipelineConfig, tasks: Sequence[Task], root: str, out: str,
@@ -210,9 +260,11 @@ def run_task(converter: Converter, task: Task, root: str, out: str, force: bool 
     root_p, out_p = Path(root), Path(out)
     part_path = out_p / "parts" / f"{task.name}.json"
     entries = [_entry(root_p, rel, cfg.follow_symlinks_outside) for rel in task.relpaths]
-    key = task_key(cfg.sha256(), [(e.relpath, e.bytes, e.sha256) for e in entries], models_sha)
+    cfg_sha = cfg.sha256()
+    key = task_key(cfg_sha, [(e.relpath, e.bytes, e.sha256) for e in entries], models_sha)
     previous = _load_part(part_path)
-    if not force and _resumable(previous, key, out_p):
+    problem = None if force else _resume_problem(previous, key, cfg_sha, entries, out_p)
+    if not force and problem is None:
         return dict(previous, resumed=True)
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
@@ -230,18 +282,21 @@ def run_task(converter: Converter, task: Task, root: str, out: str, force: bool 
         torch.set_num_threads(threads)
     shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"
     shard = None
-    if clips:
-        info = write_shard(shard_path, clips, cfg.format, joint_set=conv.joint_set.name,
-                           joint_names=list(conv.joint_set.names),
-                           extra={"config_sha256": cfg.sha256(), "task": task.name})
-        shard = {"path": shard_path.name, "format": cfg.format, **info}
-    elif shard_path.exists():
-        shard_path.unlink()  # an old shard of this task from an earlier run
+    with writing(shard_path):
+        if clips:
+            info = write_shard(shard_path, clips, cfg.format, joint_set=conv.joint_set.name,
+                               joint_names=list(conv.joint_set.names),
+                               extra={"config_sha256": cfg_sha, "task": task.name})
+            shard = {"path": shard_path.name, "format": cfg.format, **info}
+        elif shard_path.exists():
+            shard_path.unlink()  # an old shard of this task from an earlier run
     part = {"task": task.name, "index": task.index, "task_key": key, "inputs": inputs,
-            "shard": shard, "source_frames": sum(r["source_frames"] for r in inputs),
+            "config_sha256": cfg_sha, "shard": shard,
+            "source_frames": sum(r["source_frames"] for r in inputs),
             "seconds": round(time.perf_counter() - t0, 3)}
-    write_json(part_path, part)
-    return dict(part, resumed=False)
+    with writing(part_path):
+        write_json(part_path, part)
+    return dict(part, resumed=False, redone_because=problem or None)
 
 
 def _batches(tasks: list[Task], workers: int) -> list[list[Task]]:
@@ -258,7 +313,7 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
     """Yield part-manifests as tasks (in one process) or batches (on workers) finish."""
     if backend == "dask":
         try:
-            from distributed import Client, as_completed
+            from distributed import Client, KilledWorker, as_completed
         except ImportError:
             raise ConfigError("--backend dask needs the cluster extra: "
                               "pip install 'mocap-pipeline[cluster]'") from None
@@ -276,8 +331,11 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
             futures = [client.submit(run_batch, cfg, batch, root, out, force, models_sha,
                                      pure=False, key=f"mocap-{cfg.sha256()[:12]}-{batch[0].name}")
                        for batch in _batches(tasks, workers)]
-            for fut in as_completed(futures):
-                yield from fut.result()
+            try:
+                for fut in as_completed(futures):
+                    yield from fut.result()
+            except KilledWorker as exc:
+                raise RunFailure(_killed_message(out, f"Dask: {exc}")) from None
         return
     if backend != "joblib":
         raise ConfigError(f"unknown backend {backend!r}; use joblib or dask")
@@ -287,11 +345,24 @@ def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, worker
             yield run_task(converter, t, root, out, force, models_sha)
         return
     from joblib import Parallel, delayed
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
 
     parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
-    for parts in parallel(delayed(run_batch)(cfg, batch, root, out, force, models_sha)
-                          for batch in _batches(tasks, workers)):
-        yield from parts
+    try:
+        for parts in parallel(delayed(run_batch)(cfg, batch, root, out, force, models_sha)
+                              for batch in _batches(tasks, workers)):
+            yield from parts
+    except TerminatedWorkerError as exc:
+        codes = re.search(r"exit codes of the workers are (\{.*?\})", str(exc))
+        raise RunFailure(_killed_message(out, f"exit codes {codes.group(1)}" if codes
+                                         else "exit code unknown")) from None
+
+
+def _killed_message(out: str, how: str) -> str:
+    """The one-line error of a run whose worker process died."""
+    return (f"a worker process was killed while writing {out} ({how}; the out-of-memory "
+            "killer, or a kill by hand); the finished shards are kept: rerun the same "
+            "command to resume (with fewer --workers if memory is short)")
 
 
 @dataclass
@@ -338,7 +409,7 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     if not root.is_dir():
         raise ConfigError(f"input root {root} is not a folder; set 'input' in "
                           f"{cfg.source or 'the config'} or pass --input")
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out)
     with exclusive(out):
         other = other_corpus(out, cfg.sha256())
         if other and not overwrite:
@@ -365,8 +436,9 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
         log.warning("warning: %s", line)
     if warnings and strict:
         raise ConfigError(f"--strict: {warnings[0]}")
-    write_json(out / IN_PROGRESS, {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                                   "pid": os.getpid(), "inputs": len(relpaths)})
+    with writing(out / IN_PROGRESS):
+        write_json(out / IN_PROGRESS, {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                       "pid": os.getpid(), "inputs": len(relpaths)})
     remove_stale(out, {t.name for t in tasks}, FORMATS[cfg.format][0])
     bar = _progress(tasks, progress)
     parts = []
@@ -376,6 +448,9 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
                              force, models_sha, connect_timeout_s):
             parts.append(part)
             _report_part(part, bar)
+            if part.get("redone_because"):
+                warnings.append(f"{part['task']}: redone: {part['redone_because']}")
+                log.warning("warning: %s", warnings[-1])
     except ConfigError:
         if not parts:  # nothing was written: the folder is as it was
             (out / IN_PROGRESS).unlink(missing_ok=True)
@@ -385,7 +460,8 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
     parts.sort(key=lambda p: p["index"])
     manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set))
     path = out / "manifest.json"
-    write_json(path, manifest)
+    with writing(path):
+        write_json(path, manifest)
     (out / IN_PROGRESS).unlink(missing_ok=True)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \

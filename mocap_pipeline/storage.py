@@ -13,6 +13,7 @@ run left (temporary files, shards of an older plan) is cleaned before a run.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -21,7 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-from .errors import ConfigError
+from .errors import ConfigError, PipelineError, RunFailure
 
 
 def is_remote(location: str) -> bool:
@@ -77,6 +78,63 @@ def upload(local: Path, filesystem, remote_root: str, names: list[str]) -> None:
 
 
 # ---------------------------------------------------------------------- the output folder
+
+#: errno values of a full disk or quota, and of a folder this user may not write
+_FULL = {errno.ENOSPC, errno.EDQUOT}
+_DENIED = {errno.EACCES, errno.EPERM, errno.EROFS}
+
+
+def output_problem(folder: str | Path) -> str | None:
+    """Why the local `folder` cannot be an output folder (it, or a folder above it, is an
+    existing file), or None; one line, without the fix (the caller names its option)."""
+    folder = Path(folder)
+    for above in (folder, *folder.parents):
+        if above.exists() or above.is_symlink():
+            if above.is_dir():
+                return None
+            if above == folder:
+                return f"{folder} is an existing file, not a folder"
+            return f"{folder}: {above} is an existing file, not a folder"
+    return None
+
+
+def make_output_folder(folder: Path, option: str = "--output") -> None:
+    """Create the output folder (and its parents); ConfigError (exit 2) naming `option`
+    when it cannot be one."""
+    problem = output_problem(folder)
+    if problem is None:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            return
+        except OSError as exc:
+            problem = f"cannot create the folder {folder} ({exc.strerror})"
+    raise ConfigError(f"{problem}; choose another {option} (a folder; it is created)")
+
+
+def write_error(exc: OSError, path: Path) -> PipelineError:
+    """The one-line error for `exc` raised while writing `path` into an output folder: a
+    full disk or another I/O failure is a RunFailure (exit 1; finished shards are kept and
+    a rerun resumes), a folder this user may not write a ConfigError (exit 2)."""
+    reason = exc.strerror or str(exc).splitlines()[0]
+    if exc.errno in _FULL:
+        return RunFailure(f"{path}: no space left on the device of {path.parent} ({reason}); "
+                          "free some space (or choose another --output), then rerun the same "
+                          "command: the finished shards are kept and resumed")
+    if exc.errno in _DENIED:
+        return ConfigError(f"{path}: cannot write in {path.parent} ({reason}); choose a "
+                           "folder you may write as --output")
+    return RunFailure(f"{path}: writing failed ({reason}); check the disk of {path.parent}, "
+                      "then rerun the same command to resume")
+
+
+@contextlib.contextmanager
+def writing(path: Path) -> Iterator[None]:
+    """Turn an OSError raised while writing `path` into ``write_error`` (no traceback)."""
+    try:
+        yield
+    except OSError as exc:
+        raise write_error(exc, path) from None
+
 
 #: the output folder's lock file (it holds the pid of the run writing there)
 LOCK_FILE = ".mocap-pipeline.lock"

@@ -476,3 +476,175 @@ def test_damaged_manifests_give_a_message_not_a_traceback(parquet_corpus, tmp_pa
     assert main([command, str(out)]) == 2
     err = capsys.readouterr().err
     assert f"{out / 'manifest.json'} is damaged" in err and "mocap-pipeline validate" in err
+
+
+# ----------------------------------------------------------------- point 9: the environment
+
+
+@pytest.mark.parametrize("command", ["run", "run-below", "demo", "h36m", "3dhp-test"])
+def test_an_existing_file_as_output_is_a_one_line_usage_error(workspace, tmp_path, capsys,
+                                                              command):
+    taken = tmp_path / "taken"
+    taken.write_text("someone's file")
+    out = taken / "corpus" if command == "run-below" else taken
+    args = {"run": ["run", str(workspace / "parquet.yaml"), "--no-progress"],
+            "demo": ["demo"], "h36m": ["h36m", "--data-3d", str(tmp_path / "none.npz")],
+            "3dhp-test": ["3dhp-test", "--root", str(tmp_path)]}[command.split("-below")[0]]
+    assert main(args + ["--output", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{taken} is an existing file, not a folder; choose another --output" in err
+    assert taken.read_text() == "someone's file"
+
+
+def _killed_worker(monkeypatch):
+    """joblib's Parallel whose pool loses a worker to SIGKILL after the first batch (the
+    real thing is in benchmarks/attack_campaign.py: a kill -9 takes seconds to set up)."""
+    import joblib
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+
+    class Parallel:
+        def __init__(self, **kwargs):
+            pass
+
+        def __call__(self, calls):
+            fn, args, kwargs = next(iter(calls))
+            yield fn(*args, **kwargs)
+            raise TerminatedWorkerError(
+                "A worker process managed by the executor was unexpectedly terminated. ...\n"
+                "The exit codes of the workers are {SIGKILL(-9)}\n...")
+
+    monkeypatch.setattr(joblib, "Parallel", Parallel)
+
+
+def _full_disk(name_pattern: str, after: int):
+    """A write that fails with ENOSPC, as pyarrow and h5py raise it, on the files named
+    like `name_pattern` once `after` of them were written."""
+    import errno
+
+    import mocap_pipeline.runner as runner
+
+    def inject(monkeypatch):
+        calls = []
+        for fn_name in ("write_shard", "write_json"):
+            real = getattr(runner, fn_name)
+
+            def fake(path, *args, _real=real, **kwargs):
+                if re.fullmatch(name_pattern, path.name):
+                    calls.append(path)
+                    if len(calls) > after:
+                        raise OSError(errno.ENOSPC, "Error writing bytes to file. Detail: "
+                                      "[errno 28] No space left on device")
+                return _real(path, *args, **kwargs)
+
+            monkeypatch.setattr(runner, fn_name, fake)
+    return inject
+
+
+#: (kind, workers, how to cause it, what the one-line message must say)
+ENVIRONMENT = [
+    ("killed worker", 2, _killed_worker,
+     r"a worker process was killed while writing .* \(exit codes \{SIGKILL\(-9\)\}"),
+    ("full disk, shard", 1, _full_disk(r"shard-\d+\.parquet", 1),
+     r"shard-00001\.parquet: no space left on the device of .* \(Error writing bytes"),
+    ("full disk, manifest", 1, _full_disk("manifest.json", 0),
+     r"manifest\.json: no space left on the device"),
+]
+
+
+@pytest.mark.parametrize("kind, workers, cause, message", ENVIRONMENT,
+                         ids=[e[0] for e in ENVIRONMENT])
+def test_a_killed_worker_or_full_disk_is_one_line_exit_1_and_a_rerun_resumes(
+        workspace, tmp_path, capsys, monkeypatch, kind, workers, cause, message):
+    from mocap_pipeline.files import sha256_file
+
+    archive, out = tmp_path / "archive", tmp_path / "out"
+    shutil.copytree(workspace / "amass" / "CMU", archive / "CMU")
+    config = config_with(workspace, tmp_path, "shard_frames: 1500", "shard_frames: 200")
+    cause(monkeypatch)  # one task per input: three tasks
+    assert main(["run", str(config), "--input", str(archive), "--output", str(out),
+                 "--workers", str(workers), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    (line,) = [line for line in err.splitlines() if line.startswith("error:")]
+    assert re.search(message, line) and "rerun the same command" in line, line
+    assert "Traceback" not in err and not list(out.glob(".*.tmp-*"))  # nothing half-written
+    parts = [json.loads(p.read_text()) for p in sorted((out / "parts").glob("*.json"))]
+    assert parts and all(sha256_file(out / p["shard"]["path"]) == p["shard"]["sha256"]
+                         for p in parts if p["shard"])  # finished shards are intact
+    monkeypatch.undo()
+    result = run(load_config(config, input=str(archive), output=str(out)), progress=False)
+    assert 0 < result.resumed_tasks == len(parts) < 3 or kind == "full disk, manifest"
+    assert result.resumed_tasks == len(parts) and validate_corpus(out) == []
+
+
+# ----------------------------------------------------------------- resume trusts no part
+
+
+def _edit_part(path, change):
+    part = json.loads(path.read_text())
+    change(part)
+    path.write_text(json.dumps(part))
+
+
+def _other_sha(part):
+    next(i for i in part["inputs"] if i["status"] == "ok")["sha256"] = "0" * 64
+
+
+def test_resume_checks_each_part_against_its_inputs_and_redoes_the_task(parquet_corpus,
+                                                                       workspace, tmp_path):
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    paths = sorted((out / "parts").glob("*.json"))  # three tasks: one edit each
+    _edit_part(paths[0], _other_sha)
+    _edit_part(paths[1], lambda part: part.update(config_sha256="f" * 64))
+    paths[2].write_text("{not json")
+    result = run(load_config(workspace / "parquet.yaml", output=str(out)), progress=False)
+    for path, reason in zip(paths, ["is not what its part-manifest records (",
+                                    "its part-manifest was made with another config",
+                                    "its part-manifest is unreadable"], strict=True):
+        assert any(w.startswith(f"{path.stem}: redone: ") and reason in w
+                   for w in result.warnings), (path.stem, reason, result.warnings)
+    assert result.resumed_tasks == 0
+    made, original = (dict(m, config=dict(m["config"], output="")) for m in
+                      (result.manifest, parquet_corpus[1].manifest))
+    assert made == original  # the same corpus, to the byte
+    for shard in result.manifest["shards"]:
+        path = shard["path"]
+        assert (out / path).read_bytes() == (parquet_corpus[0] / path).read_bytes()
+
+
+#: the other disagreements, checked without a rerun: (edit of the part, or of its shard
+#: file, and the reason)
+PART_PROBLEMS = [
+    (lambda part, out: part["inputs"][0].update(relpath="CMU/elsewhere.npz"),
+     "lists other inputs than the plan gives this task"),
+    (lambda part, out: part["inputs"][0].update(bytes=1), "is not what its part-manifest"),
+    (lambda part, out: part["shard"].update(clips=part["shard"]["clips"] + 1),
+     "its shard entry says"),
+    (lambda part, out: part["shard"].update(bytes="many"), "shard entry or clip counts are "
+                                                            "malformed"),
+    (lambda part, out: part["shard"].update(path="../elsewhere.parquet"), "is missing"),
+    (lambda part, out: part.update(shard=None), "has clips but no shard"),
+    (lambda part, out: (out / part["shard"]["path"]).write_bytes(b"x" * part["shard"]["bytes"]),
+     "differs from the sha256 its part-manifest records"),
+    (lambda part, out: part.update(task_key="0" * 64), "the body models, regressors, rigs or "
+                                                       "package version changed"),
+    (lambda part, out: None, None),  # untouched: resumable
+]
+
+
+@pytest.mark.parametrize("edit, reason", PART_PROBLEMS)
+def test_a_part_that_disagrees_with_its_inputs_or_shard_is_not_resumed(parquet_corpus,
+                                                                      workspace, tmp_path,
+                                                                      edit, reason):
+    from mocap_pipeline.runner import _entry, _resume_problem
+
+    out = tmp_path / "c"
+    shutil.copytree(parquet_corpus[0], out)
+    part = json.loads((out / "parts" / "shard-00000.json").read_text())
+    root = workspace / "amass"
+    entries = [_entry(root, i["relpath"], False) for i in part["inputs"]]
+    key, cfg_sha = part["task_key"], part["config_sha256"]
+    edit(part, out)
+    problem = _resume_problem(part, key, cfg_sha, entries, out)
+    assert problem is None if reason is None else reason in problem, problem

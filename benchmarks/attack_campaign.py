@@ -103,7 +103,7 @@ def kill_runs(config: Path, reference: Path, work: Path, trials: int, seconds: f
     for trial in range(trials):
         out = work / f"kill-{trial}"
         proc = cli(config, out)
-        time.sleep(rng.uniform(0.3, seconds))
+        time.sleep(rng.uniform(0.3, 0.8 * seconds))  # a run is seldom faster than that
         if proc.poll() is None:
             mid_run += 1
             os.killpg(proc.pid, signal.SIGKILL)

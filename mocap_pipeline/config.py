@@ -83,10 +83,15 @@ class PipelineConfig:
     def sha256(self) -> str:
         """Hash of every setting that shapes the output. Locations (input, output,
         body_models) are left out: the runner hashes the bytes found there instead."""
-        content = {k: v for k, v in self.resolved().items()
-                   if k not in _PATH_KEYS + _RUN_CHECK_KEYS}
-        blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()
+        return config_digest(self.resolved())
+
+
+def config_digest(settings: dict[str, Any]) -> str:
+    """sha256 of a resolved pipeline config (``PipelineConfig.resolved()``, as a manifest
+    stores it) without its locations and run checks: what ``config_sha256`` records."""
+    content = {k: v for k, v in settings.items() if k not in _PATH_KEYS + _RUN_CHECK_KEYS}
+    blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
 
 
 _CHOICES = {

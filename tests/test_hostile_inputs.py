@@ -400,6 +400,12 @@ def _skipped_as_ok(m):
      "key 'flip_left' differs from the shipped joint set h36m17"),
     ("parents", lambda m: m["joint_set"]["parents"].__setitem__(3, 1),
      "key 'parents' differs from the shipped joint set h36m17"),
+    ("config", lambda m: m["config"].update(seed=m["config"]["seed"] + 1),
+     "the config does not hash to config_sha256"),
+    ("input field", lambda m: m["inputs"][0].update(source_fps=m["inputs"][0]["source_fps"] * 2),
+     "differs from its part-manifest in source_fps"),
+    ("input sha256", lambda m: m["inputs"][0].update(sha256="0" * 64),
+     "differs from its part-manifest in sha256"),
 ])
 def test_manifest_edits_are_caught(parquet_corpus, tmp_path, name, edit, check):
     out = tmp_path / "c"

@@ -20,7 +20,7 @@ import jsonschema
 import numpy as np
 
 from .. import __version__
-from ..config import PipelineConfig
+from ..config import PipelineConfig, config_digest
 from ..errors import BadInput, ConfigError
 from ..files import sha256_file
 from ..regressors import JointSet, joint_set_from_dict, load_joint_set, shipped_joint_sets
@@ -46,8 +46,7 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
     corpora made by other converters (target datasets), a plain dict of settings;
     `regressor` the block naming the regressor files and whether they are approximate."""
     if isinstance(cfg, dict):
-        config = cfg
-        config_sha = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()
+        config, config_sha = cfg, settings_digest(cfg)
     else:
         config, config_sha = cfg.resolved(), cfg.sha256()
     inputs = [i for p in parts for i in p["inputs"]]
@@ -71,6 +70,11 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
         "shards": shards,
         "totals": manifest_totals(inputs, shards),
     }
+
+
+def settings_digest(settings: dict) -> str:
+    """``config_sha256`` of a corpus made by another converter (a plain settings dict)."""
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
 
 def manifest_totals(inputs: list[dict], shards: list[dict]) -> dict:
@@ -137,8 +141,10 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     manifest; no shard file is unlisted; every input's clips add up to its shard's clips.
     The manifest is not trusted for its own checks: its totals are recomputed from its
     inputs and shards, its schema version and joint set are compared with this package's
-    and the shards', every clip must belong to an ok input, and the 2D margin never drops
-    below 0 whatever the manifest says.
+    and the shards', its config must hash to its ``config_sha256``, its input records and
+    shard entries must be those of the part-manifests (``parts/``, where present), every
+    clip must belong to an ok input, and the 2D margin never drops below 0 whatever the
+    manifest says.
     schema_only: only the manifest, the shards' sizes, schemas and metadata (no frame data
     is read: seconds for a corpus of any size). progress: a tqdm bar over the shards.
     inputs_root: the archive the corpus was made from: every ok input's size and sha256
@@ -159,6 +165,7 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     if problems:
         return problems
     problems += _manifest_facts(path, manifest)
+    problems += _parts_lines(folder, manifest)
     if not manifest["shards"] or manifest["totals"]["clips"] == 0:
         problems.append(f"{path}: empty: empty corpus, no clip (every input was skipped: see "
                         "the manifest's `inputs` reasons)")
@@ -217,6 +224,10 @@ def _manifest_facts(path: Path, manifest: dict) -> list[str]:
             problems.append(f"{path}: inputs: input {i['relpath']!r} is {i['status']!r} with "
                             f"{i['clips']} clip(s) and reason {i['reason']!r}: an ok input has "
                             "clips and no reason, a skipped one a reason and no clips")
+    config = manifest["config"]
+    if manifest["config_sha256"] not in (config_digest(config), settings_digest(config)):
+        problems.append(f"{path}: config: the config does not hash to config_sha256 (the "
+                        "config or its hash was edited)")
     js = manifest["joint_set"]
     try:
         joint_set_from_dict(dict(js), f"{path}: joint_set")
@@ -228,6 +239,41 @@ def _manifest_facts(path: Path, manifest: dict) -> list[str]:
             if js[key] != getattr(shipped, key):
                 problems.append(f"{path}: joint_set: key {key!r} differs from the shipped "
                                 f"joint set {shipped.name}")
+    return problems
+
+
+def _parts_lines(folder: Path, manifest: dict) -> list[str]:
+    """A pipeline corpus's manifest is its part-manifests put together: every input record
+    and shard entry must be the one its task's part recorded (parts/ absent: no check)."""
+    parts_dir = folder / "parts"
+    if not parts_dir.is_dir():
+        return []
+    parts = []
+    for p in sorted(parts_dir.glob("shard-*.json")):
+        try:
+            parts.append(json.loads(p.read_text()))
+        except (OSError, ValueError) as exc:
+            return [f"{p}: json: unreadable part-manifest ({exc})"]
+    parts.sort(key=lambda part: part.get("index", 0))
+    path = folder / "manifest.json"
+    inputs = [i for part in parts for i in part.get("inputs", [])]
+    shards = [part["shard"] for part in parts if part.get("shard")]
+    problems = []
+    by_rel = {i.get("relpath"): i for i in inputs}
+    for i in manifest["inputs"]:
+        part = by_rel.get(i["relpath"])
+        if part is None:
+            problems.append(f"{path}: inputs: input {i['relpath']!r} is in no part-manifest")
+            continue
+        keys = sorted(k for k in set(i) | set(part) if i.get(k) != part.get(k))
+        if keys:
+            problems.append(f"{path}: inputs: input {i['relpath']!r} differs from its "
+                            f"part-manifest in {', '.join(keys)}")
+    if len(inputs) != len(manifest["inputs"]):
+        problems.append(f"{path}: inputs: {len(manifest['inputs'])} inputs, the "
+                        f"part-manifests record {len(inputs)}")
+    if shards != manifest["shards"]:
+        problems.append(f"{path}: shards: the shard entries differ from the part-manifests'")
     return problems
 
 

@@ -138,14 +138,12 @@ def _transfer(smpl, smplx, seed=0):
 
     rng = np.random.default_rng(seed)
     vs, vx = smpl.v_template, smplx.v_template
-    rows, cols, vals = [], [], []
-    for i in range(len(vs)):
-        near = np.argsort(np.linalg.norm(vx - vs[i], axis=1))[:3]
-        w = rng.random(3) + 0.2
-        rows += [i] * 3
-        cols += list(near)
-        vals += list(w / w.sum())
-    rows, cols, vals = np.array(rows), np.array(cols), np.array(vals)
+    near = np.concatenate([  # (V_smpl, 3) nearest SMPL-X vertices, in chunks of rows
+        np.argpartition(((vs[a:a + 1024, None] - vx[None]) ** 2).sum(-1), 3, axis=1)[:, :3]
+        for a in range(0, len(vs), 1024)])
+    w = rng.random(near.shape) + 0.2
+    rows = np.repeat(np.arange(len(vs)), 3)
+    cols, vals = near.ravel(), (w / w.sum(1, keepdims=True)).ravel()
     normals = (rows, cols + len(vx), rng.random(len(vals)))
     mtx = scipy.sparse.csc_matrix(
         (np.concatenate([vals, normals[2]]), (np.concatenate([rows, normals[0]]),
@@ -184,13 +182,18 @@ def test_composed_regressor_equals_the_two_matrices_in_turn(fitted_file, model_d
     assert np.abs(fast - oracle).max() < 1e-6  # metres; float64 paths agree to ~1e-8
 
 
-def test_compose_refuses_a_transfer_in_the_wrong_direction(fitted_file, model_dir,
-                                                           load_model, tmp_path, capsys):
+def test_compose_refuses_a_transfer_in_the_wrong_direction(fitted_file, model_dir, tmp_path,
+                                                           capsys):
     import pickle
 
-    smplh, smplx = load_model("smplh", "neutral"), load_model("smplx", "neutral")
+    import scipy.sparse
+
+    rng = np.random.default_rng(1)  # SMPL-X vertices (10475) from SMPL ones (6890): reversed
+    rows = np.arange(10475)
+    mtx = scipy.sparse.csc_matrix((np.ones(10475), (rows, rng.integers(0, 6890, 10475))),
+                                  shape=(10475, 2 * 6890))
     wrong = tmp_path / "smpl2smplx_deftrafo_setup.pkl"
-    wrong.write_bytes(pickle.dumps({"mtx": _transfer(smplx, smplh)}, protocol=2))
+    wrong.write_bytes(pickle.dumps({"mtx": mtx}, protocol=2))
     code = main(["compose-regressor", "--regressor", str(fitted_file), "--transfer",
                  str(wrong), "--body-models", str(model_dir), "--output",
                  str(tmp_path / "x.npz")])

@@ -35,12 +35,13 @@ from torch.utils.data import DataLoader
 from .corpus import Corpus, ShardIntegrityError, SyntheticDataWarning, clip_table
 from .dataset import PoseWindows
 from .samplers import ShardMixSampler, ShardPoolSampler, ShardStream
+from .views import FreshViews, Views
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 __all__ = [
-    "Corpus", "PoseWindows", "ShardIntegrityError", "ShardMixSampler", "ShardPoolSampler",
-    "ShardStream", "SyntheticDataWarning", "WindowSpec", "clip_table", "keyframe_mask",
-    "make_loader", "sample_draws", "window_indices",
+    "Corpus", "FreshViews", "PoseWindows", "ShardIntegrityError", "ShardMixSampler",
+    "ShardPoolSampler", "ShardStream", "SyntheticDataWarning", "Views", "WindowSpec",
+    "clip_table", "keyframe_mask", "make_loader", "sample_draws", "window_indices",
 ]
 
 
@@ -52,7 +53,8 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
                 spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
                 flip: str = "none", num_workers: int = 0, seed: int = 0,
                 centre_stride: int = 1, shards_at_once: int | None = None,
-                verify: bool = True, pool_shards: int = 32) -> DataLoader:
+                verify: bool = True, pool_shards: int = 32, views: str = "stored"
+                ) -> DataLoader:
     """A torch DataLoader of PoseWindows batches (dicts of (B, ...) tensors, built whole by
     ``PoseWindows.batch``) over a corpus folder.
 
@@ -61,12 +63,13 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
     of that many shards instead. With workers, each worker streams shards of its own
     (ShardStream). Call ``loader.dataset.set_epoch(e)`` (or the sampler's) before each
     epoch. verify: see ``Corpus`` (sha256 of every shard against the manifest, Parquet
-    page checksums), checked here, before any batch.
+    page checksums), checked here, before any batch. views: "stored" or "fresh" (a view
+    drawn from the corpus's rig per window and epoch; ``keep_world: true`` corpora only).
     """
     cache = shards_at_once or pool_shards
-    corpus = Corpus(folder, split, cache_shards=cache, verify=verify)
+    corpus = Corpus(folder, split, cache_shards=cache, verify=verify, world=views == "fresh")
     ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
-                     seed=seed)
+                     seed=seed, views=views)
     sampler: ShardMixSampler | ShardPoolSampler
     if shards_at_once:
         sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)

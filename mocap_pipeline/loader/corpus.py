@@ -18,6 +18,7 @@ from ..errors import ConfigError
 from ..files import sha256_file
 from ..regressors import joint_set_from_dict
 from ..shards import SYNTHETIC_NOTICE, read_shard_data, unfinished_run
+from ..shards.schema import WORLD, ShardData
 
 # ---------------------------------------------------------------------- the corpus
 
@@ -38,6 +39,8 @@ class _Shard:
     clip_ids: np.ndarray      # (n,) clip numbers within the shard, of the split
     lengths: np.ndarray       # (n,) frames of those clips
     stat: tuple[int, int] = (0, 0)   # (bytes, mtime ns) when it was checked
+    starts: np.ndarray | None = None  # (n,) first frame of those clips in the shard's frames
+    frames: int = 0                   # frames of the whole shard (every split)
 
 
 class ShardIntegrityError(ConfigError):
@@ -92,9 +95,9 @@ class Corpus:
     """
 
     def __init__(self, folder: str | Path, splits: Sequence[str] | str | None = "train",
-                 cache_shards: int = 4, verify: bool = True) -> None:
+                 cache_shards: int = 4, verify: bool = True, world: bool = False) -> None:
         self.folder = Path(folder)
-        self.verify = verify
+        self.verify, self.world = verify, world
         unfinished = unfinished_run(self.folder)
         if unfinished:
             raise ConfigError(unfinished)
@@ -116,12 +119,19 @@ class Corpus:
         stats = [self._check_file(s) for s in listed]
         if verify:
             self._check_hashes(listed)
+        if world and not self.manifest["config"].get("keep_world"):
+            raise ConfigError(f"{self.folder / 'manifest.json'}: key 'keep_world' is false: "
+                              "the corpus stores no world joints, so views cannot be drawn "
+                              "afresh; rerun `mocap-pipeline run` with `keep_world: true` in "
+                              "the pipeline config (or use the stored views)")
         self.shards: list[_Shard] = []
         for s, stat in zip(listed, stats, strict=True):
             lengths, split = self._clip_table(s)
             keep = np.nonzero([wanted is None or x in wanted for x in split])[0]
             if len(keep):
-                self.shards.append(_Shard(self.folder / s["path"], keep, lengths[keep], stat))
+                starts = np.concatenate([[0], np.cumsum(lengths)])[keep]
+                self.shards.append(_Shard(self.folder / s["path"], keep, lengths[keep], stat,
+                                          starts, int(lengths.sum())))
         self.cache_shards = cache_shards
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
 
@@ -170,10 +180,13 @@ class Corpus:
     def clip_lengths(self) -> list[np.ndarray]:
         return [s.lengths for s in self.shards]
 
-    def shard_arrays(self, index: int) -> dict[str, np.ndarray]:
+    def shard_arrays(self, index: int, keep: bool = True) -> dict[str, np.ndarray]:
         """Frames and per-clip camera values of shard `index` (cached): ``joints_2d``
         (F, J, 2) pixels, ``joints_3d_camera`` (F, J, 3) metres, ``offsets`` (clips + 1,)
-        frame offsets of the shard's clips, ``camera`` (clips, 6) float32."""
+        frame offsets of the shard's clips, ``camera`` (clips, 6) float32; with ``world``
+        also ``joints_3d_world`` (F, J, 3) metres (placed, z-up) on the same offsets.
+        keep=False: a shard not in the cache is read without entering it (for callers
+        that keep a derived copy of their own)."""
         if index in self._cache:
             self._cache.move_to_end(index)
             return self._cache[index]
@@ -187,8 +200,9 @@ class Corpus:
             if stat != shard.stat:
                 raise _refuse(shard.path, "changed", "size or modification time changed "
                               "after the loader checked its sha256")
+        columns = _LOADER_COLUMNS + ((WORLD,) if self.world else ())
         try:
-            data = read_shard_data(shard.path, verify=self.verify, only=_LOADER_COLUMNS)
+            data = read_shard_data(shard.path, verify=self.verify, only=columns)
         except Exception as error:  # any reader failure (BadInput, Arrow, HDF5, CRC)
             raise _refuse(shard.path, "read", f"unreadable ({_first_line(error)})") from error
         c = data.columns
@@ -199,7 +213,27 @@ class Corpus:
             "camera": np.stack([c["camera_fx"], c["camera_fy"], c["camera_cx"], c["camera_cy"],
                                 c["camera_width"], c["camera_height"]], 1).astype(np.float32),
         }
+        if self.world:
+            arrays["joints_3d_world"] = _world_frames(shard, data)
+        if not keep:
+            return arrays
         self._cache[index] = arrays
         while len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)
         return arrays
+
+
+def _world_frames(shard: _Shard, data: ShardData) -> np.ndarray:
+    """(F, J, 3) float32 world joints on the camera frames' offsets; every clip of the
+    split must have them (a clip without them is refused naming the shard)."""
+    has = data.has_world
+    if has is None or not has[shard.clip_ids].all():
+        raise ConfigError(f"{shard.path}: column {WORLD!r}: some clips of the split store no "
+                          "world joints; rerun `mocap-pipeline run` with `keep_world: true`")
+    if has.all():
+        return data.frames[WORLD]
+    offsets, world_offsets = data.offsets["joints_3d_camera"], data.offsets[WORLD]
+    out = np.full(data.frames["joints_3d_camera"].shape, np.nan, np.float32)
+    for i in np.flatnonzero(has):  # per clip: only shards mixing both kinds get here
+        out[offsets[i]:offsets[i + 1]] = data.frames[WORLD][world_offsets[i]:world_offsets[i + 1]]
+    return out

@@ -11,6 +11,8 @@ from torch.utils.data import Dataset
 
 from ..errors import ConfigError
 from .corpus import Corpus
+from .prepared import PreparedCache
+from .views import FreshViews
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 # ---------------------------------------------------------------------- the dataset
@@ -23,6 +25,11 @@ class PoseWindows(Dataset):
     (seeded by ``seed``, the epoch set with ``set_epoch`` and the index: ``sample_draws``);
     otherwise s_in ``spec.eval_stride`` (default the first of ``in_strides``) with phase 0.
     flip: "none", "random" (half of the samples, seeded), or "always".
+    views: "stored" (the corpus's views) or "fresh" (``keep_world`` corpora: a view drawn
+    from the corpus's rig for each sample and epoch, ``loader.views``; samples then also
+    hold ``view_camera`` (rig camera index, -1: no placement found, the stored view),
+    ``view_yaw_rad`` and ``view_offset_m`` (3,), the placement of the window's world
+    joints, as ``placement.Placement`` has them).
 
     ``ds[i]`` builds one sample (the reference); ``ds.batch(indices)`` builds a batch (B,
     ...) of the same samples at once with vectorised gathers (what ``make_loader`` uses);
@@ -30,10 +37,18 @@ class PoseWindows(Dataset):
     """
 
     def __init__(self, corpus: Corpus, spec: WindowSpec = WindowSpec(), train: bool = True,
-                 flip: str = "none", centre_stride: int = 1, seed: int = 0) -> None:
+                 flip: str = "none", centre_stride: int = 1, seed: int = 0,
+                 views: str = "stored") -> None:
         if flip not in ("none", "random", "always"):
             raise ConfigError(f"flip must be none, random or always, got {flip!r}")
+        if views not in ("stored", "fresh"):
+            raise ConfigError(f"views must be stored or fresh, got {views!r}")
+        if views == "fresh" and not corpus.world:
+            raise ConfigError("views='fresh' needs the world joints: open the corpus with "
+                              "Corpus(..., world=True)")
         self.corpus, self.spec, self.train, self.flip = corpus, spec, train, flip
+        self.views = FreshViews.of_corpus(corpus.folder, corpus.manifest, corpus.root) \
+            if views == "fresh" else None
         self.seed, self.epoch = seed, 0
         if not train:  # evaluation centres are output frames: key-frames then lie on the grid
             centre_stride = math.lcm(centre_stride, spec.out_stride)
@@ -53,6 +68,12 @@ class PoseWindows(Dataset):
         self._e_len = np.array([corpus.shards[si].lengths[ci] for si, ci in self._where],
                                dtype=np.int64)
         self._e_clip = (self._clip_base[self._e_shard] + where[:, 1]).astype(np.int64)
+        # first frame of each entry's clip in its shard's frames, and the shard's frames
+        self._e_start = np.array([corpus.shards[si].starts[ci] for si, ci in self._where],
+                                 dtype=np.int64)
+        self._e_shard_frames = np.array([corpus.shards[si].frames for si, _ in self._where],
+                                        dtype=np.int64)
+        self._prepared = PreparedCache(corpus.cache_shards)
 
     def __len__(self) -> int:
         return int(self._starts[-1])
@@ -90,16 +111,31 @@ class PoseWindows(Dataset):
         else:
             s_in, phase = self.spec.eval_stride or self.spec.in_strides[0], 0
         flip = self.flip == "always" or (self.flip == "random" and bool(d_flip & 1))
-        return self._sample(arrays, lo, hi, clip, centre, s_in, phase, flip,
-                            int(self._clip_base[si] + ci))
-
-    def _sample(self, arrays, lo, hi, clip, centre, s_in, phase, flip, clip_number):
         grid, idx = window_indices(centre, hi - lo, self.spec)
+        j2d, j3d, cam = (arrays["joints_2d"][lo + idx], arrays["joints_3d_camera"][lo + idx],
+                         arrays["camera"][clip])
+        extra = {}
+        if self.views is not None:
+            world = arrays["joints_3d_world"][lo + idx].astype(np.float64)[None]
+            view = self.views.draw(world, self.seed, self.epoch, np.array([index]))
+            if view.fresh[0]:
+                p3d, p2d = self.views.project(world, view)
+                j3d, j2d = p3d[0].astype(np.float32), p2d[0].astype(np.float32)
+                cam = self.views.intrinsics[view.camera[0]]
+            extra = {"view_camera": torch.tensor(int(view.camera[0])),
+                     "view_yaw_rad": torch.tensor(float(view.yaw_rad[0]), dtype=torch.float64),
+                     "view_offset_m": torch.as_tensor(view.offset_m[0])}
+        sample = self._sample(j2d, j3d, cam, grid, centre, s_in, phase, flip,
+                              int(self._clip_base[si] + ci))
+        return {**sample, **extra}
+
+    def _sample(self, j2d, j3d, cam, grid, centre, s_in, phase, flip, clip_number):
+        """One window from its frames' pixels j2d (M, J, 2) and camera-frame joints j3d
+        (M, J, 3) (float32, edge padding done) and its camera (6,) float32."""
         mask = keyframe_mask(grid, s_in, phase)
-        cam = arrays["camera"][clip]
         w, h = cam[4], cam[5]
-        p2d = arrays["joints_2d"][lo + idx] / w * 2 - np.array([1.0, h / w], np.float32)
-        p3d = arrays["joints_3d_camera"][lo + idx]
+        p2d = j2d / w * 2 - np.array([1.0, h / w], np.float32)
+        p3d = j3d
         root = p3d[:, self.corpus.root].copy()
         rel = p3d - root[:, None]
         if flip:
@@ -141,13 +177,39 @@ class PoseWindows(Dataset):
             out = self.batch(idx[order])
             inverse = torch.from_numpy(np.argsort(order))
             return {k: v[inverse] for k, v in out.items()}
-        spec, b = self.spec, len(idx)
         centre = (idx - self._starts[entry]) * self.centre_stride
-        s_out = spec.out_stride
+        s_in, phase, flip = self._draws(idx, centre)
+        grid = centre[:, None] + self.spec.offsets()[None]                  # (B, M)
+        frame = np.clip(grid, 0, self._e_len[entry][:, None] - 1)
+        mask = (grid - phase[:, None]) % s_in[:, None] == 0
+        if self.views is not None:
+            out = self._fresh(idx, entry, shard, frame, mask, flip)
+        else:
+            out = self._gather(entry, shard, frame, mask, flip)
+        extra = {k: torch.from_numpy(out[k]) for k in
+                 ("view_camera", "view_yaw_rad", "view_offset_m") if k in out}
+        return extra | {
+            "pose_2d": torch.from_numpy(out["pose_2d"]),
+            "keyframe_mask": torch.from_numpy(mask),
+            "pose_3d": torch.from_numpy(out["pose_3d"]),
+            "root_3d": torch.from_numpy(out["root_3d"]),
+            "camera": torch.from_numpy(out["camera"]),
+            "in_stride": torch.from_numpy(s_in),
+            "clip": torch.from_numpy(self._e_clip[entry]),
+            "frame": torch.from_numpy(centre),
+            "flipped": torch.from_numpy(flip),
+        }
+
+    def _draws(self, idx: np.ndarray, centre: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s_in (B,) int64, key-frame phase (B,) int64, flipped (B,) bool) of samples
+        idx with centre frames `centre`, as ``__getitem__`` draws them one by one."""
+        spec, b = self.spec, len(idx)
         d_stride, d_phase, d_flip = sample_draws(self.seed, self.epoch, idx)
         if self.train:
             strides = np.asarray(spec.in_strides, dtype=np.int64)
             s_in = strides[(d_stride % np.uint64(len(strides))).astype(np.int64)]
+            s_out = spec.out_stride
             j = (d_phase % (s_in // s_out).astype(np.uint64)).astype(np.int64)
             phase = (centre % s_out + s_out * j) % s_in
         else:
@@ -155,42 +217,77 @@ class PoseWindows(Dataset):
             phase = np.zeros(b, dtype=np.int64)
         flip = np.full(b, self.flip == "always") if self.flip != "random" else \
             (d_flip & np.uint64(1)).astype(bool)
-        grid = centre[:, None] + spec.offsets()[None]                       # (B, M)
-        frame = np.clip(grid, 0, self._e_len[entry][:, None] - 1)
-        mask = (grid - phase[:, None]) % s_in[:, None] == 0
-        m, nj = spec.tokens, len(self.corpus.joint_names)
-        p2d = np.zeros((b, m, nj, 2), np.float32)
+        return s_in, phase, flip
+
+    def _gather(self, entry: np.ndarray, shard: np.ndarray, frame: np.ndarray,
+                mask: np.ndarray, flip: np.ndarray) -> dict[str, np.ndarray]:
+        """The stored views' arrays of a shard-sorted batch: three gathers per shard from
+        its PreparedShard (mirrored frames for flipped samples; 2D from its zero frame
+        at non-key-frames)."""
+        b, m = frame.shape
+        nj = len(self.corpus.joint_names)
+        mirrored = self.flip != "none"
+        fidx = self._e_start[entry][:, None] + frame                         # (B, M)
+        frames = self._e_shard_frames[entry][:, None]
+        if mirrored:
+            fidx += frames * flip[:, None]                   # the mirrored copies
+        idx2d = np.where(mask, fidx, frames * (1 + mirrored))   # the zero frame
+        p2d = np.empty((b, m, nj, 2), np.float32)
         p3d = np.empty((b, m, nj, 3), np.float32)
+        root = np.empty((b, m, 3), np.float32)
+        camera = np.empty((b, 6), np.float32)
+        cuts = np.flatnonzero(np.diff(shard)) + 1
+        for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
+            prep = self._prepared.get(self.corpus, int(shard[a]), mirrored)
+            camera[a:z] = prep.camera[self._e_row[entry[a:z]]]
+            # indices are in range by construction: mode="clip" skips numpy's buffered
+            # bounds check (several times slower with ``out``)
+            np.take(prep.rel3d, fidx[a:z], axis=0, out=p3d[a:z], mode="clip")
+            np.take(prep.root, fidx[a:z], axis=0, out=root[a:z], mode="clip")
+            np.take(prep.norm2d, idx2d[a:z], axis=0, out=p2d[a:z], mode="clip")
+        return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}
+
+    def _fresh(self, idx: np.ndarray, entry: np.ndarray, shard: np.ndarray,
+               frame: np.ndarray, mask: np.ndarray, flip: np.ndarray) -> dict[str, np.ndarray]:
+        """A shard-sorted batch with views drawn afresh (``views``); windows that no
+        placement fits keep their stored view."""
+        b, m = frame.shape
+        nj = len(self.corpus.joint_names)
+        j2d = np.empty((b, m, nj, 2), np.float32)
+        j3d = np.empty((b, m, nj, 3), np.float32)
+        world = np.empty((b, m, nj, 3), np.float64)
         camera = np.empty((b, 6), np.float32)
         cuts = np.flatnonzero(np.diff(shard)) + 1
         for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
             arrays = self.corpus.shard_arrays(int(shard[a]))
             rows = self._e_row[entry[a:z]]
-            fidx = arrays["offsets"][rows][:, None] + frame[a:z]            # (b, M)
-            np.take(arrays["joints_3d_camera"], fidx, axis=0, out=p3d[a:z])
+            fidx = arrays["offsets"][rows][:, None] + frame[a:z]
+            world[a:z] = arrays["joints_3d_world"][fidx]
+            j2d[a:z], j3d[a:z] = arrays["joints_2d"][fidx], arrays["joints_3d_camera"][fidx]
             camera[a:z] = arrays["camera"][rows]
-            # 2D only at key-frames (zero elsewhere): x / w * 2 - [1, h / w]
-            kb, km = np.nonzero(mask[a:z])
-            cam = camera[a:z][kb]
-            w = cam[:, 4, None, None]
-            off = np.stack([np.ones_like(cam[:, 4]), cam[:, 5] / cam[:, 4]], 1)[:, None]
-            p2d[a + kb, km] = arrays["joints_2d"][fidx[kb, km]] / w * 2 - off
-        root = p3d[:, :, self.corpus.root].copy()                           # (B, M, 3)
-        p3d -= root[:, :, None]
-        if flip.any():
-            f, perm = np.flatnonzero(flip), self.corpus.flip_perm
-            sign3 = np.array([-1.0, 1.0, 1.0], np.float32)
-            p3d[f] = p3d[f][:, :, perm] * sign3
-            p2d[f] = p2d[f][:, :, perm] * np.array([-1.0, 1.0], np.float32)
-            root[f] *= sign3
-        return {
-            "pose_2d": torch.from_numpy(p2d),
-            "keyframe_mask": torch.from_numpy(mask),
-            "pose_3d": torch.from_numpy(p3d),
-            "root_3d": torch.from_numpy(root),
-            "camera": torch.from_numpy(camera),
-            "in_stride": torch.from_numpy(s_in),
-            "clip": torch.from_numpy(self._e_clip[entry]),
-            "frame": torch.from_numpy(centre),
-            "flipped": torch.from_numpy(flip),
-        }
+        views = self.views.draw(world, self.seed, self.epoch, idx)
+        fresh = views.fresh
+        p3d, p2d = self.views.project(world, views)
+        j3d[fresh], j2d[fresh] = p3d[fresh], p2d[fresh]       # float64 -> float32, as stored
+        camera[fresh] = self.views.intrinsics[views.camera[fresh]]
+        out = _windows(j2d, j3d, camera, mask, flip, self.corpus.root, self.corpus.flip_perm)
+        out.update(view_camera=views.camera, view_yaw_rad=views.yaw_rad,
+                   view_offset_m=views.offset_m)
+        return out
+
+
+def _windows(j2d: np.ndarray, j3d: np.ndarray, camera: np.ndarray, mask: np.ndarray,
+             flip: np.ndarray, root_joint: int, flip_perm: np.ndarray) -> dict[str, np.ndarray]:
+    """Windows from their frames (``_sample``'s arithmetic on a batch): j2d (B, M, J, 2)
+    pixels, j3d (B, M, J, 3) camera metres, camera (B, 6), all float32."""
+    w, h = camera[:, 4, None, None, None], camera[:, 5, None, None, None]
+    p2d = j2d / w * 2 - np.concatenate([np.ones_like(h), h / w], -1)
+    root = j3d[:, :, root_joint].copy()
+    p3d = j3d - root[:, :, None]
+    if flip.any():
+        f = np.flatnonzero(flip)
+        p2d[f] = p2d[f][:, :, flip_perm] * np.array([-1.0, 1.0], np.float32)
+        p3d[f] = p3d[f][:, :, flip_perm] * np.array([-1.0, 1.0, 1.0], np.float32)
+        root[f] *= np.array([-1.0, 1.0, 1.0], np.float32)
+    p2d[~mask] = 0.0
+    return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}

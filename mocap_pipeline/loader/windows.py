@@ -63,13 +63,28 @@ def _mix64(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))
 
 
-def sample_draws(seed: int, epoch: int, index: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                                      np.ndarray]:
-    """Three independent uint64 random words per sample index (B,), a pure function of
-    (seed, epoch, index), so that one sample and a batch of samples draw the same values."""
+def sample_words(seed: int, epoch: int, index: np.ndarray, streams: np.ndarray
+                 ) -> np.ndarray:
+    """(B, S) uint64 random words: one per sample index (B,) and stream number (S,), a pure
+    function of (seed, epoch, index, stream), so that one sample and a batch of samples
+    draw the same values."""
     index = np.asarray(index, dtype=np.int64).astype(np.uint64)
+    streams = np.asarray(streams, dtype=np.int64).astype(np.uint64)
     with np.errstate(over="ignore"):
         key = _mix64(np.array([seed & _M64], dtype=np.uint64))
         key = _mix64(key ^ np.uint64(epoch & _M64))
         base = _mix64(key + index * np.uint64(0x9E3779B97F4A7C15))
-        return tuple(_mix64(base ^ np.uint64(k)) for k in (1, 2, 3))  # type: ignore[return-value]
+        return _mix64(base[:, None] ^ streams[None])
+
+
+def uniform(words: np.ndarray) -> np.ndarray:
+    """Random words (any shape) uint64 -> float64 in [0, 1) (their top 53 bits)."""
+    return (words >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+
+def sample_draws(seed: int, epoch: int, index: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                      np.ndarray]:
+    """Three independent uint64 random words per sample index (B,) (streams 1, 2, 3 of
+    ``sample_words``: key-frame stride, phase, flip)."""
+    words = sample_words(seed, epoch, index, np.array([1, 2, 3]))
+    return words[:, 0], words[:, 1], words[:, 2]

@@ -1,0 +1,83 @@
+"""A shard's frames made ready for whole-batch gathers: root-relative 3D, the root, 2D
+already normalised with each clip's camera and, when flips are on, mirrored 3D.
+
+Each value is what the per-sample path (``PoseWindows.__getitem__``) computes for a
+window's frame, computed once per frame with the same float32 operations, so a batch is
+then gathers (no per-batch broadcasting arithmetic) and still equals the per-sample path
+bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class PreparedShard:
+    """Arrays of one shard, F frames, J joints, n clips.
+
+    offsets: (n + 1,) int64 frame offsets of the clips. camera: (n, 6) float32 fx, fy,
+    cx, cy, width, height (px). rel3d: (F, J, 3) float32 camera-frame joints minus the root
+    joint, metres; with ``mirrored`` (2F, J, 3): frames F.. are the mirror images (left and
+    right joints swapped, x negated). root: (F, 3) or (2F, 3) float32, metres, the same
+    way. norm2d: (F + 1, J, 2) or (2F + 1, J, 2) float32, ``X / w * 2 - [1, h / w]`` with
+    the clip's camera, mirrored the same way, and a last frame of zeros. ``frames``: F.
+    """
+
+    offsets: np.ndarray
+    camera: np.ndarray
+    rel3d: np.ndarray
+    root: np.ndarray
+    norm2d: np.ndarray
+    mirrored: bool
+
+    @property
+    def frames(self) -> int:
+        return int(self.offsets[-1])
+
+
+def prepare_shard(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarray,
+                  mirrored: bool) -> PreparedShard:
+    """PreparedShard of ``Corpus.shard_arrays`` output; root: the root joint's index;
+    flip_perm: (J,) left/right permutation (used when ``mirrored``)."""
+    offsets, camera = arrays["offsets"], arrays["camera"]
+    j3d = arrays["joints_3d_camera"]
+    base = j3d[:, root].copy()                                            # (F, 3)
+    rel = j3d - base[:, None]
+    per_frame = np.repeat(np.arange(len(camera)), np.diff(offsets))       # clip of each frame
+    w = camera[per_frame, 4]
+    off = np.stack([np.ones_like(w), camera[per_frame, 5] / w], 1)        # [1, h / w]
+    norm2d = (arrays["joints_2d"] / w[:, None, None] * 2 - off[:, None]).astype(np.float32)
+    if mirrored:  # negation is exact: the same values as mirroring after the gather
+        rel, base, norm2d = (np.concatenate([x, x[:, flip_perm] if x.ndim == 3 else x])
+                             for x in (rel, base, norm2d))
+        for x in (rel, base, norm2d):
+            x[len(j3d):, ..., 0] *= -1
+    # one zero frame last: non-key-frames gather it (no scatter into a zeroed batch)
+    norm2d = np.concatenate([norm2d, np.zeros((1, *norm2d.shape[1:]), np.float32)])
+    return PreparedShard(offsets, camera, rel, base, norm2d, mirrored)
+
+
+class PreparedCache:
+    """The last ``size`` PreparedShards (LRU), built from the corpus on first use; the
+    corpus's own cache of raw arrays is bypassed (``keep=False``), so memory holds one
+    copy per shard: about 1.04 times the raw frames, twice that with mirrored frames."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple[int, bool], PreparedShard] = OrderedDict()
+
+    def get(self, corpus, index: int, mirrored: bool) -> PreparedShard:
+        key = (index, mirrored)
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        prepared = prepare_shard(corpus.shard_arrays(index, keep=False), corpus.root,
+                                 corpus.flip_perm, mirrored)
+        self._items[key] = prepared
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return prepared

@@ -1,0 +1,183 @@
+"""Views drawn afresh for every window and pass, from the world joints a ``keep_world:
+true`` corpus stores (as the authors draw one of the Human3.6M cameras per window).
+
+A window's world joints (its M grid frames, z-up metres, as stored: already placed for the
+stored view) are placed again by the pipeline's rule (``placement``): turned by a yaw about
+the vertical line through the centre of the root's x-y bounding box, that centre moved to
+a floor point inside the rig's region, the root path kept within the region grown by
+``root_slack_m``, and accepted only when every joint of every grid frame is more than
+``near_m`` in front of the camera and inside the image with ``margin_px`` to spare (with
+and without lens distortion: ``Camera.visible``). Each attempt draws a camera of the rig
+and a yaw, then ``candidates`` floor points checked on a few frames; up to
+``max_retries`` attempts. A window no attempt places keeps its stored view.
+
+The draws are a pure function of (seed, epoch, sample index) (``windows.sample_words``),
+so a batch and the samples one by one get the same views, and each epoch new ones. The
+accepted placement is applied as ``placement.apply_placement`` does (its yaw matrix, one
+window at a time in one matmul) and projected with the camera's own ``world_to_camera`` /
+``project`` (what ``projection.project_view`` calls), so a view equals the pipeline's
+projection of that placement (tested against ``project_view``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..cameras import Rig
+from ..config import PlacementConfig
+from ..convert import load_pipeline_rig
+from ..errors import ConfigError
+from ..placement import yaw_matrix
+from .windows import sample_words, uniform
+
+#: first random stream of the view draws (streams 1-3 are stride, phase and flip)
+_FIRST_STREAM = 16
+
+
+@dataclass
+class Views:
+    """Views of B windows. camera: (B,) int64 index into the rig's cameras, -1 where no
+    placement was found (the stored view is used). yaw_rad: (B,) float64, about world +z.
+    offset_m: (B, 3) float64 floor translation after the turn (z = 0)."""
+
+    camera: np.ndarray
+    yaw_rad: np.ndarray
+    offset_m: np.ndarray
+
+    @property
+    def fresh(self) -> np.ndarray:
+        """(B,) bool: windows with a view drawn afresh."""
+        return self.camera >= 0
+
+
+class FreshViews:
+    """Draws and projects views for windows of world joints (see the module docstring).
+
+    rig: the corpus's rig. settings: its placement settings (margin_px, near_m,
+    root_slack_m, max_retries are used). root: the root joint's index. candidates: floor
+    points tried per attempt (as the pipeline's placement). coarse_frames: grid frames the
+    candidates are checked on before the full check.
+    """
+
+    def __init__(self, rig: Rig, settings: PlacementConfig, root: int, candidates: int = 8,
+                 coarse_frames: int = 8) -> None:
+        self.rig, self.settings, self.root = rig, settings, root
+        self.candidates, self.coarse = candidates, coarse_frames
+        self.intrinsics = np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
+                                    for c in rig.cameras], np.float32)      # (C, 6)
+
+    @classmethod
+    def of_corpus(cls, folder: str | Path, manifest: dict, root: int) -> FreshViews:
+        """The rig and placement settings a corpus was made with (its manifest's config);
+        a rig that cannot be loaded any more is a ConfigError naming the manifest key."""
+        config = manifest.get("config", {})
+        where = Path(folder) / "manifest.json"
+        try:
+            rig = load_pipeline_rig(str(config.get("rig", "")))
+        except (ConfigError, OSError, ValueError, KeyError) as error:
+            raise ConfigError(f"{where}: key 'config.rig' = {config.get('rig')!r}: the "
+                              f"corpus's rig cannot be loaded ({error}); make that rig file "
+                              "available at this path, or use the stored views") from None
+        placement = config.get("placement", {})
+        defaults = PlacementConfig()
+        settings = PlacementConfig(**{key: placement.get(key, getattr(defaults, key))
+                                      for key in ("margin_px", "near_m", "max_retries",
+                                                  "root_slack_m")})
+        return cls(rig, settings, root)
+
+    # ------------------------------------------------------------------ drawing
+
+    def draw(self, world_m: np.ndarray, seed: int, epoch: int, index: np.ndarray) -> Views:
+        """Views of windows ``world_m`` (B, M, J, 3) float64 world metres (z-up) of sample
+        indices ``index`` (B,) in epoch ``epoch``."""
+        b = len(world_m)
+        views = Views(np.full(b, -1, np.int64), np.zeros(b), np.zeros((b, 3)))
+        root_xy = world_m[:, :, self.root, :2]
+        pivot = (root_xy.min(1) + root_xy.max(1)) / 2                        # (B, 2)
+        relative = world_m - np.concatenate([pivot, np.zeros((b, 1))], 1)[:, None, None]
+        coarse = relative[:, _spread(world_m.shape[1], self.coarse)]         # (B, C, J, 3)
+        pending = np.arange(b)
+        for attempt in range(self.settings.max_retries):
+            if not len(pending):
+                break
+            found = self._attempt(world_m, pivot, relative, coarse, pending, attempt,
+                                  seed, epoch, index)
+            for k, (cam, yaw, offset) in found.items():
+                views.camera[k], views.yaw_rad[k], views.offset_m[k] = cam, yaw, offset
+            pending = pending[~np.isin(pending, list(found))]
+        return views
+
+    def _attempt(self, world_m, pivot, relative, coarse, pending, attempt, seed, epoch,
+                 index) -> dict[int, tuple[int, float, np.ndarray]]:
+        """One attempt for the windows ``pending``: {window: (camera, yaw, offset)} of those
+        it places."""
+        k = self.candidates
+        streams = _FIRST_STREAM + attempt * (2 + 2 * k) + np.arange(2 + 2 * k)
+        u = uniform(sample_words(seed, epoch, index[pending], streams))      # (P, 2 + 2K)
+        cams = np.minimum((u[:, 0] * len(self.rig.cameras)).astype(np.int64),
+                          len(self.rig.cameras) - 1)
+        yaws = -math.pi + 2 * math.pi * u[:, 1]
+        c, s = np.cos(yaws), np.sin(yaws)
+        turn = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (P, 2, 2)
+        turned = np.einsum("pij,pmj->pmi", turn, relative[pending, :, self.root, :2])
+        region, slack = self.rig.region, self.settings.root_slack_m
+        lo = np.maximum(region.lo_m, region.lo_m - slack - turned.min(1))   # (P, 2)
+        hi = np.minimum(region.hi_m, region.hi_m + slack - turned.max(1))
+        feasible = (lo <= hi).all(1)
+        targets = lo[:, None] + u[:, 2:].reshape(-1, k, 2) * (hi - lo)[:, None]  # (P, K, 2)
+        found: dict[int, tuple[int, float, np.ndarray]] = {}
+        for cam in np.unique(cams[feasible]):
+            sel = np.flatnonzero(feasible & (cams == cam))
+            camera = self.rig.cameras[int(cam)]
+            turn3 = np.zeros((len(sel), 3, 3))
+            turn3[:, :2, :2], turn3[:, 2, 2] = turn[sel], 1.0
+            moved = np.einsum("pij,pcnj->pcni", turn3, coarse[pending[sel]])
+            moved = moved[:, None] + np.pad(targets[sel], ((0, 0), (0, 0), (0, 1)))[
+                :, :, None, None]                                           # (p, K, C, J, 3)
+            ok = camera.visible(camera.world_to_camera(moved), self.settings.margin_px,
+                                self.settings.near_m).all(axis=(2, 3))       # (p, K)
+            hit = np.flatnonzero(ok.any(1))
+            first = np.argmax(ok[hit], 1)
+            i = pending[sel[hit]]
+            yaw = yaws[sel[hit]]
+            turn_pivot = np.einsum("pij,pj->pi", turn[sel[hit]], pivot[i])
+            offset = np.pad(targets[sel[hit], first] - turn_pivot, ((0, 0), (0, 1)))
+            placed = camera.world_to_camera(_place(world_m[i], yaw, offset))
+            full = camera.visible(placed, self.settings.margin_px,
+                                  self.settings.near_m).all(axis=(1, 2))
+            for j in np.flatnonzero(full):  # the full check, on what ``project`` computes
+                found[int(i[j])] = (int(cam), float(yaw[j]), offset[j])
+        return found
+
+    # ------------------------------------------------------------------ projecting
+
+    def project(self, world_m: np.ndarray, views: Views) -> tuple[np.ndarray, np.ndarray]:
+        """(joints_3d_camera (B, M, J, 3) metres, joints_2d (B, M, J, 2) pixels with lens
+        distortion), float64, of the windows ``world_m`` (B, M, J, 3) through their views;
+        windows without a fresh view get NaN."""
+        j3d = np.full(world_m.shape, np.nan)
+        j2d = np.full((*world_m.shape[:-1], 2), np.nan)
+        for cam in np.unique(views.camera[views.fresh]):
+            sel = np.flatnonzero(views.camera == cam)
+            camera = self.rig.cameras[int(cam)]
+            j3d[sel] = camera.world_to_camera(_place(world_m[sel], views.yaw_rad[sel],
+                                                     views.offset_m[sel]))
+            j2d[sel] = camera.project(j3d[sel])
+        return j3d, j2d
+
+
+def _place(world_m: np.ndarray, yaw_rad: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
+    """``placement.apply_placement`` of n windows at once: world_m (n, M, J, 3) metres,
+    yaw_rad (n,), offset_m (n, 3) -> (n, M, J, 3) placed joints (the same float64 values
+    as one call per window; the tests compare with ``projection.project_view``)."""
+    turn = np.array([yaw_matrix(float(y)) for y in yaw_rad]).reshape(-1, 3, 3)
+    return np.matmul(world_m, turn.transpose(0, 2, 1)[:, None]) + offset_m[:, None, None]
+
+
+def _spread(count: int, most: int) -> np.ndarray:
+    """Up to `most` evenly spread indices of range(count), first and last included."""
+    return np.unique(np.linspace(0, count - 1, min(count, most)).round().astype(np.int64))

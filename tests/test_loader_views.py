@@ -1,0 +1,116 @@
+"""Views drawn afresh in the loader (``views="fresh"``, keep_world corpora) equal the
+pipeline's own projection (``projection.project_view``) of the placement they report,
+keep every joint in the image, change each epoch, and the batch equals the samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.config import load_config
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+from mocap_pipeline.placement import Placement
+from mocap_pipeline.projection import project_view
+from mocap_pipeline.runner import run
+from mocap_pipeline.shards import read_shard
+
+FILES = ("CMU/01/01_01_poses.npz", "KIT/3/turn_left01_poses.npz",
+         "TotalCapture/s1/walking2_poses.npz")
+SPEC = WindowSpec(81, 2, (4, 10, 20))
+
+
+@pytest.fixture(scope="module", params=["parquet", "hdf5"])
+def world_corpus(request, tmp_path_factory, demo_archive, model_dir):
+    """A keep_world corpus of three demo files (two shards) in each format."""
+    root = tmp_path_factory.mktemp(f"world-{request.param}")
+    for rel in FILES:
+        (root / "amass" / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / "amass" / rel).symlink_to(demo_archive / rel)
+    (root / "cfg.yaml").write_text(
+        f"input: amass\nbody_models: {model_dir}\noutput: corpus\nrig: h36m\n"
+        f"views_per_sequence: 2\nkeep_world: true\nformat: {request.param}\n"
+        "shard_frames: 400\nseed: 3\nfollow_symlinks_outside: true\n")
+    run(load_config(root / "cfg.yaml"), workers=1, progress=False)
+    return root / "corpus"
+
+
+def windows(folder, **kw) -> PoseWindows:
+    return PoseWindows(Corpus(folder, None, world=True), SPEC, seed=5, views="fresh", **kw)
+
+
+def sample_indices(ds: PoseWindows) -> np.ndarray:
+    """Some samples of every clip, its first and last centres among them (edge padding)."""
+    edges = np.r_[ds._starts[:-1], ds._starts[1:] - 1]
+    return np.unique(np.r_[np.random.default_rng(0).integers(0, len(ds), 60), edges])
+
+
+def test_fresh_views_are_the_pipelines_projection(world_corpus):
+    ds = windows(world_corpus, flip="none")
+    ds.set_epoch(2)
+    idx = sample_indices(ds)
+    batch = ds.batch(idx)
+    assert bool(batch["view_camera"].ge(0).all())
+    rig = load_rig("h36m")
+    clips = {}
+    for k, i in enumerate(idx.tolist()):
+        si, ci, centre = ds.locate(i)
+        path = ds.corpus.shards[si].path
+        clips.setdefault(path, read_shard(path)[0])
+        clip = clips[path][int(ds.corpus.shards[si].clip_ids[ci])]
+        camera = rig.cameras[int(batch["view_camera"][k])]
+        n = clip.num_frames
+        placement = Placement(camera, float(batch["view_yaw_rad"][k]),
+                              batch["view_offset_m"][k].numpy(), 0, n)
+        j3d, j2d = project_view(clip.joints_3d_world.astype(np.float64), placement)
+        frames = [min(max(centre + o, 0), n - 1) for o in range(-40, 41, 2)]
+        cam3d, px = j3d[frames].astype(np.float32), j2d[frames].astype(np.float32)
+        # the placement rule: every joint of every frame in front and inside the image
+        assert (j3d[frames, :, 2] > 0.5).all()
+        assert ((px >= 10) & (px <= [camera.width - 10, camera.height - 10])).all()
+        w, h = np.float32(camera.width), np.float32(camera.height)
+        norm = px / w * 2 - np.array([1, h / w], np.float32)
+        keys = batch["keyframe_mask"][k].numpy()
+        want_2d = np.where(keys[:, None, None], norm, 0)
+        assert torch.equal(batch["pose_2d"][k], torch.from_numpy(want_2d))
+        assert torch.equal(batch["root_3d"][k], torch.from_numpy(cam3d[:, 0]))
+        assert torch.equal(batch["pose_3d"][k], torch.from_numpy(cam3d - cam3d[:, :1]))
+        assert batch["camera"][k].tolist() == pytest.approx(
+            [camera.fx, camera.fy, camera.cx, camera.cy, w, h])
+    # drawn from the whole rig, anew each epoch
+    assert len(set(batch["view_camera"].tolist())) >= 8
+    ds.set_epoch(3)
+    again = ds.batch(idx)
+    assert (again["view_camera"] != batch["view_camera"]).float().mean() > 0.5
+
+
+def test_fresh_batch_equals_samples(world_corpus):
+    ds = windows(world_corpus, flip="random", train=True)
+    ds.set_epoch(1)
+    idx = sample_indices(ds)[::-3]  # unsorted, across both shards
+    batch = ds.batch(idx)
+    samples = [ds[int(i)] for i in idx]
+    assert set(batch) == set(samples[0])
+    for key, value in batch.items():
+        assert torch.equal(value, torch.stack([s[key] for s in samples])), key
+    assert 0 < int(batch["flipped"].sum()) < len(idx)
+
+
+def test_unplaceable_windows_keep_their_stored_view(world_corpus):
+    ds = windows(world_corpus, flip="always", train=False)
+    ds.views.settings.margin_px = 1e4  # no camera can keep a joint 10,000 px from the border
+    stored = PoseWindows(Corpus(world_corpus, None), SPEC, seed=5, flip="always", train=False)
+    idx = sample_indices(ds)
+    batch, want = ds.batch(idx), stored.batch(idx)
+    assert bool((batch["view_camera"] == -1).all())
+    for key, value in want.items():
+        assert torch.equal(batch[key], value), key
+
+
+def test_fresh_views_need_world_joints(parquet_corpus):
+    with pytest.raises(ConfigError, match="keep_world"):
+        Corpus(parquet_corpus[0], None, world=True)
+    with pytest.raises(ConfigError, match="world=True"):
+        PoseWindows(Corpus(parquet_corpus[0], None), SPEC, views="fresh")

@@ -65,6 +65,7 @@ class PipelineConfig:
     keep_world: bool = False
     format: str = "parquet"
     shard_frames: int = 500_000
+    shard_order: str = "sorted"  # "mixed": inputs spread over the shards by a seeded order
     seed: int = 0
     dtype: str = "float32"
     follow_symlinks_outside: bool = False  # read archive symlinks leading outside `input`
@@ -90,6 +91,8 @@ def config_digest(settings: dict[str, Any]) -> str:
     """sha256 of a resolved pipeline config (``PipelineConfig.resolved()``, as a manifest
     stores it) without its locations and run checks: what ``config_sha256`` records."""
     content = {k: v for k, v in settings.items() if k not in _PATH_KEYS + _RUN_CHECK_KEYS}
+    if content.get("shard_order") == "sorted":  # the order before the key existed: corpora
+        del content["shard_order"]              # made then keep their config hash
     blob = json.dumps(content, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -98,6 +101,7 @@ _CHOICES = {
     "format": ("parquet", "hdf5"),
     "model_type": ("", "smpl", "smplh", "smplx"),
     "dtype": ("float32", "float64"),
+    "shard_order": ("sorted", "mixed"),
 }
 _PATH_KEYS = ("input", "body_models", "output")
 #: settings that judge a run but never change its output (left out of the hash)

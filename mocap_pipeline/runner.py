@@ -1,8 +1,9 @@
 """Plan -> tasks -> execute -> manifest, on one process, joblib workers or a Dask cluster.
 
-- Plan: the sorted input files, grouped in order into tasks of about ``shard_frames``
-  output frames (estimated from the files' headers). The plan depends only on the inputs
-  and the config, never on the worker count, so shards are the same however they are run.
+- Plan: the sorted input files (or, with ``shard_order: mixed``, a seeded permutation of
+  them), grouped in order into tasks of about ``shard_frames`` output frames (estimated
+  from the files' headers). The plan depends only on the inputs and the config, never on
+  the worker count, so shards are the same however they are run.
 - Execute: each task converts its files and writes one shard under a temporary name,
   renamed when complete, then a part-manifest ``parts/<shard>.json`` (also atomic).
 - Resume: a task whose part-manifest records the same task key (config hash, package and
@@ -94,12 +95,16 @@ def estimate_frames(path: Path, cfg: PipelineConfig) -> int:
 
 
 def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
-    """Group the sorted inputs into tasks of about ``cfg.shard_frames`` output frames."""
+    """Group the inputs into tasks of about ``cfg.shard_frames`` output frames: in sorted
+    order, or with ``shard_order: mixed`` in the seeded order of ``mixed_order``."""
     root = Path(root or cfg.input)
     tasks: list[Task] = []
     group: list[str] = []
     total = 0
-    for rel in list_archive(root, cfg.follow_symlinks_outside):
+    relpaths = list_archive(root, cfg.follow_symlinks_outside)
+    if cfg.shard_order == "mixed":
+        relpaths = mixed_order(relpaths, cfg.seed)
+    for rel in relpaths:
         group.append(rel)
         total += estimate_frames(root / rel, cfg)
         if total >= cfg.shard_frames:
@@ -108,6 +113,17 @@ def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     if group:
         tasks.append(Task(len(tasks), tuple(group), total))
     return tasks
+
+
+def mixed_order(relpaths: Sequence[str], seed: int) -> list[str]:
+    """The inputs in a seeded pseudo-random order (by sha256 of the seed and the relative
+    path): each shard then holds inputs from across the archive (subsets, subjects), not
+    one subset, and the order depends only on the seed and the paths (never on the
+    listing order, the machine or the worker count)."""
+    def key(rel: str) -> bytes:
+        return hashlib.sha256(f"shard-order\0{seed}\0{rel}".encode()).digest()
+
+    return sorted(relpaths, key=key)
 
 
 def models_digest(folder: str | Path) -> str:

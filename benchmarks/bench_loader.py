@@ -1,17 +1,22 @@
 """Loader throughput, integrity-check cost and shuffle quality on synthetic corpora.
 
-Builds a corpus from a synthetic AMASS-format archive with small shards (the real
-pipeline; at least 50 shards by default), then prints:
+Builds corpora from synthetic AMASS-format archives with the real pipeline, then prints:
 
 - verify cost: Corpus opening time and time to first batch with and without
   ``verify`` (sha256 of every shard, Parquet page checksums);
-- windows/s of ``make_loader`` for N = 81 and N = 351 with 0, 1 and 2 workers, the
-  per-sample path (``ds[i]``) and a plain vectorised NumPy gather of the same windows from
-  the same arrays in the same process (the ratio our/gather is the figure of merit);
-- distinct source sequences and subsets per batch of 512: ShardMixSampler (4 shards),
-  ShardPoolSampler at several pool sizes, and an ideal global shuffle.
+- windows/s for N = 81 and N = 351 (batch 512, training, random flips) of
+  ``PoseWindows.batch``, of a plain vectorised NumPy gather of the same windows from the
+  same arrays (the baseline; our/gather is the figure of merit), of the per-sample path
+  (``ds[i]``), of views drawn afresh (``views="fresh"``; the throughput corpus keeps its
+  world joints), and of ``make_loader`` with 0, 1 and 2 workers. Batch and gather are
+  timed alternately, batch by batch, and each batch's best of ``--repeats`` is kept, so
+  the ratio holds on a machine others share;
+- distinct source sequences and subsets per batch of 512 on a corpus of many short
+  sequences (``--div-*``, at least 50 shards) written in sorted and in mixed
+  (``shard_order: mixed``) input order: ShardMixSampler (4 shards), ShardPoolSampler at
+  several pool sizes (spread and plain within-shard order), and an ideal global shuffle.
 
-    python benchmarks/bench_loader.py --sequences 120 --seconds 6 --shard-frames 1500
+    python benchmarks/bench_loader.py --keep /tmp/bench_loader    # reuses built corpora
 """
 
 from __future__ import annotations
@@ -42,17 +47,25 @@ from mocap_pipeline.synthetic import write_all, write_archive
 SPECS = {81: WindowSpec(81, 2, (4, 10, 20)), 351: WindowSpec(351, 5, (5, 10, 20))}
 
 
-def build(work: Path, sequences: int, seconds: float, shard_frames: int) -> Path:
-    out = work / f"corpus_{sequences}_{seconds}_{shard_frames}"
+def build(work: Path, sequences: int, seconds: float, shard_frames: int, views: int = 4,
+          order: str = "sorted", keep_world: bool = False) -> Path:
+    """A corpus of `sequences` synthetic sequences of `seconds` each (built once per
+    setting under `work`, reused by later runs with the same --keep folder)."""
+    out = work / f"corpus_{sequences}_{seconds}_{shard_frames}_{views}_{order}_{keep_world}"
     if (out / "manifest.json").is_file():
         return out
     write_all(work / "models")
-    if not (work / "amass").exists():
-        write_archive(work / "amass", sequences, seconds, seed=0)
-    text = (DATA_DIR / "demo.yaml").read_text().replace(
-        "shard_frames: 5000", f"shard_frames: {shard_frames}")
+    archive = work / f"amass_{sequences}_{seconds}"
+    if not archive.exists():
+        write_archive(archive, sequences, seconds, seed=0)
+    text = (DATA_DIR / "demo.yaml").read_text() \
+        .replace("shard_frames: 5000", f"shard_frames: {shard_frames}") \
+        .replace("views_per_sequence: 4", f"views_per_sequence: {views}")
+    text += f"shard_order: {order}\nkeep_world: {str(keep_world).lower()}\n"
     (work / "bench_loader.yaml").write_text(text)
-    run(load_config(work / "bench_loader.yaml", output=str(out)), workers=2, progress=False)
+    cfg = load_config(work / "bench_loader.yaml", input=str(archive),
+                      body_models=str(work / "models"), output=str(out))
+    run(cfg, workers=2, progress=False)
     return out
 
 
@@ -90,29 +103,50 @@ def loader_rate(loader, limit: int) -> tuple[float, float]:
     return t1 - t0, n / max(time.perf_counter() - t1, 1e-9)
 
 
-def throughput(folder: Path, batches: int) -> None:
+def batch_rates(ds: PoseWindows, batches: list[np.ndarray], repeats: int
+                ) -> tuple[float, float]:
+    """(gather windows/s, PoseWindows.batch windows/s): each batch timed alternately,
+    best of `repeats` per batch (load from other processes only ever slows a run)."""
+    t_gather = t_ours = 0.0
+    for b in batches:
+        best_g = best_o = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            gather_rate(ds, [b])
+            t1 = time.perf_counter()
+            ds.batch(b)
+            t2 = time.perf_counter()
+            best_g, best_o = min(best_g, t1 - t0), min(best_o, t2 - t1)
+        t_gather, t_ours = t_gather + best_g, t_ours + best_o
+    n = sum(len(b) for b in batches)
+    return n / t_gather, n / t_ours
+
+
+def throughput(folder: Path, batches: int, repeats: int) -> None:
     torch.set_num_threads(1)
     print(f"threads: torch {torch.get_num_threads()}, OMP_NUM_THREADS="
           f"{os.environ.get('OMP_NUM_THREADS', 'unset')}; batch 512, train, flip random")
     for n, spec in SPECS.items():
-        corpus = Corpus(folder, "train", cache_shards=64)
+        corpus = Corpus(folder, "train", cache_shards=64, world=True)
         ds = PoseWindows(corpus, spec, train=True, flip="random")
         sampler = ShardPoolSampler(ds, 512, pool_shards=32)
         order = list(sampler.batches())[:batches]
-        for s in range(len(corpus.shards)):   # warm: every shard in memory, as in training
-            corpus.shard_arrays(s)
-        gather = gather_rate(ds, order)
-        t0 = time.perf_counter()
-        done = sum(len(ds.batch(b)["frame"]) for b in order)
-        ours = done / (time.perf_counter() - t0)
+        for b in order:  # warm: every shard read and prepared, as in a training epoch
+            ds.batch(b)
+        gather, ours = batch_rates(ds, order, repeats)
         t0 = time.perf_counter()
         single = order[0][:256]
         for i in single:
             ds[int(i)]
         per_sample = len(single) / (time.perf_counter() - t0)
+        fresh = PoseWindows(corpus, spec, train=True, flip="random", views="fresh")
+        t0 = time.perf_counter()
+        done = sum(len(fresh.batch(b)["frame"]) for b in order[:4])
+        fresh_rate = done / (time.perf_counter() - t0)
         print(f"N={n}: gather {gather:,.0f} windows/s; PoseWindows.batch {ours:,.0f} "
               f"(ratio {ours / gather:.2f}); per-sample ds[i] {per_sample:,.0f} "
-              f"(ratio {per_sample / gather:.3f})")
+              f"(ratio {per_sample / gather:.3f}); views='fresh' batch {fresh_rate:,.0f} "
+              f"(ratio {fresh_rate / gather:.3f})")
         for workers in (0, 1, 2):
             loader = make_loader(folder, "train", spec, 512, flip="random",
                                  num_workers=workers, pool_shards=32)
@@ -136,7 +170,7 @@ def verify_cost(folder: Path, label: str) -> None:
               f"{first:.2f} s; then {rate:,.0f} windows/s; 20 batches {total:.2f} s")
 
 
-def diversity(folder: Path, pools: list[int]) -> None:
+def diversity(folder: Path, pools: list[int], label: str) -> None:
     corpus = Corpus(folder, "train", cache_shards=max(pools), verify=False)
     ds = PoseWindows(corpus, SPECS[81])
     source, subset = [], []
@@ -156,8 +190,9 @@ def diversity(folder: Path, pools: list[int]) -> None:
     rng = np.random.default_rng(0)
     perm = rng.permutation(len(ds))
     g_src, g_sub = score([perm[a:a + 512] for a in range(0, len(perm), 512)])
-    print(f"diversity, {len(corpus.shards)} train shards, {len(set(source))} sequences, "
-          f"{len(set(subset))} subsets, {len(ds):,} windows; per batch of 512 (mean):")
+    print(f"diversity, {label} input order: {len(corpus.shards)} train shards, "
+          f"{len(set(source))} sequences, {len(set(subset))} subsets, {len(ds):,} windows; "
+          "per batch of 512 (mean):")
     print(f"  global shuffle: {g_src:.1f} sequences, {g_sub:.2f} subsets")
     mix = ShardMixSampler(ds, 4)
     order = np.fromiter(iter(mix), np.int64)
@@ -165,33 +200,48 @@ def diversity(folder: Path, pools: list[int]) -> None:
     print(f"  ShardMixSampler (4 shards): {src:.1f} sequences ({src / g_src:.0%}), "
           f"{sub:.2f} subsets ({sub / g_sub:.0%})")
     for pool in pools:
-        src, sub = score(list(ShardPoolSampler(ds, 512, pool).batches()))
-        print(f"  ShardPoolSampler (pool {pool}): {src:.1f} sequences ({src / g_src:.0%}), "
-              f"{sub:.2f} subsets ({sub / g_sub:.0%})")
+        for spread in (False, True):
+            src, sub = score(list(ShardPoolSampler(ds, 512, pool, spread=spread).batches()))
+            print(f"  ShardPoolSampler (pool {pool}, {'spread' if spread else 'plain'}): "
+                  f"{src:.1f} sequences ({src / g_src:.0%}), {sub:.2f} subsets "
+                  f"({sub / g_sub:.0%})")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sequences", type=int, default=120)
+    ap.add_argument("--sequences", type=int, default=120, help="throughput corpus")
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--shard-frames", type=int, default=1500)
+    ap.add_argument("--div-sequences", type=int, default=2000, help="diversity corpus")
+    ap.add_argument("--div-seconds", type=float, default=1.0)
+    ap.add_argument("--div-shard-frames", type=int, default=1000)
     ap.add_argument("--batches", type=int, default=30, help="batches timed per setting")
-    ap.add_argument("--pools", type=int, nargs="+", default=[4, 8, 16, 32, 64])
+    ap.add_argument("--repeats", type=int, default=5, help="timings per batch (best kept)")
+    ap.add_argument("--pools", type=int, nargs="+", default=[8, 16, 32])
+    ap.add_argument("--skip", nargs="*", default=[], choices=["verify", "speed", "diversity"])
     ap.add_argument("--demo", help="also measure verify cost on this (demo) corpus folder")
     ap.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
     args = ap.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench_loader_"))
     t0 = time.perf_counter()
-    folder = build(work, args.sequences, args.seconds, args.shard_frames)
+    folder = build(work, args.sequences, args.seconds, args.shard_frames, keep_world=True)
     size = sum(p.stat().st_size for p in folder.glob("shard-*"))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"torch {torch.__version__}; corpus {folder} ({len(list(folder.glob('shard-*')))} "
           f"shards, {size / 1e6:.1f} MB) ready in {time.perf_counter() - t0:.1f} s")
-    if args.demo:
-        verify_cost(Path(args.demo), "demo corpus")
-    verify_cost(folder, "bench corpus")
-    throughput(folder, args.batches)
-    diversity(folder, args.pools)
+    if "verify" not in args.skip:
+        if args.demo:
+            verify_cost(Path(args.demo), "demo corpus")
+        verify_cost(folder, "bench corpus")
+    if "speed" not in args.skip:
+        throughput(folder, args.batches, args.repeats)
+    if "diversity" not in args.skip:
+        for order in ("sorted", "mixed"):
+            t0 = time.perf_counter()
+            div = build(work, args.div_sequences, args.div_seconds, args.div_shard_frames,
+                        views=1, order=order)
+            print(f"diversity corpus ({order}) ready in {time.perf_counter() - t0:.1f} s")
+            diversity(div, args.pools, order)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
 """Plan -> tasks -> execute -> manifest, on one process, joblib workers or a Dask cluster.
 
 - Plan: the sorted input files (or, with ``shard_order: mixed``, a seeded permutation of
-  them), grouped in order into tasks of about ``shard_frames`` output frames (estimated
-  from the files' headers). The plan depends only on the inputs and the config, never on
-  the worker count, so shards are the same however they are run.
+  them within each split, one split per shard), grouped in order into tasks of about
+  ``shard_frames`` output frames (estimated from the files' headers). The plan depends
+  only on the inputs and the config, never on the worker count, so shards are the same
+  however they are run.
 - Execute: each task converts its files and writes one shard under a temporary name,
   renamed when complete, then a part-manifest ``parts/<shard>.json`` (also atomic).
 - Resume: a task whose part-manifest records the same task key (config hash, package and
@@ -47,7 +48,7 @@ from .sources.amass import (
     header_frames,
     list_archive,
 )
-from .sources.splits import NOT_IN_TABLE, load_split_table, split_problems
+from .sources.splits import NOT_IN_TABLE, assign_split, load_split_table, split_problems
 from .storage import (
     clean_temporaries,
     exclusive,
@@ -102,9 +103,15 @@ def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     group: list[str] = []
     total = 0
     relpaths = list_archive(root, cfg.follow_symlinks_outside)
+    split = [""] * len(relpaths)  # sorted order: shards may straddle splits, as before
     if cfg.shard_order == "mixed":
-        relpaths = mixed_order(relpaths, cfg.seed)
-    for rel in relpaths:
+        table = load_split_table(cfg.splits, cfg.source)
+        relpaths = mixed_order(relpaths, cfg.seed, table)
+        split = [_split_of(rel, table) for rel in relpaths]
+    for k, rel in enumerate(relpaths):
+        if group and split[k] != split[k - 1]:  # mixed: one split per shard
+            tasks.append(Task(len(tasks), tuple(group), total))
+            group, total = [], 0
         group.append(rel)
         total += estimate_frames(root / rel, cfg)
         if total >= cfg.shard_frames:
@@ -115,15 +122,27 @@ def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     return tasks
 
 
-def mixed_order(relpaths: Sequence[str], seed: int) -> list[str]:
-    """The inputs in a seeded pseudo-random order (by sha256 of the seed and the relative
-    path): each shard then holds inputs from across the archive (subsets, subjects), not
-    one subset, and the order depends only on the seed and the paths (never on the
-    listing order, the machine or the worker count)."""
-    def key(rel: str) -> bytes:
-        return hashlib.sha256(f"shard-order\0{seed}\0{rel}".encode()).digest()
+def mixed_order(relpaths: Sequence[str], seed: int, splits: dict | None = None
+                ) -> list[str]:
+    """The inputs split by split (train, val, test, others; by the split table ``splits``)
+    and, within a split, in a seeded pseudo-random order (by sha256 of the seed and the
+    relative path): each shard then holds inputs of one split from across the archive
+    (subsets, subjects), and the order depends only on the seed, the table and the paths
+    (never on the listing order, the machine or the worker count)."""
+    rank = {"train": 0, "val": 1, "test": 2}
+
+    def key(rel: str) -> tuple[int, str, bytes]:
+        split = _split_of(rel, splits)
+        return (rank.get(split, 3), split,
+                hashlib.sha256(f"shard-order\0{seed}\0{rel}".encode()).digest())
 
     return sorted(relpaths, key=key)
+
+
+def _split_of(relpath: str, splits: dict | None) -> str:
+    """The split of an input, from its subset (first path component), as ``convert``
+    assigns it."""
+    return assign_split(relpath.split("/", 1)[0] if "/" in relpath else "", splits)
 
 
 def models_digest(folder: str | Path) -> str:

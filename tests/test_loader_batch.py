@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, make_loader
+from mocap_pipeline.loader import Corpus, PoseWindows, ShardPoolSampler, WindowSpec, make_loader
+from mocap_pipeline.loader.samplers import spread_order
 
 
 @pytest.fixture(scope="module", params=["parquet", "hdf5"])
@@ -85,3 +86,39 @@ def test_loader_batches_are_the_reference_samples(corpus, workers, train):
             assert_same(batch, [ref[i] for i in idx])
         seen += idx
     assert sorted(seen) == list(range(len(ref)))
+
+
+def test_spread_order_spaces_each_group_evenly():
+    rng = np.random.default_rng(3)
+    # equal groups: every block of `groups` consecutive items holds each group once
+    groups, size = 7, 5
+    group = np.repeat(np.arange(groups), size)
+    order = spread_order(np.arange(len(group)), group, rng)
+    assert sorted(order.tolist()) == list(range(len(group)))
+    for block in range(size):
+        assert sorted(group[order[block * groups:(block + 1) * groups]]) == list(range(groups))
+    # unequal groups: every prefix holds each group in proportion, to within 2 items
+    group = np.repeat(np.arange(4), [1, 3, 10, 30])
+    order = spread_order(np.arange(len(group)), group, rng)
+    for t in range(1, len(group) + 1):
+        for g, m in enumerate([1, 3, 10, 30]):
+            count = sum(1 for i in order[:t] if group[i] == g)
+            assert abs(count - t * m / len(group)) <= 2, (t, g)
+
+
+@pytest.mark.parametrize("spread", [True, False])
+def test_pool_sampler_serves_every_sample_once(corpus, spread):
+    ds = PoseWindows(corpus, WindowSpec(27, 1, (1, 3)), centre_stride=2)
+    sampler = ShardPoolSampler(ds, 64, pool_shards=2, seed=1, spread=spread)
+    batches = list(sampler.batches())
+    assert sorted(np.concatenate(batches).tolist()) == list(range(len(ds)))
+    assert all(len(b) == 64 for b in batches[:-1])
+
+
+def test_prepared_shards_stay_within_the_cache_size(corpus):
+    """Batches keep one prepared copy per cached shard and none of the raw arrays."""
+    ds = PoseWindows(Corpus(corpus.folder, None, cache_shards=2), flip="random")
+    for a in range(0, len(ds), 997):
+        ds.batch(np.arange(a, min(a + 512, len(ds))))
+    assert len(ds.corpus.shards) > 2
+    assert len(ds._prepared._items) == 2 and not ds.corpus._cache

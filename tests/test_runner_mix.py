@@ -14,6 +14,7 @@ import pytest
 from mocap_pipeline.config import load_config
 from mocap_pipeline.runner import mixed_order, plan, run
 from mocap_pipeline.sources.amass import list_archive
+from mocap_pipeline.sources.splits import load_split_table
 
 SUBSETS = ("CMU", "KIT", "SFU")
 
@@ -31,13 +32,13 @@ def digest(folder: Path) -> dict:
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory, demo_archive, model_dir):
     """(config path, reference corpus) of three subsets of the demo archive, mixed, in
-    shards of about 150 frames, made with one worker."""
+    shards of about 250 frames, made with one worker."""
     root = tmp_path_factory.mktemp("mixed")
     for subset in SUBSETS:
         shutil.copytree(demo_archive / subset, root / "amass" / subset)
     path = root / "mixed.yaml"
     path.write_text(f"input: amass\nbody_models: {model_dir}\noutput: ref\nrig: h36m\n"
-                    "views_per_sequence: 1\nshard_frames: 150\nseed: 7\n"
+                    "views_per_sequence: 1\nshard_frames: 250\nseed: 7\n"
                     "shard_order: mixed\n")
     run(load_config(path), workers=1, progress=False)
     return path, root / "ref"
@@ -46,12 +47,21 @@ def mixed(tmp_path_factory, demo_archive, model_dir):
 def test_plan_follows_the_seeded_order(mixed):
     cfg = load_config(mixed[0])
     listed = list_archive(cfg.input)
-    flat = [rel for task in plan(cfg) for rel in task.relpaths]
+    table = load_split_table(cfg.splits)
+    tasks = plan(cfg)
+    flat = [rel for task in tasks for rel in task.relpaths]
     assert sorted(flat) == listed and flat != listed
-    assert flat == mixed_order(listed[::-1], 7)      # whatever order the paths come in
-    assert mixed_order(listed, 8) != flat            # another seed, another order
-    subsets = [{rel.split("/")[0] for rel in task.relpaths} for task in plan(cfg)]
-    assert max(len(s) for s in subsets) >= 2         # shards mix subsets
+    assert flat == mixed_order(listed[::-1], 7, table)   # whatever order paths come in
+    assert mixed_order(listed, 8, table) != flat         # another seed, another order
+    subsets = [{rel.split("/")[0] for rel in task.relpaths} for task in tasks]
+    assert max(len(s) for s in subsets) >= 2             # shards mix subsets
+    # ... of one split each (the split the run recorded for each input), train first
+    manifest = json.loads((mixed[1] / "manifest.json").read_text())
+    split = {i["relpath"]: i["split"] for i in manifest["inputs"] if i["status"] == "ok"}
+    per_task = [{split[r] for r in t.relpaths if r in split} for t in tasks]
+    assert all(len(s) <= 1 for s in per_task) and {"train", "val"} <= set().union(*per_task)
+    seen = [s.pop() for s in per_task if s]
+    assert seen == sorted(seen, key=["train", "val", "test"].index)
     sorted_cfg = load_config(mixed[0], shard_order="sorted")
     assert [r for t in plan(sorted_cfg) for r in t.relpaths] == listed
     assert sorted_cfg.sha256() != cfg.sha256()

@@ -41,6 +41,7 @@ class _Shard:
     stat: tuple[int, int] = (0, 0)   # (bytes, mtime ns) when it was checked
     starts: np.ndarray | None = None  # (n,) first frame of those clips in the shard's frames
     frames: int = 0                   # frames of the whole shard (every split)
+    sources: np.ndarray | None = None  # (n,) relpath (source sequence) of those clips
 
 
 class ShardIntegrityError(ConfigError):
@@ -126,12 +127,12 @@ class Corpus:
                               "the pipeline config (or use the stored views)")
         self.shards: list[_Shard] = []
         for s, stat in zip(listed, stats, strict=True):
-            lengths, split = self._clip_table(s)
+            lengths, split, relpaths = self._clip_table(s)
             keep = np.nonzero([wanted is None or x in wanted for x in split])[0]
             if len(keep):
                 starts = np.concatenate([[0], np.cumsum(lengths)])[keep]
                 self.shards.append(_Shard(self.folder / s["path"], keep, lengths[keep], stat,
-                                          starts, int(lengths.sum())))
+                                          starts, int(lengths.sum()), relpaths[keep]))
         self.cache_shards = cache_shards
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
 
@@ -154,10 +155,11 @@ class Corpus:
                 raise _refuse(path, "sha256", "its bytes differ from the checksum in "
                               "manifest.json (corrupt, or another file under this name)")
 
-    def _clip_table(self, shard: dict) -> tuple[np.ndarray, np.ndarray]:
+    def _clip_table(self, shard: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         path = self.folder / shard["path"]
         try:
-            data = read_shard_data(path, verify=self.verify, only=("num_frames", "split"))
+            data = read_shard_data(path, verify=self.verify,
+                                   only=("num_frames", "split", "relpath"))
         except Exception as error:  # any reader failure (BadInput, Arrow, HDF5, CRC)
             raise _refuse(path, "read", f"unreadable ({_first_line(error)})") from error
         meta = data.meta
@@ -171,7 +173,8 @@ class Corpus:
         if len(lengths) != shard["clips"] or int(lengths.sum()) != shard["frames"]:
             raise _refuse(path, "counts", f"holds {len(lengths)} clips / {int(lengths.sum())}"
                           f" frames, manifest.json says {shard['clips']} / {shard['frames']}")
-        return lengths, np.asarray(data.columns["split"], dtype=object)
+        return lengths, np.asarray(data.columns["split"], dtype=object), \
+            np.asarray(data.columns["relpath"], dtype=object)
 
     @property
     def num_clips(self) -> int:

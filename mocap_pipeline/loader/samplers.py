@@ -58,10 +58,15 @@ class ShardPoolSampler(Sampler[list[int]]):
     memory is bounded by ``pool_shards`` shards per process). Each batch's indices are
     sorted (shard-major), which ``PoseWindows.batch`` gathers fastest. shuffle=False: the
     samples in order, in consecutive batches.
+
+    spread (default): each shard's samples are served in an order where every source
+    sequence's samples are evenly spaced (``spread_order``), so the part of a shard one
+    batch takes holds as many different sequences as it can; else a plain permutation.
     """
 
     def __init__(self, dataset: PoseWindows, batch_size: int = 512, pool_shards: int = 32,
-                 seed: int = 0, shuffle: bool = True, drop_last: bool = False) -> None:
+                 seed: int = 0, shuffle: bool = True, drop_last: bool = False,
+                 spread: bool = True) -> None:
         if pool_shards < 1 or batch_size < 1:
             raise ConfigError("pool_shards and batch_size must be positive")
         if dataset.corpus.cache_shards < pool_shards:
@@ -69,7 +74,11 @@ class ShardPoolSampler(Sampler[list[int]]):
                               f"{pool_shards} (has {dataset.corpus.cache_shards})")
         self.dataset, self.batch_size, self.pool = dataset, batch_size, pool_shards
         self.seed, self.shuffle, self.drop_last, self.epoch = seed, shuffle, drop_last, 0
+        self.spread = spread
         self._ranges = ShardMixSampler(dataset, 1, seed, shuffle)._ranges
+        sources = np.concatenate([s.sources for s in dataset.corpus.shards]) \
+            if dataset.corpus.shards else np.zeros(0, object)
+        self._entry_source = np.unique(sources, return_inverse=True)[1].reshape(-1)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -101,7 +110,7 @@ class ShardPoolSampler(Sampler[list[int]]):
         nxt, pending = 0, []
         while True:
             while len(pool) < self.pool and nxt < len(queue):
-                pool.append(rng.permutation(queue[nxt]))
+                pool.append(self._shard_order(queue[nxt], rng))
                 nxt += 1
             if not pool:
                 break
@@ -119,6 +128,31 @@ class ShardPoolSampler(Sampler[list[int]]):
             rest = np.concatenate(pending)
             if len(rest):
                 yield np.sort(rest)
+
+
+    def _shard_order(self, indices: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if not self.spread:
+            return rng.permutation(indices)
+        entry = np.searchsorted(self.dataset._starts, indices, side="right") - 1
+        return spread_order(indices, self._entry_source[entry], rng)
+
+
+def spread_order(items: np.ndarray, group: np.ndarray, rng: np.random.Generator
+                 ) -> np.ndarray:
+    """A random order of ``items`` (n,) in which the items of each group (``group`` (n,)
+    ids) are evenly spaced: the k-th of a group's m items sits near position
+    ``(k + u) / m`` of the order (u random per group, the items of a group in random
+    order), so any stretch of the order holds groups in proportion to their sizes."""
+    shuffled = rng.permutation(len(items))
+    items, group = items[shuffled], group[shuffled]
+    by = np.argsort(group, kind="stable")
+    cuts = np.flatnonzero(np.diff(group[by])) + 1
+    starts = np.r_[0, cuts]
+    sizes = np.diff(np.r_[starts, len(items)])
+    rank = np.arange(len(items)) - np.repeat(starts, sizes)
+    key = np.empty(len(items))
+    key[by] = (rank + np.repeat(rng.random(len(starts)), sizes)) / np.repeat(sizes, sizes)
+    return items[np.argsort(key, kind="stable")]
 
 
 class ShardStream(IterableDataset):

@@ -133,13 +133,8 @@ class FreshViews:
         for cam in np.unique(cams[feasible]):
             sel = np.flatnonzero(feasible & (cams == cam))
             camera = self.rig.cameras[int(cam)]
-            turn3 = np.zeros((len(sel), 3, 3))
-            turn3[:, :2, :2], turn3[:, 2, 2] = turn[sel], 1.0
-            moved = np.einsum("pij,pcnj->pcni", turn3, coarse[pending[sel]])
-            moved = moved[:, None] + np.pad(targets[sel], ((0, 0), (0, 0), (0, 1)))[
-                :, :, None, None]                                           # (p, K, C, J, 3)
-            ok = camera.visible(camera.world_to_camera(moved), self.settings.margin_px,
-                                self.settings.near_m).all(axis=(2, 3))       # (p, K)
+            ok = self._candidates_visible(camera, coarse[pending[sel]], turn[sel],
+                                          targets[sel])                     # (p, K)
             hit = np.flatnonzero(ok.any(1))
             first = np.argmax(ok[hit], 1)
             i = pending[sel[hit]]
@@ -152,6 +147,18 @@ class FreshViews:
             for j in np.flatnonzero(full):  # the full check, on what ``project`` computes
                 found[int(i[j])] = (int(cam), float(yaw[j]), offset[j])
         return found
+
+    def _candidates_visible(self, camera, coarse: np.ndarray, turn: np.ndarray,
+                            targets: np.ndarray) -> np.ndarray:
+        """(p, K) bool: the coarse frames (p, C, J, 3) (relative to the pivot), turned by
+        ``turn`` (p, 2, 2) and moved to each floor point of ``targets`` (p, K, 2), are
+        all visible (the cheap check before the full one)."""
+        turn3 = np.zeros((len(turn), 3, 3))
+        turn3[:, :2, :2], turn3[:, 2, 2] = turn, 1.0
+        moved = np.einsum("pij,pcnj->pcni", turn3, coarse)[:, None] + np.pad(
+            targets, ((0, 0), (0, 0), (0, 1)))[:, :, None, None]          # (p, K, C, J, 3)
+        return camera.visible(camera.world_to_camera(moved), self.settings.margin_px,
+                              self.settings.near_m).all(axis=(2, 3))
 
     # ------------------------------------------------------------------ projecting
 

@@ -4,6 +4,9 @@ keep every joint in the image, change each epoch, and the batch equals the sampl
 
 from __future__ import annotations
 
+import json
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -114,3 +117,29 @@ def test_fresh_views_need_world_joints(parquet_corpus):
         Corpus(parquet_corpus[0], None, world=True)
     with pytest.raises(ConfigError, match="world=True"):
         PoseWindows(Corpus(parquet_corpus[0], None), SPEC, views="fresh")
+
+
+def test_view_rule_corpora_get_root_depths_in_their_range(world_corpus, tmp_path):
+    """A corpus placed by the 'view' rule (root anywhere, its depth in a range) gets fresh
+    views by that rule: every frame's root depth in [min, max], every joint in view."""
+    folder = tmp_path / "view-rule"
+    shutil.copytree(world_corpus, folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["config"]["placement"].update(method="view", min_root_depth_m=3.5,
+                                           max_root_depth_m=6.0)
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    ds = windows(folder, flip="none")
+    batch = ds.batch(sample_indices(ds))
+    fresh = batch["view_camera"] >= 0
+    assert fresh.float().mean() > 0.9
+    depth = batch["root_3d"][fresh][..., 2]
+    assert bool(((depth >= 3.5) & (depth <= 6.0)).all())
+    rig = load_rig("h36m")
+    for k in torch.nonzero(fresh).flatten()[:20].tolist():
+        camera = rig.cameras[int(batch["view_camera"][k])]
+        cam3d = (batch["pose_3d"][k] + batch["root_3d"][k][:, None]).numpy()
+        assert camera.visible(cam3d, 10.0, 0.5).all()
+    manifest["config"]["placement"]["method"] = "grid"
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match="placement.method"):
+        windows(folder)

@@ -4,12 +4,15 @@ true`` corpus stores (as the authors draw one of the Human3.6M cameras per windo
 A window's world joints (its M grid frames, z-up metres, as stored: already placed for the
 stored view) are placed again by the pipeline's rule (``placement``): turned by a yaw about
 the vertical line through the centre of the root's x-y bounding box, that centre moved to
-a floor point inside the rig's region, the root path kept within the region grown by
-``root_slack_m``, and accepted only when every joint of every grid frame is more than
+a floor point, and accepted only when every joint of every grid frame is more than
 ``near_m`` in front of the camera and inside the image with ``margin_px`` to spare (with
-and without lens distortion: ``Camera.visible``). Each attempt draws a camera of the rig
-and a yaw, then ``candidates`` floor points checked on a few frames; up to
-``max_retries`` attempts. A window no attempt places keeps its stored view.
+and without lens distortion: ``Camera.visible``). Where the floor point may be follows
+the corpus's ``placement.method``: ``region`` (inside the rig's region, the root path
+within the region grown by ``root_slack_m``) or ``view`` (anywhere, with every frame's
+root depth in [``min_root_depth_m``, ``max_root_depth_m``]; points are drawn in the
+camera's field of view at those depths, not from the pipeline's exact offset polygons).
+Each attempt draws a camera of the rig and a yaw, then ``candidates`` floor points checked
+on a few frames; up to ``max_retries`` attempts. A window no attempt places keeps its stored view.
 
 The draws are a pure function of (seed, epoch, sample index) (``windows.sample_words``),
 so a batch and the samples one by one get the same views, and each epoch new ones. The
@@ -60,13 +63,19 @@ class FreshViews:
     rig: the corpus's rig. settings: its placement settings (margin_px, near_m,
     root_slack_m, max_retries are used). root: the root joint's index. candidates: floor
     points tried per attempt (as the pipeline's placement). coarse_frames: grid frames the
-    candidates are checked on before the full check.
+    candidates are checked on before the full check. method: the corpus's placement rule,
+    "region" (floor points in the rig's region, the root within root_slack_m of it) or
+    "view" (the root may leave the region; floor points drawn in the camera's field of
+    view at root depths ``root_depth_m`` (min, max) metres, which every frame's root depth
+    must also keep).
     """
 
     def __init__(self, rig: Rig, settings: PlacementConfig, root: int, candidates: int = 8,
-                 coarse_frames: int = 8) -> None:
+                 coarse_frames: int = 8, method: str = "region",
+                 root_depth_m: tuple[float, float] = (3.0, 10.0)) -> None:
         self.rig, self.settings, self.root = rig, settings, root
         self.candidates, self.coarse = candidates, coarse_frames
+        self.method, self.root_depth_m = method, root_depth_m
         self.intrinsics = np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
                                     for c in rig.cameras], np.float32)      # (C, 6)
 
@@ -87,7 +96,13 @@ class FreshViews:
         settings = PlacementConfig(**{key: placement.get(key, getattr(defaults, key))
                                       for key in ("margin_px", "near_m", "max_retries",
                                                   "root_slack_m")})
-        return cls(rig, settings, root)
+        method = str(placement.get("method", "region"))
+        if method not in ("region", "view"):
+            raise ConfigError(f"{where}: key 'config.placement.method' = {method!r}: views "
+                              "can be drawn afresh for the 'region' and 'view' rules only")
+        depth = (float(placement.get("min_root_depth_m", 3.0)),
+                 float(placement.get("max_root_depth_m", 10.0)))
+        return cls(rig, settings, root, method=method, root_depth_m=depth)
 
     # ------------------------------------------------------------------ drawing
 
@@ -123,16 +138,18 @@ class FreshViews:
         yaws = -math.pi + 2 * math.pi * u[:, 1]
         c, s = np.cos(yaws), np.sin(yaws)
         turn = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (P, 2, 2)
-        turned = np.einsum("pij,pmj->pmi", turn, relative[pending, :, self.root, :2])
-        region, slack = self.rig.region, self.settings.root_slack_m
-        lo = np.maximum(region.lo_m, region.lo_m - slack - turned.min(1))   # (P, 2)
-        hi = np.minimum(region.hi_m, region.hi_m + slack - turned.max(1))
-        feasible = (lo <= hi).all(1)
-        targets = lo[:, None] + u[:, 2:].reshape(-1, k, 2) * (hi - lo)[:, None]  # (P, K, 2)
+        draws = u[:, 2:].reshape(-1, k, 2)                                   # (P, K, 2)
+        if self.method == "region":
+            targets, feasible = self._region_targets(
+                turn, relative[pending, :, self.root, :2], draws)
+        else:
+            targets, feasible = np.empty_like(draws), np.ones(len(pending), bool)
         found: dict[int, tuple[int, float, np.ndarray]] = {}
         for cam in np.unique(cams[feasible]):
             sel = np.flatnonzero(feasible & (cams == cam))
             camera = self.rig.cameras[int(cam)]
+            if self.method == "view":
+                targets[sel] = self._view_targets(camera, draws[sel])
             ok = self._candidates_visible(camera, coarse[pending[sel]], turn[sel],
                                           targets[sel])                     # (p, K)
             hit = np.flatnonzero(ok.any(1))
@@ -144,9 +161,36 @@ class FreshViews:
             placed = camera.world_to_camera(_place(world_m[i], yaw, offset))
             full = camera.visible(placed, self.settings.margin_px,
                                   self.settings.near_m).all(axis=(1, 2))
+            if self.method == "view":
+                depth = placed[:, :, self.root, 2]
+                full &= ((depth >= self.root_depth_m[0])
+                         & (depth <= self.root_depth_m[1])).all(1)
             for j in np.flatnonzero(full):  # the full check, on what ``project`` computes
                 found[int(i[j])] = (int(cam), float(yaw[j]), offset[j])
         return found
+
+    def _region_targets(self, turn: np.ndarray, root_xy: np.ndarray, draws: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """The region rule: floor points (P, K, 2) for the pivot, uniform in the box that
+        keeps it in the rig's region and the turned root path (P, M, 2) within
+        root_slack_m of it, from draws (P, K, 2) in [0, 1); and (P,) whether any exists."""
+        turned = np.einsum("pij,pmj->pmi", turn, root_xy)
+        region, slack = self.rig.region, self.settings.root_slack_m
+        lo = np.maximum(region.lo_m, region.lo_m - slack - turned.min(1))   # (P, 2)
+        hi = np.minimum(region.hi_m, region.hi_m + slack - turned.max(1))
+        return lo[:, None] + draws * (hi - lo)[:, None], (lo <= hi).all(1)
+
+    def _view_targets(self, camera, draws: np.ndarray) -> np.ndarray:
+        """The view rule's floor points (p, K, 2): at a ground distance from the camera in
+        the root depth range, within the camera's horizontal field of view, from draws
+        (p, K, 2) in [0, 1) (the depth and visibility checks then decide)."""
+        centre, axis = camera.centre_m[:2], camera.axis_world[:2]
+        heading = math.atan2(axis[1], axis[0])
+        half_fov = math.atan2(camera.width / 2, camera.fx)
+        near, far = self.root_depth_m
+        distance = near + (far - near) * draws[..., 0]
+        angle = heading + half_fov * (2 * draws[..., 1] - 1)
+        return centre + distance[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
 
     def _candidates_visible(self, camera, coarse: np.ndarray, turn: np.ndarray,
                             targets: np.ndarray) -> np.ndarray:

@@ -122,3 +122,15 @@ def test_prepared_shards_stay_within_the_cache_size(corpus):
         ds.batch(np.arange(a, min(a + 512, len(ds))))
     assert len(ds.corpus.shards) > 2
     assert len(ds._prepared._items) == 2 and not ds.corpus._cache
+
+
+def test_batches_built_in_shared_memory_are_the_same(corpus):
+    """DataLoader workers build batches straight into shared memory (no copy when they
+    hand them over); the values are those of an ordinary batch."""
+    ds = PoseWindows(corpus, WindowSpec(27, 1, (1, 3)), flip="random", seed=2)
+    idx = np.arange(0, len(ds), 37)
+    plain = ds.batch(idx)
+    ds.shared_outputs = True
+    shared = ds.batch(idx)
+    assert shared["pose_3d"].is_shared() and not plain["pose_3d"].is_shared()
+    assert all(torch.equal(shared[k], plain[k]) for k in plain)

@@ -74,6 +74,8 @@ class PoseWindows(Dataset):
         self._e_shard_frames = np.array([corpus.shards[si].frames for si, _ in self._where],
                                         dtype=np.int64)
         self._prepared = PreparedCache(corpus.cache_shards)
+        #: build batches in shared memory (set in DataLoader workers: no copy on hand-over)
+        self.shared_outputs = False
 
     def __len__(self) -> int:
         return int(self._starts[-1])
@@ -186,14 +188,10 @@ class PoseWindows(Dataset):
             out = self._fresh(idx, entry, shard, frame, mask, flip)
         else:
             out = self._gather(entry, shard, frame, mask, flip)
-        extra = {k: torch.from_numpy(out[k]) for k in
-                 ("view_camera", "view_yaw_rad", "view_offset_m") if k in out}
-        return extra | {
-            "pose_2d": torch.from_numpy(out["pose_2d"]),
+        out = {k: v if isinstance(v, torch.Tensor) else torch.from_numpy(v)
+               for k, v in out.items()}
+        return out | {
             "keyframe_mask": torch.from_numpy(mask),
-            "pose_3d": torch.from_numpy(out["pose_3d"]),
-            "root_3d": torch.from_numpy(out["root_3d"]),
-            "camera": torch.from_numpy(out["camera"]),
             "in_stride": torch.from_numpy(s_in),
             "clip": torch.from_numpy(self._e_clip[entry]),
             "frame": torch.from_numpy(centre),
@@ -232,10 +230,9 @@ class PoseWindows(Dataset):
         if mirrored:
             fidx += frames * flip[:, None]                   # the mirrored copies
         idx2d = np.where(mask, fidx, frames * (1 + mirrored))   # the zero frame
-        p2d = np.empty((b, m, nj, 2), np.float32)
-        p3d = np.empty((b, m, nj, 3), np.float32)
-        root = np.empty((b, m, 3), np.float32)
-        camera = np.empty((b, 6), np.float32)
+        tensors, (p2d, p3d, root, camera) = zip(*(
+            _buffer(shape, self.shared_outputs)
+            for shape in ((b, m, nj, 2), (b, m, nj, 3), (b, m, 3), (b, 6))), strict=True)
         cuts = np.flatnonzero(np.diff(shard)) + 1
         for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
             prep = self._prepared.get(self.corpus, int(shard[a]), mirrored)
@@ -245,7 +242,7 @@ class PoseWindows(Dataset):
             np.take(prep.rel3d, fidx[a:z], axis=0, out=p3d[a:z], mode="clip")
             np.take(prep.root, fidx[a:z], axis=0, out=root[a:z], mode="clip")
             np.take(prep.norm2d, idx2d[a:z], axis=0, out=p2d[a:z], mode="clip")
-        return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}
+        return dict(zip(("pose_2d", "pose_3d", "root_3d", "camera"), tensors, strict=True))
 
     def _fresh(self, idx: np.ndarray, entry: np.ndarray, shard: np.ndarray,
                frame: np.ndarray, mask: np.ndarray, flip: np.ndarray) -> dict[str, np.ndarray]:
@@ -291,3 +288,16 @@ def _windows(j2d: np.ndarray, j3d: np.ndarray, camera: np.ndarray, mask: np.ndar
         root[f] *= np.array([-1.0, 1.0, 1.0], np.float32)
     p2d[~mask] = 0.0
     return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}
+
+
+def _buffer(shape: tuple[int, ...], shared: bool) -> tuple[torch.Tensor, np.ndarray]:
+    """An uninitialised float32 tensor and its NumPy view; shared: in shared memory from
+    the start, so that a DataLoader worker hands it over without copying it (torch would
+    otherwise copy every tensor of a batch into new shared memory)."""
+    if not shared:
+        array = np.empty(shape, np.float32)
+        return torch.from_numpy(array), array
+    # torch's own constructor of shared storage (what ``share_memory_`` uses, minus the copy)
+    storage = torch.UntypedStorage._new_shared(4 * math.prod(shape))
+    tensor = torch.empty(0, dtype=torch.float32).set_(storage, 0, shape)
+    return tensor, tensor.numpy()

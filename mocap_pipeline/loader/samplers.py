@@ -183,6 +183,7 @@ class ShardStream(IterableDataset):
     def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
         info = get_worker_info()
         worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
+        self.dataset.shared_outputs = info is not None
         if isinstance(self.sampler, ShardPoolSampler):
             for batch in self.sampler.batches(worker, workers):
                 yield self.dataset.batch(batch)

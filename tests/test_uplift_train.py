@@ -192,6 +192,29 @@ def test_in_batch_flips_use_every_window_once_per_pass(train_windows):
     assert torch.equal(w["pose_2d"], b0["pose_2d"][0])
 
 
+@pytest.mark.parametrize("separate_flips, in_batch", [(True, False), (False, True)])
+def test_stream_batches_equal_the_windows_one_by_one(train_windows, separate_flips, in_batch):
+    """The batched build equals ds[i] row by row, each under its own epoch (2 pass +
+    mirrored), the mirrors applied after; steps that span two passes included."""
+    ds = train_windows
+    stream = WindowStream(ds, 16, separate_flips=separate_flips, seed=5)
+    batches = StreamBatches(ds, stream, in_batch, ds.corpus.flip_perm)
+    perm = torch.as_tensor(ds.corpus.flip_perm)
+    for step in (0, 1, -(-len(ds) // 16) - 1, -(-len(ds) // 16)):
+        b = batches[step]
+        index, mirrored, passes = stream.windows(step)
+        for r, (i, m, p) in enumerate(zip(index, mirrored, passes, strict=True)):
+            ds.set_epoch(2 * int(p) + int(m))
+            w = ds[int(i)]
+            p2, p3 = w["pose_2d"], w["pose_3d"]
+            if m:
+                f2, f3 = mirror(p2[None], p3[None], perm)
+                p2, p3 = f2[0], f3[0]
+            assert torch.equal(b["pose_2d"][r], p2) and torch.equal(b["pose_3d"][r], p3)
+            assert torch.equal(b["keyframe_mask"][r], w["keyframe_mask"])
+            assert int(b["clip"][r]) == int(w["clip"]) and int(b["frame"][r]) == int(w["frame"])
+
+
 def test_flips_as_separate_samples_use_each_window_plain_and_mirrored_once(train_windows):
     """The N = 81 recipe: each window once plain, once mirrored per pass, in one shuffle;
     mirrored rows are the mirror image of the window (own stride / phase draw)."""

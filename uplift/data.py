@@ -109,12 +109,7 @@ class StreamBatches(Dataset):
 
     def __getitem__(self, step: int) -> dict[str, torch.Tensor]:
         index, mirrored, passes = self.stream.windows(int(step))
-        rows = []
-        for i, m, p in zip(index.tolist(), mirrored.tolist(), passes.tolist(), strict=True):
-            self.dataset.set_epoch(2 * p + int(m))
-            rows.append(self.dataset[i])
-        batch = {k: torch.stack([r[k] for r in rows])
-                 for k in ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame")}
+        batch = _stack_rows(self.dataset, index, 2 * passes + mirrored.astype(np.int64))
         batch["index"] = torch.as_tensor(index)
         batch["mirrored"] = torch.as_tensor(mirrored)
         batch["pass"] = torch.as_tensor(passes)
@@ -130,6 +125,26 @@ class StreamBatches(Dataset):
                      **{k: torch.cat([batch[k], batch[k]])
                         for k in ("keyframe_mask", "clip", "frame", "index", "pass")}}
         return batch
+
+
+_ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame")
+
+
+def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray
+                ) -> dict[str, torch.Tensor]:
+    """``dataset[index[r]]`` under epoch ``epochs[r]`` for every row r, stacked: built with
+    the dataset's batched path, one call per distinct epoch (a step spans one or two
+    passes, plain and mirrored), then put back in row order."""
+    out: dict[str, torch.Tensor] = {}
+    for epoch in np.unique(epochs):
+        rows = np.flatnonzero(epochs == epoch)
+        dataset.set_epoch(int(epoch))
+        part = dataset.batch(index[rows])
+        for k in _ROW_KEYS:
+            if k not in out:
+                out[k] = torch.empty((len(index), *part[k].shape[1:]), dtype=part[k].dtype)
+            out[k][torch.as_tensor(rows)] = part[k]
+    return out
 
 
 def batch_diversity(dataset: PoseWindows, stream: WindowStream, steps: int

@@ -91,16 +91,24 @@ def learning_check(corpus: Path, out: Path, steps: int, threads: int) -> dict:
 
 @dataclass
 class _Shard:
+    """The index fields of a loader shard (no frames are ever read)."""
+
     clip_ids: np.ndarray
+    lengths: np.ndarray
+    starts: np.ndarray
+    frames: int
 
 
 class _IndexOnlyCorpus:
     """Clip lengths of an AMASS-sized corpus, for sampling orders only (no data)."""
 
+    cache_shards = 0
+
     def __init__(self, shards: int, clips: int, seed: int = 0) -> None:
         rng = np.random.default_rng(seed)
         self._lengths = [rng.integers(100, 1500, clips) for _ in range(shards)]
-        self.shards = [_Shard(np.arange(clips)) for _ in range(shards)]
+        self.shards = [_Shard(np.arange(clips), n, np.concatenate([[0], np.cumsum(n)[:-1]]),
+                              int(n.sum())) for n in self._lengths]
 
     def clip_lengths(self) -> list[np.ndarray]:
         return self._lengths

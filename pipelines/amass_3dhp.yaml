@@ -45,4 +45,7 @@ placement:
   max_root_depth_m: 10.0
 format: parquet
 shard_frames: 500000
+# inputs spread over the shards in a seeded order (one split per shard), so a training
+# loader's pool of shards sees every subset at once
+shard_order: mixed
 seed: 0

@@ -36,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
                       help="shard format (default parquet)")
     demo.add_argument("--force", action="store_true",
                       help="redo every task of the demo corpus (no resume)")
+    demo.add_argument("--long", action="store_true",
+                      help="the long-locomotion archive instead (8 walks, runs, circles and "
+                      "wanders of 20-60 s) with view placement, and its padding figures")
 
     val = sub.add_parser("validate", help="check a corpus folder: schema, checksums, values")
     val.add_argument("folder")
@@ -249,18 +252,24 @@ def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress,
 def cmd_demo(args: argparse.Namespace) -> int:
     from .config import load_config
     from .shards import validate_corpus
-    from .synthetic import write_all, write_demo_archive
+    from .synthetic import write_all, write_demo_archive, write_long_archive
 
     out = Path(args.output)
     _make_output(out)
     models = write_all(out / "models")
-    write_demo_archive(out / "amass")
     print(f"synthetic body models (NOT SMPL, for demos and tests): {out / 'models'} "
           f"({len(models)} files)")
-    print(f"synthetic AMASS-format archive: {out / 'amass'} (it holds 3 deliberately broken "
-          "files, a truncated zip and two shape-only files, to show how skips are reported)")
-    cfg_path = out / "demo.yaml"
-    write_bytes(cfg_path, demo_config_text(args.format or "parquet").encode())
+    if args.long:
+        write_long_archive(out / "amass_long")
+        print(f"synthetic long-locomotion archive: {out / 'amass_long'} (8 sequences of 20 "
+              "to 60 s: straight walks and runs, circles, walks with turns and stops)")
+    else:
+        write_demo_archive(out / "amass")
+        print(f"synthetic AMASS-format archive: {out / 'amass'} (it holds 3 deliberately "
+              "broken files, a truncated zip and two shape-only files, to show how skips "
+              "are reported)")
+    cfg_path = out / ("demo_long.yaml" if args.long else "demo.yaml")
+    write_bytes(cfg_path, demo_config_text(args.format or "parquet", args.long).encode())
     cfg = load_config(cfg_path)
     # the demo's corpus folder is its own: another --format simply replaces it
     code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None,
@@ -270,6 +279,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(p)
     print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
     print(inspect_text(Path(cfg.output)))
+    if args.long and not problems:
+        print(_padding_text(Path(cfg.output)))
     print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
           "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
           "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
@@ -277,12 +288,33 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return code if not problems else EXIT_FAILED
 
 
-def demo_config_text(fmt: str) -> str:
-    """The demo's pipeline YAML; paths are relative to the file's folder."""
+def demo_config_text(fmt: str, long: bool = False) -> str:
+    """The demo's pipeline YAML; paths are relative to the file's folder. long: the long
+    archive (``amass_long``) into ``corpus_long``, placed by the ``view`` rule."""
     from .config import DATA_DIR
 
-    text = (DATA_DIR / "demo.yaml").read_text()
-    return text.replace("format: parquet", f"format: {fmt}")
+    text = (DATA_DIR / "demo.yaml").read_text().replace("format: parquet", f"format: {fmt}")
+    if long:
+        text = (text.replace("input: amass\n", "input: amass_long\n")
+                .replace("output: corpus\n", "output: corpus_long\n")
+                .replace("placement:\n", "placement:\n  method: view\n"))
+    return text
+
+
+def _padding_text(folder: Path) -> str:
+    """The report's edge-padding and root-depth figures, as lines."""
+    from .report import corpus_statistics
+
+    stats = corpus_statistics(folder)
+    lines = [f"windows of N = {n}: {100 * p['clip_cuts']:.1f} % of window frames are padding "
+             f"at clip cuts, {100 * p['sequence_ends']:.1f} % beyond the sequences' ends"
+             for n, p in stats["window_padding"].items()]
+    for name, d in stats["root_depth_vs_rig"].items():
+        if "range_m" in d:
+            what = "the rig's own range" if name == "rig" else "the configured range"
+            lines.append(f"root depths: {100 * d['inside']:.1f} % inside {what} "
+                         f"{d['range_m'][0]:.1f}-{d['range_m'][1]:.1f} m")
+    return "\n".join(lines)
 
 
 def cmd_report(args: argparse.Namespace) -> int:

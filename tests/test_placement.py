@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -293,3 +295,15 @@ def test_bad_view_settings_name_the_key(tmp_path, block, key):
     path.write_text(f"placement: {block}\n")
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config(path)
+
+
+def test_the_long_demo_config_reads_the_long_archive_with_view_placement(tmp_path):
+    from mocap_pipeline.cli import demo_config_text
+    from mocap_pipeline.config import load_config
+
+    path = tmp_path / "demo_long.yaml"
+    path.write_text(demo_config_text("hdf5", long=True))
+    cfg = load_config(path)
+    assert cfg.placement.method == "view" and cfg.format == "hdf5"
+    assert Path(cfg.input) == tmp_path / "amass_long"
+    assert Path(cfg.output) == tmp_path / "corpus_long"

@@ -147,6 +147,14 @@ def test_page_tables_are_the_numbers_inspect_prints(page, parquet_corpus, capsys
     stats = corpus_statistics(folder)
     depth_row = next(r for r in tables["percentiles"] if r[0] == "root depth (m)")
     assert depth_row[1:] == [f"{v:.3f}" for v in stats["root_depth_m"].values()]
+    # and the padding table the JSON's window_padding
+    padding = {r[0]: r[1:] for r in tables["window-padding"][1:]}
+    assert padding.keys() == {"81", "351"}
+    for n, p in stats["window_padding"].items():
+        assert padding[n] == [str(p["windows"]), f"{100 * p['clip_cuts']:.1f} %",
+                              f"{100 * p['sequence_ends']:.1f} %"]
+    rig = stats["root_depth_vs_rig"]["rig"]
+    assert tables["root-depth-ranges"][1][3] == f"{100 * rig['inside']:.1f} %"
 
 
 def test_page_lists_every_skipped_input_with_its_reason_and_count(page, parquet_corpus):

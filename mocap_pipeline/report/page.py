@@ -99,7 +99,8 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
             src = quote(path.relative_to(out_dir).as_posix())
             parts.append(f'<figure id="figure-{key}"><img src="{src}" alt="{_e(key)}">'
                          f"<figcaption>{_e(_FIGURES[key])}</figcaption></figure>")
-        parts.append(_percentiles(corpus_statistics(folder, sample)))
+        stats = corpus_statistics(folder, sample)
+        parts += [_percentiles(stats), _padding(stats)]
         parts.append(_previews(folder, out_dir, sample_clip_ids(sample.clip_id, previews)))
     page = out_dir / "index.html"
     page.write_text("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -153,6 +154,23 @@ def _percentiles(stats: dict) -> str:
     header = ["per frame"] + list(stats["root_depth_m"])
     return ("<h2>Percentiles</h2>"
             + _table("percentiles", header, rows, set(range(1, len(header)))))
+
+
+def _padding(stats: dict) -> str:
+    """Edge padding of training windows and root depths against the rig's range."""
+    rows = [[n, p["windows"], f"{100 * p['clip_cuts']:.1f} %",
+             f"{100 * p['sequence_ends']:.1f} %"] for n, p in stats["window_padding"].items()]
+    table = _table("window-padding", ["window N", "windows", "padding at clip cuts",
+                                      "padding beyond sequence ends"], rows, {0, 1, 2, 3})
+    depth = [[("the rig's own" if name == "rig" else "configured"),
+              f"{d['range_m'][0]:.2f}-{d['range_m'][1]:.2f}",
+              *(f"{100 * d[k]:.1f} %" for k in ("below", "inside", "above"))]
+             for name, d in stats["root_depth_vs_rig"].items() if "range_m" in d]
+    depths = _table("root-depth-ranges", ["range", "m", "below", "inside", "above"], depth,
+                    {2, 3, 4})
+    return ("<h2>Window padding and root depth</h2><p>Share of the frames of every training "
+            "window (centre on each clip frame) that are edge padding: where a placement cut "
+            "the sequence, and beyond the source sequence's own ends.</p>" + table + depths)
 
 
 def _previews(folder: Path, out_dir: Path, ids: list[str]) -> str:

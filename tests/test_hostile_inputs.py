@@ -426,7 +426,14 @@ def test_edited_input_hashes_are_caught_against_the_archive(parquet_corpus, work
     first = next(i for i in m["inputs"] if i["status"] == "ok")
     first["sha256"] = "0" * 64
     (out / "manifest.json").write_text(json.dumps(m))
-    assert validate_corpus(out) == []  # without the archive the edit cannot be seen
+    assert any("differs from its part-manifest in sha256" in p for p in validate_corpus(out))
+    for part_path in (out / "parts").glob("*.json"):  # the same edit in its part-manifest
+        part = json.loads(part_path.read_text())
+        for i in part["inputs"]:
+            if i["relpath"] == first["relpath"]:
+                i["sha256"] = first["sha256"]
+        part_path.write_text(json.dumps(part))
+    assert validate_corpus(out) == []  # without the archive that edit cannot be seen
     assert main(["validate", str(out), "--inputs", str(workspace / "amass")]) == 1
     assert f"{first['relpath']!r} differs from" in capsys.readouterr().out
 

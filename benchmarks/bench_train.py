@@ -159,13 +159,27 @@ def loader_speed(corpus: Path, steps: int) -> dict:
     ds = PoseWindows(c, cfg.spec(), train=True)
     stream = WindowStream(ds, 256)
     batches = StreamBatches(ds, stream, True, c.flip_perm)
+
+    def one_by_one(step: int) -> None:  # the baseline: ds[i] per row, as before batching
+        index, mirrored, passes = stream.windows(step)
+        for i, m, p in zip(index.tolist(), mirrored.tolist(), passes.tolist(), strict=True):
+            ds.set_epoch(2 * p + int(m))
+            ds[i]
+
     batches[0]
-    t0 = time.perf_counter()
-    for k in range(1, steps + 1):
+    one_by_one(0)
+    dt, base = [], []
+    for k in range(1, steps + 1):  # alternately, so load from other jobs hits both
+        t0 = time.perf_counter()
         batches[k]
-    dt = (time.perf_counter() - t0) / steps
-    return {"loaded_windows_per_s": round(256 / dt, 1), "batch_rows": 512,
-            "seconds_per_batch": round(dt, 3)}
+        dt.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        one_by_one(k)
+        base.append(time.perf_counter() - t0)
+    return {"loaded_windows_per_s": round(256 / min(dt), 1), "batch_rows": 512,
+            "seconds_per_batch": round(min(dt), 3),
+            "baseline_windows_per_s": round(256 / min(base), 1),
+            "ratio_to_baseline": round(min(base) / min(dt), 2)}
 
 
 def main() -> int:

@@ -77,6 +77,32 @@ def baseline(root: Path, models: Path, relpaths: list[str], out: Path, threads: 
     return frames
 
 
+def densify_files(models: Path, seed: int = 0) -> int:
+    """Rewrite the SMPL-H model files so every pose-blend entry is non-zero and skinning
+    uses 4 bones per vertex (the extra ones the main bone's kinematic neighbours, 15 % of
+    the weight), as in the real SMPL-H files; the synthetic ones are sparser. Returns the
+    number of files rewritten (their SYNTHETIC notice is kept)."""
+    rng = np.random.default_rng(seed)
+    paths = sorted(models.glob("smplh/*/model.npz"))
+    for path in paths:
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+        parents = arrays["kintree_table"][0].astype(np.int64)
+        parents[0] = -1
+        children = {k: [c for c in range(len(parents)) if parents[c] == k]
+                    for k in range(len(parents))}
+        arrays["posedirs"] = arrays["posedirs"] + rng.normal(0, 1e-4, arrays["posedirs"].shape)
+        weights = 0.85 * arrays["weights"]
+        for v, main_bone in enumerate(np.argmax(arrays["weights"], axis=1)):
+            up = parents[main_bone]
+            near = [up, parents[up] if up > 0 else -1, *children[main_bone][:1]]
+            near = [k for k in near if k >= 0] or [int(main_bone)]
+            weights[v, near] += 0.15 / len(near)
+        arrays["weights"] = weights / weights.sum(axis=1, keepdims=True)
+        np.savez(path, **arrays)
+    return len(paths)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sequences", type=int, default=170)
@@ -86,11 +112,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeats", type=int, default=3, help="runs per worker count (median)")
     ap.add_argument("--keep", help="keep the work folder here instead of a temporary one")
+    ap.add_argument("--dense", action="store_true",
+                    help="real-like SMPL-H density (dense pose blend shapes, 4 skinning "
+                    "bones per vertex) for the pipeline and the baseline alike")
     args = ap.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench_pipeline_"))
     root, models = work / "amass", work / "models"
     t0 = time.perf_counter()
     write_all(models)
+    if args.dense:
+        print(f"dense (real-like) SMPL-H models: {densify_files(models)} files rewritten")
     if not root.exists():
         write_archive(root, args.sequences, args.seconds, seed=0)
     rels = list_archive(root)

@@ -122,7 +122,13 @@ def check_regressor_file(spec: str, body_models: str | Path,
     or the problem with its fix. Returns (lines, ok). Raises ConfigError when no model in
     the folder has the file's vertex count."""
     lines, ok, fitted, seen = [], True, 0, set()
-    for model_type, path in model_files(body_models).items():
+    found = model_files(body_models)
+    if not found:
+        raise ConfigError(f"{body_models}: no body model file there (looked for "
+                          "smplh/<gender>/model.npz, smplx/SMPLX_<GENDER>.npz, "
+                          "smpl/SMPL_<GENDER>.npz|.pkl and the other usual layouts); pass the "
+                          "folder of the downloaded models as --body-models")
+    for model_type, path in found.items():
         model = load_body_model(path, model_type=model_type)
         reg = load_regressor(spec, model, _joint_set_of(spec, joint_set), check=False)
         topology = detect_topology(model)

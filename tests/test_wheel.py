@@ -35,19 +35,29 @@ def wheel_site(tmp_path_factory) -> Path:
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps",
                     "--no-build-isolation", "-q", "-w", str(root / "dist")], check=True)
     (wheel,) = (root / "dist").glob("mocap_pipeline-*.whl")
-    site = root / "site"
-    with zipfile.ZipFile(wheel) as z:
-        z.extractall(site)
+    with zipfile.ZipFile(wheel) as z:  # the package data travels inside it
+        names = set(z.namelist())
+    assert "mocap_pipeline/pipeline_data/amass_h36m.yaml" in names
+    assert "mocap_pipeline/regressor_data/h36m17_smpl.yaml" in names
+    site = root / "site"  # pip installs it there, console script included (deps: ours)
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
+                    "--target", str(site), str(wheel)], check=True)
     return site
 
 
 def _cli(site: Path, cwd: Path, *args: str, env: dict | None = None):
-    code = ("import sys, mocap_pipeline; assert mocap_pipeline.__file__.startswith("
-            f"{str(site)!r}), mocap_pipeline.__file__; from mocap_pipeline.cli import main; "
-            "sys.exit(main(sys.argv[1:]))")
+    """The installed ``mocap-pipeline`` console script, the install first on the path."""
     environ = {**os.environ, "PYTHONPATH": str(site), **(env or {})}
-    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=environ,
-                          capture_output=True, text=True)
+    return subprocess.run([sys.executable, str(site / "bin" / "mocap-pipeline"), *args],
+                          cwd=cwd, env=environ, capture_output=True, text=True)
+
+
+def test_the_installed_package_is_the_one_imported(wheel_site, tmp_path):
+    found = subprocess.run([sys.executable, "-c", "import mocap_pipeline; "
+                            "print(mocap_pipeline.__file__)"], cwd=tmp_path, text=True,
+                           env={**os.environ, "PYTHONPATH": str(wheel_site)},
+                           capture_output=True, check=True).stdout.strip()
+    assert Path(found).is_relative_to(wheel_site), found
 
 
 def test_a_run_from_the_wheel_with_a_config_it_wrote(wheel_site, tmp_path, model_dir,

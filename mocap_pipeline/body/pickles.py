@@ -230,9 +230,22 @@ def _to_array(value: Any, key: str, path: Path, depth: int = 0) -> Any:
 
 
 def _sparse_to_dense(value: _SparseStub, key: str, path: Path) -> np.ndarray:
-    """The dense (rows, cols) float64 matrix of a csc / csr stand-in, after checking that
-    its arrays describe one (a damaged file must not index out of range or allocate
-    without bound)."""
+    """The dense (rows, cols) float64 matrix of a csc / csr stand-in (checked first: a
+    damaged file must not index out of range or allocate without bound)."""
+    rows, cols, data, shape = sparse_triplets(value, key, path, MAX_DENSE_VALUES)
+    dense = np.zeros(shape, dtype=np.float64)
+    dense[rows, cols] = data
+    return dense
+
+
+def sparse_triplets(value: Any, key: str, path: Path, max_values: int | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
+    """(rows, cols, data, shape) of an unpickled scipy csc / csr matrix (as
+    ``load_restricted`` returns it), never densified; its arrays are checked to describe
+    one. max_values: refuse shapes of more cells (None: any shape). Raises BodyModelError
+    naming the file and the key."""
+    if not isinstance(value, _SparseStub):
+        raise BodyModelError(f"{path}: key '{key}' is not a scipy csc/csr sparse matrix")
     state = value.state
     if isinstance(state, tuple) and len(state) == 2:  # (dict, slotstate)
         state = state[0]
@@ -244,25 +257,21 @@ def _sparse_to_dense(value: _SparseStub, key: str, path: Path) -> np.ndarray:
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
         raise BodyModelError(f"{path}: sparse array '{key}' lacks {_first_line(exc)}") \
             from None
-    problem = _sparse_problem(value.kind, data, indices, indptr, shape)
+    problem = _sparse_problem(value.kind, data, indices, indptr, shape, max_values)
     if problem:
         raise BodyModelError(f"{path}: sparse array '{key}' is damaged: {problem}")
-    dense = np.zeros(shape, dtype=np.float64)
     major = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-    if value.kind == "csc":  # indptr runs over columns
-        dense[indices, major] = data
-    else:
-        dense[major, indices] = data
-    return dense
+    rows, cols = (indices, major) if value.kind == "csc" else (major, indices)  # csc: by column
+    return rows, cols, data, (shape[0], shape[1])
 
 
 def _sparse_problem(kind: str, data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
-                    shape: tuple[int, ...]) -> str | None:
+                    shape: tuple[int, ...], max_values: int | None) -> str | None:
     """What is wrong with a compressed sparse matrix's arrays, or None."""
     if len(shape) != 2 or min(shape) < 0:
         return f"shape {shape} is not (rows, cols)"
-    if shape[0] * shape[1] > MAX_DENSE_VALUES:
-        return f"shape {shape} is larger than any model matrix ({MAX_DENSE_VALUES:,} values)"
+    if max_values is not None and shape[0] * shape[1] > max_values:
+        return f"shape {shape} is larger than any model matrix ({max_values:,} values)"
     major, minor = (shape[1], shape[0]) if kind == "csc" else shape
     if len(indptr) != major + 1 or indptr[0] != 0 or np.any(np.diff(indptr) < 0):
         return f"indptr is not {major + 1} rising offsets from 0"

@@ -17,12 +17,11 @@ from __future__ import annotations
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..errors import BodyModelError
-from .pickles import load_restricted
+from .pickles import load_restricted, sparse_triplets
 
 #: how far a row's weights may sum from 1 (barycentric weights of one triangle)
 ROW_SUM_TOLERANCE = 1e-3
@@ -57,7 +56,7 @@ def read_deformation_transfer(path: str | Path) -> DeformationTransfer:
     path = Path(path)
     data = _read_dict(path)
     if "mtx" in data:
-        rows, cols, weights, (n_target, n_cols) = _triplets(data["mtx"], path)
+        rows, cols, weights, (n_target, n_cols) = sparse_triplets(data["mtx"], "mtx", path)
         if n_cols % 2:
             raise BodyModelError(f"{path}: key 'mtx' has {n_cols} columns; the layout has "
                                  "2 x V_source (vertices, then normals)")
@@ -115,29 +114,3 @@ def _read_dict(path: Path) -> dict:
         raise BodyModelError(f"{path}: expected a dict with key 'mtx', found "
                              f"{type(raw).__name__}")
     return {str(k.decode() if isinstance(k, bytes) else k): v for k, v in raw.items()}
-
-
-def _triplets(value: Any, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                               tuple[int, int]]:
-    """(rows, cols, weights, shape) of a pickled scipy csc/csr matrix, never densified."""
-    state, kind = getattr(value, "state", None), getattr(value, "kind", None)
-    if isinstance(state, tuple) and state:
-        state = state[0]  # (dict, slotstate)
-    if kind not in ("csc", "csr") or not isinstance(state, dict):
-        raise BodyModelError(f"{path}: key 'mtx' is not a scipy csc/csr sparse matrix")
-    try:
-        data = np.asarray(state["data"], dtype=np.float64)
-        indices = np.asarray(state["indices"], dtype=np.int64)
-        indptr = np.asarray(state["indptr"], dtype=np.int64)
-        shape = tuple(int(s) for s in state.get("_shape", state.get("shape")))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BodyModelError(f"{path}: key 'mtx': damaged sparse matrix ({exc})") from None
-    if len(shape) != 2 or len(indptr) < 1 or indptr[-1] != len(data) or \
-            len(indices) != len(data):
-        raise BodyModelError(f"{path}: key 'mtx': damaged sparse matrix (indptr, indices "
-                             "and data disagree)")
-    major = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-    rows, cols = (indices, major) if kind == "csc" else (major, indices)
-    if len(data) and (rows.max() >= shape[0] or cols.max() >= shape[1] or indices.min() < 0):
-        raise BodyModelError(f"{path}: key 'mtx': indices outside its shape {shape}")
-    return rows, cols, data, (shape[0], shape[1])

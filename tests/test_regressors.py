@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 import yaml
 
 from mocap_pipeline import skeleton
+from mocap_pipeline.body import load_body_model
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.regressors import (
     REGRESSOR_DIR,
@@ -26,6 +28,7 @@ from mocap_pipeline.regressors import (
     shipped_joint_sets,
     write_matrix_npz,
 )
+from mocap_pipeline.synthetic import write_body_model
 from tests.helpers import smplx_forward
 
 H36M_LEGS_SWAPPED = [0, 4, 5, 6, 1, 2, 3, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
@@ -176,19 +179,75 @@ def _load_build_script():
     return module
 
 
+def _octant_radius(template: np.ndarray, ok: np.ndarray, point: np.ndarray, k: int) -> float:
+    """Metres: the largest, over the 8 octants around `point`, of the distance to the k-th
+    nearest eligible vertex in that octant (a distance, so ties in rank do not matter)."""
+    offset = template - point
+    octant = (offset[:, 0] >= 0) + 2 * (offset[:, 1] >= 0) + 4 * (offset[:, 2] >= 0)
+    dist = np.linalg.norm(offset, axis=1)
+    return max(float(np.sort(dist[(octant == o) & ok])[:k].max()) for o in range(8)
+               if ((octant == o) & ok).any())
+
+
 def test_build_script_regenerates_the_shipped_files(tmp_path):
-    written = _load_build_script().build(tmp_path)
-    assert len(written) == 9
+    """The rebuilt regressors do what the shipped ones do, within tolerances that hold on
+    any CPU and BLAS. Which vertices carry weight is NOT compared: the re-solve on the kept
+    vertices is nearly singular (many vertex sets hit the point), so its support follows the
+    last bits of the solver's arithmetic (another CPU gave 56 of 117,130 entries different,
+    and 4 instead of 8 vertices for a knee). What the pipeline uses is the joints, and those
+    are pinned by construction: every row is a convex combination of nearby template
+    vertices that hits its target point to 0.1 mm (HIT_M) on the neutral rest mesh, and the
+    genders are that mesh scaled, which rows summing to 1 commute with."""
+    build = _load_build_script()
+    written = build.build(tmp_path)
+    assert sorted(p.name for p in written) == sorted(
+        f"{s}_{t}.{e}" for s in ("h36m17", "mpi_inf_3dhp17")
+        for t in ("synthetic_smpl", "synthetic_smplx") for e in ("npz", "yaml")
+    ) + ["topologies.yaml"]
+    with tempfile.TemporaryDirectory() as tmp:
+        meshes = {t: {g: load_body_model(write_body_model(tmp, m, g))
+                      for g in ("neutral", "female", "male")}
+                  for t, m in (("synthetic_smpl", "smpl"), ("synthetic_smplx", "smplx"))}
     for path in written:
         shipped = REGRESSOR_DIR / path.name
         assert shipped.is_file(), f"{shipped} not shipped: run regressors/build_synthetic.py"
-        if path.suffix == ".npz":
-            new, old = read_matrix(path), read_matrix(shipped)
-            np.testing.assert_array_equal(new != 0, old != 0)
-            # the last solve is nearly singular: weights agree to ~1e-7 across solver builds
-            np.testing.assert_allclose(new, old, atol=1e-6)
-        else:
+        if path.name == "topologies.yaml":
+            new, old = yaml.safe_load(path.read_text()), yaml.safe_load(shipped.read_text())
+            for t in ("synthetic_smpl", "synthetic_smplx"):
+                # offsets are rounded to 0.1 mm: a last-bit difference may flip one rounding
+                np.testing.assert_allclose(new[t]["probes"].pop("offsets"),
+                                           old[t]["probes"].pop("offsets"), atol=1.01e-4)
+            assert new == old
+        elif path.suffix == ".yaml":
             assert yaml.safe_load(path.read_text()) == yaml.safe_load(shipped.read_text())
+        else:
+            set_name, topology = path.stem.split("_synthetic_")[0], "synthetic_" + \
+                path.stem.split("_synthetic_")[1]
+            _check_rebuilt_matrix(read_matrix(path), read_matrix(shipped), set_name,
+                                  meshes[topology], build)
+
+
+def _check_rebuilt_matrix(new: np.ndarray, old: np.ndarray, set_name: str, meshes: dict,
+                          build) -> None:
+    neutral = meshes["neutral"]
+    assert new.shape == old.shape == (17, neutral.num_vertices)
+    face = [i for i, n in enumerate(skeleton.joint_names(neutral.model_type))
+            if n in ("jaw", "left_eye", "right_eye")]
+    ok = ~(neutral.weights[:, face] > 0).any(axis=1)  # any([]) is False: all eligible
+    targets = build.target_points(neutral, set_name)
+    for m in (new, old):
+        assert (m >= 0).all()
+        np.testing.assert_allclose(m.sum(axis=1), 1.0, atol=1e-9)
+        assert not m[:, ~ok].any(), "weight on a jaw or eyeball vertex"
+        # the build promises 0.1 mm on the neutral rest mesh
+        np.testing.assert_allclose(m @ neutral.v_template, targets, atol=1e-4, rtol=0)
+        for j, point in enumerate(targets):
+            # local: no farther than the 3 nearest vertices per octant the build starts from
+            reach = np.linalg.norm(neutral.v_template[m[j] > 0] - point, axis=1).max()
+            assert reach <= _octant_radius(neutral.v_template, ok, point, 3) + 1e-6, j
+    for mesh in meshes.values():  # both hit their targets to 0.1 mm: they agree to 0.2 mm
+        np.testing.assert_allclose(new @ mesh.v_template, old @ mesh.v_template,
+                                   atol=2e-4, rtol=0)
 
 
 # --------------------------------------------------------------------------- evaluate

@@ -1,6 +1,6 @@
 """Our model against the authors' TensorFlow model: two small configurations of theirs
 (41 and 71 tokens) with random weights saved as their train.py saves checkpoints, their
-inputs, outputs and intermediates (shared/fixtures/official_uplift/, see its README)."""
+inputs, outputs and intermediates (tests/data/official_uplift/, see its README)."""
 
 from __future__ import annotations
 
@@ -23,20 +23,10 @@ from uplift.weights import (
     load_keras_h5,
 )
 
-
-def _fixture_dir() -> Path | None:
-    here = Path(__file__).resolve()
-    for up in (here.parents[2], here.parents[1]):
-        d = up / "shared" / "fixtures" / "official_uplift"
-        if d.is_dir():
-            return d
-    return None
-
-
-FIXTURES = _fixture_dir()
+# copied from the authors' code's outputs (see its README): part of the project, never skipped
+FIXTURES = Path(__file__).resolve().parent / "data" / "official_uplift"
 NAMES = ["uplift41_s2t2_sd8_td32", "uplift71_s2t2_sd8_td32"]
 TOL = 1e-5
-needs_fixtures = pytest.mark.skipif(FIXTURES is None, reason="official_uplift fixtures absent")
 
 
 def _files(name: str) -> tuple[Path, Path, Path]:
@@ -61,14 +51,11 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.fixture(scope="module", params=NAMES)
 def case(request):
-    if FIXTURES is None:
-        pytest.skip("official_uplift fixtures absent")
     weights, config, io = _files(request.param)
     model = load_keras_h5(weights, config)
     return request.param, model, dict(np.load(io))
 
 
-@needs_fixtures
 def test_outputs_equal_the_authors_model(case):
     name, model, io = case
     assert not model.training
@@ -82,7 +69,6 @@ def test_outputs_equal_the_authors_model(case):
     assert torch.equal(again[0], sequence) and torch.equal(again[1], centre)
 
 
-@needs_fixtures
 def test_intermediates_equal_the_authors_model(case):
     """After spatial_to_temporal_fc, after the temporal blocks, the attention weights of
     temporal block 1 (deferred upsampling-token attention) and after each strided block."""
@@ -106,7 +92,6 @@ def test_intermediates_equal_the_authors_model(case):
     assert to_masked_keys.size and float(to_masked_keys.max()) == 0.0
 
 
-@needs_fixtures
 def test_their_joint_order_without_permutation(case):
     """to_h36m17=False keeps their order; both loads describe the same function."""
     name, _, io = case
@@ -119,7 +104,6 @@ def test_their_joint_order_without_permutation(case):
     assert _max_diff(centre.numpy(), io["central_output"]) < TOL
 
 
-@needs_fixtures
 @pytest.mark.parametrize("name,expected", [(NAMES[0], 67_238), (NAMES[1], 69_542)])
 def test_parameter_count_of_the_fixture_configurations(name, expected):
     cfg = config_from_official(_files(name)[1])
@@ -141,7 +125,6 @@ def test_parameter_count_of_the_published_configs(tokens, strides, paddings, exp
     assert num_parameters(UpliftUpsample(cfg)) == expected
 
 
-@needs_fixtures
 def test_a_file_of_another_configuration_is_refused():
     weights41, config41, _ = _files(NAMES[0])
     with pytest.raises(WeightFileError, match=r"'temporal_pe'.*shape \(41, 32\).*\(71, 32\)"):
@@ -156,7 +139,6 @@ def test_a_file_of_another_configuration_is_refused():
         load_keras_h5(weights41, wider)
 
 
-@needs_fixtures
 def test_a_missing_or_extra_weight_is_named(tmp_path):
     weights, config, _ = _files(NAMES[0])
     layer = "temporal_block_2"

@@ -188,6 +188,7 @@ def small_shards(workspace, tmp_path_factory):
                          progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("victim", ["parent", "workers"])
 def test_killed_run_resumes_to_identical_output(workspace, small_shards, victim):
     """SIGKILL part-way (the whole process group, or only the worker processes); no partial

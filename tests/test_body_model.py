@@ -5,6 +5,7 @@ from __future__ import annotations
 import pickle
 import sys
 import types
+import warnings
 
 import numpy as np
 import pytest
@@ -224,6 +225,20 @@ def test_chumpy_pickle_loads_without_chumpy(models, tmp_path, model_type, name, 
     v_pkl, _ = smplx_forward(m, poses, np.ones(m.num_betas))
     v_npz, _ = smplx_forward(ref, poses, np.ones(m.num_betas))
     np.testing.assert_allclose(v_pkl, v_npz, atol=1e-6)
+
+
+def test_model_pickle_loads_where_numpy_core_is_an_empty_stub(models, tmp_path, monkeypatch):
+    """numpy 1.26 ships an empty ``numpy._core`` package (numpy 2 moved ``numpy.core``
+    there): once something imports it, the name alone must not send the unpickler to it."""
+    pkl = tmp_path / "SMPL_FEMALE.pkl"
+    arrays = _write_chumpy_pickle(models["smpl"], pkl, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # numpy 2's numpy.core shim
+        assert np.core.multiarray.scalar  # numpy 2: bind the shim's module before the stub
+        with monkeypatch.context() as patch:  # numpy itself needs the real one elsewhere
+            patch.setattr(np, "_core", types.ModuleType("numpy._core"))
+            m = load_body_model(pkl)
+    np.testing.assert_allclose(m.shapedirs, arrays["shapedirs"])
 
 
 class _Evil:

@@ -69,8 +69,7 @@ def _numpy_reconstruct(max_bytes: int | None, subtype: Any, shape: Any, dtype: A
     if subtype is not _NDARRAY and subtype is not np.ndarray:
         raise pickle.UnpicklingError(f"refusing to reconstruct an array of class {subtype!r}")
     _check_size(shape, np.dtype(dtype).itemsize, max_bytes)
-    mod = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray  # type: ignore
-    return mod._reconstruct(np.ndarray, shape, dtype)
+    return _multiarray()._reconstruct(np.ndarray, shape, dtype)
 
 
 def _check_size(shape: Any, itemsize: int, max_bytes: int | None) -> None:
@@ -84,8 +83,15 @@ def _check_size(shape: Any, itemsize: int, max_bytes: int | None) -> None:
 
 
 def _numpy_scalar(*args: Any) -> Any:
-    mod = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray  # type: ignore
-    return mod.scalar(*args)
+    return _multiarray().scalar(*args)
+
+
+def _multiarray() -> Any:
+    """numpy's C module of array constructors: ``numpy._core.multiarray`` from numpy 2,
+    ``numpy.core.multiarray`` before (numpy 1.26 has an empty ``numpy._core`` stub package,
+    so its presence alone says nothing)."""
+    core = getattr(np, "_core", None)
+    return getattr(core, "multiarray", None) or np.core.multiarray  # type: ignore[attr-defined]
 
 
 def _latin1_encode(text: str, encoding: str = "latin1") -> bytes:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .errors import PipelineError, RunFailure
 from .files import write_bytes
+from .options import RunOptions
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -226,24 +227,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, input=args.input, output=args.output,
                       body_models=args.body_models, format=args.format,
                       regressor=args.regressor)
-    return _run_and_report(cfg, args.workers, args.backend, args.scheduler, args.force,
-                           args.strict, args.progress, args.connect_timeout, args.overwrite)
+    return _run_and_report(cfg, RunOptions(
+        workers=args.workers, backend=args.backend, scheduler=args.scheduler,
+        force=args.force, progress=args.progress, strict=args.strict,
+        connect_timeout_s=args.connect_timeout, overwrite=args.overwrite))
 
 
-def _run_and_report(cfg, workers, backend, scheduler, force, strict, progress,
-                    connect_timeout_s: float = 10.0, overwrite: bool = False) -> int:
+def _run_and_report(cfg, options: RunOptions) -> int:
+    """Run `cfg`, print the summary; the exit code (a failed run, or --strict skips: 1)."""
     from .runner import run, summary_table
 
-    result = run(cfg, workers=workers, backend=backend, scheduler=scheduler, force=force,
-                 progress=progress, strict=strict, connect_timeout_s=connect_timeout_s,
-                 overwrite=overwrite)
+    result = run(cfg, options)
     print(summary_table(result))
     print(f"manifest: {result.manifest_path}")
     failure = result.failure(cfg.max_skipped_fraction)
     if failure:
         print(f"error: {failure}", file=sys.stderr)
         return EXIT_FAILED
-    if strict and result.skipped:
+    if options.strict and result.skipped:
         print(f"--strict: {result.skipped} input(s) skipped", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
@@ -272,8 +273,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     write_bytes(cfg_path, demo_config_text(args.format or "parquet", args.long).encode())
     cfg = load_config(cfg_path)
     # the demo's corpus folder is its own: another --format simply replaces it
-    code = _run_and_report(cfg, args.workers, "joblib", None, args.force, False, None,
-                           overwrite=True)
+    code = _run_and_report(cfg, RunOptions(workers=args.workers, force=args.force,
+                                           overwrite=True))
     problems = validate_corpus(cfg.output)
     for p in problems:
         print(p)

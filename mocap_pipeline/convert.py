@@ -3,12 +3,14 @@
 The stages are plain functions on records; this module strings them together for one
 AMASS file and accounts for it (processed, or skipped with a one-line reason). Where it
 runs (this process, a joblib worker, a Dask worker) is the runner's business.
+``converter_for(cfg)`` picks the converter of the config's corpus kind (``kinds``).
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from .cameras import Rig, load_rig
 from .config import PipelineConfig
 from .errors import BadInput, PipelineError, input_reason
 from .files import sha256_file
+from .kinds import VIEWS, ArchiveConverter, corpus_kind
 from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
 from .records import Clip, InputRecord, Motion
@@ -46,8 +49,9 @@ def derived_seed(seed: int, relpath: str) -> int:
 
 
 @dataclass
-class Converter:
-    """Turns input files into clips under one resolved config; caches body models,
+class ViewConverter:
+    """The ``views`` kind (an ``ArchiveConverter``): turns input files into placed and
+    projected views of their clips under one resolved config; caches body models,
     regressors and the rig per (model type, gender) for the life of the process."""
 
     cfg: PipelineConfig
@@ -86,6 +90,12 @@ class Converter:
             self._regressors[key] = JointRegressor(model, reg, dtype=dtype)
             self._synthetic[key] = model.synthetic
         return self._regressors[key]
+
+    def planned_frames(self, source_frames: int, source_fps: float) -> int:
+        """Resampled frames (never more than the source's) times the views of each."""
+        cfg = self.cfg
+        return int(source_frames * min(1.0, cfg.fps / max(source_fps, 1e-6))
+                   * cfg.views_per_sequence)
 
     # ------------------------------------------------------------------ stages
 
@@ -180,3 +190,12 @@ def _chunks(num_frames: int, clip_frames: int, min_frames: int) -> list[tuple[in
     if len(edges) > 2 and edges[-1] - edges[-2] < min_frames:
         edges.pop(-2)
     return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+#: the converter of each corpus kind a pipeline config can ask for (``kinds.corpus_kind``)
+CONVERTERS: dict[str, Callable[[PipelineConfig], ArchiveConverter]] = {VIEWS: ViewConverter}
+
+
+def converter_for(cfg: PipelineConfig) -> ArchiveConverter:
+    """A converter of the corpus kind `cfg` makes (built per process: it caches models)."""
+    return CONVERTERS[corpus_kind(cfg)](cfg)

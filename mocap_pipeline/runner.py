@@ -7,11 +7,12 @@
   however they are run.
 - Execute: each task converts its files and writes one shard under a temporary name,
   renamed when complete, then a part-manifest ``parts/<shard>.json`` (also atomic).
-- Resume: a task whose part-manifest records the same task key (config hash, package and
-  schema version, every input's size and sha256), whose recorded inputs and config hash
-  agree with the inputs' current size and sha256 and this config, and whose shard still
-  has the recorded sha256 and clip count is not redone; any disagreement redoes the task
-  with a warning saying why. ``force`` redoes everything.
+- Resume (``resume``): a task whose part-manifest stands for it (same task key, inputs,
+  config and shard) is not redone; any disagreement redoes the task with a warning
+  saying why. ``force`` redoes everything.
+- Backends (``backends``): this process, joblib workers or a Dask cluster, chosen from
+  the run's ``RunOptions``; the converter is the one of the config's corpus kind
+  (``convert.converter_for``).
 - Failures: a killed worker process or a full disk is a RunFailure (exit 1) naming the
   file and the fix; finished shards and part-manifests stay, so a rerun resumes.
 - Manifest: ``manifest.json`` is written last, from the part-manifests in task order.
@@ -21,33 +22,44 @@ many workers share the machine.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
-import json
 import logging
-import os
-import re
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from . import __version__
-from .config import DATA_DIR, PipelineConfig
-from .convert import Converter, load_pipeline_rig
-from .errors import BadInput, ConfigError, PipelineError, RunFailure
-from .files import sha256_file, write_json
-from .records import InputRecord
-from .regressor_choice import check_regressor_choice
-from .regressors import REGRESSOR_DIR, load_joint_set, shipped_regressors
-from .shards import FORMATS, IN_PROGRESS, SCHEMA_VERSION, build_manifest, write_shard
-from .sources.amass import (
-    display_relpath,
-    entry_problem,
-    header_frames,
-    list_archive,
+from .backends import executor
+from .config import PipelineConfig
+from .convert import converter_for, load_pipeline_rig
+from .corpus_folder import (
+    mark_in_progress,
+    publish_manifest,
+    unmark,
+    write_part,
+    write_shard_file,
 )
+from .errors import BadInput, ConfigError, PipelineError
+from .kinds import ArchiveConverter
+from .options import RunOptions
+from .parts import PartManifest
+from .records import Clip, InputRecord
+from .regressor_choice import check_regressor_choice
+from .regressors import load_joint_set, shipped_regressors
+from .resume import (
+    Verdict,
+    check_resume,
+    input_entry,
+    models_digest,
+    resources_digest,
+    task_key,
+)
+from .shards import FORMATS, build_manifest
+from .sources.amass import header_frames, list_archive
 from .sources.splits import NOT_IN_TABLE, assign_split, load_split_table, split_problems
 from .storage import (
     clean_temporaries,
@@ -82,23 +94,24 @@ class Task:
 # ---------------------------------------------------------------------- planning
 
 
-def estimate_frames(path: Path, cfg: PipelineConfig) -> int:
+def estimate_frames(path: Path, cfg: PipelineConfig, converter: ArchiveConverter) -> int:
     """Output frames of one file, from its npz headers only (0 when unreadable or not a
-    regular file: the reader reports a bad entry, not the planner)."""
+    regular file: the reader reports a bad entry, not the planner); `converter` is the
+    one of the config's corpus kind (it knows how many frames it stores)."""
     if not path.is_file():  # never open a FIFO, socket or device: it could block forever
         return 0
     try:
         frames, fps = header_frames(path)
     except BadInput:
         return 0
-    fps = cfg.fps if fps is None else fps
-    return int(frames * min(1.0, cfg.fps / max(fps, 1e-6)) * cfg.views_per_sequence)
+    return converter.planned_frames(frames, cfg.fps if fps is None else fps)
 
 
 def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     """Group the inputs into tasks of about ``cfg.shard_frames`` output frames: in sorted
     order, or with ``shard_order: mixed`` in the seeded order of ``mixed_order``."""
     root = Path(root or cfg.input)
+    converter = converter_for(cfg)
     tasks: list[Task] = []
     group: list[str] = []
     total = 0
@@ -113,7 +126,7 @@ def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
             tasks.append(Task(len(tasks), tuple(group), total))
             group, total = [], 0
         group.append(rel)
-        total += estimate_frames(root / rel, cfg)
+        total += estimate_frames(root / rel, cfg, converter)
         if total >= cfg.shard_frames:
             tasks.append(Task(len(tasks), tuple(group), total))
             group, total = [], 0
@@ -145,35 +158,6 @@ def _split_of(relpath: str, splits: dict | None) -> str:
     return assign_split(relpath.split("/", 1)[0] if "/" in relpath else "", splits)
 
 
-def models_digest(folder: str | Path) -> str:
-    """sha256 over every body-model file (relative path, size, sha256) under `folder`."""
-    folder = Path(folder)
-    h = hashlib.sha256()
-    if folder.is_dir():
-        for p in sorted(folder.rglob("*")):
-            if p.is_file() and p.suffix in (".npz", ".pkl"):
-                rel = p.relative_to(folder).as_posix()
-                h.update(f"{rel}\0{p.stat().st_size}\0{sha256_file(p)}\0".encode())
-    return h.hexdigest()
-
-
-def resources_digest(cfg: PipelineConfig) -> str:
-    """sha256 over the files the config's names resolve to: every shipped regressor, joint
-    set, rig and split table, and any user file named by ``regressor``, ``rig``,
-    ``joint_set`` or ``splits`` (with the YAML or matrix beside it)."""
-    files = [p for d in (REGRESSOR_DIR, DATA_DIR) for p in sorted(d.rglob("*"))
-             if p.is_file() and p.suffix in (".yaml", ".yml", ".npz", ".npy", ".json")]
-    for value in (cfg.regressor, cfg.rig, cfg.joint_set, cfg.splits):
-        if isinstance(value, str) and Path(value).is_file():
-            p = Path(value)
-            files += [q for q in sorted(p.parent.glob(p.stem + ".*"))
-                      if q.suffix in (".yaml", ".yml", ".npz", ".npy")]
-    h = hashlib.sha256()
-    for p in files:
-        h.update(f"{p.name}\0{sha256_file(p)}\0".encode())
-    return h.hexdigest()
-
-
 def preflight(cfg: PipelineConfig) -> dict:
     """Fail fast (ConfigError, exit 2) on settings that would make every input fail;
     returns the manifest's ``regressor`` block (see regressor_choice)."""
@@ -197,210 +181,114 @@ def preflight(cfg: PipelineConfig) -> dict:
     return check_regressor_choice(cfg)
 
 
-def task_key(cfg_sha: str, inputs: Iterable[tuple[str, int, str]], models_sha: str = "") -> str:
-    """Identity of a task's result: config, versions, body models and every input's bytes."""
-    h = hashlib.sha256(f"{cfg_sha}\0{__version__}\0{SCHEMA_VERSION}\0{models_sha}".encode())
-    for rel, size, sha in inputs:
-        h.update(f"\0{rel}\0{size}\0{sha}".encode())
-    return h.hexdigest()
-
-
 # ---------------------------------------------------------------------- execution
 
-def _entry(root: Path, rel: str, follow_symlinks_outside: bool) -> InputRecord:
-    """An input's record before conversion: its size and sha256, or skipped with the reason
-    it cannot be read (the record then has size 0 and no hash)."""
-    problem = entry_problem(root, rel, follow_symlinks_outside)
-    if problem is None:
-        try:
-            return InputRecord(rel, (root / rel).stat().st_size, sha256_file(root / rel))
-        except OSError as error:
-            problem = f"cannot read the file ({error.strerror})"
-    return InputRecord(display_relpath(rel), 0, "", status="skipped", reason=problem)
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """One task's part-manifest, and whether it was resumed or redone (and why).
+
+    Parameters
+    ----------
+    part : PartManifest
+        What the task wrote (or had written, when resumed).
+    resumed : bool
+        The part-manifest on disk stood for the task: nothing was converted.
+    redone_because : str or None
+        Why a part-manifest on disk did not stand for the task, when it was redone.
+    """
+
+    part: PartManifest
+    resumed: bool
+    redone_because: str | None = None
 
 
-def _load_part(path: Path) -> dict | None:
-    """The part-manifest at `path`, None when there is none, {} when it is unreadable."""
-    if not path.exists():
-        return None
-    try:
-        part = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return part if isinstance(part, dict) else {}
+@dataclass(frozen=True)
+class TaskJob:
+    """The tasks of a run, batch by batch, in any process (a picklable ``backends.Job``):
+    one converter per batch, so the body models and regressors load once per batch."""
+
+    cfg: PipelineConfig
+    root: str
+    out: str
+    force: bool = False
+    models_sha: str = ""
+
+    def __call__(self, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
+        converter = converter_for(self.cfg)
+        for t in tasks:
+            yield run_task(converter, t, self.root, self.out, force=self.force,
+                           models_sha=self.models_sha)
 
 
-def _resume_problem(part: dict | None, key: str, cfg_sha: str, entries: Sequence[InputRecord],
-                    out: Path) -> str | None:
-    """Why a task's part-manifest cannot be reused as it is, or None when it can ("" when
-    there is no part at all: nothing to warn about). The part is checked against the
-    inputs it names (their current size and sha256), the config hash and its shard; the
-    task key alone would trust whatever the part says of its inputs."""
-    if part is None:
-        return ""
-    recorded = part.get("inputs")
-    if not isinstance(recorded, list) or not all(isinstance(i, dict) for i in recorded):
-        return "its part-manifest is unreadable or lists no inputs"
-    names = [i.get("relpath") for i in recorded]
-    if names != [e.relpath for e in entries]:
-        return "its part-manifest lists other inputs than the plan gives this task"
-    for old, now in zip(recorded, entries, strict=True):
-        if (old.get("bytes"), old.get("sha256")) != (now.bytes, now.sha256):
-            return (f"input {now.relpath!r} is not what its part-manifest records "
-                    f"({old.get('bytes')} bytes, sha256 {str(old.get('sha256'))[:12]}...; "
-                    f"now {now.bytes} bytes, {now.sha256[:12] or 'unreadable'}...)")
-        if now.status == "skipped" and old.get("status") != "skipped":
-            return f"input {now.relpath!r} is recorded as ok but cannot be read now"
-    if part.get("config_sha256", cfg_sha) != cfg_sha:  # older parts: the task key has it
-        return "its part-manifest was made with another config"
-    if part.get("task_key") != key:
-        return "the body models, regressors, rigs or package version changed"
-    return _shard_problem(part.get("shard"), recorded, out)
+def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
+             force: bool = False, models_sha: str = "") -> TaskOutcome:
+    """Convert one task's inputs into one shard, unless its part-manifest stands for it.
+
+    Parameters
+    ----------
+    converter : ArchiveConverter
+        The converter of the run's corpus kind (its ``cfg`` is the run's config).
+    task : Task
+        The task of the plan.
+    root, out : str
+        The archive root and the (local) corpus folder.
+    force : bool
+        Convert even when the part-manifest stands for the task.
+    models_sha : str
+        The body models' and resources' digests (``resume.models_digest`` and
+        ``resources_digest``), part of the task key.
+    """
+    cfg = converter.cfg
+    root_p, out_p = Path(root), Path(out)
+    entries = [input_entry(root_p, rel, cfg.follow_symlinks_outside) for rel in task.relpaths]
+    cfg_sha = cfg.sha256()
+    key = task_key(cfg_sha, [(e.relpath, e.bytes, e.sha256) for e in entries], models_sha)
+    redone_because = None
+    if not force:
+        check = check_resume(out_p / "parts" / f"{task.name}.json", key, cfg_sha, entries,
+                             out_p)
+        if check.verdict is Verdict.REUSE:
+            return TaskOutcome(check.part, resumed=True)
+        redone_because = check.reason
+    t0 = time.perf_counter()
+    clips, inputs = _convert_all(converter, root_p, task.relpaths, entries)
+    shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"
+    shard = None
+    if clips:
+        shard = write_shard_file(shard_path, clips, cfg.format, converter.joint_set,
+                                 {"config_sha256": cfg_sha, "task": task.name})
+    elif shard_path.exists():
+        with writing(shard_path):
+            shard_path.unlink()  # an old shard of this task from an earlier run
+    part = PartManifest(task.name, task.index, key, tuple(inputs), cfg_sha, shard,
+                        sum(r.source_frames for r in inputs),
+                        round(time.perf_counter() - t0, 3))
+    write_part(out_p, part)
+    return TaskOutcome(part, resumed=False, redone_because=redone_because)
 
 
-def _shard_problem(shard, inputs: list[dict], out: Path) -> str | None:
-    """Why a part's shard entry does not match its shard file and its inputs, or None."""
-    try:
-        clips = sum(int(i.get("clips") or 0) for i in inputs)
-        frames = sum(int(i.get("frames") or 0) for i in inputs)
-        if shard is None:
-            return None if clips == 0 else "its part-manifest has clips but no shard"
-        p = out / shard["path"]
-        size, sha = int(shard["bytes"]), str(shard["sha256"])
-        counts = (int(shard["clips"]), int(shard["frames"]))
-    except (TypeError, KeyError, ValueError):
-        return "its part-manifest's shard entry or clip counts are malformed"
-    if Path(shard["path"]).name != shard["path"] or not p.is_file():
-        return f"its shard {shard['path']} is missing"
-    if counts != (clips, frames):
-        return (f"its shard entry says {counts[0]} clips / {counts[1]} frames, its inputs "
-                f"{clips} / {frames}")
-    if p.stat().st_size != size or sha256_file(p) != sha:
-        return f"its shard {shard['path']} differs from the sha256 its part-manifest records"
-    return None
-
-
-def run_batch(cfg: PipelineConfig, tasks: Sequence[Task], root: str, out: str,
-              force: bool = False, models_sha: str = "") -> list[dict]:
-    """Run tasks one after the other in this process with one Converter, so the body
-    models and regressors load once per batch; returns their part-manifests."""
-    converter = Converter(cfg)
-    return [run_task(converter, t, root, out, force, models_sha) for t in tasks]
-
-
-def run_task(converter: Converter, task: Task, root: str, out: str, force: bool = False,
-             models_sha: str = "") -> dict:
-    """Convert one task's inputs into one shard; returns its part-manifest (a dict)."""
+def _convert_all(converter: ArchiveConverter, root: Path, relpaths: Sequence[str],
+                 entries: Sequence[InputRecord]) -> tuple[list[Clip], list[InputRecord]]:
+    """The clips of every readable input and every input's record, with torch and BLAS on
+    one thread (float results must not depend on how many workers share the machine)."""
     import torch
     from threadpoolctl import threadpool_limits
 
-    cfg = converter.cfg
-    root_p, out_p = Path(root), Path(out)
-    part_path = out_p / "parts" / f"{task.name}.json"
-    entries = [_entry(root_p, rel, cfg.follow_symlinks_outside) for rel in task.relpaths]
-    cfg_sha = cfg.sha256()
-    key = task_key(cfg_sha, [(e.relpath, e.bytes, e.sha256) for e in entries], models_sha)
-    previous = _load_part(part_path)
-    problem = None if force else _resume_problem(previous, key, cfg_sha, entries, out_p)
-    if not force and problem is None:
-        return dict(previous, resumed=True)
-    t0 = time.perf_counter()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    clips: list[Clip] = []
+    inputs: list[InputRecord] = []
     try:
         with threadpool_limits(1):
-            conv = converter
-            clips, inputs = [], []
-            for rel, entry in zip(task.relpaths, entries, strict=True):
+            for rel, entry in zip(relpaths, entries, strict=True):
                 if entry.status == "ok":
-                    c, entry = conv.convert(root_p, rel, entry.sha256)
+                    c, entry = converter.convert(root, rel, entry.sha256)
                     clips.extend(c)
-                inputs.append(entry.to_dict())
+                inputs.append(entry)
     finally:
         torch.set_num_threads(threads)
-    shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"
-    shard = None
-    with writing(shard_path):
-        if clips:
-            info = write_shard(shard_path, clips, cfg.format, joint_set=conv.joint_set.name,
-                               joint_names=list(conv.joint_set.names),
-                               extra={"config_sha256": cfg_sha, "task": task.name})
-            shard = {"path": shard_path.name, "format": cfg.format, **info}
-        elif shard_path.exists():
-            shard_path.unlink()  # an old shard of this task from an earlier run
-    part = {"task": task.name, "index": task.index, "task_key": key, "inputs": inputs,
-            "config_sha256": cfg_sha, "shard": shard,
-            "source_frames": sum(r["source_frames"] for r in inputs),
-            "seconds": round(time.perf_counter() - t0, 3)}
-    with writing(part_path):
-        write_json(part_path, part)
-    return dict(part, resumed=False, redone_because=problem or None)
-
-
-def _batches(tasks: list[Task], workers: int) -> list[list[Task]]:
-    """Consecutive runs of tasks, two per worker: each batch loads the body models once, and
-    several batches per worker keep the workers evenly loaded."""
-    count = min(len(tasks), 2 * max(1, workers))
-    edges = [round(i * len(tasks) / count) for i in range(count + 1)]
-    return [tasks[a:b] for a, b in zip(edges[:-1], edges[1:], strict=False) if b > a]
-
-
-def _run_all(cfg: PipelineConfig, tasks: list[Task], root: str, out: str, workers: int,
-             backend: str, scheduler: str | None, force: bool, models_sha: str,
-             connect_timeout_s: float = 10.0) -> Iterator[dict]:
-    """Yield part-manifests as tasks (in one process) or batches (on workers) finish."""
-    if backend == "dask":
-        try:
-            from distributed import Client, KilledWorker, as_completed
-        except ImportError:
-            raise ConfigError("--backend dask needs the cluster extra: "
-                              "pip install 'mocap-pipeline[cluster]'") from None
-        if not scheduler:
-            raise ConfigError("--backend dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-        try:
-            client = Client(scheduler, timeout=connect_timeout_s)
-        except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} within "
-                              f"{connect_timeout_s:g} s ({type(exc).__name__}); check the "
-                              "address and that the scheduler runs (--connect-timeout to "
-                              "wait longer)") from None
-        with client:
-            workers = len(client.scheduler_info().get("workers", {})) or workers
-            futures = [client.submit(run_batch, cfg, batch, root, out, force, models_sha,
-                                     pure=False, key=f"mocap-{cfg.sha256()[:12]}-{batch[0].name}")
-                       for batch in _batches(tasks, workers)]
-            try:
-                for fut in as_completed(futures):
-                    yield from fut.result()
-            except KilledWorker as exc:
-                raise RunFailure(_killed_message(out, f"Dask: {exc}")) from None
-        return
-    if backend != "joblib":
-        raise ConfigError(f"unknown backend {backend!r}; use joblib or dask")
-    if workers <= 1:
-        converter = Converter(cfg)
-        for t in tasks:
-            yield run_task(converter, t, root, out, force, models_sha)
-        return
-    from joblib import Parallel, delayed
-    from joblib.externals.loky.process_executor import TerminatedWorkerError
-
-    parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
-    try:
-        for parts in parallel(delayed(run_batch)(cfg, batch, root, out, force, models_sha)
-                              for batch in _batches(tasks, workers)):
-            yield from parts
-    except TerminatedWorkerError as exc:
-        codes = re.search(r"exit codes of the workers are (\{.*?\})", str(exc))
-        raise RunFailure(_killed_message(out, f"exit codes {codes.group(1)}" if codes
-                                         else "exit code unknown")) from None
-
-
-def _killed_message(out: str, how: str) -> str:
-    """The one-line error of a run whose worker process died."""
-    return (f"a worker process was killed while writing {out} ({how}; the out-of-memory "
-            "killer, or a kill by hand); the finished shards are kept: rerun the same "
-            "command to resume (with fewer --workers if memory is short)")
+    return clips, inputs
 
 
 @dataclass
@@ -436,15 +324,21 @@ class RunResult:
         return None
 
 
-def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
-        scheduler: str | None = None, force: bool = False, progress: bool | None = None,
-        strict: bool = False, connect_timeout_s: float = 10.0,
-        overwrite: bool = False) -> RunResult:
+def run(cfg: PipelineConfig, options: RunOptions | None = None, **settings: Any
+        ) -> RunResult:
     """Run a whole pipeline: every input accounted for, shards and manifest written.
 
-    overwrite: replace a corpus of another config in the output folder (refused otherwise).
-    strict: an input that does not look like an archive's top level (see
-    ``sources.splits.split_problems``) is a ConfigError instead of a warning."""
+    Parameters
+    ----------
+    cfg : PipelineConfig
+        What to make (inputs, stages, output folder or URI).
+    options : RunOptions or None
+        How to run it (workers, backend, resume, bar, strictness, overwrite); None: the
+        defaults.
+    **settings
+        RunOptions fields replacing those of `options`, e.g. ``run(cfg, workers=2)``.
+    """
+    options = dataclasses.replace(options or RunOptions(), **settings)
     root = Path(cfg.input)
     remote = remote_filesystem(cfg.output) if is_remote(cfg.output) else None
     out = staging_folder(cfg.output) if remote else local_path(cfg.output)
@@ -454,18 +348,17 @@ def run(cfg: PipelineConfig, workers: int = 1, backend: str = "joblib",
     make_output_folder(out)
     with exclusive(out):
         other = other_corpus(out, cfg.sha256())
-        if other and not overwrite:
+        if other and not options.overwrite:
             raise ConfigError(f"{other}; pass --overwrite to replace it, or choose another "
                               "--output")
         if other:  # its manifest must not describe the half-new shards of this run
             (out / "manifest.json").unlink()
-        return _run_locked(cfg, root, out, remote, workers, backend, scheduler, force,
-                           progress, strict, connect_timeout_s)
+        return _run_locked(cfg, root, out, remote, options)
 
 
-def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int,
-                backend: str, scheduler: str | None, force: bool, progress: bool | None,
-                strict: bool, connect_timeout_s: float) -> RunResult:
+def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
+                options: RunOptions) -> RunResult:
+    """The run, once the output folder is locked: plan, tasks, manifest (and upload)."""
     clean_temporaries(out)
     regressor = preflight(cfg)
     t0 = time.perf_counter()
@@ -476,53 +369,50 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote, workers: int
     warnings = split_problems(root, relpaths, load_split_table(cfg.splits, cfg.source))
     for line in warnings:
         log.warning("warning: %s", line)
-    if warnings and strict:
+    if warnings and options.strict:
         raise ConfigError(f"--strict: {warnings[0]}")
-    with writing(out / IN_PROGRESS):
-        write_json(out / IN_PROGRESS, {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                                       "pid": os.getpid(), "inputs": len(relpaths)})
+    mark_in_progress(out, len(relpaths))
     remove_stale(out, {t.name for t in tasks}, FORMATS[cfg.format][0])
-    bar = _progress(tasks, progress)
-    parts = []
-    models_sha = models_digest(cfg.body_models) + resources_digest(cfg)
+    bar = _progress(tasks, options.progress)
+    outcomes: list[TaskOutcome] = []
+    job = TaskJob(cfg, str(root), str(out), options.force,
+                  models_digest(cfg.body_models) + resources_digest(cfg))
     try:
-        for part in _run_all(cfg, tasks, str(root), str(out), workers, backend, scheduler,
-                             force, models_sha, connect_timeout_s):
-            parts.append(part)
-            _report_part(part, bar)
-            if part.get("redone_because"):
-                warnings.append(f"{part['task']}: redone: {part['redone_because']}")
+        for outcome in executor(options, str(out), f"mocap-{cfg.sha256()[:12]}").map(job, tasks):
+            outcomes.append(outcome)
+            _report_part(outcome, bar)
+            if outcome.redone_because:
+                warnings.append(f"{outcome.part.task}: redone: {outcome.redone_because}")
                 log.warning("warning: %s", warnings[-1])
     except ConfigError:
-        if not parts:  # nothing was written: the folder is as it was
-            (out / IN_PROGRESS).unlink(missing_ok=True)
+        if not outcomes:  # nothing was written: the folder is as it was
+            unmark(out)
         raise
     if bar is not None:
         bar.close()
-    parts.sort(key=lambda p: p["index"])
-    manifest = build_manifest(cfg, parts, load_joint_set(cfg.joint_set), regressor)
-    path = out / "manifest.json"
-    with writing(path):
-        write_json(path, manifest)
-    (out / IN_PROGRESS).unlink(missing_ok=True)
+    parts = sorted((o.part for o in outcomes), key=lambda p: p.index)
+    manifest = build_manifest(cfg, [p.to_dict() for p in parts], load_joint_set(cfg.joint_set),
+                              regressor)
+    path = publish_manifest(out, manifest)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \
-            [f"parts/{p['task']}.json" for p in parts] + ["manifest.json"]
+            [f"parts/{p.task}.json" for p in parts] + ["manifest.json"]
         upload(out, remote[0], remote[1], names)
         log.info("uploaded %d files to %s", len(names), cfg.output)
     return RunResult(manifest, path, time.perf_counter() - t0,
-                     sum(1 for p in parts if p.get("resumed")), warnings)
+                     sum(1 for o in outcomes if o.resumed), warnings)
 
 
-def _report_part(part: dict, bar) -> None:
+def _report_part(outcome: TaskOutcome, bar) -> None:
     """One finished task: a step of the bar, or a log line."""
+    part = outcome.part
     if bar is not None:
-        bar.update(len(part["inputs"]))
+        bar.update(len(part.inputs))
         return
-    frames = part["shard"]["frames"] if part["shard"] else 0
-    log.info("%s: %d inputs, %d frames, %s%s", part["task"], len(part["inputs"]), frames,
-             part["shard"]["path"] if part["shard"] else "no shard",
-             " (resumed)" if part.get("resumed") else f" in {part['seconds']:.1f} s")
+    log.info("%s: %d inputs, %d frames, %s%s", part.task, len(part.inputs),
+             part.shard.frames if part.shard else 0,
+             part.shard.path if part.shard else "no shard",
+             " (resumed)" if outcome.resumed else f" in {part.seconds:.1f} s")
 
 
 def _progress(tasks: list[Task], progress: bool | None):

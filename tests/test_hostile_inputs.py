@@ -535,12 +535,12 @@ def _full_disk(name_pattern: str, after: int):
     like `name_pattern` once `after` of them were written."""
     import errno
 
-    import mocap_pipeline.runner as runner
+    import mocap_pipeline.corpus_folder as corpus_folder
 
     def inject(monkeypatch):
         calls = []
         for fn_name in ("write_shard", "write_json"):
-            real = getattr(runner, fn_name)
+            real = getattr(corpus_folder, fn_name)
 
             def fake(path, *args, _real=real, **kwargs):
                 if re.fullmatch(name_pattern, path.name):
@@ -550,7 +550,7 @@ def _full_disk(name_pattern: str, after: int):
                                       "[errno 28] No space left on device")
                 return _real(path, *args, **kwargs)
 
-            monkeypatch.setattr(runner, fn_name, fake)
+            monkeypatch.setattr(corpus_folder, fn_name, fake)
     return inject
 
 
@@ -650,14 +650,19 @@ PART_PROBLEMS = [
 def test_a_part_that_disagrees_with_its_inputs_or_shard_is_not_resumed(parquet_corpus,
                                                                       workspace, tmp_path,
                                                                       edit, reason):
-    from mocap_pipeline.runner import _entry, _resume_problem
+    from mocap_pipeline.resume import Verdict, check_resume, input_entry
 
     out = tmp_path / "c"
     shutil.copytree(parquet_corpus[0], out)
-    part = json.loads((out / "parts" / "shard-00000.json").read_text())
+    path = out / "parts" / "shard-00000.json"
+    part = json.loads(path.read_text())
     root = workspace / "amass"
-    entries = [_entry(root, i["relpath"], False) for i in part["inputs"]]
+    entries = [input_entry(root, i["relpath"], False) for i in part["inputs"]]
     key, cfg_sha = part["task_key"], part["config_sha256"]
     edit(part, out)
-    problem = _resume_problem(part, key, cfg_sha, entries, out)
-    assert problem is None if reason is None else reason in problem, problem
+    path.write_text(json.dumps(part))
+    check = check_resume(path, key, cfg_sha, entries, out)
+    if reason is None:  # reused as it is on disk
+        assert check.verdict is Verdict.REUSE and check.part.to_dict() == part, check
+    else:
+        assert check.verdict is Verdict.REDO and reason in check.reason, check

@@ -1,0 +1,71 @@
+"""Corpus kinds and the Converter protocol their conversions follow.
+
+A converter turns one input into the clips a corpus stores of it and the input's
+manifest record; a corpus is the clips of its inputs in shards, the records in its
+manifest. The runner drives an ``ArchiveConverter`` over an AMASS archive (a task's
+inputs one by one, resumable per task); the target datasets (``targets``) drive their own
+converters over their files and sequences. A new kind of corpus made from an archive is a
+new ArchiveConverter and a rule in ``corpus_kind``: the plan, resume, backends, shards and
+manifest stay as they are.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+from .config import PipelineConfig
+
+if TYPE_CHECKING:
+    from .records import Clip, InputRecord
+    from .regressors import JointSet
+
+#: clips placed in views of a camera rig, ``views_per_sequence`` views of every clip
+VIEWS = "views"
+
+
+def corpus_kind(cfg: PipelineConfig) -> str:
+    """The kind of corpus `cfg` makes (the key of ``convert.CONVERTERS``).
+
+    Every pipeline config makes views today (``views_per_sequence`` is at least 1, see
+    config.py); a kind that stores sequences without views is told apart here."""
+    return VIEWS
+
+
+class Converter(Protocol):
+    """One input -> the clips a corpus stores of it and the input's record.
+
+    ``convert`` accounts for every input: an input it cannot use gives no clip and a
+    record with status ``skipped`` and a one-line reason; a converter raises (BadInput,
+    ConfigError) only for a problem that no corpus could be made with."""
+
+    @property
+    def joint_set(self) -> JointSet:
+        """The joint set of every clip."""
+        ...
+
+    def convert(self, root: Path, relpath: str, sha256: str | None = None
+                ) -> tuple[list[Clip], InputRecord]:
+        """The clips of input `relpath` under `root` and its record.
+
+        Parameters
+        ----------
+        root : Path
+            The folder (or file) the inputs are named relative to.
+        relpath : str
+            The input's name (POSIX separators), as the record and the clips carry it.
+        sha256 : str or None
+            The input's hash when the caller has it already.
+        """
+        ...
+
+
+class ArchiveConverter(Converter, Protocol):
+    """A converter the runner drives over an archive under one PipelineConfig."""
+
+    cfg: PipelineConfig
+
+    def planned_frames(self, source_frames: int, source_fps: float) -> int:
+        """Frames the corpus will store of an input of `source_frames` at `source_fps` Hz
+        (read from its header: the planner groups tasks of about ``shard_frames``)."""
+        ...

@@ -125,8 +125,8 @@ def unfinished_run(folder: str | Path) -> str | None:
     if not marker.is_file():
         return None
     return (f"{marker}: in_progress: a run is writing this corpus or was interrupted: the "
-            "manifest may not match the shards; rerun the same `mocap-pipeline run` command "
-            "to finish it")
+            "manifest may not match the shards; rerun the same command (`mocap-pipeline "
+            "run`, `h36m`, `3dhp-test` or `3dhp-train`) to finish it")
 
 
 def validate_corpus(folder: str | Path, margin_px: float | None = None, *,

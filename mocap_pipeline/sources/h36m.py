@@ -101,7 +101,9 @@ def load_positions_2d(path: str | Path) -> dict[str, dict[str, list[np.ndarray]]
     return out
 
 
-def _subject_cameras(rig: Rig, subject: str) -> list:
+def subject_cameras(rig: Rig, subject: str) -> list:
+    """The cameras of `subject` in `rig` (named ``<subject>/<camera>``), in its order;
+    BadInput when it has none."""
     cams = [c for c in rig.cameras if c.name.split("/")[0] == subject]
     if not cams:
         raise BadInput(f"rig {rig.name!r} has no cameras for subject {subject}")
@@ -114,29 +116,40 @@ def h36m_clips(positions_3d: dict, positions_2d: dict | None = None, rig: Rig | 
     rig = rig or load_rig("h36m")
     clips = []
     for subject in sorted(positions_3d):
-        split = "test" if subject in TEST_SUBJECTS else "train"
-        cams = _subject_cameras(rig, subject)
+        cams = subject_cameras(rig, subject)
         for action in sorted(positions_3d[subject]):
-            world = positions_3d[subject][action]
-            views = None if positions_2d is None else positions_2d.get(subject, {}).get(action)
-            if positions_2d is not None and views is None:
-                raise BadInput(f"2D detections lack {subject}/{action}")
-            for ci, cam in enumerate(cams):
-                j3d = cam.world_to_camera(world)
-                j2d = cam.project(j3d) if views is None else views[ci][: len(world)]
-                if len(j2d) < len(world):
-                    raise BadInput(f"2D detections of {subject}/{action} camera {cam.name} "
-                                   f"have {len(j2d)} frames, the 3D {len(world)}")
-                clips.append(Clip(
-                    clip_id=f"{subject}/{action}#{cam.name.split('/')[-1]}",
-                    relpath=f"{source}#{subject}/{action}", subset="Human3.6M",
-                    subject=subject, sequence=action, split=split, gender="",
-                    model_type="", fps=FPS, joint_set="h36m17", camera=cam.to_dict(),
-                    placement={"camera_name": cam.name, "yaw_rad": 0.0,
-                               "offset_m": [0.0, 0.0, 0.0], "frame_start": 0,
-                               "frame_stop": len(world), "attempts": 0},
-                    joints_3d_camera=j3d.astype(np.float32),
-                    joints_2d=np.asarray(j2d, dtype=np.float32)))
+            clips += h36m_sequence_clips(positions_3d, positions_2d, subject, action, cams,
+                                         source)
+    return clips
+
+
+def h36m_sequence_clips(positions_3d: dict, positions_2d: dict | None, subject: str,
+                        action: str, cams: list, source: str = "data_3d_h36m.npz"
+                        ) -> list[Clip]:
+    """The clips of one (subject, action), one per camera of `cams` (the subject's, in the
+    calibration's order); BadInput when the 2D detections lack it or are shorter."""
+    split = "test" if subject in TEST_SUBJECTS else "train"
+    world = positions_3d[subject][action]
+    views = None if positions_2d is None else positions_2d.get(subject, {}).get(action)
+    if positions_2d is not None and views is None:
+        raise BadInput(f"2D detections lack {subject}/{action}")
+    clips = []
+    for ci, cam in enumerate(cams):
+        j3d = cam.world_to_camera(world)
+        j2d = cam.project(j3d) if views is None else views[ci][: len(world)]
+        if len(j2d) < len(world):
+            raise BadInput(f"2D detections of {subject}/{action} camera {cam.name} "
+                           f"have {len(j2d)} frames, the 3D {len(world)}")
+        clips.append(Clip(
+            clip_id=f"{subject}/{action}#{cam.name.split('/')[-1]}",
+            relpath=f"{source}#{subject}/{action}", subset="Human3.6M",
+            subject=subject, sequence=action, split=split, gender="",
+            model_type="", fps=FPS, joint_set="h36m17", camera=cam.to_dict(),
+            placement={"camera_name": cam.name, "yaw_rad": 0.0,
+                       "offset_m": [0.0, 0.0, 0.0], "frame_start": 0,
+                       "frame_stop": len(world), "attempts": 0},
+            joints_3d_camera=j3d.astype(np.float32),
+            joints_2d=np.asarray(j2d, dtype=np.float32)))
     return clips
 
 

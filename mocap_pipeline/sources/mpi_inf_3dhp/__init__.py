@@ -7,9 +7,11 @@ from .test_set import (
     NUM_JOINTS,
     SEQUENCE_FPS,
     SEQUENCES,
+    clips_of_test_sequence,
     clips_of_test_set,
     read_test_sequence,
     sequence_camera,
+    sequences_of_test_set,
     valid_runs,
 )
 from .training_set import (
@@ -27,8 +29,10 @@ from .training_set import (
 
 __all__ = [
     "ALL_JOINTS", "KEPT_JOINTS", "MODEL_FPS", "NUM_JOINTS", "SEQUENCES", "SEQUENCE_FPS",
-    "SEQUENCE_INFO", "TRAINING_CAMERAS", "TRAIN_FPS", "Y_UP_TO_Z_UP", "clips_of_test_set",
+    "SEQUENCE_INFO", "TRAINING_CAMERAS", "TRAIN_FPS", "Y_UP_TO_Z_UP", "clips_of_test_sequence",
+    "clips_of_test_set",
     "find_sequences", "parse_cameras", "read_3dhp_calibration", "read_annot_mat",
-    "read_test_sequence", "require_scipy", "resampled_runs", "sequence_camera", "training_rig",
+    "read_test_sequence", "require_scipy", "resampled_runs", "sequence_camera",
+    "sequences_of_test_set", "training_rig",
     "training_sequence_clips", "valid_runs",
 ]

@@ -97,19 +97,35 @@ def clips_of_test_set(root: str | Path, min_frames: int = 1,
     `annot3` (``annot3`` or ``univ_annot3``)."""
     root = Path(root)
     clips = []
+    for seq in sequences_of_test_set(root):
+        clips += clips_of_test_sequence(root, seq, min_frames, annot3)[0]
+    return clips
+
+
+def sequences_of_test_set(root: str | Path) -> list[str]:
+    """The sequences (``TS1`` ...) whose ``annot_data.mat`` is under `root`, in order;
+    BadInput when there is none."""
+    root = Path(root)
     found = [s for s in SEQUENCES if (root / s / "annot_data.mat").is_file()]
     if not found:
         raise BadInput(f"{root}: no TS1..TS6/annot_data.mat (MPI-INF-3DHP test set root)")
-    for seq in found:
-        data = read_test_sequence(root / seq / "annot_data.mat", annot3)
-        cam = sequence_camera(seq)
-        for a, b in valid_runs(data["valid"], min_frames):
-            clips.append(Clip(
-                clip_id=f"{seq}#{a}-{b}", relpath=f"{seq}/annot_data.mat", subset="MPI-INF-3DHP",
-                subject=seq, sequence=seq, split="test", gender="", model_type="",
-                fps=SEQUENCE_FPS[seq], joint_set="mpi_inf_3dhp17", camera=cam.to_dict(),
-                placement={"camera_name": cam.name, "yaw_rad": 0.0, "offset_m": [0.0, 0.0, 0.0],
-                           "frame_start": a, "frame_stop": b, "attempts": 0},
-                joints_3d_camera=data["joints_3d_camera_m"][a:b].astype(np.float32),
-                joints_2d=data["joints_2d_px"][a:b].astype(np.float32)))
-    return clips
+    return found
+
+
+def clips_of_test_sequence(root: str | Path, seq: str, min_frames: int = 1,
+                        annot3: str = "annot3") -> tuple[list[Clip], int]:
+    """The clips of one test sequence (its valid runs of at least `min_frames`) and the
+    number of frames of its recording."""
+    data = read_test_sequence(Path(root) / seq / "annot_data.mat", annot3)
+    cam = sequence_camera(seq)
+    clips = []
+    for a, b in valid_runs(data["valid"], min_frames):
+        clips.append(Clip(
+            clip_id=f"{seq}#{a}-{b}", relpath=f"{seq}/annot_data.mat", subset="MPI-INF-3DHP",
+            subject=seq, sequence=seq, split="test", gender="", model_type="",
+            fps=SEQUENCE_FPS[seq], joint_set="mpi_inf_3dhp17", camera=cam.to_dict(),
+            placement={"camera_name": cam.name, "yaw_rad": 0.0, "offset_m": [0.0, 0.0, 0.0],
+                       "frame_start": a, "frame_stop": b, "attempts": 0},
+            joints_3d_camera=data["joints_3d_camera_m"][a:b].astype(np.float32),
+            joints_2d=data["joints_2d_px"][a:b].astype(np.float32)))
+    return clips, len(data["valid"])

@@ -3,10 +3,10 @@
 A converter turns one input into the clips a corpus stores of it and the input's
 manifest record; a corpus is the clips of its inputs in shards, the records in its
 manifest. The runner drives an ``ArchiveConverter`` over an AMASS archive (a task's
-inputs one by one, resumable per task); the target datasets (``targets``) drive their own
-converters over their files and sequences. A new kind of corpus made from an archive is a
-new ArchiveConverter and a rule in ``corpus_kind``: the plan, resume, backends, shards and
-manifest stay as they are.
+inputs one by one, resumable per task); each target dataset (``targets``) is a
+``DatasetConverter`` that lists its own inputs (files or sequences). A new kind of
+corpus made from an archive is a new ArchiveConverter and a rule in ``corpus_kind``: the
+plan, resume, backends, shards and manifest stay as they are.
 """
 
 from __future__ import annotations
@@ -36,8 +36,9 @@ class Converter(Protocol):
     """One input -> the clips a corpus stores of it and the input's record.
 
     ``convert`` accounts for every input: an input it cannot use gives no clip and a
-    record with status ``skipped`` and a one-line reason; a converter raises (BadInput,
-    ConfigError) only for a problem that no corpus could be made with."""
+    record with status ``skipped`` and a one-line reason; it raises (BadInput,
+    ConfigError) only where its kind refuses the whole corpus for the problem (e.g.
+    Human3.6M 2D detections that lack a sequence)."""
 
     @property
     def joint_set(self) -> JointSet:
@@ -68,4 +69,12 @@ class ArchiveConverter(Converter, Protocol):
     def planned_frames(self, source_frames: int, source_fps: float) -> int:
         """Frames the corpus will store of an input of `source_frames` at `source_fps` Hz
         (read from its header: the planner groups tasks of about ``shard_frames``)."""
+        ...
+
+
+class DatasetConverter(Converter, Protocol):
+    """A converter of a fixed dataset (``targets``): it lists its own inputs."""
+
+    def inputs(self) -> list[str]:
+        """The names of every input, in corpus order (BadInput when there is none)."""
         ...

@@ -1,14 +1,14 @@
 """Corpora of the target datasets (Human3.6M, MPI-INF-3DHP) in the same shards, manifest
 and checks as the AMASS corpora, so the loader and the training code read them alike.
 
-Each dataset is a converter (``kinds.Converter``: one input -> its clips and record) that
-lists its own inputs: a (subject, action) of the prepared Human3.6M file, a test-set or a
-training-set sequence of MPI-INF-3DHP. ``_write_corpus`` converts every input, then
-writes the shards and the manifest as the runner does (``corpus_folder``: under the
-folder's lock, marked in progress until the manifest is written last). There is no
-per-task resume: a whole conversion takes well under a minute at the real datasets' size
-(README: Performance), most of it reading the files every input needs, and its shards
-carry no task key.
+Each dataset is a converter (``kinds.DatasetConverter``: one input -> its clips and
+record) that lists its own inputs: a (subject, action) of the prepared Human3.6M file,
+a test-set or a training-set sequence of MPI-INF-3DHP. ``_write_corpus`` converts every
+input, then writes the shards and the manifest as the runner does (``corpus_folder``:
+under the folder's lock, marked in progress until the manifest is written last). There
+is no per-task resume: a whole conversion takes well under a minute at the real
+datasets' size (README: Performance), most of it reading the files every input needs,
+and its shards carry no task key.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 from .corpus_folder import mark_in_progress, publish_manifest, write_shard_file
 from .errors import BadInput, input_reason
 from .files import sha256_file
-from .kinds import Converter
+from .kinds import DatasetConverter
 from .records import Clip, InputRecord
 from .regressors import JointSet, load_joint_set
 from .shards import FORMATS, build_manifest
@@ -220,7 +220,7 @@ def write_3dhp_train_corpus(root: str | Path, out: str | Path, fmt: str = "parqu
                           "joints_3d": annot3}, config)
 
 
-def _write_corpus(converter: Converter, root: Path, out: str | Path, fmt: str,
+def _write_corpus(converter: DatasetConverter, root: Path, out: str | Path, fmt: str,
                   clips_per_shard: int, extra: dict, config: dict) -> dict:
     """Every input of `converter` converted (all before any file is written: a dataset
     the converter refuses leaves the folder as it was), then the shards of the inputs

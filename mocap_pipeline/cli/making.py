@@ -1,0 +1,162 @@
+"""Commands that make corpora: run, demo, h36m, 3dhp-test, 3dhp-train, init-config."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..files import write_bytes
+from ..options import RunOptions
+from .common import EXIT_FAILED, EXIT_OK, make_output
+from .reading import inspect_text
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..config import load_config
+
+    cfg = load_config(args.config, input=args.input, output=args.output,
+                      body_models=args.body_models, format=args.format,
+                      regressor=args.regressor)
+    return _run_and_report(cfg, RunOptions(
+        workers=args.workers, backend=args.backend, scheduler=args.scheduler,
+        force=args.force, progress=args.progress, strict=args.strict,
+        connect_timeout_s=args.connect_timeout, overwrite=args.overwrite))
+
+
+def _run_and_report(cfg, options: RunOptions) -> int:
+    """Run `cfg`, print the summary; the exit code (a failed run, or --strict skips: 1)."""
+    from ..runner import run, summary_table
+
+    result = run(cfg, options)
+    print(summary_table(result))
+    print(f"manifest: {result.manifest_path}")
+    failure = result.failure(cfg.max_skipped_fraction)
+    if failure:
+        print(f"error: {failure}", file=sys.stderr)
+        return EXIT_FAILED
+    if options.strict and result.skipped:
+        print(f"--strict: {result.skipped} input(s) skipped", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from ..config import load_config
+    from ..shards import validate_corpus
+    from ..synthetic import write_all, write_demo_archive, write_long_archive
+
+    out = Path(args.output)
+    make_output(out)
+    models = write_all(out / "models")
+    print(f"synthetic body models (NOT SMPL, for demos and tests): {out / 'models'} "
+          f"({len(models)} files)")
+    if args.long:
+        write_long_archive(out / "amass_long")
+        print(f"synthetic long-locomotion archive: {out / 'amass_long'} (8 sequences of 20 "
+              "to 60 s: straight walks and runs, circles, walks with turns and stops)")
+    else:
+        write_demo_archive(out / "amass")
+        print(f"synthetic AMASS-format archive: {out / 'amass'} (it holds 3 deliberately "
+              "broken files, a truncated zip and two shape-only files, to show how skips "
+              "are reported)")
+    cfg_path = out / ("demo_long.yaml" if args.long else "demo.yaml")
+    write_bytes(cfg_path, demo_config_text(args.format or "parquet", args.long).encode())
+    cfg = load_config(cfg_path)
+    # the demo's corpus folder is its own: another --format simply replaces it
+    code = _run_and_report(cfg, RunOptions(workers=args.workers, force=args.force,
+                                           overwrite=True))
+    problems = validate_corpus(cfg.output)
+    for p in problems:
+        print(p)
+    print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+    print(inspect_text(Path(cfg.output)))
+    if args.long and not problems:
+        print(_padding_text(Path(cfg.output)))
+    print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
+          "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
+          "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
+          "MODELS_DIR --regressor J_regressor_h36m.npy --output DIR` (README: Real data)")
+    return code if not problems else EXIT_FAILED
+
+
+def demo_config_text(fmt: str, long: bool = False) -> str:
+    """The demo's pipeline YAML; paths are relative to the file's folder. long: the long
+    archive (``amass_long``) into ``corpus_long``, placed by the ``view`` rule."""
+    from ..config import DATA_DIR
+
+    text = (DATA_DIR / "demo.yaml").read_text().replace("format: parquet", f"format: {fmt}")
+    if long:
+        text = (text.replace("input: amass\n", "input: amass_long\n")
+                .replace("output: corpus\n", "output: corpus_long\n")
+                .replace("placement:\n", "placement:\n  method: view\n"))
+    return text
+
+
+def _padding_text(folder: Path) -> str:
+    """The report's edge-padding and root-depth figures, as lines."""
+    from ..report import corpus_statistics
+
+    stats = corpus_statistics(folder)
+    lines = [f"windows of N = {n}: {100 * p['clip_cuts']:.1f} % of window frames are padding "
+             f"at clip cuts, {100 * p['sequence_ends']:.1f} % beyond the sequences' ends"
+             for n, p in stats["window_padding"].items()]
+    for name, d in stats["root_depth_vs_rig"].items():
+        if "range_m" in d:
+            what = "the rig's own range" if name == "rig" else "the configured range"
+            lines.append(f"root depths: {100 * d['inside']:.1f} % inside {what} "
+                         f"{d['range_m'][0]:.1f}-{d['range_m'][1]:.1f} m")
+    return "\n".join(lines)
+
+
+def cmd_h36m(args: argparse.Namespace) -> int:
+    from ..targets import write_h36m_corpus
+
+    make_output(args.output)
+    return _report_target(write_h36m_corpus(args.data_3d, args.output, args.data_2d,
+                                            args.format), args.output)
+
+
+def cmd_3dhp(args: argparse.Namespace) -> int:
+    from ..targets import write_3dhp_test_corpus
+
+    make_output(args.output)
+    return _report_target(write_3dhp_test_corpus(args.root, args.output, args.format,
+                                                 args.annot3), args.output)
+
+
+def cmd_3dhp_train(args: argparse.Namespace) -> int:
+    from ..sources.mpi_inf_3dhp import parse_cameras
+    from ..targets import write_3dhp_train_corpus
+
+    m = write_3dhp_train_corpus(args.root, args.output, args.format,
+                                parse_cameras(args.cameras), args.annot3, args.fps)
+    for i in m["inputs"]:
+        if i["status"] != "ok":
+            print(f"skipped {i['relpath']}: {i['reason']}", file=sys.stderr)
+    code = _report_target(m, args.output)
+    if not m["totals"]["clips"]:
+        print(f"error: {args.root}: no sequence gave a clip (reasons above)", file=sys.stderr)
+        return EXIT_FAILED
+    return code
+
+
+def _report_target(m: dict, output: str) -> int:
+    from ..shards import validate_corpus
+
+    t = m["totals"]
+    splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
+    print(f"{output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "
+          f"({splits})")
+    problems = validate_corpus(output)
+    for p in problems:
+        print(p)
+    return EXIT_OK if not problems else EXIT_FAILED
+
+
+def cmd_init_config(args: argparse.Namespace) -> int:
+    from ..shipped_configs import init_config
+
+    path = init_config(args.name, args.output, args.overwrite)
+    print(f"{path}: written; edit it, then `mocap-pipeline run {path}`")
+    return EXIT_OK

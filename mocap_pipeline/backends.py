@@ -52,7 +52,13 @@ def executor(options: RunOptions, out: str, key: str) -> Executor:
 
 def batches(tasks: list[Any], workers: int) -> list[list[Any]]:
     """Consecutive runs of tasks, two per worker: each batch loads the body models once, and
-    several batches per worker keep the workers evenly loaded."""
+    several batches per worker keep the workers evenly loaded.
+
+    Parameters
+    ----------
+    tasks : list, the tasks in plan order
+    workers : int, the worker processes (at least 1 is assumed)
+    """
     count = min(len(tasks), 2 * max(1, workers))
     edges = [round(i * len(tasks) / count) for i in range(count + 1)]
     return [tasks[a:b] for a, b in zip(edges[:-1], edges[1:], strict=False) if b > a]

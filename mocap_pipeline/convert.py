@@ -92,7 +92,13 @@ class ViewConverter:
         return self._regressors[key]
 
     def planned_frames(self, source_frames: int, source_fps: float) -> int:
-        """Resampled frames (never more than the source's) times the views of each."""
+        """Resampled frames (never more than the source's) times the views of each.
+
+        Parameters
+        ----------
+        source_frames : int, frames of the input as recorded
+        source_fps : float, Hz, its rate (the config's ``fps`` when the header has none)
+        """
         cfg = self.cfg
         return int(source_frames * min(1.0, cfg.fps / max(source_fps, 1e-6))
                    * cfg.views_per_sequence)
@@ -197,5 +203,10 @@ CONVERTERS: dict[str, Callable[[PipelineConfig], ArchiveConverter]] = {VIEWS: Vi
 
 
 def converter_for(cfg: PipelineConfig) -> ArchiveConverter:
-    """A converter of the corpus kind `cfg` makes (built per process: it caches models)."""
+    """A converter of the corpus kind `cfg` makes (built per process: it caches models).
+
+    Parameters
+    ----------
+    cfg : PipelineConfig, the resolved config of the run
+    """
     return CONVERTERS[corpus_kind(cfg)](cfg)

@@ -147,14 +147,19 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
                    root_joint: int = 0, candidates: int = 8) -> PlacementResult:
     """Find ``views_per_sequence`` placements of each clip of one sequence.
 
-    joints_world_m: (T, J, 3) world joints, metres, z-up, floor z ~ 0.
-    rig: cameras and floor region. rng: the only source of randomness (same rng state,
-    same result). settings: margin_px (pixels to keep from the image border), near_m
-    (minimum depth z_cam of every joint), max_retries (attempts per view; each draws a
-    camera and a yaw, then ``candidates`` floor points), min_clip_frames (shortest clip a
-    split may make; a whole sequence shorter than this is still tried) and root_slack_m (how
-    far outside the region the root may wander; the trajectory centre is always inside).
-    root_joint: index of the root joint.
+    Parameters
+    ----------
+    joints_world_m : (T, J, 3) float, metres, z-up world, floor z ~ 0
+    rig : Rig, the cameras and the floor region
+    rng : numpy.random.Generator, the only source of randomness (same state, same result)
+    settings : PlacementConfig or None (the defaults): the rule (``method``), margin_px
+        (pixels kept from the image border), near_m (least camera depth of every joint,
+        m), max_retries (attempts per view), min_clip_frames (shortest clip a split may
+        make; a shorter whole sequence is still tried), root_slack_m (m the root may leave
+        the region; the trajectory centre stays in) and the view rule's root depth range
+    views_per_sequence : int, views of each clip (on distinct cameras while any are left)
+    root_joint : int, index of the root joint in J
+    candidates : int, floor points tried per attempt (each draws a camera and a yaw)
     """
     settings = settings or PlacementConfig()
     joints = np.asarray(joints_world_m, dtype=np.float64)
@@ -196,8 +201,7 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
 
 @dataclass(frozen=True)
 class _Search:
-    """What one view's search needs: the settings plus the root joint and the number of
-    floor points tried per attempt."""
+    """What one view's search needs: the settings, root joint and floor points per try."""
 
     settings: PlacementConfig
     root_joint: int

@@ -96,8 +96,14 @@ class Task:
 
 def estimate_frames(path: Path, cfg: PipelineConfig, converter: ArchiveConverter) -> int:
     """Output frames of one file, from its npz headers only (0 when unreadable or not a
-    regular file: the reader reports a bad entry, not the planner); `converter` is the
-    one of the config's corpus kind (it knows how many frames it stores)."""
+    regular file: the reader reports a bad entry, not the planner).
+
+    Parameters
+    ----------
+    path : Path, the input file
+    cfg : PipelineConfig, its ``fps`` stands in for a header without a rate
+    converter : ArchiveConverter, of the config's corpus kind (it knows what it stores)
+    """
     if not path.is_file():  # never open a FIFO, socket or device: it could block forever
         return 0
     try:
@@ -109,7 +115,13 @@ def estimate_frames(path: Path, cfg: PipelineConfig, converter: ArchiveConverter
 
 def plan(cfg: PipelineConfig, root: str | Path | None = None) -> list[Task]:
     """Group the inputs into tasks of about ``cfg.shard_frames`` output frames: in sorted
-    order, or with ``shard_order: mixed`` in the seeded order of ``mixed_order``."""
+    order, or with ``shard_order: mixed`` in the seeded order of ``mixed_order``.
+
+    Parameters
+    ----------
+    cfg : PipelineConfig, the run's config (inputs, rate, views, shard size, order, seed)
+    root : str or Path or None, the archive root (None: ``cfg.input``)
+    """
     root = Path(root or cfg.input)
     converter = converter_for(cfg)
     tasks: list[Task] = []

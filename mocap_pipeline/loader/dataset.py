@@ -21,15 +21,23 @@ from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 class PoseWindows(Dataset):
     """One sample per centre frame (every ``centre_stride``-th frame of every clip).
 
-    train: random s_in from ``spec.in_strides`` and random key-frame phase per sample
-    (seeded by ``seed``, the epoch set with ``set_epoch`` and the index: ``sample_draws``);
-    otherwise s_in ``spec.eval_stride`` (default the first of ``in_strides``) with phase 0.
-    flip: "none", "random" (half of the samples, seeded), or "always".
-    views: "stored" (the corpus's views) or "fresh" (``keep_world`` corpora: a view drawn
-    from the corpus's rig for each sample and epoch, ``loader.views``; samples then also
-    hold ``view_camera`` (rig camera index, -1: no placement found, the stored view),
-    ``view_yaw_rad`` and ``view_offset_m`` (3,), the placement of the window's world
-    joints, as ``placement.Placement`` has them).
+    Parameters
+    ----------
+    corpus : Corpus, the clips of one split (``Corpus(..., world=True)`` for fresh views)
+    spec : WindowSpec, N frames (odd) at output stride s_out, key-frame strides s_in
+        (``in_strides``, frames) and the evaluation stride
+    train : bool, True: s_in drawn from ``spec.in_strides`` and a random key-frame phase per
+        sample (seeded by ``seed``, the epoch set with ``set_epoch`` and the index:
+        ``sample_draws``); False: s_in ``spec.eval_stride`` (default the first of
+        ``in_strides``) with phase 0, and centres on the output grid
+    flip : str, "none", "random" (half of the samples, seeded) or "always": mirrored samples
+    centre_stride : int, frames between the centres of consecutive samples of a clip
+    seed : int, the seed of every draw (s_in, phase, flip, fresh views)
+    views : str, "stored" (the corpus's views) or "fresh" (``keep_world`` corpora: a view
+        drawn from the corpus's rig for each sample and epoch, ``loader.views``; samples
+        then also hold ``view_camera`` (rig camera index, -1: no placement found, the
+        stored view), ``view_yaw_rad`` (rad) and ``view_offset_m`` (3,) metres, the
+        placement of the window's world joints, as ``placement.Placement`` has them)
 
     ``ds[i]`` builds one sample (the reference); ``ds.batch(indices)`` builds a batch (B,
     ...) of the same samples at once with vectorised gathers (what ``make_loader`` uses);

@@ -60,14 +60,19 @@ class Views:
 class FreshViews:
     """Draws and projects views for windows of world joints (see the module docstring).
 
-    rig: the corpus's rig. settings: its placement settings (margin_px, near_m,
-    root_slack_m, max_retries are used). root: the root joint's index. candidates: floor
-    points tried per attempt (as the pipeline's placement). coarse_frames: grid frames the
-    candidates are checked on before the full check. method: the corpus's placement rule,
-    "region" (floor points in the rig's region, the root within root_slack_m of it) or
-    "view" (the root may leave the region; floor points drawn in the camera's field of
-    view at root depths ``root_depth_m`` (min, max) metres, which every frame's root depth
-    must also keep).
+    Parameters
+    ----------
+    rig : Rig, the corpus's rig (its cameras and floor region)
+    settings : PlacementConfig, the corpus's placement settings; margin_px (pixels),
+        near_m (m), root_slack_m (m) and max_retries (attempts per window) are used
+    root : int, the root joint's index in J
+    candidates : int, floor points tried per attempt (as the pipeline's placement)
+    coarse_frames : int, grid frames the candidates are checked on before the full check
+    method : str, the corpus's placement rule: "region" (floor points in the rig's region,
+        the root within root_slack_m of it) or "view" (the root may leave the region)
+    root_depth_m : (float, float), metres, the view rule's (min, max) root depth: floor
+        points are drawn in the camera's field of view at these depths, and every frame's
+        root depth must keep them
     """
 
     def __init__(self, rig: Rig, settings: PlacementConfig, root: int, candidates: int = 8,

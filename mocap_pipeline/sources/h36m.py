@@ -126,8 +126,18 @@ def h36m_clips(positions_3d: dict, positions_2d: dict | None = None, rig: Rig | 
 def h36m_sequence_clips(positions_3d: dict, positions_2d: dict | None, subject: str,
                         action: str, cams: list, source: str = "data_3d_h36m.npz"
                         ) -> list[Clip]:
-    """The clips of one (subject, action), one per camera of `cams` (the subject's, in the
-    calibration's order); BadInput when the 2D detections lack it or are shorter."""
+    """The clips of one (subject, action), one per camera; BadInput when the 2D detections
+    lack it or are shorter than its 3D.
+
+    Parameters
+    ----------
+    positions_3d : {subject: {action: (T, 32, 3) float}}, world metres (``load_positions_3d``)
+    positions_2d : {subject: {action: [C x (T', 17, 2) float]}}, pixels, or None (projected)
+    subject, action : str, the sequence
+    cams : list of Camera, the subject's C cameras in the calibration's order
+        (``subject_cameras``)
+    source : str, the 3D file's name (in each clip's ``relpath``)
+    """
     split = "test" if subject in TEST_SUBJECTS else "train"
     world = positions_3d[subject][action]
     views = None if positions_2d is None else positions_2d.get(subject, {}).get(action)

@@ -114,8 +114,15 @@ def sequences_of_test_set(root: str | Path) -> list[str]:
 
 def clips_of_test_sequence(root: str | Path, seq: str, min_frames: int = 1,
                         annot3: str = "annot3") -> tuple[list[Clip], int]:
-    """The clips of one test sequence (its valid runs of at least `min_frames`) and the
-    number of frames of its recording."""
+    """The clips of one test sequence (its valid runs) and its recording's frame count.
+
+    Parameters
+    ----------
+    root : str or Path, the folder holding ``TS1`` ... ``TS6``
+    seq : str, the sequence (``TS1`` ...)
+    min_frames : int, the shortest run of valid frames that makes a clip
+    annot3 : str, the 3D: ``annot3`` (camera-frame mm) or ``univ_annot3``
+    """
     data = read_test_sequence(Path(root) / seq / "annot_data.mat", annot3)
     cam = sequence_camera(seq)
     clips = []

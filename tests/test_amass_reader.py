@@ -76,6 +76,13 @@ GOOD = [
     ("HDM05/bk/01_stageii.npz", smplx_arrays(packed=False), ("ok", "smplx", "neutral", 100.0)),
     ("HDM05/bk/02_stageii.npz", smplx_arrays(split=False, gender=np.array(b"male")),
      ("ok", "smplx", "male", 100.0)),
+    # the case of the stored text does not matter
+    ("CMU/01/01_03_poses.npz", smplh_arrays(gender=np.array("Female")),
+     ("ok", "smplh", "female", 120.0)),
+    ("CMU/01/01_04_poses.npz", smplh_arrays(gender=np.array(b"MALE")),
+     ("ok", "smplh", "male", 120.0)),
+    ("HDM05/bk/03_stageii.npz", smplx_arrays(gender=np.array(" Neutral\n")),
+     ("ok", "smplx", "neutral", 100.0)),
 ]
 
 BAD = [

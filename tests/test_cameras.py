@@ -278,6 +278,28 @@ def test_visible_checks_rows_as_well_as_columns():
         assert bool(camera.visible(at_pixel(u, v), margin_px=10)) is expected, (u, v)
 
 
+def test_points_exactly_on_the_image_border_are_visible():
+    """The border belongs to the image: 0 <= u <= W and 0 <= v <= H (margin 0, no lens).
+    A 1000 x 750 pinhole camera with f = 1000 px and c = (500, 500): x/z = 0.5 lands on
+    u = 1000 = W and y/z = 0.25 on v = 750 = H exactly (powers of two: no rounding);
+    the same points a quarter pixel further out are not visible."""
+    camera = Camera("border", 1000, 750, 1000.0, 1000.0, 500.0, 500.0, np.zeros(3),
+                    np.zeros(2), np.eye(3), np.zeros(3))
+    on_border = np.array([[0.5, 0.0, 1.0], [-0.5, 0.0, 1.0], [0.0, 0.25, 1.0],
+                          [0.0, -0.5, 1.0], [0.5, 0.25, 1.0], [-0.5, -0.5, 1.0]])
+    pixels = camera.project(on_border)
+    np.testing.assert_array_equal(pixels, [[1000, 500], [0, 500], [500, 750], [500, 0],
+                                           [1000, 750], [0, 0]])
+    assert camera.visible(on_border).all()
+    beyond = on_border * [1.0 + 2**-12, 1.0 + 2**-11, 1.0]  # 0.12 to 0.25 px out
+    assert not camera.visible(beyond).any()
+    # a margin moves the border inwards by exactly that many pixels
+    inner = np.array([[0.5 - 2**-5, 0.0, 1.0], [0.0, 0.25 - 2**-5, 1.0],  # u 968.75, v 718.75
+                      [-0.46875, 0.0, 1.0], [0.0, -0.46875, 1.0]])         # u 31.25, v 31.25
+    assert camera.visible(inner, margin_px=31.25).all()
+    assert not camera.visible(inner, margin_px=31.5).any()
+
+
 def test_camera_dict_round_trip_through_yaml():
     for camera in (H36M[0], MPI_TEST[1]):
         data = yaml.safe_load(yaml.safe_dump(camera.to_dict()))

@@ -106,6 +106,18 @@ def videopose3d_world_to_camera(x: np.ndarray, orientation, translation) -> np.n
     return quat_rotate(q_inverse, x - np.asarray(translation, dtype=np.float64))
 
 
+def videopose3d_project_to_2d(x: np.ndarray, intrinsic: np.ndarray) -> np.ndarray:
+    """VideoPose3D's project_to_2d (common/camera.py) with its 9-vector camera: f, c, k, p
+    in normalised screen units; x/z clamped to [-1, 1]; radial 1 + k1 r2 + k2 r4 + k3 r6,
+    tangential p . (x, y); the result in the units of f and c."""
+    f, c, k, p = intrinsic[:2], intrinsic[2:4], intrinsic[4:7], intrinsic[7:9]
+    xx = np.clip(x[..., :2] / x[..., 2:], -1, 1)
+    r2 = (xx ** 2).sum(-1, keepdims=True)
+    radial = 1 + k[0] * r2 + k[1] * r2 ** 2 + k[2] * r2 ** 3
+    tan = (p * xx).sum(-1, keepdims=True)
+    return f * (xx * (radial + tan) + p * r2) + c
+
+
 def expected_names(rows: list[dict]) -> list[tuple[str, str]]:
     """(subject, action) of each clip by the documented rule: subject prefixed with its
     subset when there are several; the frame range appended when a sequence has several
@@ -169,6 +181,21 @@ def test_videopose3d_export_equals_the_shards(corpus_folder, tmp_path):
         np.testing.assert_allclose(
             videopose3d_world_to_camera(world, cam["orientation"], cam["translation"]),
             row["joints_3d_camera"], atol=1e-4)
+        # the normalised intrinsic, by its definition (f / w * 2, c / w * 2 - [1, h / w],
+        # k, p) and in use: VideoPose3D's projection of the camera-frame joints gives
+        # the pixels normalised as X / w * 2 - [1, h / w] (float32: 1e-4 is 0.05 px)
+        w, h = float(row["camera_width"]), float(row["camera_height"])
+        f = np.array([row["camera_fx"], row["camera_fy"]])
+        c = np.array([row["camera_cx"], row["camera_cy"]])
+        assert cam["intrinsic"].shape == (9,)
+        np.testing.assert_allclose(cam["intrinsic"], np.concatenate(
+            [f / w * 2, [c[0] / w * 2 - 1, c[1] / w * 2 - h / w], row["camera_k"],
+             row["camera_p"]]), rtol=1e-6, atol=1e-7)
+        assert row["camera_distortion_model"] == "h36m"  # VideoPose3D's lens model
+        normalised = (row["joints_2d"] - [w / 2, h / 2]) / (w / 2)
+        np.testing.assert_allclose(
+            videopose3d_project_to_2d(row["joints_3d_camera"], cam["intrinsic"].astype(
+                np.float64)), normalised, atol=1e-4)
     assert {(s, a) for s in pos2d for a in pos2d[s]} == set(views)
     assert sum(len(v) for s in pos2d for v in pos2d[s].values()) == len(rows)
     assert set(pos3d) == set(pos2d) == set(cams)

@@ -85,6 +85,23 @@ def test_fit_recovers_a_known_sparse_regressor(pairs):
     assert report["num_pairs"] == TRAIN and report["k"] == 8
 
 
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_an_exact_mix_of_k_vertices_is_found_with_k_vertices(k):
+    """A joint that is exactly a mix of k vertices (weights chosen by hand) of a random
+    moving point cloud (generic positions: no other mix of k or fewer fits) gets exactly
+    those k non-zeros, their weights, and a fit error at rounding level."""
+    rng = np.random.default_rng(k)
+    vertices = rng.normal(0.0, 0.3, (25, 40, 3))            # 25 frames, 40 vertices, m
+    chosen = [3, 17, 22, 30, 38][:k]
+    mix = np.array([0.4, 0.25, 0.2, 0.1, 0.05][:k])
+    mix /= mix.sum()
+    joints = np.einsum("v,nvc->nc", mix, vertices[:, chosen])[:, None]
+    weights, report = fit_regressor(vertices, joints, k=k)
+    assert np.flatnonzero(weights[0]).tolist() == chosen
+    np.testing.assert_allclose(weights[0, chosen], mix, atol=1e-9)
+    assert report["vertices"] == [k] and report["max_mm"][0] < 1e-6
+
+
 def test_fit_on_rigidly_posed_meshes_generalises(pairs):
     """Without perturbation the vertex set is not unique; unseen poses still fit to 1 mm."""
     rows = [0, 11, 14]  # pelvis and shoulders: vertices from several bones

@@ -143,3 +143,39 @@ def test_view_rule_corpora_get_root_depths_in_their_range(world_corpus, tmp_path
     (folder / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ConfigError, match="placement.method"):
         windows(folder)
+
+
+def test_fresh_region_views_put_the_root_paths_centre_in_the_region():
+    """The region rule turns a window about the middle of its root path's bounding box and
+    puts that middle in the rig's region, the root within root_slack_m of it. Windows of
+    a 2.3 m walk (20 frames) then 21 frames standing at its end, whose mean root position
+    is 0.6 m from that middle, on a 0.5 m x 0.5 m region with 1 m of slack; checked on the
+    placement applied by the pipeline's own ``apply_placement``."""
+    from mocap_pipeline.cameras import Region, Rig
+    from mocap_pipeline.config import PlacementConfig
+    from mocap_pipeline.loader import FreshViews
+    from mocap_pipeline.placement import apply_placement
+    from tests.test_placement import walk
+
+    h36m = load_rig("h36m")
+    centre = h36m.region.centre_m[:2]
+    small = Region(centre[0] + np.array([-0.25, 0.25]), centre[1] + np.array([-0.25, 0.25]))
+    rig = Rig("small", h36m.cameras, small)
+    windows = []
+    for k in range(12):
+        moving = walk(2.3, 20, heading_rad=0.5 * k, start=(k - 6.0, 3.0))
+        windows.append(np.concatenate([moving, np.repeat(moving[-1:], 21, axis=0)]))
+    world = np.stack(windows)                                     # (12, 41, 17, 3)
+    settings = PlacementConfig(margin_px=10.0, near_m=0.5, root_slack_m=1.0, max_retries=16)
+    views = FreshViews(rig, settings, root=0).draw(world, seed=1, epoch=0,
+                                                  index=np.arange(12))
+    assert views.fresh.sum() >= 10
+    for k in np.flatnonzero(views.fresh):
+        placement = Placement(rig.cameras[int(views.camera[k])], float(views.yaw_rad[k]),
+                              views.offset_m[k], 0, 41)
+        root = apply_placement(world[k], placement)[:, 0, :2]
+        middle = (root.min(0) + root.max(0)) / 2
+        assert small.contains(middle), (k, middle)
+        assert np.all(root >= small.lo_m - 1.0 - 1e-9) and np.all(root <= small.hi_m + 1.0
+                                                                     + 1e-9), k
+        assert abs(root.mean(0) - middle).max() > 0.1   # the mean would be another pivot

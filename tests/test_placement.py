@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -207,13 +208,19 @@ def pinhole_ok(points_world_m, camera, margin, near, depth_lo, depth_hi, root=0)
                 and z[..., root].max() <= depth_hi)
 
 
+@pytest.mark.parametrize("camera", [
+    H36M["S5/58860488"], MPI_TEST["TS5-6/outdoor"],
+    dataclasses.replace(MPI_TEST["TS5-6/outdoor"], fy=1100.0, cy=250.0),
+    dataclasses.replace(MPI_TEST["TS5-6/outdoor"], fy=1100.0, cy=830.0)],
+    ids=["1000x1002", "1920x1080", "fy-not-fx-high-cy", "fy-not-fx-low-cy"])
 @pytest.mark.parametrize("yaw", [0.3, 2.0])
-def test_offset_polygon_is_where_the_plain_pinhole_check_holds(yaw):
+def test_offset_polygon_is_where_the_plain_pinhole_check_holds(yaw, camera):
+    """Also on a wide image (1920 x 1080) and with fy far from fx: each image bound uses
+    its own side, focal length and principal point."""
     from mocap_pipeline.placement import yaw_matrix
     from mocap_pipeline.view_offsets import ViewBounds, half_planes, polygon
 
     joints = walk(3.0, 40, heading_rad=0.7, start=(4.0, -2.0))
-    camera = H36M["S5/58860488"]
     bounds = ViewBounds(MARGIN_PX, NEAR_M, 3.0, 8.0)
     normals, b = half_planes(joints, yaw_matrix(yaw)[None], 0, camera, bounds)
     poly = polygon(normals, b[0])
@@ -229,6 +236,82 @@ def test_offset_polygon_is_where_the_plain_pinhole_check_holds(yaw):
     np.testing.assert_array_equal(inside, plain)
     for vertex in poly:  # the vertices are on the boundary: inside up to rounding
         assert np.all(normals @ vertex <= b[0] + 1e-6)
+
+
+def test_offsets_are_drawn_uniformly_from_the_polygon():
+    """Samples of the quadrilateral (0, 0), (4, 0), (4, 2), (0, 4) (area 12) all lie in
+    it, and their mean is its centroid (16/9, 14/9): by hand, the 4 x 2 rectangle (area 8,
+    centroid (2, 1)) plus the triangle above it (area 4, centroid (4/3, 8/3)). Tolerance:
+    about 4 standard errors of a mean of 4000 draws (spread about 1 m)."""
+    from mocap_pipeline.view_offsets import sample
+
+    quad = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 4.0]])
+    rng = np.random.default_rng(0)
+    points = np.array([sample(quad, rng) for _ in range(4000)])
+    x, y = points[:, 0], points[:, 1]
+    assert np.all((x >= -1e-12) & (x <= 4 + 1e-12) & (y >= -1e-12))
+    assert np.all(y <= 4 - x / 2 + 1e-12)   # below the edge (4, 2) - (0, 4)
+    np.testing.assert_allclose(points.mean(0), [16 / 9, 14 / 9], atol=0.06)
+    # and the triangle over the rectangle gets its share of the area: a third
+    assert np.mean(y > 2) == pytest.approx(1 / 3, abs=0.03)
+
+
+def two_camera_rig():
+    from mocap_pipeline.cameras import Rig
+
+    return Rig("two", [H36M["S1/54138969"], H36M["S1/55011271"]], H36M.region)
+
+
+@pytest.mark.parametrize("method", ["region", "view"])
+def test_the_views_of_a_clip_use_distinct_cameras_while_any_are_left(method):
+    """Two views of one clip on a two-camera rig: always both cameras, whatever the seed."""
+    rig = two_camera_rig()
+    joints = walk(1.0, 60, heading_rad=0.3)
+    extra = VIEW if method == "view" else {}
+    for seed in range(8):
+        result = place_sequence(joints, rig, np.random.default_rng(seed), settings_(**extra),
+                                views_per_sequence=2)
+        assert result.clips == [(0, 60)], seed
+        assert sorted(p.camera_name for p in result.placements) == sorted(rig.names), seed
+    # more views than cameras: the cameras are used again
+    result = place_sequence(joints, rig, np.random.default_rng(0), settings_(**extra),
+                            views_per_sequence=3)
+    names = [p.camera_name for p in result.placements]
+    assert len(names) == 3 and set(names) == set(rig.names)
+    thirds = {place_sequence(joints, rig, np.random.default_rng(seed), settings_(**extra),
+                             views_per_sequence=3).placements[2].camera_name
+              for seed in range(8)}
+    assert thirds == set(rig.names)   # then drawn from the whole rig again
+
+
+def test_the_root_may_leave_the_region_by_the_slack_and_no_more():
+    """On a 0.5 m x 0.5 m region with root_slack_m = 1 the root may use a 2.5 m square,
+    centred where the trajectory's centre stands (inside the region): a straight 2.3 m walk
+    (longer than the region's 0.71 m diagonal), then 60 frames standing at its end, is
+    placed whole at any yaw, its path's centre (the middle of its bounding box, not the
+    mean position, which is 0.6 m from it) in the region and every root position within
+    1 m of the region; with 0.5 m of slack (a 1.5 m square) it no longer fits whole."""
+    from mocap_pipeline.cameras import Region, Rig
+
+    centre = H36M.region.centre_m[:2]
+    small = Region(centre[0] + np.array([-0.25, 0.25]), centre[1] + np.array([-0.25, 0.25]))
+    rig = Rig("small", H36M.cameras, small)
+    walking = walk(2.3, 60, heading_rad=0.9)
+    joints = np.concatenate([walking, np.repeat(walking[-1:], 60, axis=0)])
+    for seed in range(4):
+        result = place_sequence(joints, rig, np.random.default_rng(seed),
+                                settings_(root_slack_m=1.0), views_per_sequence=2)
+        assert result.clips == [(0, 120)] and len(result.placements) == 2, seed
+        for p in result.placements:
+            root = apply_placement(joints, p)[:, 0, :2]
+            mid = (root.min(0) + root.max(0)) / 2
+            assert small.contains(mid), (seed, mid)
+            assert np.all(root >= small.lo_m - 1.0 - 1e-9) and np.all(
+                root <= small.hi_m + 1.0 + 1e-9), seed
+            assert not small.contains(root).all()   # it does use the slack
+    tight = place_sequence(joints, rig, np.random.default_rng(0),
+                           settings_(root_slack_m=0.5, min_clip_frames=30))
+    assert tight.clips != [(0, 120)]
 
 
 def test_view_rule_keeps_a_long_walk_in_longer_clips():

@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main
 from mocap_pipeline.report import (
     clip_ids,
     collect,
     corpus_statistics,
-    corpus_tables,
     load_clips,
     sample_clip_ids,
     skip_reasons,
@@ -126,35 +126,109 @@ def test_page_images_exist_and_are_pngs(page):
     assert len(previews) == 2 and set(previews) <= set(p.links)   # linked full size
 
 
-def test_page_tables_are_the_numbers_inspect_prints(page, parquet_corpus, capsys):
+@pytest.fixture(scope="module")
+def by_hand(parquet_corpus) -> dict:
+    """Numbers of the parquet corpus counted from its shards read with pyarrow alone (and
+    the manifest's input list for what the shards cannot know: skipped inputs, sequence
+    lengths): clips and frames per split and per subset, the distinct inputs with clips per
+    split, every frame's root depth and root u / width, and each clip's frame range in its
+    sequence at 50 Hz (for the padding loops)."""
+    import pyarrow.parquet as pq
+
+    folder = parquet_corpus[0]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    length = {i["relpath"]: math.floor((i["source_frames"] - 1) / round(i["source_fps"])
+                                       * 50 + 1e-9) + 1
+              for i in manifest["inputs"] if i["status"] == "ok"}
+    split_counts: dict[str, list] = {}
+    subset_counts: dict[str, list] = {}
+    clips, depth, root_u = [], [], []
+    files = sorted(folder.glob("shard-*.parquet"))
+    for path in files:
+        for r in pq.read_table(path).to_pylist():
+            frames = len(r["joints_3d_camera"])
+            entry = split_counts.setdefault(r["split"], [set(), 0, 0])
+            entry[0].add(r["relpath"])
+            entry[1] += 1
+            entry[2] += frames
+            sub = subset_counts.setdefault(r["relpath"].split("/")[0], [0, 0])
+            sub[0] += 1
+            sub[1] += frames
+            clips.append((r["placement_frame_start"], r["placement_frame_stop"],
+                          length[r["relpath"]]))
+            depth += [f[0][2] for f in r["joints_3d_camera"]]
+            root_u += [f[0][0] / r["camera_width"] for f in r["joints_2d"]]
+    inputs = {}
+    for i in manifest["inputs"]:
+        subset = i["relpath"].split("/")[0]
+        counted = inputs.setdefault(subset, [0, 0])
+        counted[0] += 1
+        counted[1] += i["status"] != "ok"
+    rig = load_rig("h36m")   # its depth range: the region's grid at pelvis height 0.9 m
+    grid = np.array([[x, y, 0.9] for x in np.linspace(*rig.region.x_m, 9)
+                     for y in np.linspace(*rig.region.y_m, 9)])
+    seen = np.concatenate([c.world_to_camera(grid)[:, 2] for c in rig])
+    return {"shards": len(files), "clips": clips, "depth": np.array(depth),
+            "rig_depth_m": (float(seen.min()), float(seen.max())),
+            "root_u": np.array(root_u),
+            "per_split": {k: (len(v[0]), v[1], v[2]) for k, v in split_counts.items()},
+            "per_subset": {k: (*inputs[k], *subset_counts.get(k, (0, 0)))
+                           for k in inputs},
+            "padding": {n: padding_by_loop(clips, n) for n in (81, 351)}}
+
+
+def percentile_by_hand(values: np.ndarray, p: float) -> float:
+    """The p-th percentile, linear between the two nearest ranks of the sorted values."""
+    ordered = sorted(values.tolist())
+    position = p / 100 * (len(ordered) - 1)
+    low = int(math.floor(position))
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (position - low) * (ordered[high] - ordered[low])
+
+
+def test_page_and_inspect_show_the_numbers_of_the_shards(page, parquet_corpus, by_hand,
+                                                         capsys):
     folder = parquet_corpus[0]
     assert main(["inspect", str(folder), "--json"]) == 0
     inspected = json.loads(capsys.readouterr().out)
-    assert inspected == corpus_tables(folder)
     tables = parse(page).tables
     assert tables["per-split"][0] == ["split", "inputs", "clips", "frames"]
-    assert tables["per-split"][1:] == [
-        [name, str(s["inputs"]), str(s["clips"]), str(s["frames"])]
-        for name, s in inspected["totals"]["per_split"].items()]
-    assert tables["per-subset"][1:] == [
-        [name, str(s["inputs"]), str(s["skipped"]), str(s["clips"]), str(s["frames"])]
-        for name, s in inspected["per_subset"].items()]
-    tot = inspected["totals"]
-    summary = page.read_text()
-    assert (f"{inspected['shards']} shards, {tot['clips']} clips, {tot['frames']} frames"
-            in summary)
-    # the percentile table shows the JSON statistics
-    stats = corpus_statistics(folder)
-    depth_row = next(r for r in tables["percentiles"] if r[0] == "root depth (m)")
-    assert depth_row[1:] == [f"{v:.3f}" for v in stats["root_depth_m"].values()]
-    # and the padding table the JSON's window_padding
+    want_splits = {k: [str(v) for v in counts] for k, counts in by_hand["per_split"].items()}
+    assert {r[0]: r[1:] for r in tables["per-split"][1:]} == want_splits
+    assert {k: [str(s["inputs"]), str(s["clips"]), str(s["frames"])]
+            for k, s in inspected["totals"]["per_split"].items()} == want_splits
+    want_subsets = {k: [str(v) for v in counts] for k, counts in by_hand["per_subset"].items()}
+    assert tables["per-subset"][0] == ["subset", "inputs", "skipped", "clips", "frames"]
+    assert {r[0]: r[1:] for r in tables["per-subset"][1:]} == want_subsets
+    assert {k: [str(s[c]) for c in ("inputs", "skipped", "clips", "frames")]
+            for k, s in inspected["per_subset"].items()} == want_subsets
+    clips = sum(c for _, c, _ in by_hand["per_split"].values())
+    frames = sum(f for _, _, f in by_hand["per_split"].values())
+    assert f"{by_hand['shards']} shards, {clips} clips, {frames} frames" in page.read_text()
+    assert (inspected["shards"], inspected["totals"]["clips"],
+            inspected["totals"]["frames"]) == (by_hand["shards"], clips, frames)
+    # percentiles of every frame's root depth and root u / width (3 decimals on the page)
+    header = tables["percentiles"][0]
+    for label, values in (("root depth (m)", by_hand["depth"]),
+                          ("root u / width", by_hand["root_u"])):
+        row = next(r for r in tables["percentiles"] if r[0] == label)
+        for name, cell in zip(header[1:], row[1:], strict=True):
+            assert float(cell) == pytest.approx(percentile_by_hand(values, float(name[1:])),
+                                                abs=1.5e-3), (label, name)
+    assert [header[1], header[-1]] == ["p0", "p100"]
+    # window padding by the loop over windows, one window per clip frame
     padding = {r[0]: r[1:] for r in tables["window-padding"][1:]}
     assert padding.keys() == {"81", "351"}
-    for n, p in stats["window_padding"].items():
-        assert padding[n] == [str(p["windows"]), f"{100 * p['clip_cuts']:.1f} %",
-                              f"{100 * p['sequence_ends']:.1f} %"]
-    rig = stats["root_depth_vs_rig"]["rig"]
-    assert tables["root-depth-ranges"][1][3] == f"{100 * rig['inside']:.1f} %"
+    for n, (ends, cuts, window_frames) in by_hand["padding"].items():
+        assert padding[str(n)] == [str(window_frames // n),
+                                   f"{100 * cuts / window_frames:.1f} %",
+                                   f"{100 * ends / window_frames:.1f} %"]
+    # and the share of root depths inside the rig's own range
+    lo, hi = by_hand["rig_depth_m"]
+    inside = np.mean((by_hand["depth"] >= lo) & (by_hand["depth"] <= hi))
+    assert tables["root-depth-ranges"][1][1] == f"{lo:.2f}-{hi:.2f}"
+    assert float(tables["root-depth-ranges"][1][3].rstrip(" %")) == pytest.approx(
+        100 * inside, abs=0.051)
 
 
 def test_page_lists_every_skipped_input_with_its_reason_and_count(page, parquet_corpus):
@@ -470,40 +544,22 @@ def test_window_padding_matches_a_loop_over_windows(window):
     assert window == 1 or got["clip_cuts"] > 0
 
 
-def test_report_prints_window_padding_and_depth_against_the_rig(parquet_corpus, capsys):
-    import pyarrow.parquet as pq
-
-    from mocap_pipeline.cameras import load_rig
-
+def test_report_prints_window_padding_and_depth_against_the_rig(parquet_corpus, by_hand,
+                                                                capsys):
     folder = parquet_corpus[0]
     assert main(["report", str(folder)]) == 0
     stats = json.loads(capsys.readouterr().out)
-    manifest = json.loads((folder / "manifest.json").read_text())
-    length = {i["relpath"]: math.floor((i["source_frames"] - 1) / round(i["source_fps"])
-                                       * 50 + 1e-9) + 1
-              for i in manifest["inputs"] if i["status"] == "ok"}
-    clips, depth = [], []
-    for shard in manifest["shards"]:
-        t = pq.read_table(folder / shard["path"]).to_pylist()
-        clips += [(r["placement_frame_start"], r["placement_frame_stop"], length[r["relpath"]])
-                  for r in t]
-        depth += [f[0][2] for r in t for f in r["joints_3d_camera"]]
-    for n in ("81", "351"):
-        ends, cuts, frames = padding_by_loop(clips, int(n))
-        assert stats["window_padding"][n]["window_frames"] == frames
-        assert stats["window_padding"][n]["sequence_ends"] == pytest.approx(ends / frames,
-                                                                            abs=1e-6)
-        assert stats["window_padding"][n]["clip_cuts"] == pytest.approx(cuts / frames,
-                                                                        abs=1e-6)
-    rig = load_rig("h36m")
-    grid = np.array([[x, y, 0.9] for x in np.linspace(*rig.region.x_m, 9)
-                     for y in np.linspace(*rig.region.y_m, 9)])
-    seen = np.concatenate([c.world_to_camera(grid)[:, 2] for c in rig])
+    for n, (ends, cuts, frames) in by_hand["padding"].items():
+        got = stats["window_padding"][str(n)]
+        assert got["window_frames"] == frames
+        assert got["sequence_ends"] == pytest.approx(ends / frames, abs=1e-6)
+        assert got["clip_cuts"] == pytest.approx(cuts / frames, abs=1e-6)
+    lo, hi = by_hand["rig_depth_m"]
     got = stats["root_depth_vs_rig"]["rig"]
-    assert got["range_m"] == pytest.approx([seen.min(), seen.max()], abs=1e-4)
-    depth = np.array(depth)
-    below = np.mean(depth < seen.min())
-    above = np.mean(depth > seen.max())
+    assert got["range_m"] == pytest.approx([lo, hi], abs=1e-4)
+    depth = by_hand["depth"]
+    below = np.mean(depth < lo)
+    above = np.mean(depth > hi)
     assert got["below"] == pytest.approx(below, abs=1e-5)
     assert got["above"] == pytest.approx(above, abs=1e-5)
     assert got["inside"] == pytest.approx(1 - below - above, abs=1e-5)

@@ -244,6 +244,41 @@ def test_bad_inputs_are_all_accounted_for_and_strict_fails(workspace, tmp_path):
                  str(out), "--no-progress"]) == 0  # not strict: skips are reported, exit 0
 
 
+def test_fps_overrides_set_the_source_rate_of_a_run(workspace, tmp_path):
+    """Three 241-frame files stored as 120 Hz, with ``fps_overrides: {CMU: 100,
+    CMU/01/stand_poses.npz: 60}`` (the longest matching key wins): the run takes them as
+    60, 100 and 120 Hz (KIT: no key), so they last 240 / fps s and give 240 / fps * 50 + 1
+    = 201, 121 and 101 frames at 50 Hz. The manifest records each source_fps with the 241
+    source frames, and the shards hold those frames."""
+    import pyarrow.parquet as pq
+
+    arch = tmp_path / "amass"
+    mo = make_motion("stand", fps=120.0, seconds=2.0, seed=4)
+    assert len(mo["poses"]) == 241
+    expected = {"CMU/01/stand_poses.npz": (60.0, 201), "CMU/02/stand_poses.npz": (100.0, 121),
+                "KIT/3/stand_poses.npz": (120.0, 101)}
+    for relpath in expected:
+        (arch / relpath).parent.mkdir(parents=True)
+        np.savez(arch / relpath, poses=mo["poses"], trans=mo["trans"], betas=np.zeros(16),
+                 gender=np.array("female"), mocap_framerate=np.array(120.0))
+    (tmp_path / "cfg.yaml").write_text(
+        (workspace / "parquet.yaml").read_text()
+        .replace("input: amass", f"input: {arch}")
+        .replace("body_models: models", f"body_models: {workspace / 'models'}")
+        .replace("views_per_sequence: 2", "views_per_sequence: 1")
+        + "fps_overrides: {CMU: 100.0, CMU/01/stand_poses.npz: 60.0}\n")
+    out = tmp_path / "out"
+    run(load_config(tmp_path / "cfg.yaml", output=str(out)), progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    got = {i["relpath"]: (i["status"], i["source_fps"], i["source_frames"], i["clips"],
+                          i["frames"]) for i in manifest["inputs"]}
+    assert got == {rel: ("ok", fps, 241, 1, frames) for rel, (fps, frames) in expected.items()}
+    rows = [row for shard in manifest["shards"] for row in pq.read_table(
+        out / shard["path"], columns=["relpath", "num_frames", "fps"]).to_pylist()]
+    assert sorted((r["relpath"], r["num_frames"], r["fps"]) for r in rows) == [
+        (rel, frames, 50.0) for rel, (_, frames) in sorted(expected.items())]
+
+
 def test_missing_body_model_is_a_skip_naming_the_fix(workspace, tmp_path):
     models = tmp_path / "models"
     shutil.copytree(workspace / "models", models)

@@ -324,6 +324,25 @@ def test_validate_reports_bad_offsets(tmp_path, clips):
     assert any(": offsets: " in line for line in problems_of(path))
 
 
+@pytest.mark.parametrize("offsets", [[0, 40, 200, 120, 121], [0, 57, 40, 120, 121],
+                                     [0, 17, 40, 30, 121], [0, 40, 39, 120, 121]])
+def test_validate_reports_decreasing_offsets(tmp_path, clips, offsets):
+    """Offsets that start at 0 and end at the frame count but fall somewhere (a shard
+    without world joints, so no other array's offsets are touched): the offsets check
+    names the array and nothing is cut out of the frames."""
+    clips = [dataclasses.replace(c, joints_3d_world=None) for c in clips]
+    path = write(tmp_path, clips, "hdf5")
+    with h5py.File(path, "r+") as file:
+        file["clips/offsets"][...] = offsets
+    lines = problems_of(path)
+    offset_lines = [line for line in lines if ": offsets: " in line]
+    assert [line.split(": offsets: ")[1].split(":")[0] for line in offset_lines] == [
+        "joints_3d_camera", "joints_2d"]
+    assert all("(first 0, last 121)" in line for line in offset_lines)
+    assert not any(check in line for line in lines for check in (": num_frames: ",
+                                                                  ": finite: ", ": image: "))
+
+
 def test_validate_reports_missing_file(tmp_path):
     assert problems_of(tmp_path / "absent.h5") == [f"{tmp_path / 'absent.h5'}: open: no such file"]
 

@@ -54,6 +54,26 @@ def test_drop_path_activations_norms_and_init_follow_the_authors_code():
     assert float(params["frame_pos"].std()) == pytest.approx(0.0176, rel=0.05)  # 2-std cut
 
 
+def test_drop_path_drops_whole_samples_and_keeps_the_expected_value():
+    """Training: each sample (dim 0) is zeroed with probability p = 0.25, else scaled by
+    1 / (1 - p) = 4/3, so the mean over samples stays the input's; evaluation: identity.
+    20,000 samples: the kept share 0.75 within 0.015 (about 5 standard errors)."""
+    from uplift.model import DropPath
+
+    torch.manual_seed(0)
+    drop = DropPath(0.25).train()
+    x = torch.full((20_000, 3, 2), 1.5, dtype=torch.float64)
+    y = drop(x)
+    per_sample = y.reshape(len(y), -1)
+    kept = per_sample[:, 0] != 0
+    assert torch.equal(per_sample[kept], torch.full_like(per_sample[kept], 1.5 * 4 / 3))
+    assert torch.equal(per_sample[~kept], torch.zeros_like(per_sample[~kept]))
+    assert float(kept.double().mean()) == pytest.approx(0.75, abs=0.015)
+    assert float(y.mean()) == pytest.approx(1.5, abs=0.03)
+    assert drop.eval()(x) is x
+    assert DropPath(0.0).train()(x) is x
+
+
 @pytest.mark.parametrize("tokens,lengths", [(71, [23, 3, 1]), (41, [11, 3, 1]),
                                             (13, None), (27, None)])
 def test_strided_blocks_reduce_to_one_token(tokens, lengths):

@@ -193,3 +193,38 @@ def test_unsupported_official_settings_are_refused():
                        ("TOKEN_MASK_RATE", 0.2), ("MASK_STRIDE", None)):
         with pytest.raises(ValueError, match=key):
             config_from_official({**base, key: value})
+
+
+#: the authors' H36MOrder17P joint names (common/dataset/keypoint_order.py), in its order
+THEIR_NAMES = ["r_ankle", "r_knee", "r_hip", "l_hip", "l_knee", "l_ankle", "pelvis", "neck",
+               "torso", "head", "head_top", "r_wrist", "r_elbow", "r_shoulder", "l_shoulder",
+               "l_elbow", "l_wrist"]
+#: our h36m17 joint names (regressors/joint_sets/h36m17.yaml), in its order
+OUR_NAMES = ["pelvis", "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee",
+             "left_ankle", "spine", "thorax", "neck_nose", "head", "left_shoulder",
+             "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist"]
+#: the same body point in our names, for each of theirs: their "neck" is the Human3.6M
+#: thorax, "torso" the spine, "head" the neck/nose point and "head_top" the head
+OURS_FOR_THEIRS = ["right_ankle", "right_knee", "right_hip", "left_hip", "left_knee",
+                   "left_ankle", "pelvis", "thorax", "spine", "neck_nose", "head",
+                   "right_wrist", "right_elbow", "right_shoulder", "left_shoulder",
+                   "left_elbow", "left_wrist"]
+#: and in their names, for each of ours
+THEIRS_FOR_OURS = ["pelvis", "r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle",
+                   "torso", "neck", "head", "head_top", "l_shoulder", "l_elbow", "l_wrist",
+                   "r_shoulder", "r_elbow", "r_wrist"]
+
+
+def test_joint_permutations_follow_the_joints_names():
+    """OFFICIAL_FROM_H36M17 and H36M17_FROM_OFFICIAL, checked by name in both orders (not by
+    converting with the permutation itself, which a swap would survive)."""
+    from mocap_pipeline.regressors import load_joint_set
+
+    assert list(load_joint_set("h36m17").names) == OUR_NAMES
+    assert [OUR_NAMES[j] for j in OFFICIAL_FROM_H36M17] == OURS_FOR_THEIRS
+    assert [THEIR_NAMES[i] for i in H36M17_FROM_OFFICIAL] == THEIRS_FOR_OURS
+    # the authors' flip order (AUGM_FLIP_KEYPOINT_ORDER) swaps r_ and l_ names
+    their_flip = [5, 4, 3, 2, 1, 0, 6, 7, 8, 9, 10, 16, 15, 14, 13, 12, 11]
+    mirrored = ["r_" + n[2:] if n.startswith("l_") else "l_" + n[2:] if n.startswith("r_")
+                else n for n in THEIR_NAMES]
+    assert [THEIR_NAMES[i] for i in their_flip] == mirrored

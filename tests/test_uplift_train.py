@@ -261,6 +261,68 @@ def _weights(path):
     return ckpt
 
 
+def mirror_name(name: str, left: str, right: str) -> str:
+    """The joint name of the other side: prefix `left` <-> `right`; others unchanged."""
+    for a, b in ((left, right), (right, left)):
+        if name.startswith(a):
+            return b + name[len(a):]
+    return name
+
+
+def val_mpjpe_by_hand(model, corpus, cfg) -> float:
+    """The validation MPJPE (mm) of `model`, written out from the authors' description
+    with the shards read by pyarrow: a window centred every ``val_centre_stride``-th frame
+    of each val clip, grid frames centre + k * out_stride, those outside the clip replaced
+    by the nearest grid frame inside; key-frames where (frame - centre) is a multiple of
+    s_in (one stride only, so no draw); 2D as (X - [w, h] / 2) / (w / 2), zero elsewhere;
+    the centre output averaged with the mirrored input's (x negated, left / right names
+    swapped) un-mirrored; pelvis-relative joint errors averaged over joints and windows."""
+    import pyarrow.parquet as pq
+
+    assert len(cfg.in_strides) == 1 and cfg.val_flip
+    s_in, half = cfg.in_strides[0], (cfg.frames - 1) // 2
+    manifest = json.loads((corpus / "manifest.json").read_text())
+    names = manifest["joint_set"]["names"]
+    perm = [names.index(mirror_name(n, "left_", "right_")) for n in names]
+    root = names.index("pelvis")
+    inputs, masks, truths = [], [], []
+    for shard in manifest["shards"]:
+        for row in pq.read_table(corpus / shard["path"]).to_pylist():
+            if row["split"] != cfg.val_split:
+                continue
+            px, cam = np.array(row["joints_2d"]), np.array(row["joints_3d_camera"])
+            w, h, n = row["camera_width"], row["camera_height"], len(px)
+            for centre in range(0, n, cfg.val_centre_stride):
+                grid = list(range(centre - half, centre + half + 1, cfg.out_stride))
+                inside = [g for g in grid if 0 <= g < n]
+                frames = [inside[0] if g < 0 else inside[-1] if g >= n else g for g in grid]
+                keys = np.array([(g - centre) % s_in == 0 for g in grid])
+                pose = (px[frames] - [w / 2, h / 2]) / (w / 2)
+                inputs.append(np.where(keys[:, None, None], pose, 0.0))
+                masks.append(keys)
+                truths.append(cam[centre] - cam[centre, root])
+    x = torch.tensor(np.array(inputs), dtype=torch.float32)
+    mask = torch.tensor(np.array(masks))
+    model.eval()
+    with torch.no_grad():
+        plain = model(x, mask)[1].double()
+        mirrored = model(x[:, :, perm] * torch.tensor([-1.0, 1.0]), mask)[1].double()
+    pred = (plain + mirrored[:, perm] * torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)) / 2
+    pred = pred - pred[:, root:root + 1]
+    error = torch.linalg.norm(pred - torch.tensor(np.array(truths)), dim=-1)
+    return 1000 * float(error.mean())
+
+
+def model_with(path, state: str = "model"):
+    """The model of a checkpoint file with its weights ``state`` (``model``: the evaluated,
+    EMA ones when there is an EMA; ``raw_model``: the trained ones)."""
+    from uplift.checkpoint import load_checkpoint
+
+    model = load_checkpoint(path)
+    model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)[state])
+    return model
+
+
 def test_resume_after_an_interrupt_reaches_the_same_weights(tmp_path, parquet_corpus):
     """Stop mid-epoch (step 6 of 4 + 4 + 4), resume: model, EMA, optimiser and history
     equal those of an uninterrupted run (drop path active, so the RNG must be restored)."""
@@ -294,10 +356,12 @@ def test_resume_after_an_interrupt_reaches_the_same_weights(tmp_path, parquet_co
 
 
 def test_training_run_writes_lines_as_it_goes_and_selects_best(tmp_path, parquet_corpus):
+    """lr 0.1 is far too high: the run is worse after epoch 1 (about 7,600 mm, then 38,800
+    and 13,300), so best.pt must keep epoch 1's weights, not the last ones."""
     from uplift.train import load_checkpoint, train
 
     lines = []
-    cfg = tiny_config(epochs=3, lr=3e-3)
+    cfg = tiny_config(epochs=3, lr=0.1, in_strides=(4,))
     history = train(parquet_corpus[0], tmp_path / "run", cfg,
                     log=lambda line: lines.append((line, (tmp_path / "run" /
                                                           "history.json").exists())))
@@ -308,10 +372,38 @@ def test_training_run_writes_lines_as_it_goes_and_selects_best(tmp_path, parquet
     best = torch.load(tmp_path / "run" / "best.pt", weights_only=True)
     assert best["best"]["metric"] == "mpjpe_mm"  # AMASS-like: no actions
     assert best["best"]["value"] == min(r["mpjpe_mm"] for r in history)
-    assert best["scores"]["mpjpe_mm"] == best["best"]["value"]
+    assert best["best"]["epoch"] < 3 and best["best"]["value"] < rows[-1]["mpjpe_mm"]
+    # best.pt holds the weights that scored it: their MPJPE, recomputed by hand
+    by_hand = val_mpjpe_by_hand(load_checkpoint(tmp_path / "run" / "best.pt"),
+                                parquet_corpus[0], cfg)
+    assert by_hand == pytest.approx(best["best"]["value"], rel=1e-4)
+    last = val_mpjpe_by_hand(model_with(tmp_path / "run" / "checkpoint.pt"), parquet_corpus[0],
+                             cfg)
+    assert last == pytest.approx(rows[-1]["mpjpe_mm"], rel=1e-4)
     assert load_checkpoint(tmp_path / "run" / "best.pt").cfg.tokens == 5
-    assert history[0]["lr"] == pytest.approx(3e-3) and history[1]["lr"] == pytest.approx(
-        3e-3 * 0.99)
+    assert history[0]["lr"] == pytest.approx(0.1) and history[1]["lr"] == pytest.approx(
+        0.1 * 0.99)
+
+
+def test_with_an_ema_the_ema_weights_are_validated_and_kept_as_best(tmp_path,
+                                                                    parquet_corpus):
+    """EMA on (decay 0.99 after the warm-up 0.1, 0.18, ...; lr 3e-3: the raw weights run
+    ahead): best.pt holds checkpoint.pt's EMA weights, not its raw ones, and the logged
+    validation MPJPE is that of the EMA weights, recomputed by hand."""
+    from uplift.train import train
+
+    cfg = tiny_config(epochs=1, lr=3e-3, ema=0.99, in_strides=(4,))
+    history = train(parquet_corpus[0], tmp_path / "ema", cfg)
+    best = _weights(tmp_path / "ema" / "best.pt")["model"]
+    ckpt = _weights(tmp_path / "ema" / "checkpoint.pt")
+    assert all(torch.equal(v, ckpt["model"][k]) for k, v in best.items())
+    assert not all(torch.equal(v, ckpt["raw_model"][k]) for k, v in best.items())
+    ema = val_mpjpe_by_hand(model_with(tmp_path / "ema" / "checkpoint.pt"), parquet_corpus[0],
+                            cfg)
+    raw = val_mpjpe_by_hand(model_with(tmp_path / "ema" / "checkpoint.pt", "raw_model"),
+                            parquet_corpus[0], cfg)
+    assert abs(ema - raw) > 1e-3 * raw           # the two weights score apart
+    assert history[-1]["mpjpe_mm"] == pytest.approx(ema, rel=1e-4)
 
 
 def test_no_validation_split_warns_and_cuda_without_gpu_is_a_clear_error(tmp_path,

@@ -20,6 +20,8 @@ from mocap_pipeline.cameras import (
     Region,
     derive_region,
     load_rig,
+    mirror_points,
+    normalize_pixels,
     project_batch,
     project_torch,
     stack_cameras,
@@ -179,6 +181,38 @@ def test_normalize_round_trip_and_convention():
     np.testing.assert_allclose(camera.denormalize(camera.normalize(pixels)), pixels,
                                atol=1e-9)
 
+
+
+def test_normalize_pixels_per_camera_keeps_dtype_and_serves_torch():
+    """Frames of two image sizes at once (widths (2, 1) for (2, J, 2) pixels): the
+    corners and centre of each image land where the convention puts them, in float32
+    for float32 pixels; a torch tensor gives the same numbers."""
+    sizes = np.array([[1000.0, 1002.0], [1920.0, 1080.0]], np.float32)
+    pixels = np.array([[[0, 0], [1000, 1002], [500, 501]],
+                       [[0, 0], [1920, 1080], [960, 540]]], np.float32)
+    got = normalize_pixels(pixels, sizes[:, :1], sizes[:, 1:])
+    assert got.dtype == np.float32
+    for (w, h), row in zip(sizes.tolist(), got, strict=True):
+        np.testing.assert_allclose(row, [[-1, -h / w], [1, h / w], [0, 0]], atol=1e-6)
+    as_torch = normalize_pixels(torch.from_numpy(pixels), torch.from_numpy(sizes[:, :1]),
+                                torch.from_numpy(sizes[:, 1:]))
+    assert as_torch.dtype == torch.float32
+    np.testing.assert_array_equal(as_torch.numpy(), got)
+
+
+def test_mirror_points_swaps_left_and_right_and_negates_x():
+    left_right = [1, 0, 2]  # joints 0 and 1 a left / right pair, 2 on the midline
+    pose = np.array([[[0.1, 0.2, 3.0], [-0.3, 0.4, 3.1], [0.5, -0.6, 3.2]]])
+    np.testing.assert_array_equal(mirror_points(pose, left_right),
+                                  [[[0.3, 0.4, 3.1], [-0.1, 0.2, 3.0], [-0.5, -0.6, 3.2]]])
+    np.testing.assert_array_equal(mirror_points(pose[..., :2], left_right),
+                                  [[[0.3, 0.4], [-0.1, 0.2], [-0.5, -0.6]]])
+    np.testing.assert_array_equal(mirror_points(np.array([1.0, 2.0, 3.0])), [-1, 2, 3])
+    tensor = torch.tensor(pose, dtype=torch.float32)
+    np.testing.assert_array_equal(mirror_points(tensor, torch.tensor(left_right)).numpy(),
+                                  mirror_points(pose.astype(np.float32), left_right))
+    np.testing.assert_array_equal(mirror_points(mirror_points(pose, left_right), left_right),
+                                  pose)
 
 def quaternion_rotate(q_wxyz, v):
     """v' = q v q* by Hamilton products (independent of the matrix formula)."""

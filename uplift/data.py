@@ -25,16 +25,21 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from mocap_pipeline.cameras import mirror_points
 from mocap_pipeline.loader import PoseWindows, ShardMixSampler
 
 
 def mirror(pose_2d: torch.Tensor, pose_3d: torch.Tensor, perm: torch.Tensor
            ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mirror image of (B, M, J, 2) normalised 2D and (B, M, J, 3) camera-frame 3D:
-    x -> -x and left / right joints swapped (``perm``: the corpus's flip permutation)."""
-    sign2 = torch.tensor([-1.0, 1.0], dtype=pose_2d.dtype, device=pose_2d.device)
-    sign3 = torch.tensor([-1.0, 1.0, 1.0], dtype=pose_3d.dtype, device=pose_3d.device)
-    return pose_2d[:, :, perm] * sign2, pose_3d[:, :, perm] * sign3
+    """Mirror images (``cameras.mirror_points``) of a batch's poses.
+
+    Parameters
+    ----------
+    pose_2d : tensor (B, M, J, 2), normalised 2D
+    pose_3d : tensor (B, M, J, 3), camera-frame metres
+    perm : LongTensor (J,), the corpus's flip permutation (left / right joints swapped)
+    """
+    return mirror_points(pose_2d, perm), mirror_points(pose_3d, perm)
 
 
 class WindowStream:

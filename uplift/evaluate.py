@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mocap_pipeline.cameras import mirror_points, normalize_pixels
 from mocap_pipeline.loader import Corpus, WindowSpec
 from mocap_pipeline.shards import read_shard_data
 
@@ -127,8 +128,8 @@ def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
         arrays = corpus.shard_arrays(si)
         for clip in shard.clip_ids.tolist():
             lo, hi = int(arrays["offsets"][clip]), int(arrays["offsets"][clip + 1])
-            fx, fy, cx, cy, w, h = arrays["camera"][clip].tolist()
-            p2d = arrays["joints_2d"][lo:hi] / w * 2 - np.array([1.0, h / w], np.float32)
+            w, h = arrays["camera"][clip, 4:6].tolist()
+            p2d = normalize_pixels(arrays["joints_2d"][lo:hi], w, h)
             seqs.append(EvalSequence(
                 pose_2d=p2d.astype(np.float32),
                 pose_3d=np.asarray(arrays["joints_3d_camera"][lo:hi], np.float32),
@@ -178,10 +179,6 @@ def window_inputs(seq: EvalSequence, centres: np.ndarray, in_strides: np.ndarray
     return pose, mask
 
 
-def _signs(like: torch.Tensor, n: int) -> torch.Tensor:
-    return torch.tensor([-1.0] + [1.0] * (n - 1), dtype=like.dtype, device=like.device)
-
-
 @torch.no_grad()
 def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Tensor,
                    perm: torch.Tensor, flip_average: bool = True) -> torch.Tensor:
@@ -190,8 +187,8 @@ def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Ten
     _, centre = model(pose_2d, mask)
     if not flip_average:
         return centre
-    _, mirrored = model(pose_2d[:, :, perm] * _signs(pose_2d, 2), mask)
-    return (centre + mirrored[:, perm] * _signs(mirrored, 3)) / 2
+    _, mirrored = model(mirror_points(pose_2d, perm), mask)
+    return (centre + mirror_points(mirrored, perm)) / 2
 
 
 @dataclass

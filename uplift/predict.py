@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cameras import load_rig, normalize_pixels
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic
 from mocap_pipeline.loader import WindowSpec
@@ -90,7 +90,7 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
                     raise ConfigError(f"{path}: {subject}/{action} camera {ci} has shape "
                                       f"{view.shape}; expected (T, {num_joints}, 2)")
                 w, h = _image_size(str(subject), ci, meta, width, height, str(path))
-                p2d = (view / w * 2 - [1.0, h / w]).astype(np.float32)
+                p2d = normalize_pixels(view, w, h).astype(np.float32)
                 seqs.append(EvalSequence(p2d, np.zeros(p2d.shape[:2] + (3,), np.float32),
                                          name=f"{subject}/{action}#{ci}",
                                          subject=str(subject), sequence=str(action)))

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .image import denormalize_pixels, normalize_pixels
 from .lens import DISTORTION_MODELS, pixels
 
 if TYPE_CHECKING:
@@ -170,14 +171,14 @@ class Camera:
     # ----- 2D normalisation
 
     def normalize(self, pixels: np.ndarray) -> np.ndarray:
-        """Pixels (..., 2) -> ``X / w * 2 - [1, h / w]`` (x in [-1, 1], aspect ratio kept)."""
-        pixels = np.asarray(pixels, dtype=np.float64)
-        return pixels / self.width * 2 - np.array([1.0, self.height / self.width])
+        """Pixels (..., 2) -> ``X / w * 2 - [1, h / w]`` float64 (x in [-1, 1], aspect ratio
+        kept): ``image.normalize_pixels`` with this camera's image size."""
+        return normalize_pixels(np.asarray(pixels, dtype=np.float64), self.width, self.height)
 
     def denormalize(self, normalized: np.ndarray) -> np.ndarray:
         """Inverse of ``normalize``: ``(X_n + [1, h / w]) * w / 2`` -> pixels (..., 2)."""
-        normalized = np.asarray(normalized, dtype=np.float64)
-        return (normalized + np.array([1.0, self.height / self.width])) * self.width / 2
+        return denormalize_pixels(np.asarray(normalized, dtype=np.float64), self.width,
+                                  self.height)
 
     # ----- plain data
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cameras import normalize_pixels
 from ..errors import ConfigError
 from ..files import npz_bytes, write_bytes
 from ..rotations import matrix_to_quat
@@ -111,7 +112,7 @@ def camera_entry(arrays: CorpusArrays, clip: int) -> dict[str, Any]:
     centre = np.array([c["camera_cx"][clip], c["camera_cy"][clip]], dtype=np.float64)
     k = np.asarray(c["camera_k"][clip], dtype=np.float64)
     p = np.asarray(c["camera_p"][clip], dtype=np.float64)
-    normalised = np.concatenate([f / w * 2, centre / w * 2 - [1.0, h / w], k, p])
+    normalised = np.concatenate([f / w * 2, normalize_pixels(centre, w, h), k, p])
     return {
         "name": str(c["camera_name"][clip]), "clip_id": str(c["clip_id"][clip]),
         "split": str(c["split"][clip]), "res_w": w, "res_h": h,

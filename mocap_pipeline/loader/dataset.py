@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..cameras import mirror_points, normalize_pixels
 from ..errors import ConfigError
 from .corpus import Corpus
 from .prepared import PreparedCache
@@ -135,15 +136,14 @@ class PoseWindows(Dataset):
         """One window from its frames' pixels j2d (M, J, 2) and camera-frame joints j3d
         (M, J, 3) (float32, edge padding done) and its camera (6,) float32."""
         mask = keyframe_mask(grid, s_in, phase)
-        w, h = cam[4], cam[5]
-        p2d = j2d / w * 2 - np.array([1.0, h / w], np.float32)
+        p2d = normalize_pixels(j2d, cam[4], cam[5])
         p3d = j3d
         root = p3d[:, self.corpus.root].copy()
         rel = p3d - root[:, None]
         if flip:
             perm = self.corpus.flip_perm
-            p2d, rel = p2d[:, perm] * [-1.0, 1.0], rel[:, perm] * [-1.0, 1.0, 1.0]
-            root = root * [-1.0, 1.0, 1.0]
+            p2d, rel = mirror_points(p2d, perm), mirror_points(rel, perm)
+            root = mirror_points(root)
         p2d = np.where(mask[:, None, None], p2d, 0.0)
         return {
             "pose_2d": torch.as_tensor(p2d, dtype=torch.float32),
@@ -277,15 +277,13 @@ def _windows(j2d: np.ndarray, j3d: np.ndarray, camera: np.ndarray, mask: np.ndar
              flip: np.ndarray, root_joint: int, flip_perm: np.ndarray) -> dict[str, np.ndarray]:
     """Windows from their frames (``_sample``'s arithmetic on a batch): j2d (B, M, J, 2)
     pixels, j3d (B, M, J, 3) camera metres, camera (B, 6), all float32."""
-    w, h = camera[:, 4, None, None, None], camera[:, 5, None, None, None]
-    p2d = j2d / w * 2 - np.concatenate([np.ones_like(h), h / w], -1)
+    p2d = normalize_pixels(j2d, camera[:, 4, None, None], camera[:, 5, None, None])
     root = j3d[:, :, root_joint].copy()
     p3d = j3d - root[:, :, None]
     if flip.any():
         f = np.flatnonzero(flip)
-        p2d[f] = p2d[f][:, :, flip_perm] * np.array([-1.0, 1.0], np.float32)
-        p3d[f] = p3d[f][:, :, flip_perm] * np.array([-1.0, 1.0, 1.0], np.float32)
-        root[f] *= np.array([-1.0, 1.0, 1.0], np.float32)
+        p2d[f], p3d[f] = mirror_points(p2d[f], flip_perm), mirror_points(p3d[f], flip_perm)
+        root[f] = mirror_points(root[f])
     p2d[~mask] = 0.0
     return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}
 

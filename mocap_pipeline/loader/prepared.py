@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..cameras import mirror_points, normalize_pixels
+
 
 @dataclass
 class PreparedShard:
@@ -48,14 +50,12 @@ def prepare_shard(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarra
     base = j3d[:, root].copy()                                            # (F, 3)
     rel = j3d - base[:, None]
     per_frame = np.repeat(np.arange(len(camera)), np.diff(offsets))       # clip of each frame
-    w = camera[per_frame, 4]
-    off = np.stack([np.ones_like(w), camera[per_frame, 5] / w], 1)        # [1, h / w]
-    norm2d = (arrays["joints_2d"] / w[:, None, None] * 2 - off[:, None]).astype(np.float32)
+    norm2d = normalize_pixels(arrays["joints_2d"], camera[per_frame, 4, None],
+                              camera[per_frame, 5, None]).astype(np.float32)
     if mirrored:  # negation is exact: the same values as mirroring after the gather
-        rel, base, norm2d = (np.concatenate([x, x[:, flip_perm] if x.ndim == 3 else x])
-                             for x in (rel, base, norm2d))
-        for x in (rel, base, norm2d):
-            x[len(j3d):, ..., 0] *= -1
+        rel = np.concatenate([rel, mirror_points(rel, flip_perm)])
+        norm2d = np.concatenate([norm2d, mirror_points(norm2d, flip_perm)])
+        base = np.concatenate([base, mirror_points(base)])
     # one zero frame last: non-key-frames gather it (no scatter into a zeroed batch)
     norm2d = np.concatenate([norm2d, np.zeros((1, *norm2d.shape[1:]), np.float32)])
     return PreparedShard(offsets, camera, rel, base, norm2d, mirrored)

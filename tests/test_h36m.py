@@ -13,7 +13,7 @@ import torch
 
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main
-from mocap_pipeline.errors import BadInput
+from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.shards import read_shard, validate_corpus
 from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
@@ -129,7 +129,7 @@ def test_finetune_from_a_pretrained_checkpoint(h36m_files, tmp_path):
     history = finetune(tmp_path / "pre.pt", out, tmp_path / "ft", cfg)
     assert history[0]["steps"] == 5 and math.isfinite(history[0]["mpjpe_mm"])
     bad = TrainConfig(frames=41, out_stride=2, in_strides=(2,), eval_stride=2, model=tiny)
-    with pytest.raises(ValueError, match="model takes 13 frames"):
+    with pytest.raises(ConfigError, match="model takes 13 frames"):
         finetune(tmp_path / "pre.pt", out, tmp_path / "ft2", bad)
 
 

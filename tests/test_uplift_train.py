@@ -143,7 +143,7 @@ def test_ema_warm_up_values():
     assert ema_decay(90, 0.999) == pytest.approx(0.91)
     assert ema_decay(8990, 0.999) == pytest.approx(8991 / 9000)
     assert ema_decay(8991, 0.999) == 0.999 and ema_decay(10**6, 0.999) == 0.999
-    from uplift.train import _ema_update
+    from uplift.train import update_ema as _ema_update
 
     ema, model = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
     e0, m0 = ema.weight.detach().clone(), model.weight.detach().clone()

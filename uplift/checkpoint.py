@@ -1,6 +1,11 @@
 """Checkpoints and the run state they hold: model, optimiser, schedule, EMA, RNG and data
 order (so ``--resume`` reaches the same weights), and the Ctrl-C request that stops a run
-at the next step."""
+at the next step.
+
+A run's ``checkpoint.pt`` is written by ``save_checkpoint`` and read back in two steps:
+``read_resumable`` (before the corpus is read: is it a training checkpoint of this
+config?) and ``restore`` (into the freshly built model, EMA, optimiser and AMP scaler;
+returns the run state and sets the RNG)."""
 
 from __future__ import annotations
 
@@ -132,6 +137,10 @@ def config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
 
 @dataclasses.dataclass
 class RunState:
+    """Where a run stands: `step` steps done, the per-epoch `history` rows, the `best`
+    validation so far (metric, value, epoch, step; None before one), and the current
+    epoch's loss sum, step count and seconds (reset at each epoch end)."""
+
     step: int = 0
     history: list = dataclasses.field(default_factory=list)
     best: dict | None = None
@@ -142,6 +151,17 @@ class RunState:
 
 def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
                      model, ema, opt, scaler, run: RunState, stream: WindowStream) -> Path:
+    """Write ``out/checkpoint.pt`` (atomically): everything ``restore`` needs to continue
+    the run, and the evaluated weights for ``load_checkpoint``; returns its path.
+
+    Parameters
+    ----------
+    out : Path, the run's output folder
+    cfg : TrainConfig of the run; mcfg : ModelConfig of the model; joints : its joint set
+    model : the trained module (raw weights); ema : its EMA module or None
+    opt : the torch optimiser; scaler : torch.amp.GradScaler or None
+    run : RunState after the last step; stream : the run's WindowStream (data order)
+    """
     state = {
         "format": CHECKPOINT_FORMAT,
         "model": (ema or model).state_dict(),
@@ -161,3 +181,51 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
     path = out / "checkpoint.pt"
     write_atomic(path, lambda tmp: torch.save(state, tmp))
     return path
+
+
+def read_resumable(path: Path, cfg: TrainConfig) -> dict[str, Any]:
+    """The content of a run's ``checkpoint.pt`` to continue with `cfg`; ConfigError
+    naming the file when it is missing, is not a training checkpoint, or was made with
+    other values of keys besides ``RESUMABLE_CHANGES``.
+
+    Parameters
+    ----------
+    path : Path, the run's ``checkpoint.pt``
+    cfg : TrainConfig the run is to continue with
+    """
+    if not path.is_file():
+        raise ConfigError(f"{path}: nothing to resume (no checkpoint.pt)")
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    if saved.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigError(f"{path}: not a resumable training checkpoint")
+    diff = config_differences(train_config(saved["train_config"], str(path)), cfg)
+    if diff:
+        raise ConfigError(f"{path}: the run was made with other values of "
+                          f"{', '.join(diff)}; resume with the same config")
+    return saved
+
+
+def restore(saved: dict[str, Any], model: torch.nn.Module, ema: torch.nn.Module | None,
+            opt: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> RunState:
+    """Load a checkpoint read by ``read_resumable`` into a run built afresh: raw weights
+    into `model`, the EMA into `ema`, optimiser and AMP scaler state; the torch (and CUDA)
+    RNG is set to the saved state. Returns the run state (step, history, best, the
+    unfinished epoch's loss sums and seconds).
+
+    Parameters
+    ----------
+    saved : dict, what ``read_resumable`` returned
+    model : the module being trained (built with the checkpoint's model config)
+    ema : its EMA module, or None when the run keeps none
+    opt : the optimiser over ``model.parameters()``
+    scaler : the float16 AMP GradScaler, or None
+    """
+    model.load_state_dict(saved["raw_model"] if saved.get("raw_model") else saved["model"])
+    if ema is not None:
+        ema.load_state_dict(saved["model"])
+    ts = saved["train_state"]
+    opt.load_state_dict(ts["optimizer"])
+    if scaler is not None and ts.get("scaler"):
+        scaler.load_state_dict(ts["scaler"])
+    set_rng_state(ts["rng"])
+    return RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])

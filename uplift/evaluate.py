@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,10 +51,15 @@ from mocap_pipeline.shards import read_shard_data
 from .metrics import (
     AUC_THRESHOLDS_MATLAB,
     AUC_THRESHOLDS_PAPER,
+    auc,
     joint_errors,
+    mpjpe,
     mpjpe_per_pose,
+    n_mpjpe,
     n_mpjpe_per_pose,
+    p_mpjpe,
     p_mpjpe_per_pose,
+    pck,
 )
 from .model import UpliftUpsample
 from .report import (
@@ -438,3 +443,42 @@ class ValidationSet:
         return out
 
 
+# ------------------------------------------------------------------ quick scores
+
+
+@torch.no_grad()
+def evaluate(model: UpliftUpsample, loader: Iterable[dict[str, torch.Tensor]],
+             perm: torch.Tensor, device: str | torch.device = "cpu", flip_average: bool = True,
+             max_batches: int = 0, root: int = 0) -> dict[str, float]:
+    """Centre-frame MPJPE, N-MPJPE, P-MPJPE (mm), PCK at 150 mm and AUC (5:5:150 mm) over
+    the batches of a PoseWindows loader: a quick score (the paper's protocol is
+    ``evaluate_sequences``).
+
+    Parameters
+    ----------
+    model : the model to score (set to eval mode)
+    loader : batches with ``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M) and
+        ``pose_3d`` (B, M, J, 3) root-relative metres (e.g. ``loader.make_loader``)
+    perm : LongTensor (J,), the joint set's flip permutation
+    device : where the model runs
+    flip_average : average with the un-mirrored prediction of the mirrored input
+    max_batches : score only the first this many batches (0: all)
+    root : int, the joint set's root joint
+    """
+    model.eval()
+    keys = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")
+    sums, count = dict.fromkeys(keys, 0.0), 0
+    for i, batch in enumerate(loader):
+        if max_batches and i >= max_batches:
+            break
+        p2, mask = batch["pose_2d"].to(device), batch["keyframe_mask"].to(device)
+        target = batch["pose_3d"][:, batch["pose_3d"].shape[1] // 2].to(device)
+        pred = predict_centre(model, p2, mask, perm.to(device), flip_average)
+        n = p2.shape[0]
+        sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target, root)) * n
+        sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target, root)) * n
+        sums["p_mpjpe_mm"] += 1000 * float(p_mpjpe(pred, target)) * n
+        sums["pck150"] += float(pck(1000 * pred, 1000 * target, 150.0, root)) * n
+        sums["auc"] += float(auc(1000 * pred, 1000 * target, root)) * n
+        count += n
+    return {k: v / max(count, 1) for k, v in sums.items()}

@@ -44,6 +44,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from mocap_pipeline.errors import ConfigError
+
 Pad = tuple[int, int]
 
 #: the published stride schedules: tokens -> (strides, (left, right) zero paddings)
@@ -95,7 +97,7 @@ class ModelConfig:
 
     def schedule(self) -> tuple[tuple[int, ...], tuple[Pad, ...]]:
         """(strides, (left, right) paddings) of the strided blocks; the sequence must end
-        at length 1."""
+        at length 1 (else a ConfigError naming the keys)."""
         if self.strides:
             strides = self.strides
             pads = self.paddings or ((0, 0),) * len(strides)
@@ -103,11 +105,32 @@ class ModelConfig:
             strides, pads = KNOWN_STRIDES[self.tokens]
         else:
             strides, pads = _generic_schedule(self.tokens, self.strided_blocks, self.kernel)
+        if len(pads) != len(strides):
+            raise ConfigError(f"model.paddings: {len(pads)} (left, right) pairs for "
+                              f"{len(strides)} model.strides: give one pair per stride")
         lengths = strided_lengths(self.tokens, strides, pads, self.kernel)
         if lengths[-1] != 1 or len(strides) != self.strided_blocks:
-            raise ValueError(f"strides {strides} / paddings {pads} take {self.tokens} tokens to "
-                             f"{lengths[-1]}, not 1, in {self.strided_blocks} blocks")
+            raise ConfigError(f"model.strides {strides} / model.paddings {pads} take "
+                              f"{self.tokens} tokens to {lengths[-1]}, not 1, in "
+                              f"{self.strided_blocks} blocks (model.strided_blocks): give "
+                              "strides and paddings that end at one token, or none")
         return strides, pads
+
+    def check(self, where: str = "config") -> None:
+        """ConfigError naming `where` and the ``model.*`` key when this architecture cannot
+        be built: widths the heads do not divide, a strided schedule that does not end at
+        one token (``schedule``)."""
+        if self.heads < 1:
+            raise ConfigError(f"{where}: model.heads must be at least 1, got {self.heads}")
+        for key in ("d_joint", "d_temp"):
+            if getattr(self, key) % self.heads:
+                raise ConfigError(f"{where}: model.{key} = {getattr(self, key)} is not "
+                                  f"divisible by model.heads = {self.heads}: choose heads "
+                                  "that divide d_joint and d_temp")
+        try:
+            self.schedule()
+        except ConfigError as error:
+            raise ConfigError(f"{where}: {error}") from None
 
 
 def strided_lengths(tokens: int, strides: tuple[int, ...], pads: tuple[Pad, ...],

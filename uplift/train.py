@@ -18,6 +18,15 @@ from ``checkpoint.pt`` to the same weights an uninterrupted run reaches (the bat
 step depends on the step number alone; drop path draws from the restored torch RNG).
 
     uplift train --config amass_351 --corpus demo_out/corpus --out runs/pt
+
+One loop of small steps, so that data parallelism or another source of batches wraps it
+rather than forks it: ``uplift.training.setup`` builds a ``Training`` (model, EMA,
+optimiser, AMP scaler, step batches, validation set, run state; on resume
+``checkpoint.restore``) and ``step_loader`` the DataLoader of the remaining steps;
+``run_steps`` takes any iterable of batches and runs, per step, ``set_step_rates``,
+``train_step`` (forward, loss, backward, optimiser step) on the module it is given (the
+model, or a data-parallel wrapper of it) and ``update_ema``, and at every epoch end
+``end_epoch`` (validation, ``best.pt``, history, ``checkpoint.pt``, the log line).
 """
 
 from __future__ import annotations
@@ -26,10 +35,8 @@ import contextlib
 import copy
 import json
 import math
-import sys
 import time
-import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -41,23 +48,12 @@ from tqdm import tqdm
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
-from mocap_pipeline.loader import Corpus, PoseWindows
 
-from .checkpoint import (
-    CHECKPOINT_FORMAT,
-    RunState,
-    StopRequest,
-    config_differences,
-    ignore_sigint,
-    load_checkpoint,
-    save_checkpoint,
-    set_rng_state,
-    train_config,
-)
-from .data import StreamBatches, WindowStream, mirror
-from .evaluate import JointInfo, ValidationSet, corpus_sequences, predict_centre
-from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, uplift_loss
-from .model import ModelConfig, UpliftUpsample, num_parameters
+from .checkpoint import StopRequest, load_checkpoint, save_checkpoint
+from .data import mirror
+from .evaluate import corpus_sequences, evaluate, predict_centre
+from .metrics import mpjpe, uplift_loss
+from .model import num_parameters
 from .recipe import (
     TrainConfig,
     config_to_mapping,
@@ -66,9 +62,12 @@ from .recipe import (
     lr_at,
     weight_decay_at,
 )
+from .training import Training, resolve_device, setup, step_loader
 
-__all__ = ["TrainConfig", "TrainingInterrupted", "evaluate", "finetune", "flip_batch",
-           "load_checkpoint", "predict_centre", "pretrain", "resolve_device", "train"]
+__all__ = ["Training", "TrainConfig", "TrainingInterrupted", "end_epoch", "evaluate",
+           "finetune", "flip_batch", "load_checkpoint", "predict_centre", "pretrain",
+           "resolve_device", "run_steps", "setup", "step_loader", "train", "train_step",
+           "update_ema"]
 
 
 flip_batch = mirror  # the former name
@@ -84,52 +83,181 @@ class TrainingInterrupted(Exception):
         self.step, self.checkpoint = step, checkpoint
 
 
-def resolve_device(name: str) -> torch.device:
-    """``auto``: CUDA when torch sees a GPU, else the CPU; ``cuda`` / ``cuda:N`` without
-    CUDA is a ConfigError that says why."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda"):
-        if not torch.cuda.is_available():
-            build = "a CPU-only build" if torch.version.cuda is None else \
-                f"built for CUDA {torch.version.cuda}, but no GPU is visible"
-            raise ConfigError(f"device {name!r}: CUDA is not available (torch "
-                              f"{torch.__version__} is {build}); use --device cpu or auto")
-        index = int(name.split(":")[1]) if ":" in name else 0
-        if index >= torch.cuda.device_count():
-            raise ConfigError(f"device {name!r}: only {torch.cuda.device_count()} GPU(s)")
-    elif name != "cpu":
-        raise ConfigError(f"device {name!r}: expected auto, cpu, cuda or cuda:N")
-    return torch.device(name)
+# ------------------------------------------------------------------ steps and epochs
 
 
-@torch.no_grad()
-def evaluate(model: UpliftUpsample, loader, perm: torch.Tensor, device: str = "cpu",
-             flip_average: bool = True, max_batches: int = 0, root: int = 0
-             ) -> dict[str, float]:
-    """Centre-frame MPJPE, N-MPJPE, P-MPJPE (mm), PCK at 150 mm and AUC (5:5:150 mm) over
-    the batches of a PoseWindows loader (a quick score; the paper's protocol is
-    ``uplift.evaluate.evaluate_sequences``); `root` is the joint set's root joint."""
-    model.eval()
-    keys = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")
-    sums, count = dict.fromkeys(keys, 0.0), 0
-    for i, batch in enumerate(loader):
-        if max_batches and i >= max_batches:
-            break
-        p2, mask = batch["pose_2d"].to(device), batch["keyframe_mask"].to(device)
-        target = batch["pose_3d"][:, batch["pose_3d"].shape[1] // 2].to(device)
-        pred = predict_centre(model, p2, mask, perm.to(device), flip_average)
-        n = p2.shape[0]
-        sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target, root)) * n
-        sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target, root)) * n
-        sums["p_mpjpe_mm"] += 1000 * float(p_mpjpe(pred, target)) * n
-        sums["pck150"] += float(pck(1000 * pred, 1000 * target, 150.0, root)) * n
-        sums["auc"] += float(auc(1000 * pred, 1000 * target, root)) * n
-        count += n
-    return {k: v / max(count, 1) for k, v in sums.items()}
+def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
+               scaler: torch.amp.GradScaler | None, batch: dict[str, torch.Tensor],
+               cfg: TrainConfig, *, root: int, amp_dtype: torch.dtype | None = None
+               ) -> torch.Tensor:
+    """One optimiser step on one batch: forward (under autocast with `amp_dtype`), the
+    loss ``uplift_loss`` in float32, backward and the step (through `scaler` when given).
+    Returns the loss (0-d, detached). The lr of the step is set before
+    (``set_step_rates``); the EMA is updated after (``update_ema``).
+
+    Parameters
+    ----------
+    model : the module to run (the model, or a data-parallel wrapper of it); the batch
+        goes to the device of its parameters
+    opt : the optimiser of its parameters; scaler : float16 AMP GradScaler or None
+    batch : ``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M) bool, ``pose_3d``
+        (B, M, J, 3) root-relative metres
+    cfg : TrainConfig (``alpha``: sequence and centre loss weights)
+    root : int, the root joint; amp_dtype : autocast dtype or None (float32)
+    """
+    device = next(model.parameters()).device
+    p2 = batch["pose_2d"].to(device, non_blocking=True)
+    mask = batch["keyframe_mask"].to(device, non_blocking=True)
+    target = batch["pose_3d"].to(device, non_blocking=True)
+    with torch.autocast(device.type, dtype=amp_dtype) if amp_dtype else \
+            contextlib.nullcontext():
+        seq, cen = model(p2, mask)
+    loss = uplift_loss(seq.float(), cen.float(), target, target.shape[1] // 2, cfg.alpha,
+                       root)
+    opt.zero_grad(set_to_none=True)
+    if scaler is not None:
+        scaler.scale(loss).backward()
+        scaler.step(opt)
+        scaler.update()
+    else:
+        loss.backward()
+        opt.step()
+    return loss.detach()
 
 
-# ------------------------------------------------------------------ training
+def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
+              module: torch.nn.Module | None = None, progress: bool = False,
+              log: Callable[[str], None] | None = None, writer: Any = None,
+              on_step: Callable[[int], bool | None] | None = None) -> None:
+    """Train on `batches` (those of steps ``t.run.step`` on): per step the rates, a
+    ``train_step`` and the EMA update; ``end_epoch`` at every epoch end. Ctrl-C (first
+    press) or `on_step` returning True stops after the step: the checkpoint is saved and
+    TrainingInterrupted raised.
+
+    Parameters
+    ----------
+    t : Training from ``setup``
+    batches : an iterable of step batches (``step_loader(t)``)
+    module : what the steps run (default ``t.model``; a data-parallel wrapper of it: the
+        EMA and checkpoints keep ``t.model``'s weights and keys)
+    progress : a tqdm bar per epoch; log : called with each epoch's JSON line
+    writer : a TensorBoard SummaryWriter or None
+    on_step : called with the number of steps done after each step
+    """
+    cfg, run, total = t.cfg, t.run, t.cfg.total_steps
+    module = module or t.model
+    bar = _EpochBar(cfg, progress)
+    try:
+        with StopRequest() as stop:
+            tick = time.perf_counter()
+            module.train()
+            for batch in batches:
+                epoch = run.step // cfg.steps_per_epoch + 1
+                bar.open(epoch, run.step)
+                set_step_rates(t.opt, cfg, run.step)
+                loss = train_step(module, t.opt, t.scaler, batch, cfg, root=t.joints.root,
+                                  amp_dtype=t.amp_dtype)
+                if t.ema is not None:
+                    update_ema(t.ema, t.model, ema_decay(run.step, cfg.ema))
+                run.step += 1
+                run.loss_sum += float(loss)
+                run.loss_count += 1
+                now = time.perf_counter()
+                run.seconds += now - tick
+                tick = now
+                bar.advance(run.loss_sum / run.loss_count)
+                if run.step % cfg.steps_per_epoch == 0 or run.step >= total:
+                    bar.close()
+                    end_epoch(t, epoch, log=log, writer=writer)
+                    module.train()
+                    tick = time.perf_counter()
+                if (on_step is not None and on_step(run.step)) or stop.requested:
+                    if run.step < total:
+                        raise TrainingInterrupted(run.step, _save(t))
+    finally:
+        bar.close()
+
+
+class _EpochBar:
+    """The tqdm bar of the current epoch (none when disabled draws nothing)."""
+
+    def __init__(self, cfg: TrainConfig, enabled: bool) -> None:
+        self.cfg, self.enabled, self.bar = cfg, enabled, None
+
+    def open(self, epoch: int, step: int) -> None:
+        if self.bar is not None:
+            return
+        first = (epoch - 1) * self.cfg.steps_per_epoch
+        self.bar = tqdm(total=min(self.cfg.steps_per_epoch, self.cfg.total_steps - first),
+                        initial=step - first, desc=f"epoch {epoch}/{self.cfg.epochs}",
+                        unit="step", disable=not self.enabled, dynamic_ncols=True,
+                        leave=False)
+
+    def advance(self, loss: float) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix(loss=f"{loss:.4f}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = None,
+              writer: Any = None) -> dict[str, Any]:
+    """The end of epoch `epoch`: validation (every ``val_interval`` epochs and at the end)
+    of the evaluated weights (the EMA when kept), ``best.pt``, the history row (returned;
+    also in ``history.json``), ``checkpoint.pt``, the log line and TensorBoard scalars.
+
+    Parameters
+    ----------
+    t : Training after the epoch's last step
+    epoch : int, 1-based
+    log : called with the row as one JSON line; writer : SummaryWriter or None
+    """
+    cfg, run = t.cfg, t.run
+    evaluated = t.ema or t.model
+    due = epoch % cfg.val_interval == 0 or run.step >= cfg.total_steps
+    scores = t.val.score(evaluated, cfg.val_flip, cfg.batch_size, t.device) \
+        if t.val is not None and due else {}
+    steps_done = run.step - (epoch - 1) * cfg.steps_per_epoch
+    row = {"epoch": epoch, "steps": run.step, "parameters": num_parameters(t.model),
+           "lr": lr_at(cfg, run.step - 1), "weight_decay": weight_decay_at(cfg, run.step - 1),
+           "train_loss_m": run.loss_sum / max(run.loss_count, 1),
+           "seconds": round(run.seconds, 2),
+           "steps_per_s": round(steps_done / run.seconds, 3) if run.seconds else None,
+           **scores}
+    if scores and t.best_metric in scores and (
+            run.best is None or scores[t.best_metric] < run.best["value"]):
+        run.best = {"metric": t.best_metric, "value": scores[t.best_metric], "epoch": epoch,
+                    "step": run.step}
+        _save_best(t, evaluated, scores)
+    elif t.val is None or not run.best:
+        _save_best(t, evaluated, scores)
+    run.history.append(row)
+    run.loss_sum, run.loss_count, run.seconds = 0.0, 0, 0.0
+    write_json(t.out / "history.json", run.history)
+    _save(t)
+    if log is not None:
+        log(_log_line(row))
+    if writer is not None:
+        for k, v in row.items():
+            if isinstance(v, int | float) and k not in ("epoch", "parameters"):
+                writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
+        writer.flush()
+    return row
+
+
+def _save(t: Training) -> Path:
+    return save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
+                           t.scaler, t.run, t.batches.stream)
+
+
+def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
+    state = {"model": model.state_dict(), "model_config": asdict(t.model.cfg),
+             "joints": asdict(t.joints), "train_config": config_to_mapping(t.cfg),
+             "step": t.run.step, "best": t.run.best, "scores": scores}
+    write_atomic(t.out / "best.pt", lambda tmp: torch.save(state, tmp))
 
 
 def _log_line(row: dict) -> str:
@@ -147,205 +275,50 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tb"))
 
 
+# ------------------------------------------------------------------ the run
+
+
 def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
           init: str | Path | None = None, resume: bool = False, progress: bool = False,
           log: Callable[[str], None] | None = None, tensorboard: bool = False,
           on_step: Callable[[int], bool | None] | None = None,
           note: Callable[[str], None] | None = None) -> list[dict]:
-    """Train on the corpus's ``cfg.train_split``, validating on ``cfg.val_split``.
+    """Train on the corpus's ``cfg.train_split``, validating on ``cfg.val_split``:
+    ``setup``, ``config.yaml``, then ``run_steps`` over ``step_loader``.
 
-    init: a checkpoint whose weights start the run (fine-tuning); resume: continue the run
-    in `out_dir` from its ``checkpoint.pt`` (the config must match, except epochs,
-    max_steps, workers and device). progress: a tqdm bar per epoch (loss, steps/s).
-    log: called with one JSON line per epoch as it ends; note: with other messages
-    (resuming, selection metric). on_step(step): called after each
-    step; returning True stops the run like Ctrl-C (saves, raises TrainingInterrupted).
-    Returns the history (one dict per epoch; validation scores in mm)."""
+    Parameters
+    ----------
+    corpus_dir : str or Path, the corpus folder
+    out_dir : str or Path, the output folder (see the module docstring)
+    cfg : TrainConfig, default ``TrainConfig()`` (the AMASS recipe)
+    init : a checkpoint whose weights start the run (fine-tuning), or None
+    resume : continue the run in `out_dir` from its ``checkpoint.pt`` (the config must
+        match, except epochs, max_steps, workers and device)
+    progress : a tqdm bar per epoch (loss, steps/s)
+    log : called with one JSON line per epoch as it ends
+    tensorboard : write TensorBoard logs to ``out_dir/tb`` (the ``train`` extra)
+    on_step : called with the step count after each step; returning True stops the run
+        like Ctrl-C (saves, raises TrainingInterrupted)
+    note : called with other messages (resuming, selection metric)
+
+    Returns
+    -------
+    list of dict, the history: one row per epoch (validation scores in mm).
+    """
     cfg = copy.deepcopy(cfg or TrainConfig())
     cfg.check()
-    out = Path(out_dir)
-    device = resolve_device(cfg.device)
-    say = log or (lambda _: None)
-    tell = note or (lambda _: None)
-    ckpt_path = out / "checkpoint.pt"
-    saved = None
-    if resume:
-        if not ckpt_path.is_file():
-            raise ConfigError(f"{ckpt_path}: nothing to resume (no checkpoint.pt)")
-        saved = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        if saved.get("format") != CHECKPOINT_FORMAT:
-            raise ConfigError(f"{ckpt_path}: not a resumable training checkpoint")
-        diff = config_differences(train_config(saved["train_config"], str(ckpt_path)), cfg)
-        if diff:
-            raise ConfigError(f"{ckpt_path}: the run was made with other values of "
-                              f"{', '.join(diff)}; resume with the same config")
-    elif ckpt_path.is_file():
-        raise ConfigError(f"{out}: holds a training checkpoint already; continue it with "
-                          "--resume or choose another output folder")
-
-    torch.manual_seed(cfg.seed)
-    spec = cfg.spec()
-    corpus = Corpus(corpus_dir, cfg.train_split)
-    if not corpus.num_clips:
-        raise ConfigError(f"{corpus_dir}: no clips in split {cfg.train_split!r}")
-    if cfg.shuffle == "global":  # random access to any window: every shard in memory,
-        corpus.cache_shards = max(corpus.cache_shards, len(corpus.shards))
-        for i in range(len(corpus.shards)):  # read before the workers fork (shared pages)
-            corpus.shard_arrays(i)
-    windows = PoseWindows(corpus, spec, train=True, centre_stride=cfg.centre_stride,
-                          seed=cfg.seed)
-    stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
-                          cfg.shuffle, cfg.shards_at_once, cfg.seed)
-    batches = StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm)
-    joints = JointInfo(list(corpus.joint_names), int(corpus.root),
-                       [int(i) for i in corpus.flip_perm])
-
-    val_seqs, _ = corpus_sequences(corpus_dir, cfg.val_split)
-    val = None
-    best_metric = cfg.best_metric
-    if not val_seqs:
-        warnings.warn(f"{corpus_dir}: no clips in split {cfg.val_split!r}: no validation; "
-                      "best.pt will be the last weights", stacklevel=2)
-    else:
-        val = ValidationSet(val_seqs, spec, cfg.in_strides, joints, cfg.val_centre_stride,
-                            seed=cfg.seed)
-        if best_metric == "auto":
-            best_metric = "aw_mpjpe_mm" if val.actions else "mpjpe_mm"
-        elif best_metric.startswith("aw_") and not val.actions:
-            best_metric = best_metric[3:]  # as the authors: no actions, no AW
-            tell(f"split {cfg.val_split!r} has no actions: selecting by {best_metric}")
-
-    if init is not None:
-        model = load_checkpoint(init, "cpu")
-        mcfg = model.cfg
-        if (mcfg.tokens, mcfg.num_joints) != (spec.tokens, len(corpus.joint_names)):
-            raise ValueError(f"{init}: model takes {mcfg.tokens} frames x {mcfg.num_joints} "
-                             f"joints; the windows have {spec.tokens} x "
-                             f"{len(corpus.joint_names)}")
-    else:
-        mcfg = copy.deepcopy(cfg.model)
-        mcfg.num_joints, mcfg.tokens = len(corpus.joint_names), spec.tokens
-        model = UpliftUpsample(mcfg)
-    model.to(device)
-    ema = copy.deepcopy(model) if cfg.ema > 0 else None
-    if ema is not None:
-        ema.requires_grad_(False)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, eps=1e-8,
-                            weight_decay=cfg.weight_decay / cfg.lr)
-    amp_dtype = None
-    if device.type == "cuda" and cfg.amp:
-        amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
-    scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
-
-    run = RunState()
-    if saved is not None:
-        model.load_state_dict(saved["raw_model"] if saved.get("raw_model") else saved["model"])
-        if ema is not None:
-            ema.load_state_dict(saved["model"])
-        ts = saved["train_state"]
-        opt.load_state_dict(ts["optimizer"])
-        if scaler is not None and ts.get("scaler"):
-            scaler.load_state_dict(ts["scaler"])
-        run = RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])
-        set_rng_state(ts["rng"])
-        tell(f"resuming after step {run.step}")
-    out.mkdir(parents=True, exist_ok=True)
+    t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note)
+    t.out.mkdir(parents=True, exist_ok=True)
     config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
-    write_atomic(out / "config.yaml", lambda tmp: tmp.write_text(config_text))
-    writer = _tensorboard(out) if tensorboard else None
-
-    parameters = num_parameters(model)
-    centre, root, total = spec.tokens // 2, corpus.root, cfg.total_steps
-    loader = torch.utils.data.DataLoader(
-        batches, batch_size=None, sampler=range(run.step, total),
-        num_workers=cfg.num_workers, pin_memory=device.type == "cuda",
-        worker_init_fn=ignore_sigint if cfg.num_workers else None,
-        generator=torch.Generator().manual_seed(cfg.seed))  # not the global torch RNG
-
-    def end_epoch(epoch: int) -> None:
-        e_model = ema or model
-        scores = val.score(e_model, cfg.val_flip, cfg.batch_size, device) \
-            if val is not None and (epoch % cfg.val_interval == 0 or run.step >= total) else {}
-        steps_done = run.step - (epoch - 1) * cfg.steps_per_epoch
-        row = {"epoch": epoch, "steps": run.step, "parameters": parameters,
-               "lr": lr_at(cfg, run.step - 1), "weight_decay": weight_decay_at(cfg, run.step - 1),
-               "train_loss_m": run.loss_sum / max(run.loss_count, 1),
-               "seconds": round(run.seconds, 2),
-               "steps_per_s": round(steps_done / run.seconds, 3) if run.seconds else None,
-               **scores}
-        if scores and best_metric in scores and (
-                run.best is None or scores[best_metric] < run.best["value"]):
-            run.best = {"metric": best_metric, "value": scores[best_metric], "epoch": epoch,
-                        "step": run.step}
-            _save_best(out, e_model, mcfg, joints, cfg, run, scores)
-        elif val is None or not run.best:
-            _save_best(out, e_model, mcfg, joints, cfg, run, scores)
-        run.history.append(row)
-        run.loss_sum, run.loss_count, run.seconds = 0.0, 0, 0.0
-        write_json(out / "history.json", run.history)
-        save_checkpoint(out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream)
-        say(_log_line(row))
-        if writer is not None:
-            for k, v in row.items():
-                if isinstance(v, int | float) and k not in ("epoch", "parameters"):
-                    writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
-            writer.flush()
-
-    bar = None
+    write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))
+    writer = _tensorboard(t.out) if tensorboard else None
     try:
-        with StopRequest() as stop:
-            tick = time.perf_counter()
-            model.train()
-            for batch in loader:
-                epoch = run.step // cfg.steps_per_epoch + 1
-                if bar is None:
-                    first = (epoch - 1) * cfg.steps_per_epoch
-                    bar = tqdm(total=min(cfg.steps_per_epoch, total - first),
-                               initial=run.step - first, desc=f"epoch {epoch}/{cfg.epochs}",
-                               unit="step", disable=not progress, dynamic_ncols=True,
-                               leave=False)
-                set_step_rates(opt, cfg, run.step)
-                p2 = batch["pose_2d"].to(device, non_blocking=True)
-                mask = batch["keyframe_mask"].to(device, non_blocking=True)
-                target = batch["pose_3d"].to(device, non_blocking=True)
-                with torch.autocast(device.type, dtype=amp_dtype) if amp_dtype else \
-                        contextlib.nullcontext():
-                    seq, cen = model(p2, mask)
-                loss = uplift_loss(seq.float(), cen.float(), target, centre, cfg.alpha, root)
-                opt.zero_grad(set_to_none=True)
-                if scaler is not None:
-                    scaler.scale(loss).backward()
-                    scaler.step(opt)
-                    scaler.update()
-                else:
-                    loss.backward()
-                    opt.step()
-                if ema is not None:
-                    _ema_update(ema, model, ema_decay(run.step, cfg.ema))
-                run.step += 1
-                run.loss_sum += float(loss.detach())
-                run.loss_count += 1
-                now = time.perf_counter()
-                run.seconds += now - tick
-                tick = now
-                bar.update(1)
-                bar.set_postfix(loss=f"{run.loss_sum / run.loss_count:.4f}")
-                if run.step % cfg.steps_per_epoch == 0 or run.step >= total:
-                    bar.close()
-                    bar = None
-                    end_epoch(epoch)
-                    model.train()
-                    tick = time.perf_counter()
-                if (on_step is not None and on_step(run.step)) or stop.requested:
-                    if run.step < total:
-                        raise TrainingInterrupted(run.step, save_checkpoint(
-                            out, cfg, mcfg, joints, model, ema, opt, scaler, run, stream))
+        run_steps(t, step_loader(t), progress=progress, log=log, writer=writer,
+                  on_step=on_step)
     finally:
-        if bar is not None:
-            bar.close()
         if writer is not None:
             writer.close()
-    return run.history
+    return t.run.history
 
 
 def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
@@ -358,7 +331,7 @@ def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> N
         group["lr"], group["weight_decay"] = lr, weight_decay_at(cfg, step) / lr
 
 
-def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
     """ema <- decay * ema + (1 - decay) * model, for every parameter and float buffer."""
     with torch.no_grad():
         for e, m in zip(ema.state_dict().values(), model.state_dict().values(), strict=True):
@@ -366,14 +339,6 @@ def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> N
                 e.mul_(decay).add_(m, alpha=1 - decay)
             else:
                 e.copy_(m)
-
-
-def _save_best(out: Path, model: torch.nn.Module, mcfg: ModelConfig, joints: JointInfo,
-               cfg: TrainConfig, run: RunState, scores: dict) -> None:
-    state = {"model": model.state_dict(), "model_config": asdict(mcfg), "joints": asdict(joints),
-             "train_config": config_to_mapping(cfg), "step": run.step,
-             "best": run.best, "scores": scores}
-    write_atomic(out / "best.pt", lambda tmp: torch.save(state, tmp))
 
 
 def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
@@ -413,14 +378,3 @@ def baseline_scores(corpus_dir: str | Path, cfg: TrainConfig, split: str = "val"
     m = torch.from_numpy(np.broadcast_to(mean_pose, gts.shape).astype(np.float64))
     return {"mean_pose_mpjpe_mm": 1000 * float(mpjpe(m, g, joints.root)),
             "zero_pose_mpjpe_mm": 1000 * float(mpjpe(torch.zeros_like(g), g, joints.root))}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m uplift.train ...`` = ``uplift train ...``."""
-    from .cli import main as cli_main
-
-    return cli_main(["train", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,225 @@
+"""A training run's state and how it is built: ``setup`` makes a ``Training`` (model, EMA,
+optimiser, AMP scaler, the batch of every step, validation windows and run state,
+restored from ``checkpoint.pt`` on resume) for ``uplift.train.run_steps``;
+``step_loader`` is the DataLoader of the steps still to run. Nothing here writes files.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+
+from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable, restore
+from .data import StreamBatches, WindowStream
+from .evaluate import JointInfo, ValidationSet, corpus_sequences
+from .model import UpliftUpsample
+from .recipe import TrainConfig
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto``: CUDA when torch sees a GPU, else the CPU; ``cuda`` / ``cuda:N`` without
+    CUDA is a ConfigError that says why."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else \
+                f"built for CUDA {torch.version.cuda}, but no GPU is visible"
+            raise ConfigError(f"device {name!r}: CUDA is not available (torch "
+                              f"{torch.__version__} is {build}); use --device cpu or auto")
+        index = int(name.split(":")[1]) if ":" in name else 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"device {name!r}: only {torch.cuda.device_count()} GPU(s)")
+    elif name != "cpu":
+        raise ConfigError(f"device {name!r}: expected auto, cpu, cuda or cuda:N")
+    return torch.device(name)
+
+
+@dataclass
+class Training:
+    """Everything a run holds from step to step (``setup`` builds it).
+
+    cfg: the recipe. out: the output folder. device: where the model trains. model: the
+    trained module (raw weights). ema: its EMA (None without ``cfg.ema``). opt: torch's
+    AdamW. scaler: the GradScaler of float16 AMP, else None. amp_dtype: the autocast
+    dtype (None: float32). batches: item k is the batch of step k. joints: the corpus's
+    joint set. val: the validation windows (None: no validation split). best_metric: the
+    score ``best.pt`` is selected by. run: step, history, best, the epoch's sums.
+    """
+
+    cfg: TrainConfig
+    out: Path
+    device: torch.device
+    model: UpliftUpsample
+    ema: UpliftUpsample | None
+    opt: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler | None
+    amp_dtype: torch.dtype | None
+    batches: StreamBatches
+    joints: JointInfo
+    val: ValidationSet | None
+    best_metric: str
+    run: RunState = field(default_factory=RunState)
+
+
+def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
+          init: str | Path | None = None, resume: bool = False,
+          note: Callable[[str], None] | None = None) -> Training:
+    """A run ready for its first (or, with `resume`, its next) step; writes nothing.
+
+    Parameters
+    ----------
+    corpus_dir : str or Path, the corpus folder (``cfg.train_split``, ``cfg.val_split``)
+    out_dir : str or Path, the output folder; on resume it holds ``checkpoint.pt``
+    cfg : TrainConfig, checked (``cfg.check``)
+    init : checkpoint whose weights start the run (fine-tuning), or None
+    resume : continue from ``out_dir/checkpoint.pt`` (its config must match)
+    note : called with messages (resuming, selection metric)
+    """
+    out = Path(out_dir)
+    device = resolve_device(cfg.device)
+    tell = note or (lambda _: None)
+    saved = _resumable(out, cfg, resume)
+    torch.manual_seed(cfg.seed)
+    spec = cfg.spec()
+    corpus = _training_corpus(corpus_dir, cfg)
+    batches = step_batches(corpus, cfg)
+    joints = JointInfo(list(corpus.joint_names), int(corpus.root),
+                       [int(i) for i in corpus.flip_perm])
+    val, best_metric = validation(corpus_dir, cfg, joints, tell)
+    model = build_model(cfg, spec, len(joints.names), init).to(device)
+    ema = copy.deepcopy(model) if cfg.ema > 0 else None
+    if ema is not None:
+        ema.requires_grad_(False)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, eps=1e-8,
+                            weight_decay=cfg.weight_decay / cfg.lr)
+    amp_dtype = _autocast_dtype(device, cfg)
+    scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
+    t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
+                 best_metric)
+    if saved is not None:
+        t.run = restore(saved, model, ema, opt, scaler)
+        tell(f"resuming after step {t.run.step}")
+    return t
+
+
+def _resumable(out: Path, cfg: TrainConfig, resume: bool) -> dict | None:
+    """The checkpoint to resume from (None: a new run), checked before the corpus is read;
+    a new run refuses a folder that holds one."""
+    if resume:
+        return read_resumable(out / "checkpoint.pt", cfg)
+    if (out / "checkpoint.pt").is_file():
+        raise ConfigError(f"{out}: holds a training checkpoint already; continue it with "
+                          "--resume or choose another output folder")
+    return None
+
+
+def _training_corpus(corpus_dir: str | Path, cfg: TrainConfig) -> Corpus:
+    """The training split; with the global shuffle every shard read now, before the
+    loader's workers fork (they then share its pages)."""
+    corpus = Corpus(corpus_dir, cfg.train_split)
+    if not corpus.num_clips:
+        raise ConfigError(f"{corpus_dir}: no clips in split {cfg.train_split!r}")
+    if cfg.shuffle == "global":  # random access to any window: every shard in memory
+        corpus.cache_shards = max(corpus.cache_shards, len(corpus.shards))
+        for i in range(len(corpus.shards)):
+            corpus.shard_arrays(i)
+    return corpus
+
+
+def step_batches(corpus: Corpus, cfg: TrainConfig) -> StreamBatches:
+    """The batch of every step in the authors' order (``uplift.data``).
+
+    Parameters
+    ----------
+    corpus : Corpus, the training split
+    cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed)
+    """
+    windows = PoseWindows(corpus, cfg.spec(), train=True, centre_stride=cfg.centre_stride,
+                          seed=cfg.seed)
+    stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
+                          cfg.shuffle, cfg.shards_at_once, cfg.seed)
+    return StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm)
+
+
+def validation(corpus_dir: str | Path, cfg: TrainConfig, joints: JointInfo,
+               note: Callable[[str], None]) -> tuple[ValidationSet | None, str]:
+    """(the validation windows of ``cfg.val_split``, the metric ``best.pt`` is selected by);
+    a split without clips warns and gives (None, ``cfg.best_metric``).
+
+    Parameters
+    ----------
+    corpus_dir : the corpus folder
+    cfg : TrainConfig (val_split, in_strides, val_centre_stride, best_metric, seed)
+    joints : the corpus's joint set
+    note : told when the metric falls back from AW-MPJPE (no actions in the split)
+    """
+    val_seqs, _ = corpus_sequences(corpus_dir, cfg.val_split)
+    best_metric = cfg.best_metric
+    if not val_seqs:
+        warnings.warn(f"{corpus_dir}: no clips in split {cfg.val_split!r}: no validation; "
+                      "best.pt will be the last weights", stacklevel=4)
+        return None, best_metric
+    val = ValidationSet(val_seqs, cfg.spec(), cfg.in_strides, joints, cfg.val_centre_stride,
+                        seed=cfg.seed)
+    if best_metric == "auto":
+        best_metric = "aw_mpjpe_mm" if val.actions else "mpjpe_mm"
+    elif best_metric.startswith("aw_") and not val.actions:
+        best_metric = best_metric[3:]  # as the authors: no actions, no AW
+        note(f"split {cfg.val_split!r} has no actions: selecting by {best_metric}")
+    return val, best_metric
+
+
+def build_model(cfg: TrainConfig, spec: WindowSpec, num_joints: int,
+                init: str | Path | None = None) -> UpliftUpsample:
+    """The model to train, on the CPU: ``cfg.model`` for `spec`'s tokens and
+    `num_joints` joints, or the weights of checkpoint `init`, which must take that shape
+    (else a ConfigError naming the file and the fix).
+
+    Parameters
+    ----------
+    cfg : TrainConfig (its ``model`` and window keys)
+    spec : WindowSpec of the training windows (tokens M)
+    num_joints : joints J of the corpus
+    init : a ``checkpoint.pt`` / ``best.pt`` to start from, or None
+    """
+    if init is None:
+        mcfg = copy.deepcopy(cfg.model)
+        mcfg.num_joints, mcfg.tokens = num_joints, spec.tokens
+        mcfg.check()
+        return UpliftUpsample(mcfg)
+    model = load_checkpoint(init, "cpu")
+    mcfg = model.cfg
+    if (mcfg.tokens, mcfg.num_joints) != (spec.tokens, num_joints):
+        raise ConfigError(f"{init}: key model_config: the model takes {mcfg.tokens} frames "
+                          f"x {mcfg.num_joints} joints; the windows have {spec.tokens} x "
+                          f"{num_joints} (frames {spec.frames}, out_stride "
+                          f"{spec.out_stride}): use the frames and out_stride the "
+                          "checkpoint was trained with, on a corpus of its joint set")
+    return model
+
+
+def _autocast_dtype(device: torch.device, cfg: TrainConfig) -> torch.dtype | None:
+    """bfloat16 (else float16) autocast on CUDA with ``cfg.amp``; None: float32."""
+    if device.type != "cuda" or not cfg.amp:
+        return None
+    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+
+
+def step_loader(t: Training) -> torch.utils.data.DataLoader:
+    """The batches of steps ``t.run.step`` to the last, built by ``cfg.num_workers``
+    workers (whole batches per item; Ctrl-C left to the main process)."""
+    cfg = t.cfg
+    return torch.utils.data.DataLoader(
+        t.batches, batch_size=None, sampler=range(t.run.step, cfg.total_steps),
+        num_workers=cfg.num_workers, pin_memory=t.device.type == "cuda",
+        worker_init_fn=ignore_sigint if cfg.num_workers else None,
+        generator=torch.Generator().manual_seed(cfg.seed))  # not the global torch RNG

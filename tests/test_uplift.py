@@ -207,3 +207,48 @@ def test_short_pretraining_run_learns_and_reloads(tmp_path, parquet_corpus, one_
     best = min(h["mpjpe_mm"] for h in history)
     assert again["mpjpe_mm"] == pytest.approx(best, rel=1e-5)
     assert again["p_mpjpe_mm"] <= again["mpjpe_mm"]
+
+
+def test_an_architecture_that_cannot_be_built_is_a_config_error_naming_the_key():
+    from mocap_pipeline.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="model.d_joint = 8 is not divisible by model.heads"):
+        ModelConfig(tokens=5, d_joint=8, d_temp=24, heads=3).check()
+    with pytest.raises(ConfigError, match="model.d_temp = 30 is not divisible"):
+        ModelConfig(tokens=5, d_joint=8, d_temp=30, heads=4).check()
+    # 41 tokens -> 13 -> 4 with strides 3, 3 and kernel 3: not one token
+    with pytest.raises(ConfigError, match=r"^run.yaml: model.strides \(3, 3\) .* to 4, not 1"):
+        ModelConfig(tokens=41, strides=(3, 3), strided_blocks=2).check("run.yaml")
+    ModelConfig(tokens=41).check()  # the authors' N = 81 model
+    ModelConfig(tokens=5, **TINY).check()
+
+
+def _cli_args(corpus, out, *extra):
+    args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
+            "--epochs", "1", "--steps-per-epoch", "2", "--batch-size", "8", "--device", "cpu",
+            "--val-split", "val", "--no-progress", "--set", "frames=9", "--set",
+            "out_stride=2", "--set", "in_strides=[2, 4]", "--set", "model.d_joint=8",
+            "--set", "model.d_temp=16", "--set", "model.spatial_blocks=1", "--set",
+            "model.temporal_blocks=1", "--set", "model.drop_path=0.0"]
+    return args + list(extra)
+
+
+def test_cli_user_errors_exit_2_and_bugs_keep_their_traceback(tmp_path, parquet_corpus,
+                                                              monkeypatch, capsys):
+    """Bad settings are one-line errors (exit 2); a ValueError from inside (a bug) is not
+    turned into one: it propagates with its traceback."""
+    import uplift.train as train_module
+    from uplift.cli import main
+
+    corpus = parquet_corpus[0]
+    assert main(_cli_args(corpus, tmp_path / "a", "--set", "model.heads=3")) == 2
+    err = capsys.readouterr().err
+    assert "model.d_joint = 8 is not divisible by model.heads = 3" in err
+    assert "Traceback" not in err
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bug in the loss")
+
+    monkeypatch.setattr(train_module, "uplift_loss", broken)
+    with pytest.raises(ValueError, match="a bug in the loss"):
+        main(_cli_args(corpus, tmp_path / "b", "--set", "model.heads=2"))

@@ -11,7 +11,7 @@
 file; ``--set key=value`` (repeatable; ``model.key=value`` for the model) and the
 shortcut flags override single keys. Exit status: 0 done, 2 bad input or config (the
 message says which file / key), 130 interrupted (the checkpoint is saved; continue with
-``--resume``).
+``--resume``). ``python -m uplift ...`` runs the same command.
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
     from .evaluate import corpus_sequences, evaluate_sequences
     from .report import write_report
-    from .train import resolve_device
+    from .training import resolve_device
 
     device = resolve_device(args.device)
     model = load_checkpoint(args.checkpoint, str(device))
@@ -179,7 +179,7 @@ def _spec(model, cfg, strides):
 def _predict(args: argparse.Namespace) -> int:
     from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
     from .predict import predict_file
-    from .train import resolve_device
+    from .training import resolve_device
 
     device = resolve_device(args.device)
     model = load_checkpoint(args.checkpoint, str(device))
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("uplift: interrupted", file=sys.stderr)
         return 130
-    except (PipelineError, ValueError) as exc:  # bad input / config: the message says which
+    except PipelineError as exc:  # bad input / config (ConfigError): the message says which
         print(f"uplift: error: {exc}", file=sys.stderr)
         return 2
 

@@ -3,7 +3,9 @@ trained on mocap-pipeline corpora with the authors' recipe and scored with their
 
 Modules: ``model`` (the architecture), ``weights`` (the authors' Keras weight files),
 ``metrics``, ``recipe`` (TrainConfig and the shipped ``configs/*.yaml``), ``data`` (the
-batch order), ``train`` (the trainer, checkpoints, resume), ``evaluate`` (the test
-protocol, validation, reports), ``predict`` (3D from 2D keypoint files) and ``cli`` (the
-``uplift`` command: train, finetune, evaluate, predict).
+batch order), ``training`` (a run's state and its setup), ``train`` (the training step,
+loop and epoch end), ``checkpoint`` (save, resume), ``evaluate`` (the test protocol,
+validation, quick scores), ``report``, ``predict`` (3D from 2D keypoint files) and
+``cli`` (the ``uplift`` command, also ``python -m uplift``: train, finetune, evaluate,
+predict).
 """

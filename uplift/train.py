@@ -125,6 +125,26 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
     return loss.detach()
 
 
+def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
+    """lr and weight decay of step `step` in every param group of a torch AdamW. Torch
+    removes ``lr * weight_decay`` of each weight per step; the authors' (decoupled,
+    tensorflow_addons) AdamW removes ``weight_decay`` itself, so torch gets
+    ``weight_decay_at / lr_at``."""
+    lr = lr_at(cfg, step)
+    for group in opt.param_groups:
+        group["lr"], group["weight_decay"] = lr, weight_decay_at(cfg, step) / lr
+
+
+def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """ema <- decay * ema + (1 - decay) * model, for every parameter and float buffer."""
+    with torch.no_grad():
+        for e, m in zip(ema.state_dict().values(), model.state_dict().values(), strict=True):
+            if e.dtype.is_floating_point:
+                e.mul_(decay).add_(m, alpha=1 - decay)
+            else:
+                e.copy_(m)
+
+
 def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
               module: torch.nn.Module | None = None, progress: bool = False,
               log: Callable[[str], None] | None = None, writer: Any = None,
@@ -306,7 +326,6 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     list of dict, the history: one row per epoch (validation scores in mm).
     """
     cfg = copy.deepcopy(cfg or TrainConfig())
-    cfg.check()
     t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note)
     t.out.mkdir(parents=True, exist_ok=True)
     config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
@@ -321,32 +340,19 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     return t.run.history
 
 
-def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
-    """lr and weight decay of step `step` in every param group of a torch AdamW. Torch
-    removes ``lr * weight_decay`` of each weight per step; the authors' (decoupled,
-    tensorflow_addons) AdamW removes ``weight_decay`` itself, so torch gets
-    ``weight_decay_at / lr_at``."""
-    lr = lr_at(cfg, step)
-    for group in opt.param_groups:
-        group["lr"], group["weight_decay"] = lr, weight_decay_at(cfg, step) / lr
-
-
-def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
-    """ema <- decay * ema + (1 - decay) * model, for every parameter and float buffer."""
-    with torch.no_grad():
-        for e, m in zip(ema.state_dict().values(), model.state_dict().values(), strict=True):
-            if e.dtype.is_floating_point:
-                e.mul_(decay).add_(m, alpha=1 - decay)
-            else:
-                e.copy_(m)
-
-
 def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
              init: str | Path | None = None, train_split: str | None = None,
              val_split: str | None = None, **kwargs: Any) -> list[dict]:
     """``train`` with the given splits (default: the config's, ``train`` / ``val``); the
     default config is ``TrainConfig()`` (the AMASS recipe). Writes ``checkpoint.pt``,
-    ``best.pt`` and ``history.json`` to `out_dir`; returns the per-epoch history."""
+    ``best.pt`` and ``history.json`` to `out_dir`; returns the per-epoch history.
+
+    Parameters
+    ----------
+    corpus_dir, out_dir, cfg, init : as for ``train``
+    train_split, val_split : str or None (None: the config's)
+    kwargs : the other keyword arguments of ``train``
+    """
     cfg = copy.deepcopy(cfg or TrainConfig())
     cfg.train_split = train_split or cfg.train_split
     cfg.val_split = val_split or cfg.val_split
@@ -359,7 +365,16 @@ def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path
     """Fine-tune a pre-trained checkpoint on a target-dataset corpus (e.g. Human3.6M from
     ``mocap-pipeline h36m``), by default with the authors' fine-tuning recipe
     ``h36m_351_pt`` (3 epochs of 6,000 steps, lr 2e-5, weight decay 2e-6), validating
-    and selecting on `val_split` (S9, S11: ``test``)."""
+    and selecting on `val_split` (S9, S11: ``test``).
+
+    Parameters
+    ----------
+    checkpoint : str or Path, the pre-trained ``checkpoint.pt`` / ``best.pt``
+    corpus_dir, out_dir : as for ``train``
+    cfg : TrainConfig or None (None: ``h36m_351_pt``)
+    val_split : str, the split validated and selected on
+    kwargs : the other keyword arguments of ``train``
+    """
     cfg = copy.deepcopy(cfg or load_recipe("h36m_351_pt"))
     cfg.val_split = val_split
     return train(corpus_dir, out_dir, cfg, init=checkpoint, **kwargs)

@@ -79,11 +79,12 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     ----------
     corpus_dir : str or Path, the corpus folder (``cfg.train_split``, ``cfg.val_split``)
     out_dir : str or Path, the output folder; on resume it holds ``checkpoint.pt``
-    cfg : TrainConfig, checked (``cfg.check``)
+    cfg : TrainConfig (checked here: ``cfg.check``)
     init : checkpoint whose weights start the run (fine-tuning), or None
     resume : continue from ``out_dir/checkpoint.pt`` (its config must match)
     note : called with messages (resuming, selection metric)
     """
+    cfg.check()
     out = Path(out_dir)
     device = resolve_device(cfg.device)
     tell = note or (lambda _: None)

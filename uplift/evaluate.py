@@ -125,7 +125,14 @@ _META = ("clip_id", "subject", "sequence", "subset", "fps", "placement_frame_sta
 
 def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
                      ) -> tuple[list[EvalSequence], JointInfo]:
-    """Every clip of `split` of a corpus folder, in manifest order, with its metadata."""
+    """Every clip of `split` of a corpus folder, in manifest order, with its metadata, and
+    the corpus's joint set; 2D normalised with each clip's image size.
+
+    Parameters
+    ----------
+    folder : str or Path, the corpus folder (``manifest.json``)
+    split : a split name, several, or None (every split)
+    """
     corpus = Corpus(folder, split)
     seqs = []
     for si, shard in enumerate(corpus.shards):
@@ -187,8 +194,17 @@ def window_inputs(seq: EvalSequence, centres: np.ndarray, in_strides: np.ndarray
 @torch.no_grad()
 def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Tensor,
                    perm: torch.Tensor, flip_average: bool = True) -> torch.Tensor:
-    """(B, J, 3) centre predictions of (B, M, J, 2) inputs; with `flip_average` the mean
-    of the prediction and the un-mirrored prediction of the mirrored input."""
+    """(B, J, 3) centre predictions; with `flip_average` the mean of the prediction and
+    the un-mirrored prediction of the mirrored input.
+
+    Parameters
+    ----------
+    model : the model (in the mode the caller set)
+    pose_2d : tensor (B, M, J, 2), normalised 2D (zero at non-key-frames)
+    mask : bool tensor (B, M), True at key-frames
+    perm : LongTensor (J,), the joint set's flip permutation
+    flip_average : bool
+    """
     _, centre = model(pose_2d, mask)
     if not flip_average:
         return centre

@@ -65,7 +65,15 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
                             height: float | None = None
                             ) -> dict[str, dict[str, list[EvalSequence]]]:
     """{subject: {action: [per-camera EvalSequence]}} of a VideoPose3D 2D keypoint file,
-    2D normalised (``X / w * 2 - [1, h / w]``), no 3D (zeros)."""
+    2D normalised (``X / w * 2 - [1, h / w]``), no 3D (zeros).
+
+    Parameters
+    ----------
+    path : str or Path, the ``.npz`` (``positions_2d``, optional ``metadata``)
+    num_joints : int, joints J the model takes (the file must hold (T, J, 2) arrays)
+    width, height : image size in pixels for every sequence, or None: the file's
+        ``video_metadata``, else the Human3.6M camera of that subject and camera number
+    """
     data = read_npz_object(path, "positions_2d")
     try:
         meta = read_npz_object(path, "metadata")

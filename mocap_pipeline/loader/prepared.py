@@ -43,8 +43,16 @@ class PreparedShard:
 
 def prepare_shard(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarray,
                   mirrored: bool) -> PreparedShard:
-    """PreparedShard of ``Corpus.shard_arrays`` output; root: the root joint's index;
-    flip_perm: (J,) left/right permutation (used when ``mirrored``)."""
+    """The PreparedShard of one shard's arrays.
+
+    Parameters
+    ----------
+    arrays : dict, ``Corpus.shard_arrays`` output (``joints_2d`` (F, J, 2) px,
+        ``joints_3d_camera`` (F, J, 3) m, ``offsets`` (n + 1,), ``camera`` (n, 6), float32)
+    root : int, the root joint's index
+    flip_perm : (J,) int, the left / right permutation (used when ``mirrored``)
+    mirrored : bool, also hold the mirror image of every frame (frames F..2F-1)
+    """
     offsets, camera = arrays["offsets"], arrays["camera"]
     j3d = arrays["joints_3d_camera"]
     base = j3d[:, root].copy()                                            # (F, 3)

@@ -39,10 +39,9 @@ from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.runner import run
 from mocap_pipeline.synthetic import write_all, write_demo_archive
 from uplift.data import StreamBatches, WindowStream, batch_diversity
-from uplift.metrics import uplift_loss
 from uplift.model import ModelConfig, UpliftUpsample, num_parameters
 from uplift.recipe import TrainConfig, load_recipe
-from uplift.train import baseline_scores, train
+from uplift.train import baseline_scores, train, train_step
 
 CORPUS_CONFIG = """
 input: amass
@@ -134,13 +133,10 @@ def model_speed(tokens: int, batch: int, steps: int, threads: int) -> dict:
     mask[:, ::2] = True
     y = torch.randn(batch, tokens, 17, 3) * 0.2
     model.train()
+    batch_data, cfg = {"pose_2d": x, "keyframe_mask": mask, "pose_3d": y}, TrainConfig()
 
-    def step() -> None:
-        seq, cen = model(x, mask)
-        loss = uplift_loss(seq, cen, y, tokens // 2)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+    def step() -> None:  # the trainer's own step (forward, loss, backward, AdamW)
+        train_step(model, opt, None, batch_data, cfg, root=0)
 
     step()  # warm-up
     t0 = time.perf_counter()

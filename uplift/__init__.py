@@ -5,7 +5,7 @@ Modules: ``model`` (the architecture), ``weights`` (the authors' Keras weight fi
 ``metrics``, ``recipe`` (TrainConfig and the shipped ``configs/*.yaml``), ``data`` (the
 batch order), ``training`` (a run's state and its setup), ``train`` (the training step,
 loop and epoch end), ``checkpoint`` (save, resume), ``evaluate`` (the test protocol,
-validation, quick scores), ``report``, ``predict`` (3D from 2D keypoint files) and
-``cli`` (the ``uplift`` command, also ``python -m uplift``: train, finetune, evaluate,
-predict).
+validation, quick scores), ``scores`` (errors, means, PCK / AUC), ``report``, ``predict``
+(3D from 2D keypoint files) and ``cli`` (the ``uplift`` command, also ``python -m
+uplift``: train, finetune, evaluate, predict).
 """

@@ -34,7 +34,6 @@ All poses are root-relative in the corpus's camera frame; errors are reported in
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -48,24 +47,10 @@ from mocap_pipeline.cameras import mirror_points, normalize_pixels
 from mocap_pipeline.loader import Corpus, WindowSpec
 from mocap_pipeline.shards import read_shard_data
 
-from .metrics import (
-    AUC_THRESHOLDS_MATLAB,
-    AUC_THRESHOLDS_PAPER,
-    auc,
-    joint_errors,
-    mpjpe,
-    mpjpe_per_pose,
-    n_mpjpe,
-    n_mpjpe_per_pose,
-    p_mpjpe,
-    p_mpjpe_per_pose,
-    pck,
-)
+from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck
 from .model import UpliftUpsample
-from .report import (
-    _POSE_METRICS,
-    H36M_ACTIONS,
-)
+from .report import _POSE_METRICS
+from .scores import pck_scores, pose_errors, summarise
 
 #: the 15 Human3.6M actions in the paper's table order (the authors' ``renamed_actions``)
 #: names some copies of the dataset use for two of them
@@ -119,6 +104,11 @@ class JointInfo:
     root: int
     flip_perm: list[int] = field(default_factory=list)
 
+    @classmethod
+    def of_corpus(cls, corpus: Corpus) -> JointInfo:
+        return cls(list(corpus.joint_names), int(corpus.root),
+                   [int(i) for i in corpus.flip_perm])
+
 
 _META = ("clip_id", "subject", "sequence", "subset", "fps", "placement_frame_start")
 
@@ -149,8 +139,7 @@ def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
                 sequence=str(meta["sequence"][clip]), subset=str(meta["subset"][clip]),
                 frame_start=int(meta["placement_frame_start"][clip]),
                 fps=float(meta["fps"][clip])))
-    return seqs, JointInfo(list(corpus.joint_names), int(corpus.root),
-                          [int(i) for i in corpus.flip_perm])
+    return seqs, JointInfo.of_corpus(corpus)
 
 
 def detect_protocol(seqs: Sequence[EvalSequence]) -> str:
@@ -200,10 +189,8 @@ def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Ten
     Parameters
     ----------
     model : the model (in the mode the caller set)
-    pose_2d : tensor (B, M, J, 2), normalised 2D (zero at non-key-frames)
-    mask : bool tensor (B, M), True at key-frames
+    pose_2d : tensor (B, M, J, 2), normalised 2D; mask : bool (B, M), True at key-frames
     perm : LongTensor (J,), the joint set's flip permutation
-    flip_average : bool
     """
     _, centre = model(pose_2d, mask)
     if not flip_average:
@@ -316,55 +303,12 @@ def full_rate_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence],
 # ------------------------------------------------------------------ scores
 
 
-def _pose_errors(pred: np.ndarray, gt: np.ndarray, root: int) -> dict[str, np.ndarray]:
-    """Per-frame MPJPE, N-MPJPE, P-MPJPE (mm) and joint errors (T, J) (mm)."""
-    p, g = torch.from_numpy(np.asarray(pred, np.float64)), torch.from_numpy(
-        np.asarray(gt, np.float64))
-    return {"mpjpe_mm": 1000 * mpjpe_per_pose(p, g, root).numpy(),
-            "n_mpjpe_mm": 1000 * n_mpjpe_per_pose(p, g, root).numpy(),
-            "p_mpjpe_mm": 1000 * p_mpjpe_per_pose(p, g).numpy(),
-            "joints_mm": 1000 * joint_errors(p, g, root).numpy()}
-
-
-def summarise(errors: dict[str, np.ndarray], actions: np.ndarray | None) -> dict[str, Any]:
-    """Frame-wise means of per-frame errors and, with `actions` (F,), per-action means and
-    their mean (``aw_*``, over the actions present)."""
-    out: dict[str, Any] = {"frames": int(len(errors["mpjpe_mm"]))}
-    for key in _POSE_METRICS:
-        out[key] = float(np.mean(errors[key])) if len(errors[key]) else math.nan
-    if actions is not None:
-        per = {}
-        for a in sorted(set(actions.tolist()), key=_action_order):
-            sel = actions == a
-            per[a] = {"frames": int(sel.sum()),
-                      **{k: float(np.mean(errors[k][sel])) for k in _POSE_METRICS}}
-        for key in _POSE_METRICS:
-            out[f"aw_{key}"] = float(np.mean([v[key] for v in per.values()])) \
-                if per else math.nan
-        out["per_action"] = per
-    return out
-
-
-def _action_order(a: str) -> tuple[int, str]:
-    return (H36M_ACTIONS.index(a) if a in H36M_ACTIONS else len(H36M_ACTIONS), a)
-
-
-def pck_scores(joint_err_mm: np.ndarray) -> dict[str, float]:
-    """PCK at 150 mm and both AUCs (percent) and MPJPE of (F, J) joint errors (mm)."""
-    if not joint_err_mm.size:
-        return {"pck150_pct": math.nan, "auc_0_150_pct": math.nan, "auc_5_150_pct": math.nan}
-    e = joint_err_mm[..., None]
-    return {"pck150_pct": 100 * float(np.mean(joint_err_mm <= 150.0)),
-            "auc_0_150_pct": 100 * float(np.mean(e <= np.array(AUC_THRESHOLDS_MATLAB))),
-            "auc_5_150_pct": 100 * float(np.mean(e <= np.array(AUC_THRESHOLDS_PAPER)))}
-
-
 def score_predictions(seqs: Sequence[EvalSequence], preds: Sequence[np.ndarray], s_in: int,
                       joints: JointInfo, protocol: str) -> dict[str, Any]:
     """The scores of full-rate predictions: ``all_frames`` and ``key_frames`` (frames with
     a global index that is a multiple of `s_in`) for protocol h36m / frames, and for 3dhp
     PCK / AUC / MPJPE overall and ``per_sequence``."""
-    errs = [_pose_errors(p, s.pose_3d, joints.root) for p, s in zip(preds, seqs, strict=True)]
+    errs = [pose_errors(p, s.pose_3d, joints.root) for p, s in zip(preds, seqs, strict=True)]
     cat = {k: np.concatenate([e[k] for e in errs]) if errs else np.zeros(0)
            for k in ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm")}
     key = np.concatenate([(np.arange(len(s)) + s.frame_start) % s_in == 0 for s in seqs]) \
@@ -448,7 +392,7 @@ class ValidationSet:
               device: str | torch.device = "cpu") -> dict[str, float]:
         preds = predict_jobs(model, self.seqs, self.jobs, self.spec, self.joints.flip_perm,
                              flip_average, batch_size, device)
-        errs = [_pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
+        errs = [pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
                 for p, j in zip(preds, self.jobs, strict=True)]
         cat = {k: np.concatenate([e[k] for e in errs]) for k in _POSE_METRICS}
         actions = np.concatenate([[self.seqs[j.seq].action] * len(j.centres)
@@ -472,14 +416,11 @@ def evaluate(model: UpliftUpsample, loader: Iterable[dict[str, torch.Tensor]],
 
     Parameters
     ----------
-    model : the model to score (set to eval mode)
-    loader : batches with ``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M) and
-        ``pose_3d`` (B, M, J, 3) root-relative metres (e.g. ``loader.make_loader``)
-    perm : LongTensor (J,), the joint set's flip permutation
-    device : where the model runs
-    flip_average : average with the un-mirrored prediction of the mirrored input
-    max_batches : score only the first this many batches (0: all)
-    root : int, the joint set's root joint
+    model : the model to score (set to eval mode); device : where it runs
+    loader : batches of ``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M) and ``pose_3d``
+        (B, M, J, 3) root-relative metres (e.g. ``loader.make_loader``)
+    perm : LongTensor (J,), the flip permutation; root : int, the root joint
+    flip_average : see ``predict_centre``; max_batches : only the first ones (0: all)
     """
     model.eval()
     keys = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")

@@ -93,8 +93,7 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     spec = cfg.spec()
     corpus = _training_corpus(corpus_dir, cfg)
     batches = step_batches(corpus, cfg)
-    joints = JointInfo(list(corpus.joint_names), int(corpus.root),
-                       [int(i) for i in corpus.flip_perm])
+    joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
     model = build_model(cfg, spec, len(joints.names), init).to(device)
     ema = copy.deepcopy(model) if cfg.ema > 0 else None

@@ -375,3 +375,34 @@ def test_evaluate_and_predict_commands_on_a_human36m_corpus(h36m_corpus, tmp_pat
     # the same 2D (the corpus stores the file's detections, same image sizes): same 3D
     np.testing.assert_allclose(cpos["S11"]["Eating"][2], pos["S11"]["Eating"][2], atol=1e-5)
     assert main(["evaluate", "--checkpoint", ckpt, "--corpus", str(root)]) == 2
+
+
+def test_unreadable_checkpoints_and_keypoint_files_are_one_line_errors(tmp_path, capsys):
+    """A missing or foreign checkpoint and a keypoint file holding text are exit 2 with
+    the file named, not a traceback."""
+    from dataclasses import asdict
+
+    from uplift.cli import main
+    from uplift.model import UpliftUpsample
+    from uplift.recipe import TrainConfig, config_to_mapping
+
+    (tmp_path / "notes.pt").write_text("not a checkpoint")
+    for name, says in (("missing.pt", "no such checkpoint file"),
+                       ("notes.pt", "not a checkpoint of uplift train")):
+        assert main(["evaluate", "--checkpoint", str(tmp_path / name), "--corpus",
+                     str(tmp_path), "--device", "cpu"]) == 2
+        err = capsys.readouterr().err
+        assert f"{tmp_path / name}: {says}" in err and "Traceback" not in err
+    mcfg = ModelConfig(tokens=5, d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1,
+                       heads=2)
+    cfg = TrainConfig(frames=9, out_stride=2, in_strides=(2, 4), model=mcfg)
+    torch.save({"model": UpliftUpsample(mcfg).state_dict(), "model_config": asdict(mcfg),
+                "train_config": config_to_mapping(cfg)}, tmp_path / "m.pt")
+    texts = {"S1": {"Walking": [[[["left", "up"]] * 17] * 3]}}
+    np.savez(tmp_path / "kp.npz", positions_2d=np.array(texts, dtype=object))
+    assert main(["predict", "--checkpoint", str(tmp_path / "m.pt"), "--input",
+                 str(tmp_path / "kp.npz"), "--output", str(tmp_path / "p.npz"),
+                 "--device", "cpu"]) == 2
+    err = capsys.readouterr().err
+    assert "kp.npz: positions_2d S1/Walking camera 0 is not an array of numbers" in err
+    assert "Traceback" not in err

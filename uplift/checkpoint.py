@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import pickle
 import signal
 import sys
 import threading
@@ -34,10 +35,25 @@ CHECKPOINT_FORMAT = "uplift-train-1"
 RESUMABLE_CHANGES = ("epochs", "max_steps", "num_workers", "device")
 
 
+def read_checkpoint(path: str | Path, device: str = "cpu") -> dict[str, Any]:
+    """The content of a checkpoint file, read with ``weights_only`` (nothing in the file
+    can run code); a missing or unreadable file is a ConfigError naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such checkpoint file")
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as error:  # not a torch file
+        reason = str(error).strip().split(". ")[0].splitlines()[0] if str(error).strip() \
+            else type(error).__name__
+        raise ConfigError(f"{path}: not a checkpoint of uplift train, or damaged ({reason}); "
+                          "give a checkpoint.pt / best.pt it wrote") from None
+
+
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
     """The evaluated model of a ``checkpoint.pt`` / ``best.pt`` (the EMA weights when the
-    run kept an EMA). weights_only: nothing in the file can run code."""
-    ckpt = torch.load(path, map_location=device, weights_only=True)
+    run kept an EMA)."""
+    ckpt = read_checkpoint(path, device)
     model = UpliftUpsample(model_config(ckpt["model_config"]))
     model.load_state_dict(ckpt["model"])
     return model.to(device)
@@ -45,7 +61,7 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
 
 def checkpoint_config(path: str | Path) -> TrainConfig | None:
     """The TrainConfig a checkpoint was trained with (None for files without one)."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt = read_checkpoint(path)
     data = ckpt.get("train_config")
     return None if data is None else train_config(data, str(path))
 
@@ -53,7 +69,7 @@ def checkpoint_config(path: str | Path) -> TrainConfig | None:
 def checkpoint_joints(path: str | Path) -> JointInfo:
     """The joint set (names, root, flip permutation) a checkpoint's model was trained on;
     files without it (17 joints) are taken as ``h36m17``."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt = read_checkpoint(path)
     if ckpt.get("joints"):
         j = ckpt["joints"]
         return JointInfo(list(j["names"]), int(j["root"]), [int(i) for i in j["flip_perm"]])
@@ -195,7 +211,7 @@ def read_resumable(path: Path, cfg: TrainConfig) -> dict[str, Any]:
     """
     if not path.is_file():
         raise ConfigError(f"{path}: nothing to resume (no checkpoint.pt)")
-    saved = torch.load(path, map_location="cpu", weights_only=True)
+    saved = read_checkpoint(path)
     if saved.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: not a resumable training checkpoint")
     diff = config_differences(train_config(saved["train_config"], str(path)), cfg)

@@ -93,7 +93,12 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
         for action, views in actions.items():
             seqs = []
             for ci, view in enumerate(views):
-                view = np.asarray(view, dtype=np.float64)[..., :2]
+                try:
+                    view = np.asarray(view, dtype=np.float64)[..., :2]
+                except (TypeError, ValueError):  # not numbers, or ragged lists
+                    raise ConfigError(f"{path}: positions_2d {subject}/{action} camera {ci} "
+                                      "is not an array of numbers; expected (T, "
+                                      f"{num_joints}, 2) pixels") from None
                 if view.ndim != 3 or view.shape[1] != num_joints:
                     raise ConfigError(f"{path}: {subject}/{action} camera {ci} has shape "
                                       f"{view.shape}; expected (T, {num_joints}, 2)")

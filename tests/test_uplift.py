@@ -252,3 +252,29 @@ def test_cli_user_errors_exit_2_and_bugs_keep_their_traceback(tmp_path, parquet_
     monkeypatch.setattr(train_module, "uplift_loss", broken)
     with pytest.raises(ValueError, match="a bug in the loss"):
         main(_cli_args(corpus, tmp_path / "b", "--set", "model.heads=2"))
+
+
+def test_the_loop_runs_on_any_iterable_of_step_batches(tmp_path, parquet_corpus, one_thread):
+    """``setup`` + ``run_steps`` over the step batches taken by hand (what a data-parallel
+    wrapper or a batch builder on the device would hand it) reach the weights, EMA and
+    history of ``train`` over its DataLoader."""
+    from uplift.recipe import TrainConfig
+    from uplift.train import run_steps, setup, train
+
+    cfg = TrainConfig(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16,
+                      steps_per_epoch=3, epochs=2, lr=1e-3, ema=0.9, centre_stride=5,
+                      val_centre_stride=16, device="cpu",
+                      model=ModelConfig(**{**TINY, "drop_path": 0.2}))
+    corpus = parquet_corpus[0]
+    history = train(corpus, tmp_path / "train", cfg)
+    t = setup(corpus, tmp_path / "hand", cfg)
+    (tmp_path / "hand").mkdir()
+    run_steps(t, (t.batches[k] for k in range(cfg.total_steps)), module=t.model)
+    a = torch.load(tmp_path / "train" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "hand" / "checkpoint.pt", weights_only=True)
+    for key in ("model", "raw_model"):
+        assert all(torch.equal(v, b[key][k]) for k, v in a[key].items()), key
+    timing = ("seconds", "steps_per_s")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in t.run.history] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in history]
+    assert len(history) == 2 and history[-1]["steps"] == 6

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cameras import load_rig, normalize_pixels
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic
 from mocap_pipeline.loader import WindowSpec
@@ -65,7 +65,15 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
                             height: float | None = None
                             ) -> dict[str, dict[str, list[EvalSequence]]]:
     """{subject: {action: [per-camera EvalSequence]}} of a VideoPose3D 2D keypoint file,
-    2D normalised (``X / w * 2 - [1, h / w]``), no 3D (zeros)."""
+    2D normalised (``X / w * 2 - [1, h / w]``), no 3D (zeros).
+
+    Parameters
+    ----------
+    path : str or Path, the ``.npz`` (``positions_2d``, optional ``metadata``)
+    num_joints : int, joints J the model takes (the file must hold (T, J, 2) arrays)
+    width, height : image size in pixels for every sequence, or None: the file's
+        ``video_metadata``, else the Human3.6M camera of that subject and camera number
+    """
     data = read_npz_object(path, "positions_2d")
     try:
         meta = read_npz_object(path, "metadata")
@@ -85,12 +93,17 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
         for action, views in actions.items():
             seqs = []
             for ci, view in enumerate(views):
-                view = np.asarray(view, dtype=np.float64)[..., :2]
+                try:
+                    view = np.asarray(view, dtype=np.float64)[..., :2]
+                except (TypeError, ValueError):  # not numbers, or ragged lists
+                    raise ConfigError(f"{path}: positions_2d {subject}/{action} camera {ci} "
+                                      "is not an array of numbers; expected (T, "
+                                      f"{num_joints}, 2) pixels") from None
                 if view.ndim != 3 or view.shape[1] != num_joints:
                     raise ConfigError(f"{path}: {subject}/{action} camera {ci} has shape "
                                       f"{view.shape}; expected (T, {num_joints}, 2)")
                 w, h = _image_size(str(subject), ci, meta, width, height, str(path))
-                p2d = (view / w * 2 - [1.0, h / w]).astype(np.float32)
+                p2d = normalize_pixels(view, w, h).astype(np.float32)
                 seqs.append(EvalSequence(p2d, np.zeros(p2d.shape[:2] + (3,), np.float32),
                                          name=f"{subject}/{action}#{ci}",
                                          subject=str(subject), sequence=str(action)))

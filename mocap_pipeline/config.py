@@ -63,6 +63,10 @@ class PipelineConfig:
     views_per_sequence: int = 4
     placement: PlacementConfig = field(default_factory=PlacementConfig)
     keep_world: bool = False
+    # "views": every clip stored as placed views (the corpus kind ``kinds.VIEWS``);
+    # "world": every resampled sequence once, whole, unplaced (``kinds.WORLD``): the views
+    # are drawn from ``rig`` at training time
+    store: str = "views"
     format: str = "parquet"
     shard_frames: int = 500_000
     shard_order: str = "sorted"  # "mixed": inputs spread over the shards by a seeded order
@@ -76,9 +80,14 @@ class PipelineConfig:
     source: str = ""  # path of the YAML this came from (set by the loader)
 
     def resolved(self) -> dict[str, Any]:
-        """Plain dict of every setting (the source path left out), for the manifest."""
+        """Plain dict of every setting (the source path left out), for the manifest.
+        ``store`` is left out at its default, ``views``: view corpora keep the manifest
+        (and config hash) they had before the key existed; readers take its absence for
+        ``views`` (``kinds.manifest_kind``)."""
         d = dataclasses.asdict(self)
         d.pop("source")
+        if d["store"] == "views":
+            del d["store"]
         return d
 
     def sha256(self) -> str:
@@ -102,6 +111,7 @@ _CHOICES = {
     "model_type": ("", "smpl", "smplh", "smplx"),
     "dtype": ("float32", "float64"),
     "shard_order": ("sorted", "mixed"),
+    "store": ("views", "world"),
 }
 _PATH_KEYS = ("input", "body_models", "output")
 #: settings that judge a run but never change its output (left out of the hash)

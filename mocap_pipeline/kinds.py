@@ -22,14 +22,34 @@ if TYPE_CHECKING:
 
 #: clips placed in views of a camera rig, ``views_per_sequence`` views of every clip
 VIEWS = "views"
+#: every resampled sequence once and whole, in the source's world frame (z-up metres, no
+#: placement, no view): views are drawn from the config's rig at training time
+WORLD = "world"
+#: every corpus kind (the config key ``store`` names one)
+KINDS = (VIEWS, WORLD)
 
 
 def corpus_kind(cfg: PipelineConfig) -> str:
-    """The kind of corpus `cfg` makes (the key of ``convert.CONVERTERS``).
+    """The kind of corpus `cfg` makes (the key of ``convert.CONVERTERS``): its ``store``.
 
-    Every pipeline config makes views today (``views_per_sequence`` is at least 1, see
-    config.py); a kind that stores sequences without views is told apart here."""
-    return VIEWS
+    Parameters
+    ----------
+    cfg : PipelineConfig, a resolved pipeline config
+    """
+    return cfg.store
+
+
+def manifest_kind(manifest: dict) -> str:
+    """The kind of corpus a parsed ``manifest.json`` describes: its config's ``store``;
+    absent (every view corpus, and corpora of target datasets) means ``views``.
+
+    Parameters
+    ----------
+    manifest : dict, the parsed manifest (any dict: a damaged one gives ``views``)
+    """
+    config = manifest.get("config") if isinstance(manifest, dict) else None
+    store = config.get("store", VIEWS) if isinstance(config, dict) else VIEWS
+    return store if store in KINDS else VIEWS
 
 
 class Converter(Protocol):

@@ -105,6 +105,37 @@ class Clip:
 
 
 @dataclass
+class WorldClip:
+    """One whole resampled sequence in the world frame: what a world corpus's shard stores
+    per clip (no camera, no placement, no view: views are drawn at training time).
+
+    joints_3d_world: (T, J, 3) float32 metres, the source's world frame (AMASS: z-up,
+        the motion's own ``trans``), as the body model and regressor give them, unplaced.
+    clip_id: unique in a corpus: ``<relpath>#0-<T>`` (the whole sequence).
+    """
+
+    clip_id: str
+    relpath: str
+    subset: str
+    subject: str
+    sequence: str
+    split: str
+    gender: str
+    model_type: str
+    fps: float
+    joint_set: str
+    joints_3d_world: np.ndarray
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints_3d_world.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.joints_3d_world.shape[1])
+
+
+@dataclass
 class InputRecord:
     """How one input file was accounted for (a row of the manifest's ``inputs``)."""
 

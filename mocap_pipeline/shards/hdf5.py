@@ -13,6 +13,10 @@ Layout (n clips, N frames in all, J joints)::
     /frames/joints_3d_world    (N, J, 3) float32 metres, optional; NaN for the frames of
                                clips whose has_world is false (keeps one set of offsets)
 
+A world shard (``corpus_kind`` attribute ``world``, schema 1.1) has the same groups with
+the world layout: ``/clips/offsets``, ``/clips/<column>`` for ``schema.ID_COLUMNS`` and
+``/frames/joints_3d_world`` (N, J, 3) float32 metres for every clip; no ``has_world``.
+
 Datasets with a unit (pixels, metres, Hz, radians) carry it as a ``unit`` attribute, the
 same string the Parquet fields carry in their metadata. Frame datasets are chunked by
 ``CHUNK_FRAMES`` frames, shuffled, gzip-compressed (level ``GZIP_LEVEL``; gzip rather than
@@ -34,12 +38,13 @@ import numpy as np
 from ..errors import BadInput
 from .files import shard_error
 from .schema import (
-    CLIP_COLUMNS,
-    FRAME_ARRAYS,
+    KIND_KEY,
     STRING,
     WORLD,
     Column,
+    Layout,
     ShardData,
+    layout_of,
     meta_problems,
 )
 
@@ -53,26 +58,28 @@ _STRING_ATTRS = ("schema_version", "joint_set", "package_version", "content_sha2
 
 def write_hdf5_data(path: str | os.PathLike, data: ShardData) -> None:
     """Write columnar shard data (``schema.ShardData``) as HDF5 (layout: module docstring)."""
-    offsets = data.offsets["joints_3d_camera"]
-    if not np.array_equal(data.offsets["joints_2d"], offsets):
-        raise ValueError("joints_2d and joints_3d_camera differ in frames per clip")
+    layout = data.layout
+    offsets = data.offsets[layout.primary]
+    for name in layout.frames:
+        if name in data.frames and name not in layout.optional and \
+                not np.array_equal(data.offsets[name], offsets):
+            raise ValueError(f"{name} and {layout.primary} differ in frames per clip")
     with h5py.File(path, "w", libver=LIBVER) as file:
         _write_meta(file, data.meta)
         clips, frames = file.create_group("clips"), file.create_group("frames")
         clips.create_dataset("offsets", data=offsets, track_times=False)
-        for column in CLIP_COLUMNS:
+        for column in layout.columns:
             _write_column(clips, column, data.columns[column.name])
-        for name in FRAME_ARRAYS:
+        for name, (_, unit) in layout.frames.items():
             if name in data.frames:
-                _write_frames(frames, name, _aligned_frames(data, name, offsets),
-                              FRAME_ARRAYS[name][1])
+                _write_frames(frames, name, _aligned_frames(data, name, offsets), unit)
         if data.has_world is not None:
             clips.create_dataset("has_world", data=np.asarray(data.has_world, dtype=bool),
                                  track_times=False)
 
 
 def _write_meta(file: h5py.File, meta: Mapping[str, Any]) -> None:
-    for key in _STRING_ATTRS:
+    for key in _STRING_ATTRS + ((KIND_KEY,) if KIND_KEY in meta else ()):
         file.attrs.create(key, str(meta[key]), dtype=_STRING_DTYPE)
     names = np.array(meta["joint_names"], dtype=object)
     file.attrs.create("joint_names", names, dtype=_STRING_DTYPE)
@@ -88,8 +95,9 @@ def _write_column(group: h5py.Group, column: Column, values: np.ndarray) -> None
 
 
 def _aligned_frames(data: ShardData, name: str, offsets: np.ndarray) -> np.ndarray:
-    """(N, J, C) frames on the shared offsets; world frames of clips without them are NaN."""
-    if name != WORLD:
+    """(N, J, C) frames on the shared offsets; optional world frames of clips without them
+    are NaN."""
+    if name not in data.layout.optional:
         return data.frames[name]
     world_offsets = data.offsets[WORLD]
     aligned = np.full((int(offsets[-1]),) + data.frames[WORLD].shape[1:], np.nan, np.float32)
@@ -119,17 +127,18 @@ def read_hdf5_data(path: str | os.PathLike, only: Sequence[str] | None = None) -
     """
     with h5py.File(path, "r") as file:
         meta = _read_meta(path, file)
-        _check_layout(path, file, meta["num_joints"])
+        layout = layout_of(meta)
+        _check_layout(path, file, meta["num_joints"], layout)
         clips, frames = file["clips"], file["frames"]
         offsets = clips["offsets"][()].astype(np.int64)
         columns = {column.name: _read_column(clips[column.name], column)
-                   for column in CLIP_COLUMNS if only is None or column.name in only}
+                   for column in layout.columns if only is None or column.name in only}
         data = ShardData(meta, columns, {}, {})
-        for name in FRAME_ARRAYS:
+        for name in layout.frames:
             if name in frames and (only is None or name in only):
                 data.frames[name] = frames[name][()].astype(np.float32, copy=False)
                 data.offsets[name] = offsets
-        if WORLD in frames and (only is None or WORLD in only):
+        if WORLD in layout.optional and WORLD in frames and (only is None or WORLD in only):
             data.has_world = clips["has_world"][()].astype(bool)
             _compact_world(data)
     return data
@@ -144,7 +153,7 @@ def check_hdf5_schema(path: str | os.PathLike) -> dict:
         raise shard_error(path, "open", f"not a readable HDF5 file ({error})") from None
     with file:
         meta = _read_meta(path, file)
-        _check_layout(path, file, meta["num_joints"])
+        _check_layout(path, file, meta["num_joints"], layout_of(meta))
     return meta
 
 
@@ -156,6 +165,8 @@ def _read_meta(path: str | os.PathLike, file: h5py.File) -> dict:
         raise shard_error(path, "metadata", f"missing root attribute(s) {missing} (not a "
                           "mocap_pipeline shard?)")
     meta: dict[str, Any] = {key: _as_str(attrs[key]) for key in _STRING_ATTRS}
+    if KIND_KEY in attrs:  # world shards only (view shards keep schema 1.0's attributes)
+        meta[KIND_KEY] = _as_str(attrs[KIND_KEY])
     meta["joint_names"] = [_as_str(name) for name in np.atleast_1d(attrs["joint_names"])]
     meta["num_joints"] = int(attrs["num_joints"])
     try:
@@ -172,8 +183,9 @@ def _as_str(value: Any) -> str:
     return value.decode("utf-8") if isinstance(value, bytes) else str(value)
 
 
-def _check_layout(path: str | os.PathLike, file: h5py.File, num_joints: int) -> None:
-    """Raise a ``schema`` BadInput unless the groups and datasets match the layout."""
+def _check_layout(path: str | os.PathLike, file: h5py.File, num_joints: int,
+                  layout: Layout) -> None:
+    """Raise a ``schema`` BadInput unless the groups and datasets match `layout`."""
     for group in ("clips", "frames"):
         if not isinstance(file.get(group), h5py.Group):
             raise shard_error(path, "schema", f"no group /{group}")
@@ -183,21 +195,22 @@ def _check_layout(path: str | os.PathLike, file: h5py.File, num_joints: int) -> 
         raise shard_error(path, "schema", "/clips/offsets must be a 1-D dataset of n + 1 "
                           "integers")
     n = len(offsets) - 1
-    with_world = WORLD in frames
-    expected = {"offsets", *(c.name for c in CLIP_COLUMNS), *(["has_world"] * with_world)}
-    expected_frames = {name for name in FRAME_ARRAYS if name != WORLD or with_world}
+    with_world = WORLD in layout.optional and WORLD in frames
+    expected = {"offsets", *(c.name for c in layout.columns), *(["has_world"] * with_world)}
+    expected_frames = {name for name in layout.frames
+                       if name not in layout.optional or with_world}
     for group, names in ((clips, expected), (frames, expected_frames)):
         missing, unexpected = sorted(names - set(group)), sorted(set(group) - names)
         if missing or unexpected:
             raise shard_error(path, "schema", f"{group.name}: missing {missing}, "
                               f"unexpected {unexpected}")
-    for column in CLIP_COLUMNS:
+    for column in layout.columns:
         _check_column(path, clips[column.name], column, n)
     if with_world and clips["has_world"].shape != (n,):
         raise shard_error(path, "schema", f"/clips/has_world has shape "
                           f"{clips['has_world'].shape}, expected ({n},)")
     for name in expected_frames:
-        _check_frames(path, frames[name], num_joints, FRAME_ARRAYS[name][0])
+        _check_frames(path, frames[name], num_joints, layout.frames[name][0])
 
 
 def _check_column(path: str | os.PathLike, dataset: h5py.Dataset, column: Column,

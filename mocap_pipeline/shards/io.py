@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..files import write_atomic
-from ..records import Clip
+from ..records import Clip, WorldClip
 from . import hdf5, parquet
 from .files import file_info
 from .schema import ShardData, clips_and_meta, clips_to_data
@@ -30,7 +30,8 @@ def shard_format(path: str | os.PathLike) -> str:
     raise ValueError(f"{path}: unknown shard suffix {suffix!r} (expected one of {known})")
 
 
-def write_shard(path: str | os.PathLike, clips: Sequence[Clip], format: str | None = None, *,
+def write_shard(path: str | os.PathLike, clips: Sequence[Clip | WorldClip],
+                format: str | None = None, *,
                 joint_set: str, joint_names: Sequence[str],
                 extra: Mapping[str, Any] | None = None) -> dict:
     """Write a shard atomically: a partial file is never visible under ``path``.
@@ -55,7 +56,7 @@ def write_shard(path: str | os.PathLike, clips: Sequence[Clip], format: str | No
     return file_info(path, data)
 
 
-def read_shard(path: str | os.PathLike) -> tuple[list[Clip], dict]:
+def read_shard(path: str | os.PathLike) -> tuple[list[Clip | WorldClip], dict]:
     """Clips and file metadata of a shard of either format (chosen by suffix)."""
     return clips_and_meta(read_shard_data(path), path)
 

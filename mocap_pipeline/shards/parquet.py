@@ -34,13 +34,13 @@ import pyarrow.parquet as pq
 from ..errors import BadInput
 from .files import shard_error
 from .schema import (
-    CLIP_COLUMNS,
-    FRAME_ARRAYS,
     META_KEY,
     STRING,
     WORLD,
+    Layout,
     ShardData,
     arrow_schema,
+    layout_of,
     meta_problems,
 )
 
@@ -53,10 +53,11 @@ BYTE_STREAM_SPLIT = True
 def write_parquet_data(path: str | os.PathLike, data: ShardData) -> None:
     """Write columnar shard data (``schema.ShardData``) as Parquet."""
     table = data_to_table(data)
+    layout = data.layout
     # Leaf column paths as Parquet names them (compliant nested types: list.element).
-    float_leaves = [name + ".list.element" * 3 for name in FRAME_ARRAYS
+    float_leaves = [name + ".list.element" * 3 for name in layout.frames
                     if name in data.frames and BYTE_STREAM_SPLIT]
-    strings = [column.name for column in CLIP_COLUMNS if column.dtype == STRING]
+    strings = [column.name for column in layout.columns if column.dtype == STRING]
     pq.write_table(table, path, row_group_size=ROW_GROUP_CLIPS, compression="zstd",
                    compression_level=ZSTD_LEVEL, use_dictionary=strings,
                    use_byte_stream_split=float_leaves, use_compliant_nested_type=True,
@@ -66,12 +67,12 @@ def write_parquet_data(path: str | os.PathLike, data: ShardData) -> None:
 def data_to_table(data: ShardData) -> pa.Table:
     """Arrow table (one row per clip) of columnar shard data, schema metadata included."""
     num_joints = data.meta["num_joints"]
-    schema = arrow_schema(num_joints, WORLD in data.frames, data.meta)
+    schema = arrow_schema(num_joints, WORLD in data.frames, data.meta, data.layout.kind)
     arrays = []
     for field in schema:
         if field.name in data.frames:
             mask = None
-            if field.name == WORLD:
+            if field.name in data.layout.optional:
                 mask = pa.array(~np.asarray(data.has_world, dtype=bool))
             arrays.append(_frames_to_arrow(data.frames[field.name], data.offsets[field.name],
                                            field.type, mask))
@@ -114,20 +115,26 @@ def read_parquet_data(path: str | os.PathLike, verify_pages: bool = False,
     table = pq.read_table(path, page_checksum_verification=verify_pages,
                           columns=None if only is None else list(only))
     meta = _read_meta(path, table.schema)
+    layout = layout_of(meta)
     if only is None:
-        _check_schema(path, table.schema, arrow_schema(meta["num_joints"],
-                                                       WORLD in table.column_names))
+        _check_schema(path, table.schema, _expected(meta, layout, table.column_names))
     columns = {column.name: _column_to_numpy(table.column(column.name), column.dtype)
-               for column in CLIP_COLUMNS if column.name in table.column_names}
+               for column in layout.columns if column.name in table.column_names}
     data = ShardData(meta, columns, {}, {})
-    for name, (channels, _) in FRAME_ARRAYS.items():
+    for name, (channels, _) in layout.frames.items():
         if name in table.column_names:
             array = table.column(name).combine_chunks()
             data.frames[name], data.offsets[name] = _frames_to_numpy(
                 array, meta["num_joints"], channels)
-            if name == WORLD:
+            if name in layout.optional:
                 data.has_world = ~np.asarray(array.is_null(), dtype=bool)
     return data
+
+
+def _expected(meta: dict, layout: Layout, names: Sequence[str]) -> pa.Schema:
+    """The Arrow schema a shard with this metadata and these column names must have."""
+    return arrow_schema(meta["num_joints"], any(n in names for n in layout.optional),
+                        kind=layout.kind)
 
 
 def check_parquet_schema(path: str | os.PathLike) -> dict:
@@ -138,7 +145,7 @@ def check_parquet_schema(path: str | os.PathLike) -> dict:
     except (OSError, pa.ArrowException) as error:
         raise shard_error(path, "open", f"not a readable Parquet file ({error})") from None
     meta = _read_meta(path, schema)
-    _check_schema(path, schema, arrow_schema(meta["num_joints"], WORLD in schema.names))
+    _check_schema(path, schema, _expected(meta, layout_of(meta), schema.names))
     return meta
 
 

@@ -1,6 +1,20 @@
-"""The one logical shard schema (version ``SCHEMA_VERSION``), shared by Parquet and HDF5.
+"""The logical shard schema, shared by Parquet and HDF5, in one layout per corpus kind.
 
-A shard holds clips (``records.Clip``) that share one joint set. Per clip:
+A shard holds clips of one corpus kind (``kinds``) that share one joint set. Its
+``Layout`` names its schema version, per-clip columns and per-frame arrays:
+
+- ``views`` (``VIEW_LAYOUT``, version ``SCHEMA_VERSION`` "1.0"): ``records.Clip``, one
+  placed view of one clip (below);
+- ``world`` (``WORLD_LAYOUT``, version ``WORLD_SCHEMA_VERSION`` "1.1"):
+  ``records.WorldClip``, one whole resampled sequence in the source's world frame: the
+  id columns (clip_id .. joint_set of the list below) and joints_3d_world (T, J, 3)
+  float32 metres, present for every clip; no camera, placement, camera-frame or 2D
+  columns. The metadata says ``corpus_kind: world``.
+
+Version 1.1 adds the world layout. A view shard is still written as 1.0, its layout and
+bytes unchanged (its metadata has no ``corpus_kind``), and a world shard as 1.1, so a
+reader that knows only 1.0 refuses a world shard by its version instead of failing on
+its columns. A view shard's clip (``views``):
 
 - strings: clip_id, relpath, subset, subject, sequence, split, gender, model_type,
   joint_set, camera_name, camera_distortion_model;
@@ -40,9 +54,14 @@ import pyarrow as pa
 
 from .. import __version__
 from ..errors import BadInput
-from ..records import Clip
+from ..kinds import VIEWS
+from ..kinds import WORLD as WORLD_KIND
+from ..records import Clip, WorldClip
 
+#: the view layout's version (every view shard written so far)
 SCHEMA_VERSION = "1.0"
+#: the world layout's version (1.1 adds it; view shards stay 1.0)
+WORLD_SCHEMA_VERSION = "1.1"
 
 #: Key of the JSON-encoded metadata in Parquet key-value metadata.
 META_KEY = "mocap_pipeline"
@@ -93,6 +112,8 @@ CLIP_COLUMNS: tuple[Column, ...] = (
 )
 
 COLUMNS_BY_NAME = {column.name: column for column in CLIP_COLUMNS}
+#: the per-clip columns a world shard keeps: the ids, rate, length and joint set
+ID_COLUMNS = CLIP_COLUMNS[:11]
 
 #: Per-frame arrays: name -> (channels C of (T, J, C), unit). The world joints are optional.
 FRAME_ARRAYS: dict[str, tuple[int, str]] = {
@@ -101,6 +122,41 @@ FRAME_ARRAYS: dict[str, tuple[int, str]] = {
     "joints_3d_world": (3, "m"),
 }
 WORLD = "joints_3d_world"
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What the shards of one corpus kind store.
+
+    kind: the corpus kind (``kinds.VIEWS`` or ``kinds.WORLD``); schema_version: the
+    version its shards carry; columns: the per-clip columns, in file order; frames: the
+    per-frame arrays, name -> (channels C of (T, J, C), unit), in file order; the first
+    (``primary``) is present for every clip and sets the frame offsets; optional: arrays
+    some clips may lack (null in Parquet, ``/clips/has_world`` false in HDF5).
+    """
+
+    kind: str
+    schema_version: str
+    columns: tuple[Column, ...]
+    frames: dict[str, tuple[int, str]]
+    optional: tuple[str, ...] = ()
+
+    @property
+    def primary(self) -> str:
+        return next(iter(self.frames))
+
+
+VIEW_LAYOUT = Layout(VIEWS, SCHEMA_VERSION, CLIP_COLUMNS, FRAME_ARRAYS, (WORLD,))
+WORLD_LAYOUT = Layout(WORLD_KIND, WORLD_SCHEMA_VERSION, ID_COLUMNS, {WORLD: (3, "m")})
+LAYOUTS = {layout.kind: layout for layout in (VIEW_LAYOUT, WORLD_LAYOUT)}
+#: the metadata key naming a shard's corpus kind (absent: views, schema 1.0)
+KIND_KEY = "corpus_kind"
+
+
+def layout_of(meta: Mapping[str, Any]) -> Layout:
+    """The layout file metadata names (``corpus_kind``; absent: views). KeyError for a
+    kind this package does not know (``meta_problems`` reports it first)."""
+    return LAYOUTS[meta.get(KIND_KEY, VIEWS)]
 
 _CAMERA_KEYS = ("name", "width", "height", "fx", "fy", "cx", "cy", "k", "p", "R", "t",
                 "distortion_model")
@@ -130,32 +186,40 @@ class ShardData:
     has_world: np.ndarray | None = None
 
     @property
+    def layout(self) -> Layout:
+        return layout_of(self.meta)
+
+    @property
     def num_clips(self) -> int:
         return int(len(self.columns["clip_id"]))
 
     @property
     def num_frames(self) -> int:
-        return int(len(self.frames["joints_3d_camera"]))
+        return int(len(self.frames[self.layout.primary]))
 
 
 # --------------------------------------------------------------------------- metadata
 
 
 def make_meta(joint_set: str, joint_names: Sequence[str],
-              extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              extra: Mapping[str, Any] | None = None, kind: str = VIEWS) -> dict[str, Any]:
     """File-level metadata of a shard (without content_sha256, which the writer adds).
 
     extra must be JSON-serialisable (no NaN); it is stored as JSON and comes back as its
-    JSON round trip (tuples become lists).
+    JSON round trip (tuples become lists). kind: the corpus kind; a world shard's
+    metadata says so (``corpus_kind``) and carries the world layout's version.
     """
     names = [str(name) for name in joint_names]
     try:
         extra_json = json.dumps(dict(extra or {}), sort_keys=True, allow_nan=False)
     except (TypeError, ValueError) as error:
         raise ValueError(f"shard metadata `extra` must be a JSON object: {error}") from None
-    return {"schema_version": SCHEMA_VERSION, "joint_set": str(joint_set),
+    meta = {"schema_version": LAYOUTS[kind].schema_version, "joint_set": str(joint_set),
             "joint_names": names, "num_joints": len(names), "package_version": __version__,
             "extra": json.loads(extra_json)}
+    if kind != VIEWS:  # view shards keep the metadata (and bytes) of schema 1.0
+        meta[KIND_KEY] = kind
+    return meta
 
 
 def encode_meta(meta: Mapping[str, Any]) -> str:
@@ -169,10 +233,15 @@ def meta_problems(meta: Mapping[str, Any]) -> list[str]:
     missing = [key for key in (*_META_KEYS, "content_sha256") if key not in meta]
     if missing:
         return [f"metadata: missing key(s) {missing}"]
+    kind = meta.get(KIND_KEY, VIEWS)
+    if kind not in LAYOUTS:
+        return [f"metadata: corpus_kind {kind!r} is not one this package reads "
+                f"({', '.join(LAYOUTS)})"]
     problems = []
-    if meta["schema_version"] != SCHEMA_VERSION:
+    wanted = LAYOUTS[kind].schema_version
+    if meta["schema_version"] != wanted:
         problems.append(f"metadata: schema_version {meta['schema_version']!r} is not the "
-                        f"supported {SCHEMA_VERSION!r}")
+                        f"supported {wanted!r} (of {kind} shards)")
     names = meta["joint_names"]
     if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
         problems.append("metadata: joint_names must be a list of strings")
@@ -239,8 +308,21 @@ def camera_dict(row: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def row_to_clip(row: Mapping[str, Any], frames: Mapping[str, np.ndarray | None]) -> Clip:
-    """Inverse of ``clip_to_row``: a row of plain values plus the per-frame arrays -> Clip."""
+_ID_NAMES = tuple(column.name for column in ID_COLUMNS if column.name != "num_frames")
+
+
+def world_clip_to_row(clip: WorldClip) -> dict[str, Any]:
+    """Per-clip values of ``ID_COLUMNS`` of a world clip as plain Python values."""
+    return {name: getattr(clip, name) for name in _ID_NAMES} | {"num_frames": clip.num_frames}
+
+
+def row_to_clip(row: Mapping[str, Any], frames: Mapping[str, np.ndarray | None],
+                kind: str = VIEWS) -> Clip | WorldClip:
+    """Inverse of ``clip_to_row`` (``world_clip_to_row`` for kind ``world``): a row of
+    plain values plus the per-frame arrays -> Clip (WorldClip)."""
+    scalars = {name: row[name] for name in _ID_NAMES}
+    if kind == WORLD_KIND:
+        return WorldClip(**scalars, joints_3d_world=frames[WORLD])
     camera = camera_dict(row)
     placement = {
         "camera_name": row["camera_name"], "yaw_rad": row["placement_yaw_rad"],
@@ -248,9 +330,6 @@ def row_to_clip(row: Mapping[str, Any], frames: Mapping[str, np.ndarray | None])
         "frame_start": row["placement_frame_start"],
         "frame_stop": row["placement_frame_stop"], "attempts": row["placement_attempts"],
     }
-    scalars = {name: row[name] for name in ("clip_id", "relpath", "subset", "subject",
-                                            "sequence", "split", "gender", "model_type",
-                                            "fps", "joint_set")}
     return Clip(**scalars, camera=camera, placement=placement,
                 joints_3d_camera=frames["joints_3d_camera"], joints_2d=frames["joints_2d"],
                 joints_3d_world=frames.get(WORLD))
@@ -259,40 +338,55 @@ def row_to_clip(row: Mapping[str, Any], frames: Mapping[str, np.ndarray | None])
 # --------------------------------------------------------------------------- many clips
 
 
-def clips_to_data(clips: Sequence[Clip], joint_set: str, joint_names: Sequence[str],
-                  extra: Mapping[str, Any] | None = None) -> ShardData:
-    """Columnar form of clips (checked: one joint set, J = len(joint_names), shapes).
+def clips_kind(clips: Sequence[Clip | WorldClip]) -> str:
+    """The corpus kind of a shard's clips: views (all Clip) or world (all WorldClip)."""
+    kinds = {WORLD_KIND if isinstance(clip, WorldClip) else VIEWS for clip in clips}
+    if len(kinds) != 1:
+        raise ValueError("a shard holds clips of one kind: views (Clip) or world (WorldClip)"
+                         f", got {sorted(kinds) or 'no clip'}")
+    return kinds.pop()
+
+
+def clips_to_data(clips: Sequence[Clip | WorldClip], joint_set: str,
+                  joint_names: Sequence[str], extra: Mapping[str, Any] | None = None
+                  ) -> ShardData:
+    """Columnar form of clips of one kind (checked: one joint set, J = len(joint_names),
+    shapes), in that kind's layout.
 
     Arrays are cast to float32 (the stored type). The metadata gets its content_sha256.
     """
     if not clips:
         raise ValueError("a shard needs at least one clip")
-    meta = make_meta(joint_set, joint_names, extra)
+    layout = LAYOUTS[clips_kind(clips)]
+    meta = make_meta(joint_set, joint_names, extra, layout.kind)
     for clip in clips:
-        _check_clip(clip, meta["joint_set"], meta["num_joints"])
-    rows = [clip_to_row(clip) for clip in clips]
+        _check_clip(clip, meta["joint_set"], meta["num_joints"], layout)
+    to_row = world_clip_to_row if layout is WORLD_LAYOUT else clip_to_row
+    rows = [to_row(clip) for clip in clips]
     columns = {column.name: column_array(column, [row[column.name] for row in rows])
-               for column in CLIP_COLUMNS}
+               for column in layout.columns}
     data = ShardData(meta, columns, {}, {})
-    for name in ("joints_3d_camera", "joints_2d"):
-        _add_frames(data, name, [getattr(clip, name) for clip in clips])
-    if any(clip.joints_3d_world is not None for clip in clips):
+    for name in layout.frames:
+        if name not in layout.optional:
+            _add_frames(data, name, [getattr(clip, name) for clip in clips])
+    if WORLD in layout.optional and any(clip.joints_3d_world is not None for clip in clips):
         data.has_world = np.array([clip.joints_3d_world is not None for clip in clips])
         _add_frames(data, WORLD, [clip.joints_3d_world for clip in clips])
     data.meta["content_sha256"] = content_digest(data)
     return data
 
 
-def _check_clip(clip: Clip, joint_set: str, num_joints: int) -> None:
+def _check_clip(clip: Clip | WorldClip, joint_set: str, num_joints: int,
+                layout: Layout) -> None:
     where = f"clip {clip.clip_id!r}"
     if clip.joint_set != joint_set:
         raise ValueError(f"{where}: joint_set {clip.joint_set!r} != the shard's {joint_set!r}")
     frames = clip.num_frames
     if frames < 1:
         raise ValueError(f"{where}: no frames")
-    for name, (channels, _) in FRAME_ARRAYS.items():
+    for name, (channels, _) in layout.frames.items():
         array = getattr(clip, name)
-        if array is None and name == WORLD:
+        if array is None and name in layout.optional:
             continue
         if np.shape(array) != (frames, num_joints, channels):
             raise ValueError(f"{where}: {name} has shape {np.shape(array)}, expected "
@@ -323,8 +417,9 @@ def _add_frames(data: ShardData, name: str, arrays: Sequence[np.ndarray | None])
     data.offsets[name] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
 
 
-def data_to_clips(data: ShardData) -> list[Clip]:
-    """Clips of columnar data; arrays are views into ``data.frames``.
+def data_to_clips(data: ShardData) -> list[Clip | WorldClip]:
+    """Clips (WorldClips for a world shard) of columnar data; arrays are views into
+    ``data.frames``.
 
     Raises ValueError when a clip's num_frames disagrees with its arrays.
     """
@@ -337,11 +432,11 @@ def data_to_clips(data: ShardData) -> list[Clip]:
                 raise ValueError(f"num_frames: clip {row['clip_id']!r} (#{i}) stores "
                                  f"num_frames {row['num_frames']} but {name} has "
                                  f"{len(array)} frames")
-        clips.append(row_to_clip(row, frames))
+        clips.append(row_to_clip(row, frames, data.layout.kind))
     return clips
 
 
-def clips_and_meta(data: ShardData, path: Any) -> tuple[list[Clip], dict]:
+def clips_and_meta(data: ShardData, path: Any) -> tuple[list[Clip | WorldClip], dict]:
     """(Clips, metadata) of read shard data; BadInput naming `path` if the clips are bad."""
     try:
         return data_to_clips(data), data.meta
@@ -352,12 +447,12 @@ def clips_and_meta(data: ShardData, path: Any) -> tuple[list[Clip], dict]:
 def clip_row(data: ShardData, index: int) -> dict[str, Any]:
     """Plain Python values (``clip_to_row`` form) of clip ``index``'s columns."""
     return {column.name: _python_value(column, data.columns[column.name][index])
-            for column in CLIP_COLUMNS}
+            for column in data.layout.columns}
 
 
 def clip_frames(data: ShardData, name: str, index: int) -> np.ndarray | None:
     """Frames (T, J, C) of clip ``index`` in array ``name``; None for a clip without it."""
-    if name == WORLD and (data.has_world is None or not data.has_world[index]):
+    if name in data.layout.optional and (data.has_world is None or not data.has_world[index]):
         return None
     offsets = data.offsets[name]
     return data.frames[name][offsets[index]:offsets[index + 1]]
@@ -384,13 +479,14 @@ def content_digest(data: ShardData) -> str:
     digest = hashlib.sha256()
     meta = {key: value for key, value in data.meta.items() if key != "content_sha256"}
     _update(digest, "meta", encode_meta(meta).encode("utf-8"))
-    for column in CLIP_COLUMNS:
+    layout = data.layout
+    for column in layout.columns:
         values = data.columns[column.name]
         if column.dtype == STRING:
             _update(digest, column.name, b"".join(_length_prefixed(str(v)) for v in values))
         else:
             _update(digest, column.name, _le_bytes(values, column.dtype))
-    for name in FRAME_ARRAYS:
+    for name in layout.frames:
         if name in data.frames:
             _update(digest, name + ".offsets", _le_bytes(data.offsets[name], "int64"))
             _update(digest, name, _le_bytes(data.frames[name], "float32"))
@@ -436,23 +532,27 @@ def frames_arrow_type(num_joints: int, channels: int) -> pa.DataType:
 
 
 def arrow_schema(num_joints: int, with_world: bool,
-                 meta: Mapping[str, Any] | None = None) -> pa.Schema:
-    """Arrow schema of a shard: one row per clip, CLIP_COLUMNS then the per-frame arrays.
+                 meta: Mapping[str, Any] | None = None, kind: str = VIEWS) -> pa.Schema:
+    """Arrow schema of a shard of corpus kind `kind`: one row per clip, the layout's
+    columns then its per-frame arrays (views: CLIP_COLUMNS, joints_3d_camera, joints_2d
+    and, with ``with_world``, joints_3d_world; world: ID_COLUMNS and joints_3d_world).
 
-    Every field is non-null except joints_3d_world (null for clips without world joints).
-    Field metadata holds the unit; ``meta`` (if given) goes JSON-encoded under META_KEY.
+    Every field is non-null except a view shard's joints_3d_world (null for clips without
+    world joints). Field metadata holds the unit; ``meta`` (if given) goes JSON-encoded
+    under META_KEY.
     """
+    layout = LAYOUTS[kind]
     fields = []
-    for column in CLIP_COLUMNS:
+    for column in layout.columns:
         value_type = _arrow_type(column.dtype)
         if column.size:
             value_type = _fixed_list(value_type, column.size)
         fields.append(pa.field(column.name, value_type, nullable=False,
                                metadata={"unit": column.unit} if column.unit else None))
-    for name, (channels, unit) in FRAME_ARRAYS.items():
-        if name == WORLD and not with_world:
+    for name, (channels, unit) in layout.frames.items():
+        if name in layout.optional and not with_world:
             continue
         fields.append(pa.field(name, frames_arrow_type(num_joints, channels),
-                               nullable=name == WORLD, metadata={"unit": unit}))
+                               nullable=name in layout.optional, metadata={"unit": unit}))
     metadata = {META_KEY: encode_meta(meta)} if meta is not None else None
     return pa.schema(fields, metadata=metadata)

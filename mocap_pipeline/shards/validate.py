@@ -21,6 +21,9 @@ Every line reads ``<file>: <check>: <detail>``; checks, in order:
   through it (``Camera.project``, with distortion) reproduces joints_2d within
   ``REPROJECTION_TOL_PX``.
 
+A world shard (``corpus_kind: world``) has no camera, placement or 2D: its checks stop
+after ``finite`` (metadata, checksum, joint set, offsets, num_frames, finite values).
+
 Per-frame checks give one line per check and array, naming the first failing clip and
 frame and counting the rest. The shard is read whole into memory.
 """
@@ -39,8 +42,7 @@ from ..files import sha256_file
 from .files import one_line
 from .io import read_shard_data
 from .schema import (
-    CLIP_COLUMNS,
-    WORLD,
+    WORLD_LAYOUT,
     ShardData,
     camera_dict,
     clip_frames,
@@ -81,6 +83,8 @@ def check_data(data: ShardData, margin_px: float = 0.0) -> list[str]:
     offsets = _offsets_lines(data)
     if offsets:
         return lines + offsets  # without sound offsets, clips cannot be cut out
+    if data.layout is WORLD_LAYOUT:  # no camera, placement or 2D to check
+        return lines + _num_frames_lines(data) + _finite_lines(data)
     lines += _num_frames_lines(data) + _placement_lines(data) + _finite_lines(data)
     lines += _depth_lines(data)
     reproj = _reprojection_lines(data)
@@ -146,7 +150,7 @@ def _num_frames_lines(data: ShardData) -> list[str]:
     for name, offsets in data.offsets.items():
         lengths = np.diff(offsets)
         bad = lengths != num_frames
-        if name == WORLD:
+        if name in data.layout.optional:
             bad &= data.has_world
         lines += _clip_line(data, "num_frames", bad, f"num_frames != frames of {name}",
                             lambda i, lengths=lengths, name=name:
@@ -180,7 +184,7 @@ def _frame_lines(data: ShardData, check: str, name: str, bad_frames: np.ndarray,
 
 def _finite_lines(data: ShardData) -> list[str]:
     lines = []
-    for column in CLIP_COLUMNS:
+    for column in data.layout.columns:
         if column.dtype == "float64":
             values = data.columns[column.name].reshape(data.num_clips, -1)
             lines += _clip_line(data, "finite", ~np.isfinite(values).all(axis=1),

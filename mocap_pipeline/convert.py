@@ -1,9 +1,11 @@
-"""One input file to clips: read -> resample -> joints -> placement -> projection.
+"""One input file to clips: read -> resample -> joints -> (placement -> projection).
 
 The stages are plain functions on records; this module strings them together for one
 AMASS file and accounts for it (processed, or skipped with a one-line reason). Where it
 runs (this process, a joblib worker, a Dask worker) is the runner's business.
-``converter_for(cfg)`` picks the converter of the config's corpus kind (``kinds``).
+``converter_for(cfg)`` picks the converter of the config's corpus kind (``kinds``):
+``ViewConverter`` (placed and projected views) or ``WorldConverter`` (the whole sequence's
+world joints, once). Both share reading, resampling and the joints (``ArchiveStages``).
 """
 
 from __future__ import annotations
@@ -23,10 +25,10 @@ from .cameras import Rig, load_rig
 from .config import PipelineConfig
 from .errors import BadInput, PipelineError, input_reason
 from .files import sha256_file
-from .kinds import VIEWS, ArchiveConverter, corpus_kind
+from .kinds import VIEWS, WORLD, ArchiveConverter, corpus_kind
 from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
-from .records import Clip, InputRecord, Motion
+from .records import Clip, InputRecord, Motion, WorldClip
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
 from .sources.amass import ReadLimits, read_motion
@@ -42,6 +44,26 @@ def load_pipeline_rig(spec: str) -> Rig:
     return load_rig(spec)
 
 
+#: what the ``world`` block of a world corpus's manifest says of its joints' frame
+WORLD_FRAME = ("the source motion's world frame: z up, metres, the joints as the body model "
+               "and regressor give them (AMASS: its own trans), no placement, no view")
+
+
+def world_block(cfg: PipelineConfig) -> dict | None:
+    """The manifest's ``world`` block of a world corpus (None for other kinds): the frame
+    of its joints and the rig its views are drawn from at training time.
+
+    Parameters
+    ----------
+    cfg : PipelineConfig, the run's resolved config (its ``rig`` is loaded)
+    """
+    if corpus_kind(cfg) != WORLD:
+        return None
+    rig = load_pipeline_rig(cfg.rig)
+    return {"frame": WORLD_FRAME,
+            "rig": {"spec": cfg.rig, "name": rig.name, "cameras": len(rig.cameras)}}
+
+
 def derived_seed(seed: int, relpath: str) -> int:
     """A 64-bit seed from the config seed and the input's relative path (stable anywhere)."""
     digest = hashlib.sha256(f"{seed}\0{relpath}".encode()).digest()
@@ -49,14 +71,14 @@ def derived_seed(seed: int, relpath: str) -> int:
 
 
 @dataclass
-class ViewConverter:
-    """The ``views`` kind (an ``ArchiveConverter``): turns input files into placed and
-    projected views of their clips under one resolved config; caches body models,
-    regressors and the rig per (model type, gender) for the life of the process."""
+class ArchiveStages:
+    """What every converter of an AMASS archive does before its kind's own step: read a
+    file, assign its split, resample it, compute its joints, and account for it
+    (``convert``); caches body models and regressors per (model type, gender) for the
+    life of the process. A kind defines ``clips(motion)`` and ``planned_frames``."""
 
     cfg: PipelineConfig
     _joint_set: JointSet | None = None
-    _rig: Rig | None = None
     _regressors: dict = field(default_factory=dict)
     _synthetic: dict = field(default_factory=dict)  # (model type, gender) -> synthetic?
 
@@ -70,12 +92,6 @@ class ViewConverter:
         if self._joint_set is None:
             self._joint_set = load_joint_set(self.cfg.joint_set)
         return self._joint_set
-
-    @property
-    def rig(self) -> Rig:
-        if self._rig is None:
-            self._rig = load_pipeline_rig(self.cfg.rig)
-        return self._rig
 
     def joint_regressor(self, model_type: str, gender: str) -> JointRegressor:
         key = (model_type, gender)
@@ -91,17 +107,15 @@ class ViewConverter:
             self._synthetic[key] = model.synthetic
         return self._regressors[key]
 
-    def planned_frames(self, source_frames: int, source_fps: float) -> int:
-        """Resampled frames (never more than the source's) times the views of each.
+    def resampled_frames(self, source_frames: int, source_fps: float) -> float:
+        """About the frames resampling keeps (never more than the source's), for planning.
 
         Parameters
         ----------
         source_frames : int, frames of the input as recorded
         source_fps : float, Hz, its rate (the config's ``fps`` when the header has none)
         """
-        cfg = self.cfg
-        return int(source_frames * min(1.0, cfg.fps / max(source_fps, 1e-6))
-                   * cfg.views_per_sequence)
+        return source_frames * min(1.0, self.cfg.fps / max(source_fps, 1e-6))
 
     # ------------------------------------------------------------------ stages
 
@@ -125,11 +139,67 @@ class ViewConverter:
         return resample(motion, self.cfg.fps, allow_upsample=self.cfg.allow_upsample,
                         only_joints=needed)
 
+    def world_joints(self, motion: Motion) -> np.ndarray:
+        """(T, J, 3) float64 joints of a resampled motion, metres, its world frame (z-up)."""
+        jr = self.joint_regressor(motion.model_type, motion.gender)
+        return jr.joints(motion).astype(np.float64)
+
+    def clips(self, motion: Motion) -> tuple[list, str | None]:
+        """The clips a corpus of this kind stores of a resampled motion, or ([], reason)."""
+        raise NotImplementedError
+
+    def convert(self, root: str | Path, relpath: str, sha256: str | None = None
+                ) -> tuple[list, InputRecord]:
+        """Clips of one input file and its manifest record. Never raises for bad input.
+        sha256: the file's hash when the caller has it already."""
+        root = Path(root)
+        path = root / relpath
+        rec = InputRecord(relpath, path.stat().st_size, sha256 or sha256_file(path))
+        try:
+            source = self.read(root, relpath)
+            rec.model_type, rec.split = source.model_type, source.split
+            rec.source_frames, rec.source_fps = source.num_frames, source.fps
+            clips, reason = self.clips(self.resample(source))
+            rec.synthetic_model = self._synthetic[(source.model_type, source.gender)]
+        except PipelineError as exc:  # BadInput, missing model file, bad regressor...
+            clips, reason = [], input_reason(str(exc), relpath)
+        except Exception as exc:  # a bug on one file must not lose a whole shard
+            clips, reason = [], f"unexpected error: {type(exc).__name__}: {exc}"
+        if reason is not None:
+            rec.status, rec.reason = "skipped", reason
+        rec.clips = len(clips)
+        rec.frames = sum(c.num_frames for c in clips)
+        return clips, rec
+
+
+@dataclass
+class ViewConverter(ArchiveStages):
+    """The ``views`` kind (an ``ArchiveConverter``): turns input files into placed and
+    projected views of their clips under one resolved config (the rig cached too)."""
+
+    _rig: Rig | None = None
+
+    @property
+    def rig(self) -> Rig:
+        if self._rig is None:
+            self._rig = load_pipeline_rig(self.cfg.rig)
+        return self._rig
+
+    def planned_frames(self, source_frames: int, source_fps: float) -> int:
+        """Resampled frames (never more than the source's) times the views of each.
+
+        Parameters
+        ----------
+        source_frames : int, frames of the input as recorded
+        source_fps : float, Hz, its rate (the config's ``fps`` when the header has none)
+        """
+        return int(self.resampled_frames(source_frames, source_fps)
+                   * self.cfg.views_per_sequence)
+
     def clips(self, motion: Motion) -> tuple[list[Clip], str | None]:
         """All views of all clips of a resampled motion, or ([], reason)."""
         cfg, pc = self.cfg, self.cfg.placement
-        jr = self.joint_regressor(motion.model_type, motion.gender)
-        joints = jr.joints(motion).astype(np.float64)  # (T, J, 3) world, metres
+        joints = self.world_joints(motion)  # (T, J, 3) world, metres
         rng = np.random.default_rng(derived_seed(cfg.seed, motion.relpath))
         out: list[Clip] = []
         reasons = []
@@ -163,28 +233,34 @@ class ViewConverter:
             placement=placement, joints_3d_camera=j3d.astype(np.float32),
             joints_2d=j2d.astype(np.float32), joints_3d_world=world)
 
-    def convert(self, root: str | Path, relpath: str, sha256: str | None = None
-                ) -> tuple[list[Clip], InputRecord]:
-        """Clips of one input file and its manifest record. Never raises for bad input.
-        sha256: the file's hash when the caller has it already."""
-        root = Path(root)
-        path = root / relpath
-        rec = InputRecord(relpath, path.stat().st_size, sha256 or sha256_file(path))
-        try:
-            source = self.read(root, relpath)
-            rec.model_type, rec.split = source.model_type, source.split
-            rec.source_frames, rec.source_fps = source.num_frames, source.fps
-            clips, reason = self.clips(self.resample(source))
-            rec.synthetic_model = self._synthetic[(source.model_type, source.gender)]
-        except PipelineError as exc:  # BadInput, missing model file, bad regressor...
-            clips, reason = [], input_reason(str(exc), relpath)
-        except Exception as exc:  # a bug on one file must not lose a whole shard
-            clips, reason = [], f"unexpected error: {type(exc).__name__}: {exc}"
-        if reason is not None:
-            rec.status, rec.reason = "skipped", reason
-        rec.clips = len(clips)
-        rec.frames = sum(c.num_frames for c in clips)
-        return clips, rec
+
+@dataclass
+class WorldConverter(ArchiveStages):
+    """The ``world`` kind (an ``ArchiveConverter``): every input's resampled sequence once
+    and whole, its joints in the source's world frame (z-up metres, unplaced): one
+    ``WorldClip`` per input. The joints are those ``ViewConverter`` places and projects."""
+
+    def planned_frames(self, source_frames: int, source_fps: float) -> int:
+        """Resampled frames (never more than the source's), stored once.
+
+        Parameters
+        ----------
+        source_frames : int, frames of the input as recorded
+        source_fps : float, Hz, its rate (the config's ``fps`` when the header has none)
+        """
+        return int(self.resampled_frames(source_frames, source_fps))
+
+    def clips(self, motion: Motion) -> tuple[list[WorldClip], str | None]:
+        """The whole sequence's world joints as one clip, or ([], reason)."""
+        joints = self.world_joints(motion)
+        if not np.isfinite(joints).all():
+            return [], "the body model gave non-finite joints (check the poses and betas)"
+        return [WorldClip(
+            clip_id=f"{motion.relpath}#0-{motion.num_frames}", relpath=motion.relpath,
+            subset=motion.subset, subject=motion.subject, sequence=motion.sequence,
+            split=motion.split, gender=motion.gender, model_type=motion.model_type,
+            fps=motion.fps, joint_set=self.joint_set.name,
+            joints_3d_world=joints.astype(np.float32))], None
 
 
 def _chunks(num_frames: int, clip_frames: int, min_frames: int) -> list[tuple[int, int]]:
@@ -199,7 +275,8 @@ def _chunks(num_frames: int, clip_frames: int, min_frames: int) -> list[tuple[in
 
 
 #: the converter of each corpus kind a pipeline config can ask for (``kinds.corpus_kind``)
-CONVERTERS: dict[str, Callable[[PipelineConfig], ArchiveConverter]] = {VIEWS: ViewConverter}
+CONVERTERS: dict[str, Callable[[PipelineConfig], ArchiveConverter]] = {
+    VIEWS: ViewConverter, WORLD: WorldConverter}
 
 
 def converter_for(cfg: PipelineConfig) -> ArchiveConverter:

@@ -15,7 +15,7 @@ from typing import Any
 
 from .files import write_json
 from .parts import PartManifest, ShardEntry
-from .records import Clip
+from .records import Clip, WorldClip
 from .regressors import JointSet
 from .shards import IN_PROGRESS, write_shard
 from .storage import writing
@@ -33,7 +33,7 @@ def unmark(out: Path) -> None:
     (out / IN_PROGRESS).unlink(missing_ok=True)
 
 
-def write_shard_file(path: Path, clips: list[Clip], fmt: str, joint_set: JointSet,
+def write_shard_file(path: Path, clips: list[Clip | WorldClip], fmt: str, joint_set: JointSet,
                      extra: dict[str, Any]) -> ShardEntry:
     """Write `clips` as the shard at `path` and return its entry.
 
@@ -41,8 +41,8 @@ def write_shard_file(path: Path, clips: list[Clip], fmt: str, joint_set: JointSe
     ----------
     path : Path
         The shard file, ``<out>/shard-NNNNN<suffix of fmt>``.
-    clips : list of Clip
-        At least one clip, all of `joint_set`.
+    clips : list of Clip or WorldClip
+        At least one clip, all of one kind (views: Clip, world: WorldClip) and `joint_set`.
     fmt : str
         ``"parquet"`` or ``"hdf5"``.
     joint_set : JointSet

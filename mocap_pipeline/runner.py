@@ -35,7 +35,7 @@ from typing import Any
 
 from .backends import executor
 from .config import PipelineConfig
-from .convert import converter_for, load_pipeline_rig
+from .convert import converter_for, load_pipeline_rig, world_block
 from .corpus_folder import (
     mark_in_progress,
     publish_manifest,
@@ -47,7 +47,7 @@ from .errors import BadInput, ConfigError, PipelineError
 from .kinds import ArchiveConverter
 from .options import RunOptions
 from .parts import PartManifest
-from .records import Clip, InputRecord
+from .records import Clip, InputRecord, WorldClip
 from .regressor_choice import check_regressor_choice
 from .regressors import load_joint_set, shipped_regressors
 from .resume import (
@@ -281,7 +281,8 @@ def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
 
 
 def _convert_all(converter: ArchiveConverter, root: Path, relpaths: Sequence[str],
-                 entries: Sequence[InputRecord]) -> tuple[list[Clip], list[InputRecord]]:
+                 entries: Sequence[InputRecord]
+                 ) -> tuple[list[Clip | WorldClip], list[InputRecord]]:
     """The clips of every readable input and every input's record, with torch and BLAS on
     one thread (float results must not depend on how many workers share the machine)."""
     import torch
@@ -289,7 +290,7 @@ def _convert_all(converter: ArchiveConverter, root: Path, relpaths: Sequence[str
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    clips: list[Clip] = []
+    clips: list[Clip | WorldClip] = []
     inputs: list[InputRecord] = []
     try:
         with threadpool_limits(1):
@@ -404,7 +405,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
         bar.close()
     parts = sorted((o.part for o in outcomes), key=lambda p: p.index)
     manifest = build_manifest(cfg, [p.to_dict() for p in parts], load_joint_set(cfg.joint_set),
-                              regressor)
+                              regressor, world_block(cfg))
     path = publish_manifest(out, manifest)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \

@@ -1,8 +1,10 @@
 """The corpus manifest (``manifest.json``), its JSON Schema, and corpus-level validation.
 
 The manifest records the schema and package versions, the resolved config and its
-sha256, the joint set, every input file (relative path, size, sha256, status and reason,
-clips and frames produced), every shard (path, format, clips, frames, bytes, sha256) and
+sha256, the joint set, for a world corpus (config ``store: world``) its ``world`` block
+(the frame its joints are in and the rig views are drawn from at training time), every
+input file (relative path, size, sha256, status and reason, clips and frames produced),
+every shard (path, format, clips, frames, bytes, sha256) and
 totals per split. It holds no time stamps: reruns of the same config on the same bytes
 give the same manifest.
 """
@@ -23,11 +25,12 @@ from .. import __version__
 from ..config import PipelineConfig, config_digest
 from ..errors import BadInput, ConfigError
 from ..files import sha256_file
+from ..kinds import VIEWS, WORLD, manifest_kind
 from ..regressors import JointSet, joint_set_from_dict, load_joint_set, shipped_joint_sets
 from ..storage import shard_files
 from .files import one_line
 from .io import check_shard_schema, read_shard_data
-from .schema import SCHEMA_VERSION
+from .schema import KIND_KEY, LAYOUTS
 from .validate import validate_shard
 
 #: written in a corpus folder when a run starts, removed when its manifest is written: while
@@ -41,14 +44,21 @@ SYNTHETIC_NOTICE = ("built with the project's SYNTHETIC body models (not SMPL): 
 
 
 def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet,
-                   regressor: dict | None = None) -> dict:
+                   regressor: dict | None = None, world: dict | None = None) -> dict:
     """The manifest from part-manifests in task order; `cfg` a PipelineConfig or, for
     corpora made by other converters (target datasets), a plain dict of settings;
-    `regressor` the block naming the regressor files and whether they are approximate."""
+    `regressor` the block naming the regressor files and whether they are approximate;
+    `world` the block of a world corpus (``store: world``; required for one, refused
+    otherwise): the frame of its joints and the rig (spec, name, cameras) views are drawn
+    from at training time. The schema version is that of the corpus kind's shards."""
     if isinstance(cfg, dict):
         config, config_sha = cfg, settings_digest(cfg)
     else:
         config, config_sha = cfg.resolved(), cfg.sha256()
+    kind = manifest_kind({"config": config})
+    if (kind == WORLD) != (world is not None):
+        raise ValueError(f"a {kind} corpus's manifest "
+                         f"{'needs' if kind == WORLD else 'takes no'} a world block")
     inputs = [i for p in parts for i in p["inputs"]]
     shards = [p["shard"] for p in parts if p["shard"]]
     synthetic = any(i.get("synthetic_model") for i in inputs)
@@ -56,12 +66,13 @@ def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: Joi
     if synthetic:
         labels["notice"] = SYNTHETIC_NOTICE
     return {
-        "schema_version": SCHEMA_VERSION,
+        "schema_version": LAYOUTS[kind].schema_version,
         "package_version": __version__,
         "config": config,
         "config_sha256": config_sha,
         **labels,
         **({"regressor": regressor} if regressor is not None else {}),
+        **({"world": world} if world is not None else {}),
         "joint_set": {"name": joint_set.name, "names": list(joint_set.names),
                       "parents": list(joint_set.parents), "root": joint_set.root,
                       "flip_left": list(joint_set.flip_left),
@@ -209,10 +220,12 @@ def _manifest_facts(path: Path, manifest: dict) -> list[str]:
     """What the manifest says of itself that can be recomputed: schema version, totals,
     and (for a shipped joint set) the joint tree."""
     problems = []
-    if manifest["schema_version"] != SCHEMA_VERSION:
+    kind = manifest_kind(manifest)
+    version = LAYOUTS[kind].schema_version
+    if manifest["schema_version"] != version:
         problems.append(f"{path}: schema_version: manifest says "
                         f"{manifest['schema_version']!r}, this package writes and reads "
-                        f"{SCHEMA_VERSION!r}")
+                        f"{version!r} for {kind} corpora")
     expected = manifest_totals(manifest["inputs"], manifest["shards"])
     for key, value in expected.items():
         if manifest["totals"].get(key, value) != value:
@@ -303,10 +316,21 @@ def _check_shard_schema(p: Path, shard: dict, manifest: dict) -> list[str]:
         meta = check_shard_schema(p)
     except BadInput as exc:
         return problems + [one_line(exc)]
+    problems += _kind_lines(p, meta, manifest)
     if meta.get("joint_set") != manifest["joint_set"]["name"]:
         problems.append(f"{p}: joint_set: joint set {meta.get('joint_set')!r}, manifest says "
                         f"{manifest['joint_set']['name']!r}")
     return problems
+
+
+def _kind_lines(p: Path, meta: dict, manifest: dict) -> list[str]:
+    """A shard of another corpus kind than the manifest's (e.g. a view shard copied into a
+    world corpus): one ``kind`` line."""
+    kind, wanted = meta.get(KIND_KEY, VIEWS), manifest_kind(manifest)
+    if kind == wanted:
+        return []
+    return [f"{p}: kind: a {kind} shard in a {wanted} corpus (the manifest's config says "
+            f"store: {wanted}); rerun the `mocap-pipeline run` that made the corpus"]
 
 
 def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
@@ -325,6 +349,7 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
         return problems
     # validate_shard has checked the frames; the counts need only two small columns
     data = read_shard_data(p, only=["relpath", "num_frames", "fps"])
+    problems += _kind_lines(p, data.meta, manifest)
     relpaths, frames = data.columns["relpath"], int(data.columns["num_frames"].sum())
     if len(relpaths) != shard["clips"] or frames != shard["frames"]:
         problems.append(f"{p}: counts: holds {len(relpaths)} clips / {frames} frames, "

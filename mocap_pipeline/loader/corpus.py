@@ -16,6 +16,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..files import sha256_file
+from ..kinds import WORLD as WORLD_KIND
+from ..kinds import manifest_kind
 from ..regressors import joint_set_from_dict
 from ..shards import SYNTHETIC_NOTICE, read_shard_data, unfinished_run
 from ..shards.schema import WORLD, ShardData
@@ -93,6 +95,10 @@ class Corpus:
     read of frames. A shard whose size or modification time changes after it was checked
     is refused when its frames are read. Failures raise ``ShardIntegrityError`` naming
     the shard file and the fix.
+
+    world: read the world joints too (for views drawn afresh). A world corpus (config
+    ``store: world``, ``kind`` "world") stores nothing else: it opens only with world=True,
+    and a reader that needs stored views (world=False) gets a one-line ConfigError.
     """
 
     def __init__(self, folder: str | Path, splits: Sequence[str] | str | None = "train",
@@ -108,6 +114,9 @@ class Corpus:
             raise ConfigError(f"{self.folder}: no manifest.json (not a corpus folder; run "
                               "`mocap-pipeline run` first)") from None
         wanted = {splits} if isinstance(splits, str) else set(splits) if splits else None
+        self.kind: str = manifest_kind(self.manifest)
+        if self.kind == WORLD_KIND and not world:
+            raise ConfigError(no_stored_views(self.folder))
         if self.manifest.get("synthetic_body_models"):
             _warn_synthetic(self.folder.resolve())
         # joint_set_from_dict validates names, parents, root and the flip lists
@@ -120,7 +129,7 @@ class Corpus:
         stats = [self._check_file(s) for s in listed]
         if verify:
             self._check_hashes(listed)
-        if world and not self.manifest["config"].get("keep_world"):
+        if world and self.kind != WORLD_KIND and not self.manifest["config"].get("keep_world"):
             raise ConfigError(f"{self.folder / 'manifest.json'}: key 'keep_world' is false: "
                               "the corpus stores no world joints, so views cannot be drawn "
                               "afresh; rerun `mocap-pipeline run` with `keep_world: true` in "
@@ -187,7 +196,8 @@ class Corpus:
         """Frames and per-clip camera values of shard `index` (cached): ``joints_2d``
         (F, J, 2) pixels, ``joints_3d_camera`` (F, J, 3) metres, ``offsets`` (clips + 1,)
         frame offsets of the shard's clips, ``camera`` (clips, 6) float32; with ``world``
-        also ``joints_3d_world`` (F, J, 3) metres (placed, z-up) on the same offsets.
+        also ``joints_3d_world`` (F, J, 3) metres (placed, z-up) on the same offsets; a
+        world corpus's shards give only ``joints_3d_world`` (unplaced) and ``offsets``.
         keep=False: a shard not in the cache is read without entering it (for callers
         that keep a derived copy of their own)."""
         if index in self._cache:
@@ -203,11 +213,15 @@ class Corpus:
             if stat != shard.stat:
                 raise _refuse(shard.path, "changed", "size or modification time changed "
                               "after the loader checked its sha256")
-        columns = _LOADER_COLUMNS + ((WORLD,) if self.world else ())
+        columns = (WORLD,) if self.kind == WORLD_KIND else \
+            _LOADER_COLUMNS + ((WORLD,) if self.world else ())
         try:
             data = read_shard_data(shard.path, verify=self.verify, only=columns)
         except Exception as error:  # any reader failure (BadInput, Arrow, HDF5, CRC)
             raise _refuse(shard.path, "read", f"unreadable ({_first_line(error)})") from error
+        if self.kind == WORLD_KIND:
+            arrays = {WORLD: data.frames[WORLD], "offsets": data.offsets[WORLD]}
+            return self._cached(index, arrays, keep)
         c = data.columns
         arrays = {
             "joints_2d": data.frames["joints_2d"],
@@ -218,12 +232,25 @@ class Corpus:
         }
         if self.world:
             arrays["joints_3d_world"] = _world_frames(shard, data)
+        return self._cached(index, arrays, keep)
+
+    def _cached(self, index: int, arrays: dict[str, np.ndarray], keep: bool
+                ) -> dict[str, np.ndarray]:
+        """`arrays` of shard `index`, entered in the LRU cache when `keep`."""
         if not keep:
             return arrays
         self._cache[index] = arrays
         while len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)
         return arrays
+
+
+def no_stored_views(folder: Path) -> str:
+    """The one line a reader that needs stored views gives for a world corpus."""
+    return (f"{folder / 'manifest.json'}: a world corpus (config store: world) has no stored "
+            "views: draw them at training time with views='fresh' (make_loader, PoseWindows "
+            "on Corpus(..., world=True)); readers of stored views (evaluation, prediction, "
+            "view exports) need a view corpus (store: views)")
 
 
 def _world_frames(shard: _Shard, data: ShardData) -> np.ndarray:

@@ -10,9 +10,11 @@ import torch
 from torch.utils.data import Dataset
 
 from ..errors import ConfigError
-from .corpus import Corpus
+from ..kinds import WORLD
+from .corpus import Corpus, no_stored_views
+from .fallback import along_axis, fallback_cameras
 from .prepared import PreparedCache
-from .views import FreshViews
+from .views import FreshViews, Views
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 # ---------------------------------------------------------------------- the dataset
@@ -37,7 +39,10 @@ class PoseWindows(Dataset):
         drawn from the corpus's rig for each sample and epoch, ``loader.views``; samples
         then also hold ``view_camera`` (rig camera index, -1: no placement found, the
         stored view), ``view_yaw_rad`` (rad) and ``view_offset_m`` (3,) metres, the
-        placement of the window's world joints, as ``placement.Placement`` has them)
+        placement of the window's world joints, as ``placement.Placement`` has them). A
+        world corpus (``store: world``) has no stored views: "fresh" only, its windows
+        taken from whole sequences; a window no attempt places gets the view of
+        ``loader.fallback`` (``view_camera`` its camera, ``view_fallback`` True)
 
     ``ds[i]`` builds one sample (the reference); ``ds.batch(indices)`` builds a batch (B,
     ...) of the same samples at once with vectorised gathers (what ``make_loader`` uses);
@@ -54,6 +59,8 @@ class PoseWindows(Dataset):
         if views == "fresh" and not corpus.world:
             raise ConfigError("views='fresh' needs the world joints: open the corpus with "
                               "Corpus(..., world=True)")
+        if views == "stored" and corpus.kind == WORLD:
+            raise ConfigError(no_stored_views(corpus.folder))
         self.corpus, self.spec, self.train, self.flip = corpus, spec, train, flip
         self.views = FreshViews.of_corpus(corpus.folder, corpus.manifest, corpus.root) \
             if views == "fresh" else None
@@ -122,12 +129,13 @@ class PoseWindows(Dataset):
             s_in, phase = self.spec.eval_stride or self.spec.in_strides[0], 0
         flip = self.flip == "always" or (self.flip == "random" and bool(d_flip & 1))
         grid, idx = window_indices(centre, hi - lo, self.spec)
-        j2d, j3d, cam = (arrays["joints_2d"][lo + idx], arrays["joints_3d_camera"][lo + idx],
-                         arrays["camera"][clip])
         extra = {}
+        if self.corpus.kind != WORLD:
+            j2d, j3d, cam = (arrays["joints_2d"][lo + idx],
+                             arrays["joints_3d_camera"][lo + idx], arrays["camera"][clip])
         if self.views is not None:
             world = arrays["joints_3d_world"][lo + idx].astype(np.float64)[None]
-            view = self.views.draw(world, self.seed, self.epoch, np.array([index]))
+            view, fallback = self._draw(world, np.array([index]))
             if view.fresh[0]:
                 p3d, p2d = self.views.project(world, view)
                 j3d, j2d = p3d[0].astype(np.float32), p2d[0].astype(np.float32)
@@ -135,9 +143,31 @@ class PoseWindows(Dataset):
             extra = {"view_camera": torch.tensor(int(view.camera[0])),
                      "view_yaw_rad": torch.tensor(float(view.yaw_rad[0]), dtype=torch.float64),
                      "view_offset_m": torch.as_tensor(view.offset_m[0])}
+            if fallback is not None:
+                extra["view_fallback"] = torch.tensor(bool(fallback[0]))
         sample = self._sample(j2d, j3d, cam, grid, centre, s_in, phase, flip,
                               int(self._clip_base[si] + ci))
         return {**sample, **extra}
+
+    def _draw(self, world_m: np.ndarray, idx: np.ndarray) -> tuple[Views, np.ndarray | None]:
+        """The views of windows ``world_m`` (B, M, J, 3) float64 metres of samples `idx`
+        (B,), and for a world corpus (B,) bool: the windows no attempt placed, which get
+        the ``loader.fallback`` view (None for a view corpus: those keep their stored one)."""
+        views = self.views.draw(world_m, self.seed, self.epoch, idx)
+        if self.corpus.kind != WORLD:
+            return views, None
+        fallback = ~views.fresh
+        if fallback.any():
+            pick = np.flatnonzero(fallback)
+            rig, settings = self.views.rig, self.views.settings
+            cams = fallback_cameras(len(rig.cameras), self.seed, self.epoch, idx[pick])
+            for cam in np.unique(cams):
+                sel = pick[cams == cam]
+                views.camera[sel], views.yaw_rad[sel] = cam, 0.0
+                views.offset_m[sel] = along_axis(rig.cameras[int(cam)], world_m[sel],
+                                                 self.corpus.root, self.views.root_depth_m[1],
+                                                 settings.margin_px, settings.near_m)
+        return views, fallback
 
     def _sample(self, j2d, j3d, cam, grid, centre, s_in, phase, flip, clip_number):
         """One window from its frames' pixels j2d (M, J, 2) and camera-frame joints j3d
@@ -255,22 +285,25 @@ class PoseWindows(Dataset):
     def _fresh(self, idx: np.ndarray, entry: np.ndarray, shard: np.ndarray,
                frame: np.ndarray, mask: np.ndarray, flip: np.ndarray) -> dict[str, np.ndarray]:
         """A shard-sorted batch with views drawn afresh (``views``); windows that no
-        placement fits keep their stored view."""
+        placement fits keep their stored view (a world corpus's: the fallback view)."""
         b, m = frame.shape
         nj = len(self.corpus.joint_names)
         j2d = np.empty((b, m, nj, 2), np.float32)
         j3d = np.empty((b, m, nj, 3), np.float32)
         world = np.empty((b, m, nj, 3), np.float64)
         camera = np.empty((b, 6), np.float32)
+        stored = self.corpus.kind != WORLD
         cuts = np.flatnonzero(np.diff(shard)) + 1
         for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
             arrays = self.corpus.shard_arrays(int(shard[a]))
             rows = self._e_row[entry[a:z]]
             fidx = arrays["offsets"][rows][:, None] + frame[a:z]
             world[a:z] = arrays["joints_3d_world"][fidx]
-            j2d[a:z], j3d[a:z] = arrays["joints_2d"][fidx], arrays["joints_3d_camera"][fidx]
-            camera[a:z] = arrays["camera"][rows]
-        views = self.views.draw(world, self.seed, self.epoch, idx)
+            if stored:
+                j2d[a:z] = arrays["joints_2d"][fidx]
+                j3d[a:z] = arrays["joints_3d_camera"][fidx]
+                camera[a:z] = arrays["camera"][rows]
+        views, fallback = self._draw(world, idx)
         fresh = views.fresh
         p3d, p2d = self.views.project(world, views)
         j3d[fresh], j2d[fresh] = p3d[fresh], p2d[fresh]       # float64 -> float32, as stored
@@ -278,6 +311,8 @@ class PoseWindows(Dataset):
         out = _windows(j2d, j3d, camera, mask, flip, self.corpus.root, self.corpus.flip_perm)
         out.update(view_camera=views.camera, view_yaw_rad=views.yaw_rad,
                    view_offset_m=views.offset_m)
+        if fallback is not None:
+            out["view_fallback"] = fallback
         return out
 
 

@@ -20,7 +20,8 @@ PIPELINE_DIR = _pipelines_dir()
 
 
 def shipped_pipelines() -> list[str]:
-    """Names of the shipped configs (``amass_h36m``, ``amass_3dhp``, ``demo``)."""
+    """Names of the shipped configs (``amass_h36m``, ``amass_h36m_world``, ``amass_3dhp``,
+    ``demo``)."""
     return sorted(p.stem for p in PIPELINE_DIR.glob("*.yaml"))
 
 

@@ -60,18 +60,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"synthetic AMASS-format archive: {out / 'amass'} (it holds 3 deliberately "
               "broken files, a truncated zip and two shape-only files, to show how skips "
               "are reported)")
-    cfg_path = out / ("demo_long.yaml" if args.long else "demo.yaml")
-    write_bytes(cfg_path, demo_config_text(args.format or "parquet", args.long).encode())
-    cfg = load_config(cfg_path)
+    fmt = args.format or "parquet"
+    cfg = _demo_config(out, fmt, args.long, args.world)
     # the demo's corpus folder is its own: another --format simply replaces it
-    code = _run_and_report(cfg, RunOptions(workers=args.workers, force=args.force,
-                                           overwrite=True))
+    options = RunOptions(workers=args.workers, force=args.force, overwrite=True)
+    code = _run_and_report(cfg, options)
     problems = validate_corpus(cfg.output)
     for p in problems:
         print(p)
     print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
     print(inspect_text(Path(cfg.output)))
-    if args.long and not problems:
+    if args.long and args.world and not problems:
+        print(_padding_comparison(out, fmt, Path(cfg.output), options))
+    elif args.long and not problems:
         print(_padding_text(Path(cfg.output)))
     print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
           "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
@@ -80,17 +81,58 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return code if not problems else EXIT_FAILED
 
 
-def demo_config_text(fmt: str, long: bool = False) -> str:
+def _demo_config(out: Path, fmt: str, long: bool, world: bool, method: str = "view"):
+    """The demo's config (written as a YAML beside the data, then loaded)."""
+    from ..config import load_config
+
+    stem = "demo" + "_long" * long + "_world" * world + f"_{method}" * (method != "view")
+    path = out / f"{stem}.yaml"
+    write_bytes(path, demo_config_text(fmt, long, world, method).encode())
+    return load_config(path)
+
+
+def demo_config_text(fmt: str, long: bool = False, world: bool = False,
+                     method: str = "view") -> str:
     """The demo's pipeline YAML; paths are relative to the file's folder. long: the long
-    archive (``amass_long``) into ``corpus_long``, placed by the ``view`` rule."""
+    archive (``amass_long``) into ``corpus_long``, placed by the ``method`` rule (``view``;
+    ``region`` into ``corpus_long_region``). world: a world corpus (``store: world``) into
+    ``corpus_world`` / ``corpus_long_world``."""
     from ..config import DATA_DIR
 
     text = (DATA_DIR / "demo.yaml").read_text().replace("format: parquet", f"format: {fmt}")
+    folder = "corpus" + "_long" * long + "_world" * world + f"_{method}" * (method != "view")
+    text = text.replace("output: corpus\n", f"output: {folder}\n")
     if long:
         text = (text.replace("input: amass\n", "input: amass_long\n")
-                .replace("output: corpus\n", "output: corpus_long\n")
-                .replace("placement:\n", "placement:\n  method: view\n"))
+                .replace("placement:\n", f"placement:\n  method: {method}\n"))
+    if world:
+        text += "store: world\n"
     return text
+
+
+def _padding_comparison(out: Path, fmt: str, world: Path, options: RunOptions) -> str:
+    """The edge padding of N = 81 and 351 windows on the long archive: the world corpus
+    (whole sequences: its padding is what their ends force) against view corpora of the
+    same archive by the ``view`` and ``region`` rules (made, or resumed, here)."""
+    from ..report import corpus_statistics
+    from ..runner import run
+
+    rows = [("world corpus", corpus_statistics(world))]
+    for method in ("view", "region"):
+        cfg = _demo_config(out, fmt, True, False, method)
+        print(f"making the view corpus of the same archive, placement.method {method}: "
+              f"{cfg.output}")
+        run(cfg, options)
+        rows.append((f"views, {method} rule", corpus_statistics(cfg.output)))
+    lines = ["edge padding of training windows on the long archive (share of window frames; "
+             "cuts: inside the sequence, beyond a clip cut; ends: beyond the sequence's own "
+             "ends)"]
+    for name, stats in rows:
+        pad = stats["window_padding"]
+        lines.append(f"  {name:<18}" + "  ".join(
+            f"N = {n}: cuts {100 * p['clip_cuts']:4.1f} %, ends {100 * p['sequence_ends']:4.1f} %"
+            for n, p in pad.items()))
+    return "\n".join(lines)
 
 
 def _padding_text(folder: Path) -> str:

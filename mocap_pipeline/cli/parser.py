@@ -24,6 +24,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--long", action="store_true",
                       help="the long-locomotion archive instead (8 walks, runs, circles and "
                       "wanders of 20-60 s) with view placement, and its padding figures")
+    demo.add_argument("--world", action="store_true",
+                      help="make a world corpus (store: world): every sequence once, whole, "
+                      "in the world frame, views drawn at training time; with --long its "
+                      "padding figures against the view corpora's")
 
     val = sub.add_parser("validate", help="check a corpus folder: schema, checksums, values")
     val.add_argument("folder")
@@ -51,7 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     sch.add_argument("--out", default=".", help="folder to write into (created)")
     sch.add_argument("--joints", type=int, default=17, help="joints J of the joint set")
     sch.add_argument("--world", action="store_true",
-                     help="with the optional joints_3d_world column (keep_world: true)")
+                     help="views: with the optional joints_3d_world column (keep_world: true)")
+    sch.add_argument("--kind", choices=["views", "world"], default="views",
+                     help="the corpus kind's shard schema: views (schema 1.0, default) or "
+                     "world (store: world, schema 1.1: ids and joints_3d_world only)")
 
     ins = sub.add_parser("inspect", help="totals, per-split and per-subset table of a corpus")
     ins.add_argument("folder")
@@ -92,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
     ini = sub.add_parser("init-config", help="write a shipped pipeline config (amass_h36m, "
-                         "amass_3dhp, demo) to edit")
+                         "amass_h36m_world, amass_3dhp, demo) to edit")
     ini.add_argument("name", help="shipped config name")
     ini.add_argument("--output", required=True, help="the YAML to write (or a folder)")
     ini.add_argument("--overwrite", action="store_true", help="replace an existing file")
@@ -124,11 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
     ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
 
     exp = sub.add_parser("export", help="write a corpus as files other training code reads "
-                         "(VideoPose3D layout, plain NumPy)")
+                         "(VideoPose3D layout, the authors' AMASS layout, plain NumPy)")
     exp.add_argument("folder", help="corpus folder (manifest.json + shards)")
-    exp.add_argument("--format", required=True, choices=["videopose3d", "npz"],
-                     help="videopose3d: data_3d / data_2d / cameras .npz (pickled dicts); "
-                     "npz: plain NumPy arrays, one <split>.npz per split")
+    exp.add_argument("--format", required=True, choices=["videopose3d", "amass", "npz"],
+                     help="videopose3d (view corpora): data_3d / data_2d / cameras .npz "
+                     "(pickled dicts); amass (world corpora): one <SUBSET>.npz per subset as "
+                     "the uplifting authors' AMASS converter writes it; npz: plain NumPy "
+                     "arrays, one <split>.npz per split")
     exp.add_argument("--output", required=True, metavar="DIR", help="folder to write into")
     exp.add_argument("--split", default="all", choices=["train", "val", "test", "all"],
                      help="which clips (default all)")

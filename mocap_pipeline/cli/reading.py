@@ -49,27 +49,28 @@ def validation_report(folder: Path, problems: list[str], what: str) -> dict:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
-    from ..shards import FRAME_ARRAYS, META_KEY, SCHEMA_VERSION, arrow_schema, manifest_schema
-    from ..shards.schema import CLIP_COLUMNS
+    from ..shards import META_KEY, arrow_schema, manifest_schema
+    from ..shards.schema import LAYOUTS
 
+    layout = LAYOUTS[args.kind]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_bytes(out / "manifest.schema.json",
                 (json.dumps(manifest_schema(), indent=1) + "\n").encode())
     written = [out / "manifest.schema.json"]
     if args.format == "json":
-        shard = {"schema_version": SCHEMA_VERSION, "metadata_key": META_KEY,
-                 "num_joints": args.joints,
+        shard = {"corpus_kind": layout.kind, "schema_version": layout.schema_version,
+                 "metadata_key": META_KEY, "num_joints": args.joints,
                  "clip_columns": [{"name": c.name, "dtype": c.dtype, "size": c.size,
-                                   "unit": c.unit} for c in CLIP_COLUMNS],
+                                   "unit": c.unit} for c in layout.columns],
                  "frame_arrays": [{"name": n, "shape": ["T", args.joints, ch], "unit": unit,
-                                   "optional": n == "joints_3d_world"}
-                                  for n, (ch, unit) in FRAME_ARRAYS.items()]}
+                                   "optional": n in layout.optional}
+                                  for n, (ch, unit) in layout.frames.items()]}
         path = out / "shard.schema.json"
         write_bytes(path, (json.dumps(shard, indent=1) + "\n").encode())
     else:
         path = out / "shard.arrow-schema"
-        schema = arrow_schema(args.joints, args.world)
+        schema = arrow_schema(args.joints, args.world, kind=layout.kind)
         write_bytes(path, schema.serialize().to_pybytes())
     written.append(path)
     for p in written:
@@ -86,17 +87,23 @@ def inspect_tables(folder: Path) -> dict:
 def inspect_text(folder: Path) -> str:
     t = inspect_tables(folder)
     tot = t["totals"]
-    lines = [f"{folder}: {t['shards']} shards, {tot['clips']} clips, {tot['frames']} frames "
+    world = t["kind"] == "world"
+    unit = "sequences" if world else "clips"  # a world corpus: one clip per sequence
+    w = len(unit) + 1 if world else 8
+    lines = [f"{folder}: {'world corpus, ' if world else ''}{t['shards']} shards, "
+             f"{tot['clips']} {unit}, {tot['frames']} frames "
              f"({t['hours']:.3f} h at {t['fps']:g} Hz), joint set {t['joint_set']}, "
              f"{tot['inputs_ok']}/{tot['inputs']} inputs ok",
+             *([f"no stored views: views are drawn at training time from the rig "
+                f"{t['rig']['name']} ({t['rig']['cameras']} cameras)"] if world else []),
              *([f"empty corpus: no clip ({tot['inputs']} input(s), all skipped; see "
                 "`skipped_by_reason` in manifest.json)"] if tot["clips"] == 0 else []),
-             f"{'split':<12}{'inputs':>8}{'clips':>8}{'frames':>10}"]
+             f"{'split':<12}{'inputs':>8}{unit:>{w}}{'frames':>10}"]
     for split, s in tot["per_split"].items():
-        lines.append(f"{split:<12}{s['inputs']:>8}{s['clips']:>8}{s['frames']:>10}")
-    lines.append(f"{'subset':<20}{'inputs':>8}{'skipped':>8}{'clips':>8}{'frames':>10}")
+        lines.append(f"{split:<12}{s['inputs']:>8}{s['clips']:>{w}}{s['frames']:>10}")
+    lines.append(f"{'subset':<20}{'inputs':>8}{'skipped':>8}{unit:>{w}}{'frames':>10}")
     for subset, s in t["per_subset"].items():
-        lines.append(f"{subset:<20}{s['inputs']:>8}{s['skipped']:>8}{s['clips']:>8}"
+        lines.append(f"{subset:<20}{s['inputs']:>8}{s['skipped']:>8}{s['clips']:>{w}}"
                      f"{s['frames']:>10}")
     return "\n".join(lines)
 

@@ -22,6 +22,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from .world import WorldSample
+
 #: at most this many cameras get their own bar; the rest are summed into one
 MAX_CAMERA_BARS = 40
 _DPI = 100
@@ -161,6 +163,10 @@ def plot_report(folder: str | Path, out_png: str | Path,
     d = collect(folder) if sample is None else sample
     if not d.num_clips:
         raise ValueError(f"{folder}: empty corpus (no clips), nothing to plot")
+    if not isinstance(d, CorpusSample):  # a world corpus: its own panels
+        from .world import world_overview
+
+        return _save(world_overview(d, Path(folder).name), Path(out_png))
     return _save(overview_figure(d, Path(folder).name), Path(out_png))
 
 
@@ -191,7 +197,13 @@ def page_figures(d: CorpusSample) -> dict[str, Figure]:
     return out
 
 
-def write_figures(sample: CorpusSample, folder: str | Path) -> dict[str, Path]:
-    """The page's figures (``page_figures``) as ``folder/<key>.png``: key -> path."""
-    return {key: _save(fig, Path(folder) / f"{key}.png")
-            for key, fig in page_figures(sample).items()}
+def write_figures(sample: CorpusSample | WorldSample, folder: str | Path) -> dict[str, Path]:
+    """The page's figures (``page_figures``; a world corpus's ``world.world_figures``) as
+    ``folder/<key>.png``: key -> path."""
+    if isinstance(sample, CorpusSample):
+        figures = page_figures(sample)
+    else:
+        from .world import world_figures
+
+        figures = world_figures(sample)
+    return {key: _save(fig, Path(folder) / f"{key}.png") for key, fig in figures.items()}

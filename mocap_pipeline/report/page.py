@@ -5,7 +5,9 @@ folder can be copied or served as it is.
 The page shows the totals, the per-split and per-subset tables (``tables.corpus_tables``,
 the numbers ``mocap-pipeline inspect`` prints), the inputs that gave no clips grouped by
 reason, the figures (``figures.write_figures``), percentiles of the statistics and PNG
-previews of a few clips sampled deterministically (``preview.sample_clip_ids``).
+previews of a few clips sampled deterministically (``preview.sample_clip_ids``). A world
+corpus's page says what the corpus is (no stored views, the rig views are drawn from) and
+shows the figures, percentiles and padding of ``world`` and 3D previews (no 2D).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from urllib.parse import quote
 
 from .figures import write_figures
 from .preview import load_clips, sample_clip_ids, write_preview
-from .stats import collect, corpus_statistics
+from .stats import CorpusSample, collect, corpus_statistics
 from .tables import corpus_tables, read_manifest, skip_reasons
 
 #: clips previewed on the page unless told otherwise
@@ -50,6 +52,14 @@ _FIGURES = {
     "yaw_splits": "Placement yaw: the turn of each clip about the world's up axis before "
                   "it is placed in front of a camera (drawn uniformly, so the bins should "
                   "be even up to noise), clips per bin; and frames per split.",
+    "lengths": "Sequence durations (seconds), with the spans of the N = 81 and N = 351 "
+               "training windows; and the root joint's height above the floor (world z, "
+               "metres), one count per frame.",
+    "paths": "Every sequence's root path seen from above (metres, equal scale; dots mark "
+             "the starts), and per sequence the root's travel on the floor against the "
+             "extent of its path (x-y box diagonal, metres): what one view would have to "
+             "hold.",
+    "splits": "Frames per split.",
 }
 
 
@@ -87,7 +97,15 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
     manifest = read_manifest(folder)
     tables = corpus_tables(folder, manifest)
     sample = collect(folder)
+    world = not isinstance(sample, CorpusSample)
     parts = [f"<h1>Corpus report: {_e(folder)}</h1>", _summary(tables)]
+    if world:
+        rig = tables["rig"]
+        parts.append('<p id="world">A world corpus: every resampled sequence stored once, '
+                     "whole, in the world frame (z up, metres), with no stored views. Views "
+                     f"are drawn at training time from the rig {_e(rig['name'])} "
+                     f"({rig['cameras']} cameras), so there are no image, depth or camera "
+                     "figures and no 2D previews.</p>")
     if not sample.num_clips:
         parts.append('<p class="empty" id="empty">Empty corpus: no clips, so no figures '
                      'and no previews.</p>')
@@ -100,8 +118,9 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
             parts.append(f'<figure id="figure-{key}"><img src="{src}" alt="{_e(key)}">'
                          f"<figcaption>{_e(_FIGURES[key])}</figcaption></figure>")
         stats = corpus_statistics(folder, sample)
-        parts += [_percentiles(stats), _padding(stats)]
-        parts.append(_previews(folder, out_dir, sample_clip_ids(sample.clip_id, previews)))
+        parts += [_world_percentiles(stats) if world else _percentiles(stats), _padding(stats)]
+        parts.append(_previews(folder, out_dir, sample_clip_ids(sample.clip_id, previews),
+                               world))
     page = out_dir / "index.html"
     page.write_text("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
                     f"<title>Corpus report: {_e(folder.name)}</title>"
@@ -112,7 +131,8 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
 
 def _summary(t: dict) -> str:
     tot = t["totals"]
-    return (f'<p id="summary">{t["shards"]} shards, {tot["clips"]} clips, '
+    unit = "sequences" if t["kind"] == "world" else "clips"
+    return (f'<p id="summary">{t["shards"]} shards, {tot["clips"]} {unit}, '
             f'{tot["frames"]} frames ({t["hours"]:.3f} h at {t["fps"]:g} Hz), joint set '
             f'{_e(t["joint_set"])}, {tot["inputs_ok"]}/{tot["inputs"]} inputs ok, '
             f'{tot["inputs_skipped"]} skipped.</p>')
@@ -156,12 +176,28 @@ def _percentiles(stats: dict) -> str:
             + _table("percentiles", header, rows, set(range(1, len(header)))))
 
 
+def _world_percentiles(stats: dict) -> str:
+    rows = [[label] + [f"{v:.3f}" for v in stats[key].values()]
+            for key, label in (("sequence_seconds", "sequence length (s)"),
+                               ("root_height_m", "root height, per frame (m)"),
+                               ("root_travel_m", "root travel on the floor (m)"),
+                               ("root_extent_m", "root path extent, x-y (m)"))]
+    header = ["per sequence"] + list(stats["sequence_seconds"])
+    return ("<h2>Percentiles</h2>"
+            + _table("percentiles", header, rows, set(range(1, len(header)))))
+
+
 def _padding(stats: dict) -> str:
-    """Edge padding of training windows and root depths against the rig's range."""
+    """Edge padding of training windows and, for view corpora, root depths against the
+    rig's range."""
     rows = [[n, p["windows"], f"{100 * p['clip_cuts']:.1f} %",
              f"{100 * p['sequence_ends']:.1f} %"] for n, p in stats["window_padding"].items()]
     table = _table("window-padding", ["window N", "windows", "padding at clip cuts",
                                       "padding beyond sequence ends"], rows, {0, 1, 2, 3})
+    if "root_depth_vs_rig" not in stats:  # a world corpus: whole sequences, no views
+        return ("<h2>Window padding</h2><p>Share of the frames of every training window "
+                "(centre on each frame) that are edge padding. Every sequence is stored "
+                "whole, so nothing pads at cuts: only the sequences' own ends do.</p>" + table)
     depth = [[("the rig's own" if name == "rig" else "configured"),
               f"{d['range_m'][0]:.2f}-{d['range_m'][1]:.2f}",
               *(f"{100 * d[k]:.1f} %" for k in ("below", "inside", "above"))]
@@ -173,14 +209,17 @@ def _padding(stats: dict) -> str:
             "the sequence, and beyond the source sequence's own ends.</p>" + table + depths)
 
 
-def _previews(folder: Path, out_dir: Path, ids: list[str]) -> str:
+def _previews(folder: Path, out_dir: Path, ids: list[str], world: bool = False) -> str:
     views = load_clips(folder, ids)
+    what = ("the 3D skeleton in the world frame, metres, z up (top), and the root's path "
+            "seen from above with the sampled frames marked (bottom)" if world else
+            "the 2D skeleton in the whole image, the image border drawn (top), the 2D "
+            "skeleton zoomed to the pose (middle) and the 3D skeleton in the camera frame, "
+            "metres (bottom)")
     parts = [f'<h2>Sampled clips ({len(ids)})</h2><p>Clips spread evenly over the sorted '
-             "clip ids. Per sampled frame: the 2D skeleton in the whole image, the image "
-             "border drawn (top), the 2D skeleton zoomed to the pose (middle) and the 3D "
-             "skeleton in the camera frame, metres (bottom); the subject's left side blue, "
-             "right side red. Click a preview for the full-size PNG; the command under it "
-             "writes an animation.</p>"]
+             f"clip ids. Per sampled frame: {what}; the subject's left side blue, right side "
+             "red. Click a preview for the full-size PNG; the command under it writes an "
+             "animation.</p>"]
     for k, clip_id in enumerate(ids):
         path = write_preview(views[clip_id], out_dir / "previews" / preview_name(k, clip_id))
         src = quote(path.relative_to(out_dir).as_posix())

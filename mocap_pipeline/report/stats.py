@@ -2,7 +2,9 @@
 from the cameras, how large the 2D poses are, how cameras, splits and yaws are used.
 
 ``collect`` reads the shards once (only the columns it needs) into a ``CorpusSample``;
-``corpus_statistics`` turns it into the JSON summary ``mocap-pipeline report`` prints.
+``corpus_statistics`` turns it into the JSON summary ``mocap-pipeline report`` prints. A
+world corpus (no views) gets its own sample and summary (``world``): both functions
+hand it over.
 """
 
 from __future__ import annotations
@@ -10,15 +12,20 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..convert import load_pipeline_rig
 from ..errors import PipelineError
+from ..kinds import WORLD, manifest_kind
 from ..resample import output_length
 from ..shards import read_shard_data
 from .padding import REPORT_WINDOWS, depth_against, rig_depth_range, window_padding
 from .tables import read_manifest
+
+if TYPE_CHECKING:
+    from .world import WorldSample
 
 _PERCENTILES = (0, 5, 25, 50, 75, 95, 100)
 #: clip columns and frame arrays ``collect`` reads
@@ -76,10 +83,15 @@ class CorpusSample:
         return self.box_wh[:, 0] * self.box_wh[:, 1]
 
 
-def collect(folder: str | Path) -> CorpusSample:
-    """Read every shard of a corpus folder (only the needed columns) into a CorpusSample."""
+def collect(folder: str | Path) -> CorpusSample | WorldSample:
+    """Read every shard of a corpus folder (only the needed columns) into a CorpusSample
+    (a world corpus: a ``world.WorldSample``)."""
     folder = Path(folder)
     manifest = read_manifest(folder)
+    if manifest_kind(manifest) == WORLD:
+        from .world import collect_world  # world builds on this module's helpers
+
+        return collect_world(folder, manifest)
     root = manifest["joint_set"]["root"]
     depth, root_uv, box = [], [], []
     hist = np.zeros((JOINT_BINS, JOINT_BINS), dtype=np.int64)
@@ -116,10 +128,10 @@ def collect(folder: str | Path) -> CorpusSample:
     return CorpusSample(cat(depth, 0), cat(root_uv, 2), cat(box, 2), hist, clip_id, camera,
                         split, np.asarray(yaw, dtype=np.float64),
                         np.asarray(frames, dtype=np.int64), shard_of, relpath, spans[:, 0],
-                        spans[:, 1], _sequence_frames(manifest, relpath))
+                        spans[:, 1], sequence_frames(manifest, relpath))
 
 
-def _sequence_frames(manifest: dict, relpaths: list[str]) -> np.ndarray:
+def sequence_frames(manifest: dict, relpaths: list[str]) -> np.ndarray:
     """(n,) int64 length at the corpus rate of each clip's source sequence, from the
     manifest's record of the input (frames and rate as read, after any fps override)."""
     fps = float(manifest["config"]["fps"])
@@ -141,7 +153,13 @@ def yaw_histogram(yaw_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.histogram(yaw_rad, bins=YAW_BINS, range=(-np.pi, np.pi))
 
 
-def corpus_statistics(folder: str | Path, sample: CorpusSample | None = None) -> dict:
+def percentiles(x: np.ndarray) -> dict[str, float]:
+    """{"p0": .., "p5": .., ..., "p100": ..} of values x (N,), rounded to 4 decimals."""
+    return {f"p{p}": round(float(np.percentile(x, p)), 4) for p in _PERCENTILES}
+
+
+def corpus_statistics(folder: str | Path, sample: CorpusSample | WorldSample | None = None
+                      ) -> dict:
     """Summary numbers of a corpus folder (JSON-friendly).
 
     root_depth_m: percentiles of the root joint's camera depth; root_u / root_v: percentiles
@@ -151,16 +169,17 @@ def corpus_statistics(folder: str | Path, sample: CorpusSample | None = None) ->
     the shares of window frames padded beyond the sequences' ends and beyond clip cuts;
     root_depth_vs_rig: shares of root depths below, inside and above the rig's own range
     (and the configured range of ``placement.method: view``). An empty corpus gives
-    ``{"clips": 0}``.
-    sample: an already collected CorpusSample of the folder.
+    ``{"clips": 0}``; a world corpus ``world.world_statistics``.
+    sample: an already collected CorpusSample (WorldSample) of the folder.
     """
     d = collect(folder) if sample is None else sample
+    if not isinstance(d, CorpusSample):
+        from .world import world_statistics
+
+        return world_statistics(folder, d)
     if not d.num_clips:
         return {"clips": 0}
-
-    def pct(x: np.ndarray) -> dict[str, float]:
-        return {f"p{p}": round(float(np.percentile(x, p)), 4) for p in _PERCENTILES}
-
+    pct = percentiles
     return {
         "clips": d.num_clips, "frames": d.num_frames,
         "root_depth_m": pct(d.depth_m),

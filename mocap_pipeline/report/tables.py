@@ -12,6 +12,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from ..kinds import WORLD, manifest_kind
+
 
 def read_manifest(folder: str | Path) -> dict[str, Any]:
     """The parsed ``manifest.json`` of a corpus folder."""
@@ -21,9 +23,11 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
 def corpus_tables(folder: str | Path, manifest: dict[str, Any] | None = None) -> dict:
     """Totals and per-split / per-subset counts of a corpus (JSON-friendly).
 
-    Keys: totals (the manifest's, incl. per_split {split: {inputs, clips, frames}}),
-    per_subset {subset: {inputs, skipped, clips, frames}} (subset: first folder of an
-    input's relpath, sorted), joint_set (name), fps (Hz), shards (count).
+    Keys: kind (the corpus kind: views or world), totals (the manifest's, incl. per_split
+    {split: {inputs, clips, frames}}), per_subset {subset: {inputs, skipped, clips,
+    frames}} (subset: first folder of an input's relpath, sorted), joint_set (name), fps
+    (Hz), hours, shards (count); a world corpus (one clip per sequence, no views) also
+    rig: {spec, name, cameras} of its manifest's ``world`` block.
     manifest: the already parsed manifest, to avoid reading it again.
     """
     m = read_manifest(folder) if manifest is None else manifest
@@ -35,14 +39,17 @@ def corpus_tables(folder: str | Path, manifest: dict[str, Any] | None = None) ->
         s["skipped"] += i["status"] != "ok"
         s["clips"] += i["clips"]
         s["frames"] += i["frames"]
-    return {"totals": m["totals"], "per_subset": dict(sorted(per_subset.items())),
+    kind = manifest_kind(m)
+    return {"kind": kind, "totals": m["totals"], "per_subset": dict(sorted(per_subset.items())),
             "joint_set": m["joint_set"]["name"],
-            "fps": m["config"]["fps"], "hours": corpus_hours(m), "shards": len(m["shards"])}
+            "fps": m["config"]["fps"], "hours": corpus_hours(m), "shards": len(m["shards"]),
+            **({"rig": m["world"]["rig"]} if kind == WORLD else {})}
 
 
 def corpus_hours(manifest: dict[str, Any]) -> float:
-    """Hours of motion in a corpus's clips (every view counted), each input's frames at the
-    rate it was stored at (``config.fps_by_relpath`` where a corpus mixes rates)."""
+    """Hours of motion in a corpus's clips (every view counted; a world corpus: the motion
+    itself, once), each input's frames at the rate it was stored at
+    (``config.fps_by_relpath`` where a corpus mixes rates)."""
     cfg = manifest["config"]
     rates = cfg.get("fps_by_relpath") or {}
     return sum(i["frames"] / rates.get(i["relpath"], cfg["fps"]) for i in manifest["inputs"]

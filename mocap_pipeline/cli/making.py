@@ -42,7 +42,6 @@ def _run_and_report(cfg, options: RunOptions) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from ..config import load_config
     from ..shards import validate_corpus
     from ..synthetic import write_all, write_demo_archive, write_long_archive
 

@@ -14,6 +14,9 @@ Arrays of ``<split>.npz`` (C clips, F frames in all, J joints):
   (C, 3): the source motion ``X`` stands at ``X_rig = Rz(yaw) X + offset``.
 - joint set: ``joint_names`` (J,), ``joint_parents`` (J,) int64, ``flip_left``,
   ``flip_right`` int64 (mirror pairs), ``joint_set`` (0-d string).
+A world corpus's ``<split>.npz`` (``write_world_npz``) holds ``joints_3d_world`` (F, J, 3)
+float32 metres (the source's world frame, z up, unplaced) in place of the 2D, camera-frame
+and camera arrays: whole sequences, no views.
 Written with ``files.write_npz``: the same corpus gives the same bytes.
 """
 
@@ -24,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_npz
-from .corpus_arrays import CorpusArrays
+from .corpus_arrays import CorpusArrays, WorldArrays
 
 
 def write_split_npz(arrays: CorpusArrays, out: Path) -> list[Path]:
@@ -63,12 +66,39 @@ def split_arrays(arrays: CorpusArrays, clips: np.ndarray) -> dict[str, np.ndarra
         "t": c["camera_t"].astype(np.float64).reshape(n, 3),
         "placement_yaw_rad": c["placement_yaw_rad"].astype(np.float64),
         "placement_offset_m": c["placement_offset_m"].astype(np.float64).reshape(n, 3),
-        "joint_names": _text(js["names"]),
-        "joint_parents": np.asarray(js["parents"], dtype=np.int64),
-        "flip_left": np.asarray(js["flip_left"], dtype=np.int64),
-        "flip_right": np.asarray(js["flip_right"], dtype=np.int64),
-        "joint_set": np.array(js["name"]),
+        **_joint_set_arrays(js),
     }
+
+
+def write_world_npz(arrays: WorldArrays, out: Path) -> list[Path]:
+    """A world corpus's ``<split>.npz`` per split present (in corpus order); their paths."""
+    split = arrays.columns["split"]
+    return [write_npz(out / f"{name}.npz",
+                      world_split_arrays(arrays, np.flatnonzero(split == name)))
+            for name in arrays.splits()]
+
+
+def world_split_arrays(arrays: WorldArrays, clips: np.ndarray) -> dict[str, np.ndarray]:
+    """The ``.npz`` arrays of the sequences `clips` (corpus row numbers) of a world corpus."""
+    c = {name: values[clips] for name, values in arrays.columns.items()}
+    start, stop = arrays.offsets[clips], arrays.offsets[clips + 1]
+    frames = np.concatenate([np.arange(a, b) for a, b in zip(start, stop, strict=True)])
+    return {
+        "joints_3d_world": arrays.joints_3d_world[frames],
+        "clip_offsets": np.concatenate([[0], np.cumsum(stop - start)]).astype(np.int64),
+        **{name: _text(c[name]) for name in ("clip_id", "relpath", "subset", "subject",
+                                             "sequence")},
+        "fps": c["fps"].astype(np.float64),
+        **_joint_set_arrays(arrays.joint_set),
+    }
+
+
+def _joint_set_arrays(js: dict) -> dict[str, np.ndarray]:
+    return {"joint_names": _text(js["names"]),
+            "joint_parents": np.asarray(js["parents"], dtype=np.int64),
+            "flip_left": np.asarray(js["flip_left"], dtype=np.int64),
+            "flip_right": np.asarray(js["flip_right"], dtype=np.int64),
+            "joint_set": np.array(js["name"])}
 
 
 def _text(values) -> np.ndarray:
@@ -115,6 +145,40 @@ o = d["clip_offsets"]
 pose_2d, pose_3d = d["joints_2d"][o[i]:o[i + 1]], d["joints_3d_camera"][o[i]:o[i + 1]]
 ```
 """
+
+
+WORLD_README = """\
+# Plain NumPy export of the world corpus {corpus}
+
+Made by `mocap-pipeline export --format npz` (split: {split}). {notice}
+Files: {files}. Each opens with `np.load(path)` (no pickles, no other package). Every
+sequence is whole and stored once, in the world frame: no views, cameras or 2D (a training
+loader draws those per window).
+
+| array | shape, type | meaning |
+|---|---|---|
+| `joints_3d_world` | (F, J, 3) float32 | metres, the source motion's world frame (z up), unplaced |
+| `clip_offsets` | (S + 1,) int64 | sequence i is frames `clip_offsets[i]:clip_offsets[i+1]` |
+| `clip_id`, `relpath`, `subset`, `subject`, `sequence` | (S,) str | where it comes from |
+| `fps` | (S,) float64 | frames per second |
+| `joint_names`, `joint_parents` | (J,) | joint order ({joint_set}); parent -1 is the root |
+| `flip_left`, `flip_right` | (P,) int64 | mirror pairs of joints |
+
+```python
+import numpy as np
+d = np.load("{first}")
+o = d["clip_offsets"]
+joints = d["joints_3d_world"][o[0]:o[1]]     # (T, J, 3) metres, z up
+```
+"""
+
+
+def world_readme(arrays: WorldArrays, paths: list[Path], split: str) -> str:
+    """The README.md written beside a world corpus's ``.npz`` files."""
+    return WORLD_README.format(corpus=arrays.folder.name, split=split,
+                               notice=arrays.manifest.get("notice", ""),
+                               files=", ".join(f"`{p.name}`" for p in paths),
+                               first=paths[0].name, joint_set=arrays.joint_set["name"])
 
 
 def readme(arrays: CorpusArrays, paths: list[Path], split: str) -> str:

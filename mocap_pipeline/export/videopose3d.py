@@ -74,7 +74,7 @@ def write_videopose3d(arrays: CorpusArrays, out: Path, name: str,
         out / f"cameras_{name}.npz": {"cameras": cameras, "splits": splits},
     }
     for path, content in files.items():
-        write_bytes(path, _object_npz(content))
+        write_bytes(path, object_npz(content))
     return list(files)
 
 
@@ -124,7 +124,7 @@ def camera_entry(arrays: CorpusArrays, clip: int) -> dict[str, Any]:
     }
 
 
-def _object_npz(content: dict[str, Any]) -> bytes:
+def object_npz(content: dict[str, Any]) -> bytes:
     """The compressed ``.npz`` of each value as a 0-d object array (a pickled dict), as
     ``np.savez_compressed`` writes it but with fixed member dates: the same export gives
     the same bytes."""

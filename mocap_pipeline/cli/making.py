@@ -128,7 +128,7 @@ def _padding_comparison(out: Path, fmt: str, world: Path, options: RunOptions) -
              "ends)"]
     for name, stats in rows:
         pad = stats["window_padding"]
-        lines.append(f"  {name:<18}" + "  ".join(
+        lines.append(f"  {name:<20}" + "  ".join(
             f"N = {n}: cuts {100 * p['clip_cuts']:4.1f} %, ends {100 * p['sequence_ends']:4.1f} %"
             for n, p in pad.items()))
     return "\n".join(lines)

@@ -24,7 +24,7 @@ from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, make_loader
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, make_loader, window_indices
 from mocap_pipeline.placement import Placement, yaw_matrix
 from mocap_pipeline.projection import project_view
 from mocap_pipeline.regressors import load_joint_set, load_regressor
@@ -135,6 +135,10 @@ def test_each_sequence_is_stored_once_whole_in_the_world_frame(world_corpora, pa
     clips = world_clips(folder)
     assert {rel: len(j) for rel, j in clips.items()} == stops
     assert m["totals"]["frames"] == sum(stops.values())
+    # tasks are planned by the frames stored once: shards of about shard_frames (1500; the
+    # header estimate may miss each input's length by a frame)
+    sizes = [s["frames"] for s in m["shards"]]
+    assert all(n >= 1500 - len(m["inputs"]) for n in sizes[:-1]) and len(sizes) == 2
     # the view corpus (no cuts here) stores every frame once per view, the world corpus once
     views = manifest_of(views_folder)
     assert views["totals"]["frames"] == views["config"]["views_per_sequence"] * \
@@ -307,6 +311,20 @@ def test_validate_checks_a_world_shard_values(tmp_path):
             "frame(s)" in lines[0] and "frame 3" in lines[0]
 
 
+def test_an_edited_world_joint_is_caught_by_the_content_checksum(world_corpora, tmp_path):
+    """HDF5 rewrites its own Fletcher-32 checksum on an edit: the shard's content_sha256
+    (which covers the world joints) is what catches it."""
+    from mocap_pipeline.shards import validate_shard
+
+    folder = world_corpora["hdf5"]
+    src = folder / manifest_of(folder)["shards"][0]["path"]
+    path = shutil.copy(src, tmp_path / "edited.h5")
+    with h5py.File(path, "r+") as f:
+        f["frames/joints_3d_world"][7, 3, 2] += np.float32(0.01)
+    lines = validate_shard(path)
+    assert len(lines) == 1 and "checksum: content sha256" in lines[0]
+
+
 def test_a_reader_of_schema_1_0_only_refuses_a_world_shard_by_its_version(world_corpora):
     """The world shard says 1.1: a metadata check pinned to 1.0 fails on the version (not
     on a missing column)."""
@@ -410,9 +428,11 @@ def test_preview_draws_the_world_skeleton_and_the_root_path(world_corpora, fmt, 
     top = [ax for ax in fig.axes if ax.name != "3d"][0]
     path = top.lines[0].get_xydata()
     assert np.allclose(path, view.joints_3d[:, 0, :2], atol=1e-6)
-    # a 3D skeleton's pelvis is the stored world point (no camera frame swap)
-    bone = spatial[0].lines[len(spatial[0].lines) // 2]
-    assert np.asarray(bone.get_data_3d()).shape[0] == 3
+    # the first panel's right-side joints (its last line) are the stored world points of
+    # frame 0 as they are (x, y, z up: no camera-frame swap)
+    right = [j for j, n in enumerate(view.names) if n.startswith("right_")]
+    drawn = np.asarray(spatial[0].lines[-1].get_data_3d()).T
+    assert np.allclose(drawn, view.joints_3d[0, right], atol=1e-6)
     for suffix in ("png", "gif"):
         out = tmp_path / f"clip.{suffix}"
         assert run_cli("preview", folder, "--clip", clip_id, "--out", out,
@@ -545,6 +565,7 @@ def test_a_window_no_attempt_places_gets_the_fallback_view(world_corpora):
     folder = world_corpora["parquet"]
     ds = PoseWindows(Corpus(folder, None, world=True), SPEC, seed=9, views="fresh")
     ds.views.settings.max_retries = 0          # no attempt at all: every window falls back
+    ds.views.root_depth_m = (0.2, 0.5)         # from 0.5 m away: the distance must double
     idx = np.arange(0, len(ds), 37)
     batch = ds.batch(idx)
     assert bool(batch["view_fallback"].all())
@@ -564,10 +585,13 @@ def test_a_window_no_attempt_places_gets_the_fallback_view(world_corpora):
         assert (j3d[frames, :, 2] > 0.5).all()
         assert ((j2d[frames] >= 10) & (j2d[frames] <= [camera.width - 10,
                                                        camera.height - 10])).all()
-        # the root path's centre lies on the camera's optical axis
-        root = j3d[frames, 0]
-        centre_xy = (root[:, :2].min(0) + root[:, :2].max(0)) / 2
-        assert np.abs(centre_xy).max() < 0.6 * np.abs(root[:, 2]).min()
+        # the centre of the window's root path (x-y box centre, mean height) lies on the
+        # camera's optical axis, 0.5 m times a power of two away
+        root = clip.joints_3d_world[frames, 0].astype(np.float64)
+        centre3 = np.r_[(root[:, :2].min(0) + root[:, :2].max(0)) / 2, root[:, 2].mean()]
+        on_axis = camera.world_to_camera(centre3 + batch["view_offset_m"][k].numpy())
+        assert np.abs(on_axis[:2]).max() < 1e-6
+        assert np.log2(on_axis[2] / 0.5) == pytest.approx(round(np.log2(on_axis[2] / 0.5)))
         w, h = np.float32(camera.width), np.float32(camera.height)
         norm = j2d[frames].astype(np.float32) / w * 2 - np.array([1, h / w], np.float32)
         keys = batch["keyframe_mask"][k].numpy()
@@ -625,10 +649,48 @@ def test_world_windows_pad_only_at_the_sequences_ends(world_corpora, placed_corp
         ds = PoseWindows(Corpus(world, None, world=True), WindowSpec(n, 1, (1,)),
                          train=False, views="fresh")
         padded = total = 0
-        for si, shard in enumerate(ds.corpus.shards):
-            for length in shard.lengths:
-                grid = np.arange(length)[:, None] + ds.spec.offsets()[None]
-                padded += int(((grid < 0) | (grid >= length)).sum())
-                total += grid.size
+        for i in range(len(ds)):        # the loader's own clamping (window_indices)
+            si, ci, centre = ds.locate(i)
+            grid, frames = window_indices(centre, int(ds.corpus.shards[si].lengths[ci]),
+                                          ds.spec)
+            padded += int((grid != frames).sum())
+            total += len(grid)
         assert padded / total == pytest.approx(ends, abs=1e-12)
         assert len(ds) == sum(lengths.values())
+
+
+# ----------------------------------------------------------------- demo and shipped config
+
+
+def test_init_config_writes_the_shipped_world_config(tmp_path, monkeypatch):
+    assert run_cli("init-config", "amass_h36m_world", "--output", tmp_path / "w.yaml") == 0
+    for var in ("AMASS_ROOT", "BODY_MODELS", "CORPUS_OUT", "H36M_REGRESSOR"):
+        monkeypatch.setenv(var, str(tmp_path / var.lower()))
+    cfg = load_config(tmp_path / "w.yaml")
+    assert cfg.store == "world" and cfg.rig == "h36m" and cfg.splits == "uplift_paper"
+    assert cfg.placement.method == "view" and cfg.fps == 50.0
+
+
+def test_the_demo_world_config(tmp_path):
+    from mocap_pipeline.cli.making import demo_config_text
+
+    for long, folder in ((False, "corpus_world"), (True, "corpus_long_world")):
+        text = demo_config_text("hdf5", long, world=True)
+        (tmp_path / "d.yaml").write_text(text)
+        cfg = load_config(tmp_path / "d.yaml")
+        assert cfg.store == "world" and cfg.format == "hdf5"
+        assert Path(cfg.output) == tmp_path / folder
+    # the view demo's config is the one it always was (its corpus keeps its bytes)
+    assert "store" not in demo_config_text("parquet", True)
+    assert demo_config_text("parquet", True, method="region").count("method: region") == 1
+
+
+@pytest.mark.slow
+def test_demo_long_world_prints_the_padding_of_the_three_kinds(tmp_path, capsys):
+    assert run_cli("demo", "--output", tmp_path, "--long", "--world") == 0
+    out = capsys.readouterr().out
+    rows = {line.split("N = 81")[0].strip(): line for line in out.splitlines()
+            if line.startswith("  ") and "N = 81: cuts" in line}
+    assert set(rows) == {"world corpus", "views, view rule", "views, region rule"}
+    assert rows["world corpus"].count("cuts  0.0 %") == 2
+    assert "cuts  0.0 %" not in rows["views, region rule"]

@@ -64,7 +64,8 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
     (ShardStream). Call ``loader.dataset.set_epoch(e)`` (or the sampler's) before each
     epoch. verify: see ``Corpus`` (sha256 of every shard against the manifest, Parquet
     page checksums), checked here, before any batch. views: "stored" or "fresh" (a view
-    drawn from the corpus's rig per window and epoch; ``keep_world: true`` corpora only).
+    drawn from the corpus's rig per window and epoch; ``keep_world: true`` corpora and world
+    corpora, which have no stored views: "stored" is a one-line ConfigError for them).
     """
     cache = shards_at_once or pool_shards
     corpus = Corpus(folder, split, cache_shards=cache, verify=verify, world=views == "fresh")

@@ -8,7 +8,9 @@ and joints_3d_world, 2 for joints_2d). In the Parquet file itself they are ordin
 and polars the fixed sizes back. joints_3d_world is null for clips without it.
 Compression: zstd; the float leaves use BYTE_STREAM_SPLIT (about 20 % smaller; a Parquet
 2.8 encoding every current reader decodes); pages carry CRC checksums.
-Row groups of ``ROW_GROUP_CLIPS`` clips let a loader read part of a shard.
+Row groups of ``ROW_GROUP_CLIPS`` clips let a loader read part of a shard. A world shard
+(``corpus_kind: world``, schema 1.1) has the columns of ``schema.WORLD_LAYOUT``: the id
+columns and a non-null joints_3d_world.
 Metadata: ``schema.encode_meta`` JSON under the key ``mocap_pipeline``.
 
 Reading it with pandas (each frame array is nested object arrays; stack them)::

@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .stats import JOINT_RANGE, CorpusSample, collect, frames_by, yaw_histogram
-from .viz import new_figure
+from .stats import JOINT_RANGE, CorpusSample, collect, yaw_histogram
+from .summaries import frames_by
+from .viz import new_figure, panel_splits
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -103,15 +104,6 @@ def panel_cameras(ax: Axes, d: CorpusSample) -> None:
     ax.set_xlim(0, max(values) * 1.15)
     ax.set(title=f"frames per camera ({len(set(d.camera))} cameras)", xlabel="frames",
            ylabel="camera (rig name)")
-
-
-def panel_splits(ax: Axes, d: CorpusSample) -> None:
-    """Frames per split as bars with their counts."""
-    counts = frames_by(d.split, d.frames)
-    bars = ax.bar(list(counts), list(counts.values()), color="#c44e52")
-    ax.bar_label(bars, labels=[f"{v:,}" for v in counts.values()], padding=2)
-    ax.set_ylim(0, max(counts.values()) * 1.15)
-    ax.set(title="frames per split", xlabel="split", ylabel="frames")
 
 
 def panel_yaw(ax: Axes, d: CorpusSample) -> None:

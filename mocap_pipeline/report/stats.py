@@ -9,7 +9,6 @@ hand it over.
 
 from __future__ import annotations
 
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,15 +18,14 @@ import numpy as np
 from ..convert import load_pipeline_rig
 from ..errors import PipelineError
 from ..kinds import WORLD, manifest_kind
-from ..resample import output_length
 from ..shards import read_shard_data
 from .padding import REPORT_WINDOWS, depth_against, rig_depth_range, window_padding
+from .summaries import frames_by, percentiles, sequence_frames
 from .tables import read_manifest
 
 if TYPE_CHECKING:
     from .world import WorldSample
 
-_PERCENTILES = (0, 5, 25, 50, 75, 95, 100)
 #: clip columns and frame arrays ``collect`` reads
 _COLUMNS = ("clip_id", "camera_name", "camera_width", "camera_height", "split",
             "placement_yaw_rad", "relpath", "placement_frame_start", "placement_frame_stop",
@@ -131,31 +129,9 @@ def collect(folder: str | Path) -> CorpusSample | WorldSample:
                         spans[:, 1], sequence_frames(manifest, relpath))
 
 
-def sequence_frames(manifest: dict, relpaths: list[str]) -> np.ndarray:
-    """(n,) int64 length at the corpus rate of each clip's source sequence, from the
-    manifest's record of the input (frames and rate as read, after any fps override)."""
-    fps = float(manifest["config"]["fps"])
-    length = {i["relpath"]: output_length(int(i["source_frames"]), float(i["source_fps"]), fps)
-              for i in manifest["inputs"] if i["status"] == "ok" and i.get("source_fps")}
-    return np.asarray([length[r] for r in relpaths], dtype=np.int64)
-
-
-def frames_by(keys: list[str], frames: np.ndarray) -> dict[str, int]:
-    """Frames summed per key (e.g. camera or split of each clip), sorted by key."""
-    counts: Counter[str] = Counter()
-    for key, n in zip(keys, frames.tolist(), strict=True):
-        counts[key] += n
-    return dict(sorted(counts.items()))
-
-
 def yaw_histogram(yaw_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(YAW_BINS,) clip counts and (YAW_BINS + 1,) bin edges (radians) over [-pi, pi)."""
     return np.histogram(yaw_rad, bins=YAW_BINS, range=(-np.pi, np.pi))
-
-
-def percentiles(x: np.ndarray) -> dict[str, float]:
-    """{"p0": .., "p5": .., ..., "p100": ..} of values x (N,), rounded to 4 decimals."""
-    return {f"p{p}": round(float(np.percentile(x, p)), 4) for p in _PERCENTILES}
 
 
 def corpus_statistics(folder: str | Path, sample: CorpusSample | WorldSample | None = None

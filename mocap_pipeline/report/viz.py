@@ -7,8 +7,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from ..errors import PipelineError
+from .summaries import frames_by
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 VIZ_INSTALL = "pip install 'mocap-pipeline[viz]'"
@@ -37,3 +39,13 @@ def side_colours(names: list[str]) -> list[str]:
     """(J,) colour of each joint by name: ``left_*`` LEFT, ``right_*`` RIGHT, else MIDDLE."""
     return [LEFT if n.startswith("left_") else RIGHT if n.startswith("right_") else MIDDLE
             for n in names]
+
+
+def panel_splits(ax: Axes, d: Any) -> None:
+    """Frames per split as bars with their counts, of a view or world sample `d` (its
+    ``split`` and ``frames`` per clip)."""
+    counts = frames_by(d.split, d.frames)
+    bars = ax.bar(list(counts), list(counts.values()), color="#c44e52")
+    ax.bar_label(bars, labels=[f"{v:,}" for v in counts.values()], padding=2)
+    ax.set_ylim(0, max(counts.values()) * 1.15)
+    ax.set(title="frames per split", xlabel="split", ylabel="frames")

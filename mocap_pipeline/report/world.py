@@ -19,7 +19,7 @@ import numpy as np
 
 from ..shards import read_shard_data
 from .padding import REPORT_WINDOWS, window_padding
-from .stats import frames_by, percentiles, sequence_frames
+from .summaries import frames_by, percentiles, sequence_frames
 from .tables import corpus_hours, read_manifest
 
 if TYPE_CHECKING:
@@ -170,8 +170,7 @@ def panel_paths(ax: Axes, d: WorldSample) -> None:
 
 def world_figures(d: WorldSample) -> dict[str, Figure]:
     """The page's figures of a world corpus: {"lengths", "paths", "splits"} -> Figure."""
-    from .figures import panel_splits
-    from .viz import new_figure
+    from .viz import new_figure, panel_splits
 
     out = {}
     fig = new_figure("the report page", figsize=(13, 4.5), layout="constrained")

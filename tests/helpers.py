@@ -77,3 +77,11 @@ def smplx_forward(model: BodyModel, poses: np.ndarray, betas: np.ndarray,
             verts.append(out.vertices.numpy())
             joints.append(out.joints[:, : model.num_joints].numpy())
     return np.concatenate(verts), np.concatenate(joints)
+
+
+def copy_padded_frames(grid: list[int], num_frames: int) -> list[int]:
+    """The source frame of each output-grid frame `grid` of a window, as the authors pad
+    (``padding_type="copy"``), written as a loop: grid frames before the clip take its
+    first grid frame inside the clip, those after it the last one."""
+    inside = [g for g in grid if 0 <= g < num_frames]
+    return [inside[0] if g < 0 else inside[-1] if g >= num_frames else g for g in grid]

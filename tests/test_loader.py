@@ -20,6 +20,7 @@ from mocap_pipeline.loader import (
     window_indices,
 )
 from mocap_pipeline.shards import read_shard
+from tests.helpers import copy_padded_frames
 
 
 @pytest.fixture(scope="module", params=["parquet", "hdf5"])
@@ -45,8 +46,9 @@ def test_window_indices_and_keyframes_against_a_loop():
     spec = WindowSpec(25, 2, (4,))
     for centre, n in [(0, 50), (5, 50), (49, 50), (10, 3)]:
         grid, idx = window_indices(centre, n, spec)
+        want = copy_padded_frames(list(range(centre - 12, centre + 13, 2)), n)
         for k, g in enumerate(range(centre - 12, centre + 13, 2)):
-            assert grid[k] == g and idx[k] == min(max(g, 0), n - 1)
+            assert grid[k] == g and idx[k] == want[k]
     mask = keyframe_mask(np.arange(-4, 9), 4, 1)
     assert [int(i) for i in np.arange(-4, 9)[mask]] == [-3, 1, 5]
 

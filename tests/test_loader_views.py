@@ -19,6 +19,7 @@ from mocap_pipeline.placement import Placement
 from mocap_pipeline.projection import project_view
 from mocap_pipeline.runner import run
 from mocap_pipeline.shards import read_shard
+from tests.helpers import copy_padded_frames
 
 FILES = ("CMU/01/01_01_poses.npz", "KIT/3/turn_left01_poses.npz",
          "TotalCapture/s1/walking2_poses.npz")
@@ -68,7 +69,7 @@ def test_fresh_views_are_the_pipelines_projection(world_corpus):
         placement = Placement(camera, float(batch["view_yaw_rad"][k]),
                               batch["view_offset_m"][k].numpy(), 0, n)
         j3d, j2d = project_view(clip.joints_3d_world.astype(np.float64), placement)
-        frames = [min(max(centre + o, 0), n - 1) for o in range(-40, 41, 2)]
+        frames = copy_padded_frames([centre + o for o in range(-40, 41, 2)], n)
         cam3d, px = j3d[frames].astype(np.float32), j2d[frames].astype(np.float32)
         # the placement rule: every joint of every frame in front and inside the image
         assert (j3d[frames, :, 2] > 0.5).all()

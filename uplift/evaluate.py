@@ -22,7 +22,8 @@ Test protocol (``evaluate_sequences``), per key-frame stride s_in:
 
 Window edges as theirs: grid frames before the first / after the last frame of a clip
 repeat the first / last frame *of the window's grid* (numpy ``edge`` padding of the
-strided sequence), while the key-frame mask follows the unpadded frame indices.
+strided sequence), while the key-frame mask follows the unpadded frame indices: the same
+rule as for training windows (one function, ``mocap_pipeline.loader.grid_frames``).
 
 Validation during training (``ValidationSet``), as their train.py: a centre every
 ``centre_stride``-th frame (4 on Human3.6M, 8 on AMASS), key-frames aligned to the centre
@@ -44,7 +45,7 @@ import numpy as np
 import torch
 
 from mocap_pipeline.cameras import mirror_points, normalize_pixels
-from mocap_pipeline.loader import Corpus, WindowSpec
+from mocap_pipeline.loader import Corpus, WindowSpec, grid_frames
 from mocap_pipeline.shards import read_shard_data
 
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck
@@ -165,11 +166,8 @@ def window_inputs(seq: EvalSequence, centres: np.ndarray, in_strides: np.ndarray
     / last grid frame inside it."""
     centres = np.asarray(centres, dtype=np.int64)
     s_in = np.broadcast_to(np.asarray(in_strides, dtype=np.int64), centres.shape)
-    n, s_out = len(seq), spec.out_stride
-    k = spec.offsets() // s_out                                       # (M,)
-    k_lo, k_hi = -(centres // s_out), (n - 1 - centres) // s_out      # (K,)
     grid = centres[:, None] + spec.offsets()[None]
-    frames = centres[:, None] + s_out * np.clip(k[None], k_lo[:, None], k_hi[:, None])
+    frames = grid_frames(centres, len(seq), spec)      # the training windows' edge rule
     if align == "global":
         mask = (grid + seq.frame_start) % s_in[:, None] == 0
     elif align == "centre":

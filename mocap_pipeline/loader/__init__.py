@@ -2,12 +2,14 @@
 
 A sample is centred on one frame t of one clip. Its output grid holds ``M = (N - 1) /
 s_out + 1`` frames ``t + s_out * k`` for ``k = -(M - 1) / 2 .. (M - 1) / 2`` (N = 351,
-s_out = 5 gives 71; N = 81, s_out = 2 gives 41). Grid frames past a clip's ends repeat its
-first / last frame (edge padding). A grid frame is a key-frame when its frame index is a
-multiple of s_in plus a phase. Training: every frame is a centre, s_in is drawn from
-``in_strides`` and the phase among those that put key-frames on the sample's grid
-(``phase = t mod s_out + s_out * j``). Evaluation: key-frames start at the first frame
-(phase 0) and the centres are the output frames (t multiple of s_out), as at inference.
+s_out = 5 gives 71; N = 81, s_out = 2 gives 41). Grid frames past a clip's ends repeat the
+first / last grid frame inside the clip (the authors' edge padding, ``grid_frames``). A
+grid frame is a key-frame when its frame index is a multiple of s_in plus a phase.
+Training: every frame is a centre, s_in is drawn from ``in_strides`` and the phase among
+those that put key-frames on the sample's grid (``phase = t mod s_out + s_out * j``), or
+both are given (``KeyframeDraws``, e.g. the authors' ``lockstep_draws``). Evaluation:
+key-frames start at the first frame (phase 0) and the centres are the output frames (t
+multiple of s_out), as at inference.
 Only key-frames carry 2D input; the model fills in the rest.
 
 Tensors of a sample (J joints):
@@ -36,12 +38,22 @@ from .corpus import Corpus, ShardIntegrityError, SyntheticDataWarning, clip_tabl
 from .dataset import PoseWindows
 from .samplers import ShardMixSampler, ShardPoolSampler, ShardStream
 from .views import FreshViews, Views
-from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
+from .windows import (
+    KeyframeDraws,
+    WindowSpec,
+    grid_frames,
+    keyframe_mask,
+    lockstep_draws,
+    lockstep_supported,
+    sample_draws,
+    window_indices,
+)
 
 __all__ = [
-    "Corpus", "FreshViews", "PoseWindows", "ShardIntegrityError", "ShardMixSampler",
-    "ShardPoolSampler", "ShardStream", "SyntheticDataWarning", "Views", "WindowSpec",
-    "clip_table", "keyframe_mask", "make_loader", "sample_draws", "window_indices",
+    "Corpus", "FreshViews", "KeyframeDraws", "PoseWindows", "ShardIntegrityError",
+    "ShardMixSampler", "ShardPoolSampler", "ShardStream", "SyntheticDataWarning", "Views",
+    "WindowSpec", "clip_table", "grid_frames", "keyframe_mask", "lockstep_draws",
+    "lockstep_supported", "make_loader", "sample_draws", "window_indices",
 ]
 
 

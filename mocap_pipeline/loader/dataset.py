@@ -14,7 +14,14 @@ from ..errors import ConfigError
 from .corpus import Corpus
 from .prepared import PreparedCache
 from .views import FreshViews
-from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
+from .windows import (
+    KeyframeDraws,
+    WindowSpec,
+    grid_frames,
+    keyframe_mask,
+    sample_draws,
+    window_indices,
+)
 
 # ---------------------------------------------------------------------- the dataset
 
@@ -171,12 +178,15 @@ class PoseWindows(Dataset):
         b = self.batch(indices)
         return [{k: v[i] for k, v in b.items()} for i in range(len(indices))]
 
-    def batch(self, indices: Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
+    def batch(self, indices: Sequence[int] | np.ndarray, *,
+              keyframes: KeyframeDraws | None = None) -> dict[str, torch.Tensor]:
         """Samples ``indices`` (B,) at once, in that order: the same tensors as
         ``ds[i]`` stacked (``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d``
         (B, M, J, 3) metres, ``root_3d`` (B, M, 3) metres, ``camera`` (B, 6), ``in_stride``,
         ``clip``, ``frame`` (B,) int64, ``flipped`` (B,) bool). Fastest when the indices
-        are sorted (then each shard's samples are one contiguous block of the output)."""
+        are sorted (then each shard's samples are one contiguous block of the output).
+        keyframes: the key-frame strides and shifts of the B samples, given (the
+        authors' draws, ``lockstep_draws``) instead of drawn here (training only)."""
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if len(idx) and (idx.min() < 0 or idx.max() >= len(self)):
             raise IndexError(f"sample index out of range 0..{len(self) - 1}")
@@ -184,13 +194,20 @@ class PoseWindows(Dataset):
         shard = self._e_shard[entry]
         if len(idx) > 1 and (np.diff(shard) < 0).any():  # build shard-sorted, then reorder
             order = np.argsort(shard, kind="stable")
-            out = self.batch(idx[order])
+            given = None if keyframes is None else KeyframeDraws(
+                keyframes.in_stride[order], keyframes.shift[order])
+            out = self.batch(idx[order], keyframes=given)
             inverse = torch.from_numpy(np.argsort(order))
             return {k: v[inverse] for k, v in out.items()}
         centre = (idx - self._starts[entry]) * self.centre_stride
         s_in, phase, flip = self._draws(idx, centre)
+        if keyframes is not None:
+            if not self.train:
+                raise ValueError("key-frame draws are given for training windows only")
+            s_in = np.asarray(keyframes.in_stride, dtype=np.int64)
+            phase = keyframes.phase(centre, self.spec.out_stride)
         grid = centre[:, None] + self.spec.offsets()[None]                  # (B, M)
-        frame = np.clip(grid, 0, self._e_len[entry][:, None] - 1)
+        frame = grid_frames(centre, self._e_len[entry], self.spec)
         mask = (grid - phase[:, None]) % s_in[:, None] == 0
         if self.views is not None:
             out = self._fresh(idx, entry, shard, frame, mask, flip)

@@ -247,7 +247,7 @@ def _cli_args(corpus, out, *extra):
     args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
             "--epochs", "1", "--steps-per-epoch", "2", "--batch-size", "8", "--device", "cpu",
             "--val-split", "val", "--no-progress", "--set", "frames=9", "--set",
-            "out_stride=2", "--set", "in_strides=[2, 4]", "--set", "model.d_joint=8",
+            "out_stride=2", "--set", "in_strides=[4, 8]", "--set", "model.d_joint=8",
             "--set", "model.d_temp=16", "--set", "model.spatial_blocks=1", "--set",
             "model.temporal_blocks=1", "--set", "model.drop_path=0.0"]
     return args + list(extra)

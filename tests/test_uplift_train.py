@@ -112,8 +112,10 @@ def test_recipe_files_are_strict(tmp_path):
 def test_lr_and_weight_decay_fall_by_0_99_every_6000_steps():
     cfg = load_recipe("amass_351")
     for step, k in ((0, 0), (5999, 0), (6000, 1), (11999, 1), (12000, 2), (599_999, 99)):
-        assert lr_at(cfg, step) == pytest.approx(4e-5 * 0.99 ** k, rel=1e-12)
-        assert weight_decay_at(cfg, step) == pytest.approx(4e-6 * 0.99 ** k, rel=1e-12)
+        # float32 values, as Keras's schedule computes them (1 ulp, 6e-8, per factor at
+        # most; their exact values: test_authors_training against their optimiser)
+        assert lr_at(cfg, step) == pytest.approx(4e-5 * 0.99 ** k, rel=2e-6)
+        assert weight_decay_at(cfg, step) == pytest.approx(4e-6 * 0.99 ** k, rel=2e-6)
     assert cfg.total_steps == 600_000
 
 
@@ -132,7 +134,8 @@ def test_weight_decay_is_decoupled_from_lr(lr):
     w.grad = torch.zeros_like(w)
     opt.step()
     assert opt.param_groups[0]["lr"] == pytest.approx(lr * 0.99)
-    torch.testing.assert_close(w.detach(), before * (1 - 4e-6 * 0.99), rtol=1e-15, atol=0)
+    wd = float(np.float32(4e-6) * np.float32(0.99))  # the schedule's float32 value, Keras's
+    torch.testing.assert_close(w.detach(), before * (1 - wd), rtol=1e-15, atol=0)
 
 
 def test_ema_warm_up_values():
@@ -356,12 +359,13 @@ def test_resume_after_an_interrupt_reaches_the_same_weights(tmp_path, parquet_co
 
 
 def test_training_run_writes_lines_as_it_goes_and_selects_best(tmp_path, parquet_corpus):
-    """lr 0.1 is far too high: the run is worse after epoch 1 (about 7,600 mm, then 38,800
-    and 13,300), so best.pt must keep epoch 1's weights, not the last ones."""
+    """lr 0.1 is far too high: with the MPJPE loss (``loss_root: both``) the run is worse
+    after epoch 1 (about 7,600 mm, then 38,300 and 18,400), so best.pt must keep epoch 1's
+    weights, not the last ones."""
     from uplift.train import load_checkpoint, train
 
     lines = []
-    cfg = tiny_config(epochs=3, lr=0.1, in_strides=(4,))
+    cfg = tiny_config(epochs=3, lr=0.1, in_strides=(4,), loss_root="both")
     history = train(parquet_corpus[0], tmp_path / "run", cfg,
                     log=lambda line: lines.append((line, (tmp_path / "run" /
                                                           "history.json").exists())))
@@ -422,7 +426,7 @@ def test_no_validation_split_warns_and_cuda_without_gpu_is_a_clear_error(tmp_pat
 
 
 def _cli_train_args(corpus, out, *extra):
-    sets = ["frames=9", "out_stride=2", "in_strides=[2, 4]", "steps_per_epoch=4",
+    sets = ["frames=9", "out_stride=2", "in_strides=[4, 8]", "steps_per_epoch=4",
             "centre_stride=5", "val_centre_stride=16", "model.d_joint=8", "model.d_temp=16",
             "model.spatial_blocks=1", "model.temporal_blocks=1", "model.heads=2",
             "model.drop_path=0.0"]

@@ -13,7 +13,8 @@ Samples: with in-batch flips a sample is a window and the batch is the L windows
 followed by their mirrors (2L rows); with flips as separate samples a pass holds every
 window twice (code ``i`` plain, ``i + n`` mirrored), so half of all rows are mirrored;
 without flips a sample is a window. Key-frame stride and phase come from ``PoseWindows``
-(seeded by seed, ``2 * pass + mirrored`` and the window), so a batch depends on the step
+(seeded by seed, ``2 * pass + mirrored`` and the window) or, with ``phase_draw:
+authors``, from the stream position (``lockstep_draws``), so a batch depends on the step
 number alone: resuming at step k needs no other data-order state.
 """
 
@@ -26,7 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from mocap_pipeline.cameras import mirror_points
-from mocap_pipeline.loader import PoseWindows, ShardMixSampler
+from mocap_pipeline.loader import KeyframeDraws, PoseWindows, ShardMixSampler, lockstep_draws
 
 
 def mirror(pose_2d: torch.Tensor, pose_3d: torch.Tensor, perm: torch.Tensor
@@ -82,11 +83,14 @@ class WindowStream:
             self._orders.popitem(last=False)
         return order
 
+    def positions(self, step: int) -> np.ndarray:
+        """(L,) int64 stream positions of 0-based step `step`: ``[k L, (k + 1) L)``."""
+        return np.arange(step * self.per_step, (step + 1) * self.per_step, dtype=np.int64)
+
     def codes(self, step: int) -> tuple[np.ndarray, np.ndarray]:
         """(sample codes (L,), pass of each (L,)) of 0-based step `step`."""
-        pos = np.arange(step * self.per_step, (step + 1) * self.per_step, dtype=np.int64)
-        passes, offsets = np.divmod(pos, self.pass_length)
-        codes = np.empty_like(pos)
+        passes, offsets = np.divmod(self.positions(step), self.pass_length)
+        codes = np.empty_like(offsets)
         for p in np.unique(passes):
             sel = passes == p
             codes[sel] = self.pass_order(int(p))[offsets[sel]]
@@ -102,19 +106,30 @@ class StreamBatches(Dataset):
     """Map-style dataset whose item k is the whole batch of step k (for a DataLoader with
     ``batch_size=None``; workers then build whole batches). Items hold ``pose_2d``
     (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d`` (B, M, J, 3) root-relative metres,
-    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``."""
+    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``.
+
+    phase_draw: "uniform" (the windows' own draws, seeded by seed, pass and window) or
+    "authors" (``lockstep_draws``: the draws the authors' generators give the window at
+    each stream position; with in-batch flips a mirror shares its window's draw, as
+    theirs)."""
 
     def __init__(self, dataset: PoseWindows, stream: WindowStream, in_batch_flip: bool,
-                 flip_perm: np.ndarray | list[int]) -> None:
+                 flip_perm: np.ndarray | list[int], phase_draw: str = "uniform") -> None:
+        if phase_draw not in ("uniform", "authors"):
+            raise ValueError(f"phase_draw must be uniform or authors, got {phase_draw!r}")
         self.dataset, self.stream, self.in_batch_flip = dataset, stream, in_batch_flip
         self.perm = torch.as_tensor(np.asarray(flip_perm), dtype=torch.long)
+        self.phase_draw = phase_draw
 
     def __len__(self) -> int:  # steps of one pass, for progress bars; any step is valid
         return -(-self.stream.pass_length // self.stream.per_step)
 
     def __getitem__(self, step: int) -> dict[str, torch.Tensor]:
         index, mirrored, passes = self.stream.windows(int(step))
-        batch = _stack_rows(self.dataset, index, 2 * passes + mirrored.astype(np.int64))
+        keyframes = lockstep_draws(self.stream.seed, self.stream.positions(int(step)),
+                                   self.dataset.spec) if self.phase_draw == "authors" else None
+        batch = _stack_rows(self.dataset, index, 2 * passes + mirrored.astype(np.int64),
+                            keyframes)
         batch["index"] = torch.as_tensor(index)
         batch["mirrored"] = torch.as_tensor(mirrored)
         batch["pass"] = torch.as_tensor(passes)
@@ -135,16 +150,19 @@ class StreamBatches(Dataset):
 _ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame")
 
 
-def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray
-                ) -> dict[str, torch.Tensor]:
+def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray,
+                keyframes: KeyframeDraws | None = None) -> dict[str, torch.Tensor]:
     """``dataset[index[r]]`` under epoch ``epochs[r]`` for every row r, stacked: built with
     the dataset's batched path, one call per distinct epoch (a step spans one or two
-    passes, plain and mirrored), then put back in row order."""
+    passes, plain and mirrored), then put back in row order; `keyframes`: the rows'
+    key-frame draws, given."""
     out: dict[str, torch.Tensor] = {}
     for epoch in np.unique(epochs):
         rows = np.flatnonzero(epochs == epoch)
         dataset.set_epoch(int(epoch))
-        part = dataset.batch(index[rows])
+        given = None if keyframes is None else KeyframeDraws(keyframes.in_stride[rows],
+                                                             keyframes.shift[rows])
+        part = dataset.batch(index[rows], keyframes=given)
         for k in _ROW_KEYS:
             if k not in out:
                 out[k] = torch.empty((len(index), *part[k].shape[1:]), dtype=part[k].dtype)

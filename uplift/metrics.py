@@ -93,11 +93,37 @@ def auc(pred_mm: torch.Tensor, target_mm: torch.Tensor, root: int = 0,
     return (err[..., None] <= thresholds).float().mean()
 
 
-def uplift_loss(sequence: torch.Tensor, centre: torch.Tensor, target_sequence: torch.Tensor,
-                centre_index: int, alpha: tuple[float, float] = (0.5, 0.5), root: int = 0
-                ) -> torch.Tensor:
-    """alpha_1 * sequence MPJPE + alpha_2 * centre MPJPE (the paper's training objective).
+#: how ``uplift_loss`` makes poses root-relative: "authors" (their train.py: the target
+#: only) or "both" (target and prediction, i.e. MPJPE)
+LOSS_ROOTS = ("authors", "both")
 
-    sequence, target_sequence: (B, M, J, 3); centre: (B, J, 3)."""
-    return alpha[0] * mpjpe(sequence, target_sequence, root) + \
-        alpha[1] * mpjpe(centre, target_sequence[:, centre_index], root)
+
+def uplift_loss(sequence: torch.Tensor, centre: torch.Tensor, target_sequence: torch.Tensor,
+                centre_index: int, alpha: tuple[float, float] = (0.5, 0.5), root: int = 0,
+                *, loss_root: str = "authors") -> torch.Tensor:
+    """alpha_1 * sequence error + alpha_2 * centre error (the paper's training objective):
+    the mean Euclidean joint error, of the sequence output against every frame of the
+    target and of the centre output against its frame `centre_index`.
+
+    The target is made root-relative. With ``loss_root="authors"`` (their ``train.py``)
+    the prediction is scored as it is, so the model learns to put its root at zero and
+    every joint, the root too, is scored on its own; with ``"both"`` the predicted root
+    is subtracted as well (the sequence and centre MPJPE).
+
+    Parameters
+    ----------
+    sequence : tensor (B, M, J, 3), the sequence output (metres)
+    centre : tensor (B, J, 3), the centre output (metres)
+    target_sequence : tensor (B, M, J, 3), the ground truth (metres, any origin)
+    centre_index : int, the centre frame of the window (M // 2)
+    alpha : (sequence weight, centre weight)
+    root : int, the root joint
+    loss_root : str, one of ``LOSS_ROOTS``
+    """
+    if loss_root not in LOSS_ROOTS:
+        raise ValueError(f"loss_root must be one of {', '.join(LOSS_ROOTS)}, got {loss_root!r}")
+    target = root_relative(target_sequence, root)
+    if loss_root == "both":
+        sequence, centre = root_relative(sequence, root), root_relative(centre, root)
+    return alpha[0] * (sequence - target).norm(dim=-1).mean() + \
+        alpha[1] * (centre - target[:, centre_index]).norm(dim=-1).mean()

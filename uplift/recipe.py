@@ -9,9 +9,25 @@ this module reproduces:
   the data stream runs on across epochs (pass after pass, each its own shuffle).
 - lr and weight decay are both multiplied by ``lr_decay`` = 0.99 every 6,000 steps
   (Keras ``ExponentialDecay`` with ``staircase``): ``lr_at`` / ``weight_decay_at``.
-- Weight decay is decoupled and not multiplied by lr (tensorflow_addons' AdamW:
-  ``w -= wd * w`` per step); torch's AdamW multiplies, so the trainer hands torch
-  ``weight_decay_at / lr_at`` at every step.
+- The optimiser (``optimizer: authors``) is their tensorflow_addons AdamW as Keras
+  steps it (``uplift.optim.KerasAdamW``): weight decay decoupled and not multiplied by
+  lr (``w -= wd * w`` first), eps added to sqrt(v) with the bias correction in the step
+  size, float32 rates and betas. ``optimizer: torch`` is torch's AdamW (eps on the
+  bias-corrected sqrt(v)), handed ``weight_decay_at / lr_at`` at every step.
+- The loss (``loss_root: authors``) makes the ground truth root-relative, not the
+  prediction: the model learns to put its root at zero (``uplift.metrics.uplift_loss``;
+  ``both``: the predicted root subtracted too).
+- Precision: fp32 as theirs (``precision: fp32``); ``bf16`` (autocast, any device) and
+  ``fp16`` (CUDA, with a GradScaler) on request.
+- Key-frame draws: ``phase_draw: authors`` (the h36m_81 recipe) reproduces their two
+  lockstep numpy generators (``mocap_pipeline.loader.lockstep_draws``: the draw of the
+  k-th window of the run is a function of k, so a resume is exact); ``uniform`` (the N =
+  351 recipes, where their draws are effectively uniform) draws stride and phase
+  uniformly per (seed, pass, window).
+- ``eval_weights``: what ``uplift evaluate --checkpoint RUN_FOLDER`` scores. The
+  Human3.6M recipes validate on S9 / S11, the test subjects, so their ``best.pt`` is
+  selected on the test set; they say ``last`` (``checkpoint.pt``, the last weights, as
+  the authors report). The AMASS recipe validates on its own val split: ``best``.
 - EMA (N = 81 recipe): decay ``min(ema, (1 + step) / (10 + step))`` at 0-based step
   ``step``, applied after the optimiser step (``ema_decay``).
 - ``batch_size`` counts every window of a step, mirrors included: with ``in_batch_flip``
@@ -36,17 +52,23 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.loader import WindowSpec
+from mocap_pipeline.loader import WindowSpec, lockstep_supported
 from mocap_pipeline.strict_yaml import check_keys, read_mapping
 
+from .metrics import LOSS_ROOTS
 from .model import ModelConfig
 
 #: recipe names shipped in uplift/configs
 RECIPES = ("amass_351", "h36m_351", "h36m_351_pt", "h36m_81")
 SHUFFLES = ("global", "shards")
+OPTIMIZERS = ("authors", "torch")
+PHASE_DRAWS = ("uniform", "authors")
+PRECISIONS = ("fp32", "bf16", "fp16")
+EVAL_WEIGHTS = ("best", "last")
 METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "aw_mpjpe_mm", "aw_n_mpjpe_mm",
            "aw_p_mpjpe_mm")
 
@@ -74,6 +96,11 @@ class TrainConfig:
     weight_decay: float = 4e-6
     lr_decay: float = 0.99                     # lr and wd factor every steps_per_epoch
     alpha: tuple[float, float] = (0.5, 0.5)    # sequence, centre loss weights
+    loss_root: str = "authors"                 # root-relative target only; "both": MPJPE
+    optimizer: str = "authors"                 # tfa's AdamW as Keras steps; "torch": AdamW
+    phase_draw: str = "uniform"                # key-frame draws; "authors": their generators
+    precision: str = "fp32"                    # fp32 (the authors'), bf16, fp16 (CUDA)
+    eval_weights: str = "best"                 # what `uplift evaluate RUN` scores: best, last
     ema: float = 0.0                           # > 0: EMA of the weights, evaluated
     centre_stride: int = 1                     # every k-th frame a training centre
     val_centre_stride: int = 8                 # every k-th frame a validation centre
@@ -84,7 +111,6 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 0
     device: str = "auto"                       # auto, cpu, cuda, cuda:N
-    amp: bool = True                           # mixed precision on CUDA
     train_split: str = "train"
     val_split: str = "val"
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -120,8 +146,11 @@ class TrainConfig:
             raise bad("weight_decay / lr_decay", "weight_decay >= 0 and 0 < lr_decay <= 1")
         if not 0 <= self.ema < 1:
             raise bad("ema", f"must be in [0, 1), got {self.ema}")
-        if self.shuffle not in SHUFFLES:
-            raise bad("shuffle", f"one of {', '.join(SHUFFLES)}, got {self.shuffle!r}")
+        for key, allowed in (("shuffle", SHUFFLES), ("loss_root", LOSS_ROOTS),
+                             ("optimizer", OPTIMIZERS), ("phase_draw", PHASE_DRAWS),
+                             ("precision", PRECISIONS), ("eval_weights", EVAL_WEIGHTS)):
+            if getattr(self, key) not in allowed:
+                raise bad(key, f"one of {', '.join(allowed)}, got {getattr(self, key)!r}")
         if self.best_metric not in ("auto",) + METRICS:
             raise bad("best_metric", f"one of auto, {', '.join(METRICS)}, got "
                       f"{self.best_metric!r}")
@@ -131,20 +160,33 @@ class TrainConfig:
         if self.max_steps < 0 or self.num_workers < 0:
             raise bad("max_steps / num_workers", "must not be negative")
         try:
-            self.spec()
+            spec = self.spec()
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+        if self.phase_draw == "authors" and not lockstep_supported(spec):
+            raise bad("phase_draw", f"'authors' needs every input stride above out_stride "
+                      f"{self.out_stride} (got in_strides {list(self.in_strides)}): their "
+                      "generators then fall out of step; use phase_draw: uniform")
+
+
+def _decayed(initial: float, cfg: TrainConfig, step: int) -> float:
+    """``initial * lr_decay ** (step // steps_per_epoch)`` in float32 arithmetic, as the
+    authors' Keras ``ExponentialDecay`` (staircase) computes it: the rates their optimiser
+    used (within an ulp of the float64 value at the first epochs, 1e-6 relative at 100)."""
+    k = np.float32(step // cfg.steps_per_epoch)
+    return float(np.float32(initial) * np.float32(cfg.lr_decay) ** k)
 
 
 def lr_at(cfg: TrainConfig, step: int) -> float:
-    """Learning rate of 0-based step `step`: ``lr * lr_decay ** (step // steps_per_epoch)``."""
-    return cfg.lr * cfg.lr_decay ** (step // cfg.steps_per_epoch)
+    """Learning rate of 0-based step `step`: ``lr * lr_decay ** (step // steps_per_epoch)``
+    (float32, ``_decayed``)."""
+    return _decayed(cfg.lr, cfg, step)
 
 
 def weight_decay_at(cfg: TrainConfig, step: int) -> float:
     """Decoupled weight decay of step `step` (fraction of each weight removed), decayed
-    like lr."""
-    return cfg.weight_decay * cfg.lr_decay ** (step // cfg.steps_per_epoch)
+    like lr (float32, ``_decayed``)."""
+    return _decayed(cfg.weight_decay, cfg, step)
 
 
 def ema_decay(step: int, decay: float) -> float:

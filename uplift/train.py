@@ -1,18 +1,24 @@
 """Train the uplifting model on a mocap-pipeline corpus with the authors' recipe.
 
-The recipe (``uplift.recipe``, shipped as ``uplift/configs/*.yaml``): AdamW with
-decoupled weight decay, lr and weight decay multiplied by 0.99 every 6,000 steps (one
-"epoch"), loss 0.5 * sequence MPJPE + 0.5 * centre MPJPE, input strides and key-frame
-phases drawn per window, flips in-batch (each loaded window followed by its mirror) or as
-separate samples, an optional EMA of the weights with the authors' warm-up. Batches come
-in the authors' order (``uplift.data``): pass after pass over all windows, each pass one
-shuffle, every window used once per pass. Validation (``uplift.evaluate.ValidationSet``)
-every ``val_interval`` epochs selects ``best.pt`` by ``best_metric`` (AW-MPJPE on
-Human3.6M, MPJPE otherwise).
+The recipe (``uplift.recipe``, shipped as ``uplift/configs/*.yaml``): the authors' AdamW
+as Keras steps it (``uplift.optim``; decoupled weight decay), lr and weight decay
+multiplied by 0.99 every 6,000 steps (one "epoch"), fp32, loss 0.5 * sequence error + 0.5
+* centre error against the root-relative ground truth (the prediction is not made
+root-relative, as theirs), input strides and key-frame phases drawn per window, flips
+in-batch (each loaded window followed by its mirror) or as separate samples, an optional
+EMA of the weights with the authors' warm-up. Batches come in the authors' order
+(``uplift.data``): pass after pass over all windows, each pass one shuffle, every window
+used once per pass. Validation (``uplift.evaluate.ValidationSet``) every ``val_interval``
+epochs on ``val_split`` selects ``best.pt`` by ``best_metric`` (AW-MPJPE on Human3.6M,
+MPJPE otherwise). The Human3.6M recipes validate on split ``test`` (S9 / S11, the test
+subjects), so their ``best.pt`` is selected on the test set; the authors report the last
+weights (``checkpoint.pt``), which ``uplift evaluate --checkpoint RUN`` scores for them
+(``eval_weights: last``).
 
 Files in the output folder: ``checkpoint.pt`` (everything needed to continue: model,
 EMA, optimiser, AMP scaler, step, RNG states, history; written at every epoch end and on
-Ctrl-C), ``best.pt`` (the evaluated weights of the best validation), ``history.json``,
+Ctrl-C), ``best.pt`` (the evaluated weights of the best validation on ``val_split``; its
+``best`` entry names the metric and the split), ``history.json``,
 ``config.yaml`` (the full recipe) and with TensorBoard ``tb/``. ``resume=True`` continues
 from ``checkpoint.pt`` to the same weights an uninterrupted run reaches (the batch of a
 step depends on the step number alone; drop path draws from the restored torch RNG).
@@ -54,6 +60,7 @@ from .data import mirror
 from .evaluate import corpus_sequences, evaluate, predict_centre
 from .metrics import mpjpe, uplift_loss
 from .model import num_parameters
+from .optim import KerasAdamW
 from .recipe import (
     TrainConfig,
     config_to_mapping,
@@ -102,7 +109,7 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
     opt : the optimiser of its parameters; scaler : float16 AMP GradScaler or None
     batch : ``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M) bool, ``pose_3d``
         (B, M, J, 3) root-relative metres
-    cfg : TrainConfig (``alpha``: sequence and centre loss weights)
+    cfg : TrainConfig (``alpha``: sequence and centre loss weights; ``loss_root``)
     root : int, the root joint; amp_dtype : autocast dtype or None (float32)
     """
     device = next(model.parameters()).device
@@ -113,7 +120,7 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
             contextlib.nullcontext():
         seq, cen = model(p2, mask)
     loss = uplift_loss(seq.float(), cen.float(), target, target.shape[1] // 2, cfg.alpha,
-                       root)
+                       root, loss_root=cfg.loss_root)
     opt.zero_grad(set_to_none=True)
     if scaler is not None:
         scaler.scale(loss).backward()
@@ -126,13 +133,16 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
 
 
 def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
-    """lr and weight decay of step `step` in every param group of a torch AdamW. Torch
-    removes ``lr * weight_decay`` of each weight per step; the authors' (decoupled,
-    tensorflow_addons) AdamW removes ``weight_decay`` itself, so torch gets
-    ``weight_decay_at / lr_at``."""
-    lr = lr_at(cfg, step)
+    """lr and weight decay of step `step` (``lr_at``, ``weight_decay_at``) in the
+    optimiser. The authors' (decoupled, tensorflow_addons) AdamW removes ``weight_decay``
+    of each weight per step: ``KerasAdamW`` takes it as it is; torch's AdamW removes
+    ``lr * weight_decay``, so it gets ``weight_decay_at / lr_at``."""
+    lr, wd = lr_at(cfg, step), weight_decay_at(cfg, step)
+    if isinstance(opt, KerasAdamW):
+        opt.set_rates(lr, wd)
+        return
     for group in opt.param_groups:
-        group["lr"], group["weight_decay"] = lr, weight_decay_at(cfg, step) / lr
+        group["lr"], group["weight_decay"] = lr, wd / lr
 
 
 def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:

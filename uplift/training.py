@@ -21,6 +21,7 @@ from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable
 from .data import StreamBatches, WindowStream
 from .evaluate import JointInfo, ValidationSet, corpus_sequences
 from .model import UpliftUpsample
+from .optim import KerasAdamW
 from .recipe import TrainConfig
 
 
@@ -48,11 +49,12 @@ class Training:
     """Everything a run holds from step to step (``setup`` builds it).
 
     cfg: the recipe. out: the output folder. device: where the model trains. model: the
-    trained module (raw weights). ema: its EMA (None without ``cfg.ema``). opt: torch's
-    AdamW. scaler: the GradScaler of float16 AMP, else None. amp_dtype: the autocast
-    dtype (None: float32). batches: item k is the batch of step k. joints: the corpus's
-    joint set. val: the validation windows (None: no validation split). best_metric: the
-    score ``best.pt`` is selected by. run: step, history, best, the epoch's sums.
+    trained module (raw weights). ema: its EMA (None without ``cfg.ema``). opt: the
+    optimiser (``build_optimizer``). scaler: the GradScaler of float16 AMP, else None.
+    amp_dtype: the autocast dtype (None: float32). batches: item k is the batch of step
+    k. joints: the corpus's joint set. val: the validation windows (None: no validation
+    split). best_metric: the score ``best.pt`` is selected by (on ``cfg.val_split``). run:
+    step, history, best, the epoch's sums.
     """
 
     cfg: TrainConfig
@@ -95,12 +97,14 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     batches = step_batches(corpus, cfg)
     joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
+    if val is not None:
+        tell(f"validating on split {cfg.val_split!r}: best.pt is selected by {best_metric} "
+             f"on it; checkpoint.pt holds the last weights")
     model = build_model(cfg, spec, len(joints.names), init).to(device)
     ema = copy.deepcopy(model) if cfg.ema > 0 else None
     if ema is not None:
         ema.requires_grad_(False)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, eps=1e-8,
-                            weight_decay=cfg.weight_decay / cfg.lr)
+    opt = build_optimizer(model, cfg)
     amp_dtype = _autocast_dtype(device, cfg)
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
@@ -141,13 +145,15 @@ def step_batches(corpus: Corpus, cfg: TrainConfig) -> StreamBatches:
     Parameters
     ----------
     corpus : Corpus, the training split
-    cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed)
+    cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed,
+        phase_draw)
     """
     windows = PoseWindows(corpus, cfg.spec(), train=True, centre_stride=cfg.centre_stride,
                           seed=cfg.seed)
     stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
                           cfg.shuffle, cfg.shards_at_once, cfg.seed)
-    return StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm)
+    return StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm,
+                         cfg.phase_draw)
 
 
 def validation(corpus_dir: str | Path, cfg: TrainConfig, joints: JointInfo,
@@ -207,11 +213,31 @@ def build_model(cfg: TrainConfig, spec: WindowSpec, num_joints: int,
     return model
 
 
+def build_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """The optimiser of ``cfg.optimizer`` over `model`'s parameters: ``authors``
+    (``KerasAdamW``: their tensorflow_addons AdamW, eps 1e-8 as their train.py passes) or
+    ``torch`` (torch's AdamW, eps 1e-8). Rates are set per step (``set_step_rates``)."""
+    if cfg.optimizer == "authors":
+        return KerasAdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, eps=1e-8,
+                             weight_decay=cfg.weight_decay / cfg.lr)
+
+
 def _autocast_dtype(device: torch.device, cfg: TrainConfig) -> torch.dtype | None:
-    """bfloat16 (else float16) autocast on CUDA with ``cfg.amp``; None: float32."""
-    if device.type != "cuda" or not cfg.amp:
+    """The autocast dtype of ``cfg.precision`` on `device`: None for fp32 (the authors'
+    precision, the default), bfloat16 for bf16, float16 for fp16 (CUDA only). A request
+    the device cannot serve is a ConfigError naming the key."""
+    if cfg.precision == "fp32":
         return None
-    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if cfg.precision == "fp16":
+        if device.type != "cuda":
+            raise ConfigError(f"precision: fp16 needs a CUDA device (got {device}); use "
+                              "precision: bf16 or fp32")
+        return torch.float16
+    if device.type == "cuda" and not torch.cuda.is_bf16_supported():
+        raise ConfigError(f"precision: bf16: {device} has no bfloat16 support; use "
+                          "precision: fp16 or fp32")
+    return torch.bfloat16
 
 
 def step_loader(t: Training) -> torch.utils.data.DataLoader:

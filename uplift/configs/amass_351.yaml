@@ -13,6 +13,11 @@ lr: 4.0e-5
 weight_decay: 4.0e-6      # decoupled: fraction of each weight removed per step
 lr_decay: 0.99
 alpha: [0.5, 0.5]
+loss_root: authors        # ground truth root-relative, the prediction not (their train.py)
+optimizer: authors        # tfa AdamW as Keras steps it (eps on sqrt(v)); torch: torch's AdamW
+precision: fp32           # as theirs; bf16 / fp16 (CUDA) on request
+phase_draw: uniform       # their draws are effectively uniform at N = 351
+eval_weights: best        # best.pt: selected on the val split (not a test set)
 ema: 0.0
 centre_stride: 1
 val_centre_stride: 8      # DATASET_VAL_3D_SUBSAMPLE_STEP

@@ -13,6 +13,12 @@ lr: 2.0e-5
 weight_decay: 2.0e-6
 lr_decay: 0.99
 alpha: [0.5, 0.5]
+loss_root: authors        # ground truth root-relative, the prediction not (their train.py)
+optimizer: authors        # tfa AdamW as Keras steps it (eps on sqrt(v)); torch: torch's AdamW
+precision: fp32           # as theirs; bf16 / fp16 (CUDA) on request
+phase_draw: uniform       # their draws are effectively uniform at N = 351
+eval_weights: last        # checkpoint.pt, as the authors report (best.pt is
+                          # selected on S9 / S11, the test subjects)
 ema: 0.0
 centre_stride: 1
 val_centre_stride: 4

@@ -30,7 +30,11 @@ from .evaluate import JointInfo
 from .model import ModelConfig, UpliftUpsample
 from .recipe import TrainConfig, config_from_mapping, config_to_mapping
 
-CHECKPOINT_FORMAT = "uplift-train-1"
+CHECKPOINT_FORMAT = "uplift-train-2"
+#: what checkpoints of format 1 (before the authors' loss, optimiser, precision, window
+#: edges and key-frame draws) were trained with, for keys they lack
+_FORMAT_1 = {"loss_root": "both", "optimizer": "torch", "phase_draw": "uniform",
+             "eval_weights": "best"}
 #: config keys that may differ between a run and its resumed continuation
 RESUMABLE_CHANGES = ("epochs", "max_steps", "num_workers", "device")
 
@@ -57,6 +61,55 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
     model = UpliftUpsample(model_config(ckpt["model_config"]))
     model.load_state_dict(ckpt["model"])
     return model.to(device)
+
+
+def weights_file(path: str | Path) -> Path:
+    """The weights file a ``--checkpoint`` argument names: a file as it is; a run folder
+    (the ``--out`` of ``uplift train``) the file its recipe's ``eval_weights`` says:
+    ``checkpoint.pt`` (last: the Human3.6M recipes, whose ``best.pt`` is selected on the
+    test subjects) or ``best.pt`` (best). ConfigError naming the folder when it holds no
+    run."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    last = path / "checkpoint.pt"
+    if not last.is_file():
+        raise ConfigError(f"{path}: a folder without checkpoint.pt (not the --out of uplift "
+                          "train); give the run folder or a weights file")
+    cfg = checkpoint_config(last)
+    best = path / "best.pt"
+    if cfg is not None and cfg.eval_weights == "best" and best.is_file():
+        return best
+    return last
+
+
+@dataclasses.dataclass
+class WeightsInfo:
+    """What the weights of a checkpoint file are: the last weights of a run (`selected_by`
+    None: ``checkpoint.pt``, or a ``best.pt`` of a run without validation) or those
+    ``best.pt`` kept, selected by metric `selected_by` on split `split` at `epoch`."""
+
+    path: Path
+    step: int | None
+    selected_by: str | None = None
+    split: str | None = None
+    epoch: int | None = None
+
+    @classmethod
+    def of(cls, path: str | Path) -> WeightsInfo:
+        ckpt = read_checkpoint(path)
+        best = ckpt.get("best")
+        split = (ckpt.get("train_config") or {}).get("val_split")
+        if not best:
+            return cls(Path(path), ckpt.get("step"))
+        return cls(Path(path), best.get("step"), best.get("metric"), split,
+                   best.get("epoch"))
+
+    def describe(self) -> str:
+        if self.selected_by is None:
+            return f"the last weights of the run (step {self.step})"
+        return (f"the best validation's weights, selected by {self.selected_by} on split "
+                f"{self.split!r} at epoch {self.epoch} (step {self.step})")
 
 
 def checkpoint_config(path: str | Path) -> TrainConfig | None:
@@ -88,7 +141,14 @@ def model_config(data: dict) -> ModelConfig:
 
 
 def train_config(data: dict, where: str) -> TrainConfig:
+    """The TrainConfig of a checkpoint's ``train_config`` mapping; one written by an
+    earlier version gets the values it was trained with for keys it lacks (``_FORMAT_1``;
+    ``amp: true``, bf16 autocast on CUDA, becomes ``precision: bf16``)."""
     data = copy.deepcopy(data)
+    if "amp" in data:
+        data["precision"] = "bf16" if data.pop("amp") else "fp32"
+        for key, value in _FORMAT_1.items():
+            data.setdefault(key, value)
     data["model"] = {k: v for k, v in data["model"].items()
                      if k not in ("num_joints", "tokens")}
     return config_from_mapping(data, where)
@@ -212,6 +272,10 @@ def read_resumable(path: Path, cfg: TrainConfig) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"{path}: nothing to resume (no checkpoint.pt)")
     saved = read_checkpoint(path)
+    if saved.get("format") == "uplift-train-1":
+        raise ConfigError(f"{path}: written by an earlier uplift (torch AdamW, windows "
+                          "clamped at clip edges), which this one cannot continue exactly; "
+                          "evaluate it, or start a new run from its weights with --init")
     if saved.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: not a resumable training checkpoint")
     diff = config_differences(train_config(saved["train_config"], str(path)), cfg)

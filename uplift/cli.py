@@ -3,15 +3,23 @@
     uplift train --config amass_351 --corpus amass_corpus --out runs/pt
     uplift train --out runs/pt --corpus amass_corpus --resume        # after Ctrl-C / a crash
     uplift finetune --checkpoint runs/pt/best.pt --corpus h36m_corpus --out runs/ft
-    uplift evaluate --checkpoint runs/ft/best.pt --corpus h36m_corpus --split test
-    uplift predict --checkpoint runs/ft/best.pt --input data_2d_h36m_cpn_ft_h36m_dbb.npz \\
+    uplift evaluate --checkpoint runs/ft --corpus h36m_corpus --split test
+    uplift predict --checkpoint runs/ft --input data_2d_h36m_cpn_ft_h36m_dbb.npz \\
         --output poses_3d.npz
+
+``--checkpoint`` takes a weights file or a run folder (the ``--out`` of ``train``); a run
+folder gives the weights its recipe's ``eval_weights`` names: ``checkpoint.pt``, the last
+weights, for the Human3.6M recipes (their ``best.pt`` is selected on S9 / S11, the test
+subjects, so the authors' numbers come from the last weights), ``best.pt`` for the AMASS
+recipe (selected on its val split, which is no test set). ``evaluate`` says which weights
+it scores and, for a ``best.pt``, what it was selected on.
 
 ``--config`` takes a shipped recipe (amass_351, h36m_351, h36m_351_pt, h36m_81) or a YAML
 file; ``--set key=value`` (repeatable; ``model.key=value`` for the model) and the
-shortcut flags override single keys. Exit status: 0 done, 2 bad input or config (the
-message says which file / key), 130 interrupted (the checkpoint is saved; continue with
-``--resume``). ``python -m uplift ...`` runs the same command.
+shortcut flags override single keys (``--precision bf16``: bfloat16 autocast instead of
+the authors' fp32). Exit status: 0 done, 2 bad input or config (the message says which
+file / key), 130 interrupted (the checkpoint is saved; continue with ``--resume``).
+``python -m uplift ...`` runs the same command.
 """
 
 from __future__ import annotations
@@ -31,12 +39,24 @@ _SHORTCUTS = {"epochs": "epochs", "steps_per_epoch": "steps_per_epoch",
               "max_steps": "max_steps", "batch_size": "batch_size", "lr": "lr",
               "weight_decay": "weight_decay", "ema": "ema", "device": "device",
               "workers": "num_workers", "seed": "seed", "train_split": "train_split",
-              "val_split": "val_split"}
+              "val_split": "val_split", "precision": "precision"}
+
+
+_FLAG_HELP = {
+    "precision": "= --set precision=...: fp32 (default, the authors'), bf16 (autocast), "
+                 "fp16 (CUDA, GradScaler)",
+    "val_split": "= --set val_split=...: the split validated on, which best.pt is "
+                 "selected on",
+}
+_WEIGHTS_HELP = ("weights file, or a run folder (the --out of train): its recipe's "
+                 "eval_weights, checkpoint.pt (the last weights; Human3.6M recipes, whose "
+                 "best.pt is selected on the test subjects) or best.pt (AMASS)")
 
 
 def _training_args(p: argparse.ArgumentParser, default_config: str) -> None:
     p.add_argument("--corpus", required=True, help="corpus folder (manifest.json + shards)")
-    p.add_argument("--out", required=True, help="output folder (checkpoint.pt, best.pt, ...)")
+    p.add_argument("--out", required=True, help="output folder (checkpoint.pt: the last "
+                   "weights; best.pt: the best validation on val_split; ...)")
     p.add_argument("--config", default=None,
                    help=f"recipe: {', '.join(RECIPES)} or a YAML file (default "
                         f"{default_config}; with --resume the run's own)")
@@ -49,9 +69,9 @@ def _training_args(p: argparse.ArgumentParser, default_config: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     for flag, key in _SHORTCUTS.items():
         kind = {"lr": float, "weight_decay": float, "ema": float, "device": str,
-                "train_split": str, "val_split": str}.get(flag, int)
+                "train_split": str, "val_split": str, "precision": str}.get(flag, int)
         p.add_argument("--" + flag.replace("_", "-"), type=kind, default=None,
-                       help=f"= --set {key}=...")
+                       help=_FLAG_HELP.get(flag, f"= --set {key}=..."))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -59,12 +79,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train on a corpus (AMASS pre-training by default)")
     _training_args(t, "amass_351")
-    t.add_argument("--init", help="start from the weights of this checkpoint")
+    t.add_argument("--init", help="start from the weights of this checkpoint file")
     f = sub.add_parser("finetune", help="fine-tune a pre-trained checkpoint")
     _training_args(f, "h36m_351_pt")
-    f.add_argument("--checkpoint", required=True, help="pre-trained checkpoint (.pt)")
+    f.add_argument("--checkpoint", required=True, help="pre-trained weights (.pt): "
+                   "checkpoint.pt (last) or best.pt (best validation on its val_split)")
     e = sub.add_parser("evaluate", help="the paper's evaluation protocol")
-    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     e.add_argument("--corpus", required=True)
     e.add_argument("--split", default="test")
     e.add_argument("--protocol", default="auto", choices=("auto", "h36m", "3dhp", "frames"))
@@ -79,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="report path without suffix (default: "
                    "next to the checkpoint, eval_<split>)")
     r = sub.add_parser("predict", help="3D poses from a 2D keypoint file or a corpus")
-    r.add_argument("--checkpoint", required=True)
+    r.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     r.add_argument("--input", required=True, help="VideoPose3D-style .npz or corpus folder")
     r.add_argument("--output", required=True, help=".npz to write")
     r.add_argument("--split", default="test", help="corpus split (corpus input)")
@@ -109,11 +130,12 @@ def _config(args: argparse.Namespace, default: str):
 
 
 def _train(args: argparse.Namespace) -> int:
+    from .checkpoint import WeightsInfo, weights_file
     from .train import train
 
     default = "h36m_351_pt" if args.command == "finetune" else "amass_351"
     cfg = _config(args, default)
-    init = args.checkpoint if args.command == "finetune" else args.init
+    init = weights_file(args.checkpoint) if args.command == "finetune" else args.init
     with warnings.catch_warnings():
         warnings.simplefilter("once")  # the synthetic-data notice once, not per read
         history = train(args.corpus, args.out, cfg, init=None if args.resume else init,
@@ -121,35 +143,52 @@ def _train(args: argparse.Namespace) -> int:
                         log=lambda line: print(line, flush=True), tensorboard=args.tensorboard,
                         note=lambda text: print(f"uplift: {text}", file=sys.stderr))
     if history:
-        best = history[-1]
-        print(f"done: {best['steps']} steps; outputs in {args.out}", file=sys.stderr)
+        out = Path(args.out)
+        print(f"done: {history[-1]['steps']} steps; outputs in {out}", file=sys.stderr)
+        if (out / "best.pt").is_file():
+            print(f"uplift: {out / 'best.pt'} is {WeightsInfo.of(out / 'best.pt').describe()}; "
+                  f"uplift evaluate --checkpoint {out} scores {weights_file(out).name} "
+                  f"(eval_weights: {cfg.eval_weights})", file=sys.stderr)
     return 0
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
+    from .checkpoint import (
+        WeightsInfo,
+        checkpoint_config,
+        checkpoint_joints,
+        load_checkpoint,
+        weights_file,
+    )
     from .evaluate import corpus_sequences, evaluate_sequences
     from .report import write_report
     from .training import resolve_device
 
     device = resolve_device(args.device)
-    model = load_checkpoint(args.checkpoint, str(device))
-    cfg = checkpoint_config(args.checkpoint)
+    weights = WeightsInfo.of(weights_file(args.checkpoint))
+    print(f"uplift: evaluating {weights.path}: {weights.describe()}", file=sys.stderr)
+    if weights.selected_by is not None and weights.split == args.split:
+        print(f"uplift: note: {weights.path} was selected on split {args.split!r}, the one "
+              "scored here, so these scores are not held out; the authors report the last "
+              "weights (checkpoint.pt)", file=sys.stderr)
+    model = load_checkpoint(weights.path, str(device))
+    cfg = checkpoint_config(weights.path)
     spec, strides = _spec(model, cfg, args.in_strides)
     seqs, joints = corpus_sequences(args.corpus, args.split)
     if not seqs:
         raise PipelineError(f"{args.corpus}: no clips in split {args.split!r}")
-    trained = checkpoint_joints(args.checkpoint)
+    trained = checkpoint_joints(weights.path)
     if trained.names != joints.names:
-        raise PipelineError(f"{args.checkpoint}: trained on joints {trained.names}; the corpus "
+        raise PipelineError(f"{weights.path}: trained on joints {trained.names}; the corpus "
                             f"has {joints.names}")
     annot3 = _corpus_config(args.corpus).get("annot3", "annot3")
     report = evaluate_sequences(model, seqs, spec, strides, joints, args.protocol,
                                 not args.no_flip, args.model_fps, args.batch_size, device,
                                 annot3=annot3)
-    report.update(checkpoint=str(args.checkpoint), corpus=str(args.corpus), split=args.split)
-    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"eval_{args.split}"
-    js, md = write_report(report, out, f"{Path(args.checkpoint).name} on {args.split}")
+    report.update(checkpoint=str(weights.path), weights=weights.describe(),
+                  corpus=str(args.corpus), split=args.split)
+    out = Path(args.out) if args.out else weights.path.parent / f"eval_{args.split}"
+    js, md = write_report(report, out, f"{weights.path.name} on {args.split}")
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)
     return 0
@@ -177,18 +216,19 @@ def _spec(model, cfg, strides):
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint
+    from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint, weights_file
     from .predict import predict_file
     from .training import resolve_device
 
     device = resolve_device(args.device)
-    model = load_checkpoint(args.checkpoint, str(device))
-    cfg = checkpoint_config(args.checkpoint)
+    path = weights_file(args.checkpoint)
+    model = load_checkpoint(path, str(device))
+    cfg = checkpoint_config(path)
     s_in = args.in_stride or (cfg.eval_stride if cfg and cfg.eval_stride else None) or \
         (min(cfg.in_strides) if cfg else None)
     spec, _ = _spec(model, cfg, [s_in])
     summary = predict_file(model, args.input, args.output, spec, s_in,
-                           checkpoint_joints(args.checkpoint), args.split, not args.no_flip,
+                           checkpoint_joints(path), args.split, not args.no_flip,
                            args.width, args.height, args.batch_size, device)
     print(json.dumps(summary))
     return 0

@@ -262,28 +262,47 @@ OPT_RUNS = {"amass351": (4e-5, 4e-6, 0.99, 6000), "short_decay": (4e-5, 4e-6, 0.
 OPT_VARS = ("w", "b", "tiny", "sparse")
 
 
-def run_optimizer(run: str, dtype: str, z: dict, opt_name: str = "authors"):
-    """Our optimiser of `opt_name`, built and stepped as the trainer does (``setup``'s
-    ``build_optimizer``, ``set_step_rates`` from the recipe's schedule), on their
-    variables and gradients; yields (step, params, optimiser) after each step."""
+def run_optimizer(run: str, dtype: str, z: dict, make=None, **keys):
+    """An optimiser stepped as the trainer steps it (``set_step_rates`` from the recipe's
+    schedule) on their variables and gradients; `make(module, cfg)` builds it (default
+    ``build_optimizer``); `keys`: more TrainConfig keys. Yields (step, cfg, module,
+    optimiser) after each step."""
     from uplift.train import set_step_rates
-    from uplift.training import build_optimizer
 
     lr, wd, rate, every = OPT_RUNS[run]
-    cfg = TrainConfig(lr=lr, weight_decay=wd, lr_decay=rate, steps_per_epoch=every,
-                      optimizer=opt_name)
+    cfg = TrainConfig(lr=lr, weight_decay=wd, lr_decay=rate, steps_per_epoch=every, **keys)
     tdt = getattr(torch, dtype)
     module = torch.nn.Module()
     for v in OPT_VARS:
         module.register_parameter(v, torch.nn.Parameter(torch.tensor(z["init_" + v],
                                                                      dtype=tdt)))
-    opt = build_optimizer(module, cfg)
+    if make is None:
+        from uplift.training import build_optimizer as make
+    opt = make(module, cfg)
     for k in range(20):
         set_step_rates(opt, cfg, k)
         for v in OPT_VARS:
             getattr(module, v).grad = torch.tensor(z["grad_" + v][k], dtype=tdt)
         opt.step()
         yield k, cfg, module, opt
+
+
+def trainers_optimizer(corpus: Path, out: Path):
+    """`make` for ``run_optimizer``: the optimiser ``uplift.training.setup`` builds for
+    the run's recipe (a tiny model on `corpus`), moved onto the module's parameters."""
+    from uplift.training import setup
+
+    def make(module, cfg):
+        small = dataclasses.replace(cfg, frames=9, out_stride=2, in_strides=(2, 4),
+                                    device="cpu", model=ModelConfig(
+                                        d_joint=8, d_temp=16, spatial_blocks=1,
+                                        temporal_blocks=1, heads=2, drop_path=0.0))
+        opt = setup(corpus, out / f"{cfg.steps_per_epoch}", small).opt
+        assert len(opt.param_groups) == 1
+        opt.param_groups[0]["params"] = list(module.parameters())
+        return opt
+
+    return make
 
 
 #: float64 runs: rounding only (their float64 run is reproduced exactly by float64 numpy);
@@ -293,20 +312,13 @@ OPT_RTOL = {"float64": 1e-12, "float32": 1e-6}
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("run", list(OPT_RUNS))
-def test_optimizer_steps_equal_their_tfa_adamw(run, dtype):
+def test_optimizer_steps_equal_their_tfa_adamw(run, dtype, parquet_corpus, tmp_path):
     """Variables, m and v after each of 20 steps and the rates of each step equal those of
     their tfa AdamW (epsilon 1e-8 on sqrt(v), decay first and not times lr, float32 rates
-    and betas), with the recipes' default optimiser."""
-    from uplift.optim import KerasAdamW
-
+    and betas), with the optimiser the trainer builds by default."""
     z = npz("authors_optimizer")
-    for k, _, module, opt in run_optimizer(run, dtype, z):
-        assert isinstance(opt, KerasAdamW) and TrainConfig().optimizer == "authors"
-        group = opt.param_groups[0]
-        # the schedule: float32 values, as theirs (1 ulp = 6e-8 relative)
-        assert group["lr"] == pytest.approx(z[f"{run}_{dtype}_lr"][k], rel=6e-8, abs=0)
-        assert group["weight_decay"] == pytest.approx(z[f"{run}_{dtype}_wd"][k], rel=6e-8,
-                                                      abs=0)
+    make = trainers_optimizer(parquet_corpus[0], tmp_path)
+    for k, _, module, opt in run_optimizer(run, dtype, z, make):
         for v in OPT_VARS:
             p = getattr(module, v)
             for got, key in ((p.detach(), v), (opt.state[p]["exp_avg"], "m_" + v),
@@ -314,11 +326,16 @@ def test_optimizer_steps_equal_their_tfa_adamw(run, dtype):
                 np.testing.assert_allclose(got.numpy(), z[f"{run}_{dtype}_{key}"][k],
                                            rtol=OPT_RTOL[dtype], atol=0,
                                            err_msg=f"step {k} {key}")
+        # the schedule: float32 values, as theirs (1 ulp = 6e-8 relative)
+        group = opt.param_groups[0]
+        assert group["lr"] == pytest.approx(z[f"{run}_{dtype}_lr"][k], rel=6e-8, abs=0)
+        assert group["weight_decay"] == pytest.approx(z[f"{run}_{dtype}_wd"][k], rel=6e-8,
+                                                      abs=0)
 
 
 def test_torch_adamw_stays_available_and_differs_from_theirs():
     z = npz("authors_optimizer")
-    *_, (k, cfg, module, opt) = run_optimizer("amass351", "float64", z, "torch")
+    *_, (k, cfg, module, opt) = run_optimizer("amass351", "float64", z, optimizer="torch")
     assert type(opt) is torch.optim.AdamW
     theirs = z["amass351_float64_tiny"][19]
     assert np.abs(module.tiny.detach().numpy() - theirs).max() > 1e-6  # their steps: 4e-5
@@ -433,12 +450,12 @@ def test_h36m_81_training_batches_draw_key_frames_as_theirs(parquet_corpus):
 
 
 def train_h36m(corpus: Path, out: Path, *extra: str) -> None:
-    """A tiny h36m_81 run of 2 epochs validated on S9 / S11 after each; lr 1.0 is absurd,
-    so epoch 2 is worse (AW-MPJPE about 15,000 m, then 32,000 m) and best.pt (epoch 1)
-    and checkpoint.pt hold different weights."""
+    """A tiny h36m_81 run of 2 epochs validated on S9 / S11 after each; lr 0.5 is absurd,
+    so epoch 2 is worse (AW-MPJPE about 840 m, then 1,500 m) and best.pt (epoch 1) and
+    checkpoint.pt hold different weights."""
     from uplift.cli import main
 
-    sets = [*TINY, "in_strides=[4, 8]", "val_interval=1", "lr=1.0", "loss_root=both", *extra]
+    sets = [*TINY, "in_strides=[4, 8]", "val_interval=1", "lr=0.5", *extra]
     args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
             "--epochs", "2", "--no-progress"]
     for s in sets:
@@ -446,41 +463,42 @@ def train_h36m(corpus: Path, out: Path, *extra: str) -> None:
     assert main(args) == 0
 
 
-def test_evaluate_scores_the_last_weights_of_human36m_runs(h36m_corpus, tmp_path, capsys):
-    """``uplift evaluate --checkpoint RUN`` of an h36m_81 run scores checkpoint.pt (the
-    last weights), says so, and gives the scores of checkpoint.pt given by name; best.pt
-    given by name is said to be selected on the test split it is scored on. A run with
-    ``eval_weights: best`` scores best.pt."""
-    from uplift.checkpoint import WeightsInfo
+def evaluate_report(given: Path, corpus: Path, out: Path, capsys) -> dict:
+    """The JSON report of ``uplift evaluate --checkpoint given`` (and its stderr)."""
     from uplift.cli import main
 
+    assert main(["evaluate", "--checkpoint", str(given), "--corpus", str(corpus),
+                 "--device", "cpu", "--out", str(out)]) == 0
+    report = json.loads(out.with_suffix(".json").read_text())
+    report["err"] = capsys.readouterr().err
+    return report
+
+
+def test_evaluate_scores_the_last_weights_of_human36m_runs(h36m_corpus, tmp_path, capsys):
+    """``uplift evaluate --checkpoint RUN`` of an h36m_81 run scores checkpoint.pt (the
+    last weights), says so, and gives the scores of checkpoint.pt given by name, not
+    those of best.pt; best.pt given by name is said to be selected on the test split it
+    is scored on; training says what best.pt is selected on. A run with ``eval_weights:
+    best`` scores best.pt."""
     run = tmp_path / "run"
     train_h36m(h36m_corpus, run)
     err = capsys.readouterr().err
-    assert "best.pt is selected by aw_mpjpe_mm on it" in err and "split 'test'" in err
-    assert "scores checkpoint.pt (eval_weights: last)" in err
-    best = WeightsInfo.of(run / "best.pt")
-    assert (best.selected_by, best.split, best.epoch) == ("aw_mpjpe_mm", "test", 1)
-    reports = {}
-    for name, given in (("run", run), ("last", run / "checkpoint.pt"),
-                        ("best", run / "best.pt")):
-        assert main(["evaluate", "--checkpoint", str(given), "--corpus", str(h36m_corpus),
-                     "--device", "cpu", "--out", str(tmp_path / name)]) == 0
-        reports[name] = json.loads((tmp_path / f"{name}.json").read_text())
-        reports[name]["err"] = capsys.readouterr().err
+    reports = {name: evaluate_report(given, h36m_corpus, tmp_path / name, capsys)
+               for name, given in (("run", run), ("last", run / "checkpoint.pt"),
+                                   ("best", run / "best.pt"))}
     assert reports["run"]["checkpoint"] == str(run / "checkpoint.pt")
-    assert "the last weights of the run (step 6)" in reports["run"]["err"]
     assert reports["run"]["results"] == reports["last"]["results"]
     assert reports["run"]["results"] != reports["best"]["results"]
-    assert "not held out" in reports["best"]["err"] and "not held out" not in \
-        reports["run"]["err"]
-    assert reports["best"]["weights"].startswith("the best validation's weights, selected by "
-                                                 "aw_mpjpe_mm on split "
-                                                 "'test'")
+    assert "the last weights of the run (step 6)" in reports["run"]["err"]
+    assert "not held out" in reports["best"]["err"]
+    assert "not held out" not in reports["run"]["err"]
+    assert reports["best"]["weights"] == ("the best validation's weights, selected by "
+                                          "aw_mpjpe_mm on split 'test' at epoch 1 (step 3)")
+    assert "best.pt is selected by aw_mpjpe_mm on it" in err and "split 'test'" in err
+    assert "scores checkpoint.pt (eval_weights: last)" in err
     other = tmp_path / "other"
     train_h36m(h36m_corpus, other, "eval_weights=best")
-    assert main(["evaluate", "--checkpoint", str(other), "--corpus", str(h36m_corpus),
-                 "--device", "cpu", "--out", str(tmp_path / "o")]) == 0
-    assert json.loads((tmp_path / "o.json").read_text())["checkpoint"] == str(other /
-                                                                             "best.pt")
+    capsys.readouterr()
+    assert evaluate_report(other, h36m_corpus, tmp_path / "o", capsys)["checkpoint"] == \
+        str(other / "best.pt")
     assert [load_recipe(n).eval_weights for n in RECIPES] == ["best", "last", "last", "last"]

@@ -19,6 +19,10 @@ Keras's hyper-variables are cast to it. The step count t is the optimiser's (Ker
 ``iterations``), not a parameter's: a parameter without a gradient at a step is left
 alone and later steps still use the global t.
 
+The update runs with torch's multi-tensor (foreach) ops per device and dtype, the
+operations in the order above (on this CPU 64 ms per step of the paper's 10.4 M
+parameters against torch AdamW's 28 ms; a step's forward and backward take seconds).
+
 Torch's ``AdamW`` cannot be configured to this: its eps would have to change every step
 and it counts steps per parameter. It stays available as the recipe key
 ``optimizer: torch`` (``uplift.train.set_step_rates`` hands it ``wd / lr``).
@@ -77,18 +81,29 @@ class KerasAdamW(torch.optim.Optimizer):
                 loss = closure()
         for group in self.param_groups:
             group["step"] += 1
+            batches: dict[tuple, list] = {}
             for p in group["params"]:
                 if p.grad is None:
                     continue
                 if p.grad.is_sparse:
                     raise RuntimeError("KerasAdamW does not take sparse gradients")
-                _update(p, p.grad, self.state[p], group)
+                state = self.state[p]
+                if not state:
+                    state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                    state["exp_avg_sq"] = torch.zeros_like(p,
+                                                           memory_format=torch.preserve_format)
+                lists = batches.setdefault((p.device, p.dtype), ([], [], [], []))
+                for dest, tensor in zip(lists, (p, p.grad, state["exp_avg"],
+                                                state["exp_avg_sq"]), strict=True):
+                    dest.append(tensor)
+            for (_, dtype), (params, grads, ms, vs) in batches.items():
+                _update(params, grads, ms, vs, *_scalars(group, dtype))
         return loss
 
 
 def _scalars(group: dict, dtype: torch.dtype) -> tuple[float, float, float, float, float]:
     """(wd, 1 - b1, 1 - b2, alpha, eps) of the group's current step, computed in the
-    parameter's floating dtype as Keras does (float16 / bfloat16 parameters: float32)."""
+    parameters' floating dtype as Keras does (float16 / bfloat16 parameters: float32)."""
     ftype = np.float64 if dtype == torch.float64 else np.float32
     t = ftype(group["step"])
     b1, b2 = ftype(group["betas"][0]), ftype(group["betas"][1])
@@ -98,15 +113,23 @@ def _scalars(group: dict, dtype: torch.dtype) -> tuple[float, float, float, floa
             float(alpha), float(ftype(group["eps"])))
 
 
-def _update(p: torch.Tensor, grad: torch.Tensor, state: dict, group: dict) -> None:
-    """One step of parameter `p` (in place): decay, moments, Keras's Adam update."""
-    if not state:
-        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-    m, v = state["exp_avg"], state["exp_avg_sq"]
-    wd, c1, c2, alpha, eps = _scalars(group, p.dtype)
+def _update(params: list[torch.Tensor], grads: list[torch.Tensor], ms: list[torch.Tensor],
+            vs: list[torch.Tensor], wd: float, c1: float, c2: float, alpha: float,
+            eps: float) -> None:
+    """One step of parameters of one device and dtype, in place, with torch's multi-tensor
+    (foreach) ops: decay, moments, Keras's Adam update (the module docstring's lines, in
+    that order of operations)."""
     if wd:
-        p.sub_(p * wd)
-    m.add_((grad - m) * c1)
-    v.add_((grad * grad - v) * c2)
-    p.sub_(m * alpha / (v.sqrt() + eps))
+        torch._foreach_sub_(params, torch._foreach_mul(params, wd))      # w -= wd w
+    diff = torch._foreach_sub(grads, ms)
+    torch._foreach_mul_(diff, c1)
+    torch._foreach_add_(ms, diff)                                        # m += (g - m) c1
+    square = torch._foreach_mul(grads, grads)
+    torch._foreach_sub_(square, vs)
+    torch._foreach_mul_(square, c2)
+    torch._foreach_add_(vs, square)                                      # v += (g^2 - v) c2
+    denom = torch._foreach_sqrt(vs)
+    torch._foreach_add_(denom, eps)
+    update = torch._foreach_mul(ms, alpha)
+    torch._foreach_div_(update, denom)
+    torch._foreach_sub_(params, update)                       # w -= m alpha / (sqrt(v) + eps)

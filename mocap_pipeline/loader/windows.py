@@ -134,11 +134,12 @@ def lockstep_draws(seed: int, positions: np.ndarray, spec: WindowSpec) -> Keyfra
     the same 32-bit word, so the window at position k gets word k of ``default_rng(seed)``
     in both draws: a pure function of k (``pcg64_words32``), so that a batch, a resumed
     run and a worker draw the same. What it leaves out: numpy rejects a word and takes the
-    next when ``(word * count) mod 2^32 < 2^32 mod count`` (at most 6 of the 2^32 words
-    for these counts); from the first window where only one of their generators does so,
-    theirs run one word apart for the rest of the run (then the two draws are
-    independent), where these stay in step. ConfigError when `spec` has several strides
-    and s_in = s_out for one (``lockstep_supported``).
+    next when ``(word * count) mod 2^32 < 2^32 mod count``; at h36m_81 only one of their
+    generators does so for word 0 (when the next word draws s_in = 4) and for word
+    3435973837 (s_in = 20), 3.1e-10 per window, so about one run in 18 of 120 epochs
+    (184 M windows) meets one; from there on their generators run a word apart (the two
+    draws then independent), where these stay in step. ConfigError when `spec` has
+    several strides and s_in = s_out for one (``lockstep_supported``).
 
     Parameters
     ----------

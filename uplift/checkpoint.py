@@ -55,8 +55,9 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict[str, Any]:
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
-    """The evaluated model of a ``checkpoint.pt`` / ``best.pt`` (the EMA weights when the
-    run kept an EMA)."""
+    """The evaluated model of a ``checkpoint.pt`` (the last weights) or ``best.pt`` (the
+    best validation's, on its run's ``val_split``: ``WeightsInfo``); the EMA weights when
+    the run kept an EMA."""
     ckpt = read_checkpoint(path, device)
     model = UpliftUpsample(model_config(ckpt["model_config"]))
     model.load_state_dict(ckpt["model"])

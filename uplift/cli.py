@@ -2,7 +2,7 @@
 
     uplift train --config amass_351 --corpus amass_corpus --out runs/pt
     uplift train --out runs/pt --corpus amass_corpus --resume        # after Ctrl-C / a crash
-    uplift finetune --checkpoint runs/pt/best.pt --corpus h36m_corpus --out runs/ft
+    uplift finetune --checkpoint runs/pt/best.pt --corpus h36m_corpus --out runs/ft  # AMASS val
     uplift evaluate --checkpoint runs/ft --corpus h36m_corpus --split test
     uplift predict --checkpoint runs/ft --input data_2d_h36m_cpn_ft_h36m_dbb.npz \\
         --output poses_3d.npz

@@ -236,8 +236,9 @@ class _EpochBar:
 def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = None,
               writer: Any = None) -> dict[str, Any]:
     """The end of epoch `epoch`: validation (every ``val_interval`` epochs and at the end)
-    of the evaluated weights (the EMA when kept), ``best.pt``, the history row (returned;
-    also in ``history.json``), ``checkpoint.pt``, the log line and TensorBoard scalars.
+    of the evaluated weights (the EMA when kept), ``best.pt`` (selected on
+    ``cfg.val_split``), the history row (returned; also in ``history.json``),
+    ``checkpoint.pt``, the log line and TensorBoard scalars.
 
     Parameters
     ----------
@@ -355,7 +356,8 @@ def pretrain(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | Non
              val_split: str | None = None, **kwargs: Any) -> list[dict]:
     """``train`` with the given splits (default: the config's, ``train`` / ``val``); the
     default config is ``TrainConfig()`` (the AMASS recipe). Writes ``checkpoint.pt``,
-    ``best.pt`` and ``history.json`` to `out_dir`; returns the per-epoch history.
+    ``best.pt`` (selected on `val_split`) and ``history.json`` to `out_dir`; returns the
+    per-epoch history.
 
     Parameters
     ----------
@@ -379,7 +381,8 @@ def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path
 
     Parameters
     ----------
-    checkpoint : str or Path, the pre-trained ``checkpoint.pt`` / ``best.pt``
+    checkpoint : str or Path, the pre-trained ``checkpoint.pt`` (last weights) /
+        ``best.pt`` (best on the pre-training's val split)
     corpus_dir, out_dir : as for ``train``
     cfg : TrainConfig or None (None: ``h36m_351_pt``)
     val_split : str, the split validated and selected on

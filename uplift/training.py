@@ -195,7 +195,8 @@ def build_model(cfg: TrainConfig, spec: WindowSpec, num_joints: int,
     cfg : TrainConfig (its ``model`` and window keys)
     spec : WindowSpec of the training windows (tokens M)
     num_joints : joints J of the corpus
-    init : a ``checkpoint.pt`` / ``best.pt`` to start from, or None
+    init : a ``checkpoint.pt`` (last weights) / ``best.pt`` (best on its run's
+        ``val_split``) to start from, or None
     """
     if init is None:
         mcfg = copy.deepcopy(cfg.model)

@@ -42,6 +42,7 @@ from uplift.data import StreamBatches, WindowStream, batch_diversity
 from uplift.model import ModelConfig, UpliftUpsample, num_parameters
 from uplift.recipe import TrainConfig, load_recipe
 from uplift.train import baseline_scores, train, train_step
+from uplift.training import build_optimizer
 
 CORPUS_CONFIG = """
 input: amass
@@ -127,7 +128,7 @@ def model_speed(tokens: int, batch: int, steps: int, threads: int) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = UpliftUpsample(ModelConfig(tokens=tokens))
-    opt = torch.optim.AdamW(model.parameters(), lr=4e-5, weight_decay=0.1)
+    opt = build_optimizer(model, TrainConfig())  # the trainer's: the authors' AdamW
     x = torch.randn(batch, tokens, 17, 2)
     mask = torch.zeros(batch, tokens, dtype=torch.bool)
     mask[:, ::2] = True

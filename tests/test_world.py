@@ -549,7 +549,9 @@ def test_fresh_views_of_whole_sequences(world_corpora, fmt):
         placement = Placement(camera, float(sample["view_yaw_rad"]),
                               sample["view_offset_m"].numpy(), 0, n)
         j3d, _ = project_view(clip.joints_3d_world.astype(np.float64), placement)
-        frames = [min(max(centre + o, 0), n - 1) for o in range(-40, 41, 2)]
+        grid = [centre + o for o in range(-40, 41, 2)]  # the authors' edge padding:
+        inside = [g for g in grid if 0 <= g < n]        # first / last in-range grid frame
+        frames = [min(max(g, inside[0]), inside[-1]) for g in grid]
         root = j3d[frames, 0].astype(np.float32)
         want = root * np.float32(-1 if bool(sample["flipped"]) else 1) ** np.array(
             [1, 0, 0], np.float32)
@@ -580,7 +582,9 @@ def test_a_window_no_attempt_places_gets_the_fallback_view(world_corpora):
         n = clip.num_frames
         placement = Placement(camera, 0.0, batch["view_offset_m"][k].numpy(), 0, n)
         j3d, j2d = project_view(clip.joints_3d_world.astype(np.float64), placement)
-        frames = [min(max(centre + o, 0), n - 1) for o in range(-40, 41, 2)]
+        grid = [centre + o for o in range(-40, 41, 2)]  # the authors' edge padding:
+        inside = [g for g in grid if 0 <= g < n]        # first / last in-range grid frame
+        frames = [min(max(g, inside[0]), inside[-1]) for g in grid]
         # every joint in front and inside the image with the corpus's 10 px margin
         assert (j3d[frames, :, 2] > 0.5).all()
         assert ((j2d[frames] >= 10) & (j2d[frames] <= [camera.width - 10,

@@ -12,17 +12,18 @@ floor region puts a standing subject's root.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ..cameras import Rig
+# one copy of the depth range and shares, beside the rig (the loader's views use them too)
+from ..cameras.depth import ROOT_HEIGHT_M, depth_against, rig_depth_range, share
+
+__all__ = ["REPORT_WINDOWS", "ROOT_HEIGHT_M", "depth_against", "rig_depth_range",
+           "window_padding"]
 
 #: window lengths the report prints (the paper's two models: N = 81 and N = 351)
 REPORT_WINDOWS = (81, 351)
-#: pelvis height (m) of a standing subject, at which the rig's depth range is taken
-ROOT_HEIGHT_M = 0.9
 
 
 def _ramp_sum(peak: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -51,29 +52,5 @@ def window_padding(starts: np.ndarray, stops: np.ndarray, sequence_frames: np.nd
     ends = _ramp_sum(half - s, length) + _ramp_sum(half - (total - e), length)
     frames = int(length.sum()) * window
     return {"windows": int(length.sum()), "window_frames": frames,
-            "sequence_ends": _share(int(ends.sum()), frames),
-            "clip_cuts": _share(int((padded - ends).sum()), frames)}
-
-
-def _share(part: int, whole: int) -> float:
-    return round(part / whole, 6) if whole else 0.0
-
-
-def rig_depth_range(rig: Rig, root_height_m: float = ROOT_HEIGHT_M) -> tuple[float, float]:
-    """(lo, hi) metres: camera depths of the rig's floor region at root height, over all
-    cameras (depth is linear in the point, so the region's corners bound it)."""
-    lo, hi = rig.region.lo_m, rig.region.hi_m
-    corners = np.array([[x, y, root_height_m] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
-    depth = np.concatenate([camera.world_to_camera(corners)[:, 2] for camera in rig])
-    return float(depth.min()), float(depth.max())
-
-
-def depth_against(depth_m: np.ndarray, bounds: Sequence[float]) -> dict[str, Any]:
-    """Shares of root depths (N,) metres below, inside and above bounds (lo, hi)."""
-    depth = np.asarray(depth_m, dtype=np.float64)
-    lo, hi = float(bounds[0]), float(bounds[1])
-    count = max(len(depth), 1)
-    below, above = int((depth < lo).sum()), int((depth > hi).sum())
-    return {"range_m": [round(lo, 4), round(hi, 4)], "below": _share(below, count),
-            "inside": _share(len(depth) - below - above, count),
-            "above": _share(above, count)}
+            "sequence_ends": share(int(ends.sum()), frames),
+            "clip_cuts": share(int((padded - ends).sum()), frames)}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -13,7 +14,7 @@ from ..cameras import mirror_points, normalize_pixels
 from ..errors import ConfigError
 from .corpus import Corpus
 from .prepared import PreparedCache
-from .views import FreshViews
+from .views import FreshViews, window_tensors
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 # ---------------------------------------------------------------------- the dataset
@@ -34,11 +35,20 @@ class PoseWindows(Dataset):
     flip : str, "none", "random" (half of the samples, seeded) or "always": mirrored samples
     centre_stride : int, frames between the centres of consecutive samples of a clip
     seed : int, the seed of every draw (s_in, phase, flip, fresh views)
-    views : str, "stored" (the corpus's views) or "fresh" (``keep_world`` corpora: a view
-        drawn from the corpus's rig for each sample and epoch, ``loader.views``; samples
-        then also hold ``view_camera`` (rig camera index, -1: no placement found, the
-        stored view), ``view_yaw_rad`` (rad) and ``view_offset_m`` (3,) metres, the
-        placement of the window's world joints, as ``placement.Placement`` has them)
+    views : str, "stored" (the corpus's views) or "fresh" (a view drawn from the corpus's
+        rig for each sample and epoch from its world joints, ``loader.views``; samples
+        then also hold ``view_camera`` (rig camera index), ``view_yaw_rad`` (rad),
+        ``view_offset_m`` (3,) m (the placement of the window's world joints, as
+        ``placement.Placement`` has them; 0 for the authors rule), ``view_unplaced``
+        (bool: no in_view candidate fitted, the fallback was used) and
+        ``view_root_depth_m`` (m, the root depth of the centre frame)); no stored view,
+        2D or camera is read
+    view_rule : str, fresh views: "in_view" (default) or "authors" (``loader.views``)
+    view_root_depth_m : (float, float) or None, m, fresh in_view views: every frame's root
+        depth range (None: the rig's own, ``cameras.depth.rig_depth_range``)
+    view_device : str or torch.device, where fresh views are computed ("cpu", "cuda"):
+        their tensors (pose_2d, pose_3d, root_3d) are returned on it
+    view_dtype : torch.float32 (default) or torch.float64, the dtype they are computed in
 
     ``ds[i]`` builds one sample (the reference); ``ds.batch(indices)`` builds a batch (B,
     ...) of the same samples at once with vectorised gathers (what ``make_loader`` uses);
@@ -47,7 +57,10 @@ class PoseWindows(Dataset):
 
     def __init__(self, corpus: Corpus, spec: WindowSpec = WindowSpec(), train: bool = True,
                  flip: str = "none", centre_stride: int = 1, seed: int = 0,
-                 views: str = "stored") -> None:
+                 views: str = "stored", *, view_rule: str = "in_view",
+                 view_root_depth_m: tuple[float, float] | None = None,
+                 view_device: str | torch.device = "cpu",
+                 view_dtype: torch.dtype = torch.float32) -> None:
         if flip not in ("none", "random", "always"):
             raise ConfigError(f"flip must be none, random or always, got {flip!r}")
         if views not in ("stored", "fresh"):
@@ -56,7 +69,9 @@ class PoseWindows(Dataset):
             raise ConfigError("views='fresh' needs the world joints: open the corpus with "
                               "Corpus(..., world=True)")
         self.corpus, self.spec, self.train, self.flip = corpus, spec, train, flip
-        self.views = FreshViews.of_corpus(corpus.folder, corpus.manifest, corpus.root) \
+        self.views = FreshViews.of_corpus(
+            corpus.folder, corpus.manifest, corpus.root, rule=view_rule,
+            root_depth_m=view_root_depth_m, device=view_device, dtype=view_dtype) \
             if views == "fresh" else None
         self.seed, self.epoch = seed, 0
         if not train:  # evaluation centres are output frames: key-frames then lie on the grid
@@ -108,6 +123,8 @@ class PoseWindows(Dataset):
             return self.batch(index)
         if not 0 <= index < len(self):
             raise IndexError(index)
+        if self.views is not None:  # one window of the batched views: the same values
+            return {k: v[0] for k, v in self.batch([index]).items()}
         si, ci, centre = self.locate(index)
         shard = self.corpus.shards[si]
         arrays = self.corpus.shard_arrays(si)
@@ -125,20 +142,8 @@ class PoseWindows(Dataset):
         grid, idx = window_indices(centre, hi - lo, self.spec)
         j2d, j3d, cam = (arrays["joints_2d"][lo + idx], arrays["joints_3d_camera"][lo + idx],
                          arrays["camera"][clip])
-        extra = {}
-        if self.views is not None:
-            world = arrays["joints_3d_world"][lo + idx].astype(np.float64)[None]
-            view = self.views.draw(world, self.seed, self.epoch, np.array([index]))
-            if view.fresh[0]:
-                p3d, p2d = self.views.project(world, view)
-                j3d, j2d = p3d[0].astype(np.float32), p2d[0].astype(np.float32)
-                cam = self.views.intrinsics[view.camera[0]]
-            extra = {"view_camera": torch.tensor(int(view.camera[0])),
-                     "view_yaw_rad": torch.tensor(float(view.yaw_rad[0]), dtype=torch.float64),
-                     "view_offset_m": torch.as_tensor(view.offset_m[0])}
-        sample = self._sample(j2d, j3d, cam, grid, centre, s_in, phase, flip,
-                              int(self._clip_base[si] + ci))
-        return {**sample, **extra}
+        return self._sample(j2d, j3d, cam, grid, centre, s_in, phase, flip,
+                            int(self._clip_base[si] + ci))
 
     def _sample(self, j2d, j3d, cam, grid, centre, s_in, phase, flip, clip_number):
         """One window from its frames' pixels j2d (M, J, 2) and camera-frame joints j3d
@@ -171,24 +176,39 @@ class PoseWindows(Dataset):
         b = self.batch(indices)
         return [{k: v[i] for k, v in b.items()} for i in range(len(indices))]
 
-    def batch(self, indices: Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
+    @property
+    def mirrors_world(self) -> bool:
+        """True when a flip mirrors the world window before its view is drawn (fresh
+        views, authors rule), so a flipped row must come from ``batch(..., flip=)``, not
+        from mirroring a batch's tensors."""
+        return self.views is not None and self.views.rule.rule == "authors"
+
+    def batch(self, indices: Sequence[int] | np.ndarray,
+              flip: Sequence[bool] | np.ndarray | None = None) -> dict[str, torch.Tensor]:
         """Samples ``indices`` (B,) at once, in that order: the same tensors as
         ``ds[i]`` stacked (``pose_2d`` (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d``
         (B, M, J, 3) metres, ``root_3d`` (B, M, 3) metres, ``camera`` (B, 6), ``in_stride``,
         ``clip``, ``frame`` (B,) int64, ``flipped`` (B,) bool). Fastest when the indices
-        are sorted (then each shard's samples are one contiguous block of the output)."""
+        are sorted (then each shard's samples are one contiguous block of the output).
+        flip: (B,) bool, which samples are mirrored, instead of the dataset's ``flip``
+        draws (a sample may then appear twice, plain and mirrored, under one view)."""
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if len(idx) and (idx.min() < 0 or idx.max() >= len(self)):
             raise IndexError(f"sample index out of range 0..{len(self) - 1}")
+        if flip is not None:
+            flip = np.asarray(flip, dtype=bool).reshape(-1)
+            if flip.shape != idx.shape:
+                raise ValueError(f"flip has {flip.size} values for {idx.size} samples")
         entry = np.searchsorted(self._starts, idx, side="right") - 1
         shard = self._e_shard[entry]
         if len(idx) > 1 and (np.diff(shard) < 0).any():  # build shard-sorted, then reorder
             order = np.argsort(shard, kind="stable")
-            out = self.batch(idx[order])
+            out = self.batch(idx[order], None if flip is None else flip[order])
             inverse = torch.from_numpy(np.argsort(order))
-            return {k: v[inverse] for k, v in out.items()}
+            return {k: v[inverse.to(v.device)] for k, v in out.items()}
         centre = (idx - self._starts[entry]) * self.centre_stride
-        s_in, phase, flip = self._draws(idx, centre)
+        s_in, phase, drawn = self._draws(idx, centre)
+        flip = drawn if flip is None else flip
         grid = centre[:, None] + self.spec.offsets()[None]                  # (B, M)
         frame = np.clip(grid, 0, self._e_len[entry][:, None] - 1)
         mask = (grid - phase[:, None]) % s_in[:, None] == 0
@@ -232,7 +252,7 @@ class PoseWindows(Dataset):
         at non-key-frames)."""
         b, m = frame.shape
         nj = len(self.corpus.joint_names)
-        mirrored = self.flip != "none"
+        mirrored = self.flip != "none" or bool(flip.any())
         fidx = self._e_start[entry][:, None] + frame                         # (B, M)
         frames = self._e_shard_frames[entry][:, None]
         if mirrored:
@@ -253,47 +273,42 @@ class PoseWindows(Dataset):
         return dict(zip(("pose_2d", "pose_3d", "root_3d", "camera"), tensors, strict=True))
 
     def _fresh(self, idx: np.ndarray, entry: np.ndarray, shard: np.ndarray,
-               frame: np.ndarray, mask: np.ndarray, flip: np.ndarray) -> dict[str, np.ndarray]:
-        """A shard-sorted batch with views drawn afresh (``views``); windows that no
-        placement fits keep their stored view."""
+               frame: np.ndarray, mask: np.ndarray, flip: np.ndarray) -> dict[str, Any]:
+        """A shard-sorted batch with views drawn afresh (``views``) from the world joints
+        alone (nothing else of the corpus is read), on the views' device. Flipped samples
+        are gathered with left and right joints swapped; the authors rule then mirrors the
+        world, the in_view rule the image (``window_tensors``)."""
+        views = self.views
+        frames = self._world_frames(entry, shard, frame, flip)
+        world_flip = flip if self.mirrors_world else None
+        drawn = views.draw_frames(frames, self.seed, self.epoch, idx, world_flip,
+                                  scratch=True)
+        out: dict[str, Any] = window_tensors(drawn, self.corpus.root, mask,
+                                             None if self.mirrors_world else flip)
+        camera = drawn.camera.cpu()
+        return out | {"camera": torch.from_numpy(views.intrinsics[camera.numpy()]),
+                      "view_camera": camera, "view_yaw_rad": drawn.yaw_rad.cpu(),
+                      "view_offset_m": drawn.offset_m.cpu(),
+                      "view_unplaced": ~drawn.placed.cpu(),
+                      "view_root_depth_m": out["root_3d"][:, frame.shape[1] // 2, 2].cpu()}
+
+    def _world_frames(self, entry: np.ndarray, shard: np.ndarray, frame: np.ndarray,
+                      flip: np.ndarray) -> np.ndarray:
+        """(B, M, 3, J) float32 world x, y, z (m) of a shard-sorted batch's grid frames
+        ``frame`` (B, M) (clip frame indices, edge padding done); rows ``flip`` with their
+        left and right joints swapped."""
         b, m = frame.shape
-        nj = len(self.corpus.joint_names)
-        j2d = np.empty((b, m, nj, 2), np.float32)
-        j3d = np.empty((b, m, nj, 3), np.float32)
-        world = np.empty((b, m, nj, 3), np.float64)
-        camera = np.empty((b, 6), np.float32)
+        out = np.empty((b, m, 3, len(self.corpus.joint_names)), np.float32)
+        mirrored = bool(flip.any())
         cuts = np.flatnonzero(np.diff(shard)) + 1
         for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
-            arrays = self.corpus.shard_arrays(int(shard[a]))
-            rows = self._e_row[entry[a:z]]
-            fidx = arrays["offsets"][rows][:, None] + frame[a:z]
-            world[a:z] = arrays["joints_3d_world"][fidx]
-            j2d[a:z], j3d[a:z] = arrays["joints_2d"][fidx], arrays["joints_3d_camera"][fidx]
-            camera[a:z] = arrays["camera"][rows]
-        views = self.views.draw(world, self.seed, self.epoch, idx)
-        fresh = views.fresh
-        p3d, p2d = self.views.project(world, views)
-        j3d[fresh], j2d[fresh] = p3d[fresh], p2d[fresh]       # float64 -> float32, as stored
-        camera[fresh] = self.views.intrinsics[views.camera[fresh]]
-        out = _windows(j2d, j3d, camera, mask, flip, self.corpus.root, self.corpus.flip_perm)
-        out.update(view_camera=views.camera, view_yaw_rad=views.yaw_rad,
-                   view_offset_m=views.offset_m)
+            prep = self._prepared.get_world(self.corpus, int(shard[a]), mirrored)
+            fidx = prep.offsets[self._e_row[entry[a:z]]][:, None] + frame[a:z]
+            if mirrored:
+                fidx += prep.frames * flip[a:z, None]
+            # in range by construction (see _gather)
+            np.take(prep.frames_xyz, fidx, axis=0, out=out[a:z], mode="clip")
         return out
-
-
-def _windows(j2d: np.ndarray, j3d: np.ndarray, camera: np.ndarray, mask: np.ndarray,
-             flip: np.ndarray, root_joint: int, flip_perm: np.ndarray) -> dict[str, np.ndarray]:
-    """Windows from their frames (``_sample``'s arithmetic on a batch): j2d (B, M, J, 2)
-    pixels, j3d (B, M, J, 3) camera metres, camera (B, 6), all float32."""
-    p2d = normalize_pixels(j2d, camera[:, 4, None, None], camera[:, 5, None, None])
-    root = j3d[:, :, root_joint].copy()
-    p3d = j3d - root[:, :, None]
-    if flip.any():
-        f = np.flatnonzero(flip)
-        p2d[f], p3d[f] = mirror_points(p2d[f], flip_perm), mirror_points(p3d[f], flip_perm)
-        root[f] = mirror_points(root[f])
-    p2d[~mask] = 0.0
-    return {"pose_2d": p2d, "pose_3d": p3d, "root_3d": root, "camera": camera}
 
 
 def _buffer(shape: tuple[int, ...], shared: bool) -> tuple[torch.Tensor, np.ndarray]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -69,22 +70,64 @@ def prepare_shard(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarra
     return PreparedShard(offsets, camera, rel, base, norm2d, mirrored)
 
 
+@dataclass
+class PreparedWorld:
+    """The world joints of one shard as planes, for gathers of fresh-view windows.
+
+    offsets: (n + 1,) int64 frame offsets of the clips. frames_xyz: (F, 3, J) float32,
+    per frame the world x, y, z (m) of every joint (one gather row per frame, the
+    coordinates apart); with ``mirrored`` (2F, 3, J): frames F.. hold the same frames with
+    the left and right joints swapped (nothing negated: the view rule mirrors).
+    """
+
+    offsets: np.ndarray
+    frames_xyz: np.ndarray
+    mirrored: bool
+
+    @property
+    def frames(self) -> int:
+        return int(self.offsets[-1])
+
+
+def prepare_world(arrays: dict[str, np.ndarray], flip_perm: np.ndarray,
+                  mirrored: bool) -> PreparedWorld:
+    """The PreparedWorld of one shard's arrays (``Corpus.shard_arrays`` of a corpus opened
+    with ``world=True``: ``joints_3d_world`` (F, J, 3) m, ``offsets`` (n + 1,)); with
+    ``mirrored`` also the frames with left / right joints swapped (``flip_perm`` (J,))."""
+    world = arrays["joints_3d_world"]
+    if mirrored:
+        world = np.concatenate([world, world[:, flip_perm]])
+    frames = np.ascontiguousarray(world.transpose(0, 2, 1), dtype=np.float32)
+    return PreparedWorld(arrays["offsets"], frames, mirrored)
+
+
 class PreparedCache:
-    """The last ``size`` PreparedShards (LRU), built from the corpus on first use; the
-    corpus's own cache of raw arrays is bypassed (``keep=False``), so memory holds one
-    copy per shard: about 1.04 times the raw frames, twice that with mirrored frames."""
+    """The last ``size`` PreparedShards / PreparedWorlds (LRU), built from the corpus on
+    first use; the corpus's own cache of raw arrays is bypassed (``keep=False``), so
+    memory holds one copy per shard: about 1.04 times the raw frames, twice that with
+    mirrored frames."""
 
     def __init__(self, size: int) -> None:
         self.size = size
-        self._items: OrderedDict[tuple[int, bool], PreparedShard] = OrderedDict()
+        self._items: OrderedDict[tuple[int, bool, bool], PreparedShard | PreparedWorld] = \
+            OrderedDict()
 
     def get(self, corpus, index: int, mirrored: bool) -> PreparedShard:
-        key = (index, mirrored)
+        """The stored views of shard ``index``, mirrored frames too when ``mirrored``."""
+        return self._get(corpus, index, mirrored, False)
+
+    def get_world(self, corpus, index: int, mirrored: bool) -> PreparedWorld:
+        """The world planes of shard ``index``, joint-swapped frames too when ``mirrored``."""
+        return self._get(corpus, index, mirrored, True)
+
+    def _get(self, corpus, index: int, mirrored: bool, world: bool) -> Any:
+        key = (index, mirrored, world)
         if key in self._items:
             self._items.move_to_end(key)
             return self._items[key]
-        prepared = prepare_shard(corpus.shard_arrays(index, keep=False), corpus.root,
-                                 corpus.flip_perm, mirrored)
+        arrays = corpus.shard_arrays(index, keep=False)
+        prepared = prepare_world(arrays, corpus.flip_perm, mirrored) if world else \
+            prepare_shard(arrays, corpus.root, corpus.flip_perm, mirrored)
         self._items[key] = prepared
         while len(self._items) > self.size:
             self._items.popitem(last=False)

@@ -1,93 +1,97 @@
-"""Views drawn afresh for every window and pass, from the world joints a ``keep_world:
-true`` corpus stores (as the authors draw one of the Human3.6M cameras per window).
+"""Views drawn afresh for every window and pass, from the world joints a corpus stores
+(``keep_world: true``: placed for its stored views; world corpora: the sequence as
+recorded), by one of two rules (``view_rule``):
 
-A window's world joints (its M grid frames, z-up metres, as stored: already placed for the
-stored view) are placed again by the pipeline's rule (``placement``): turned by a yaw about
-the vertical line through the centre of the root's x-y bounding box, that centre moved to
-a floor point, and accepted only when every joint of every grid frame is more than
-``near_m`` in front of the camera and inside the image with ``margin_px`` to spare (with
-and without lens distortion: ``Camera.visible``). Where the floor point may be follows
-the corpus's ``placement.method``: ``region`` (inside the rig's region, the root path
-within the region grown by ``root_slack_m``) or ``view`` (anywhere, with every frame's
-root depth in [``min_root_depth_m``, ``max_root_depth_m``]; points are drawn in the
-camera's field of view at those depths, not from the pipeline's exact offset polygons).
-Each attempt draws a camera of the rig and a yaw, then ``candidates`` floor points checked
-on a few frames; up to ``max_retries`` attempts. A window no attempt places keeps its stored view.
+- ``authors`` (the authors' AMASS pre-training): one of the rig's cameras (Human3.6M: the
+  28 subject-camera pairs) drawn uniformly, the world joints projected as they are, with
+  no placement step; ``x/z`` and ``y/z`` are clamped to [-1, 1] before the lens
+  distortion, nothing tests ``z > 0``, joints outside the image are kept. A flip mirrors
+  the world window (left / right joints swapped, world x negated) and projects it
+  through the same camera.
+- ``in_view`` (the default): the window alone is placed by the pipeline's rule: turned
+  by a yaw about the vertical line through the centre of its root path's x-y bounding
+  box, that centre moved to a floor point, and accepted when every joint of every grid
+  frame is in front of ``near_m`` and inside the image with ``margin_px`` to spare, with
+  and without the lens (``Camera.visible``), and every frame's root depth lies in
+  ``root_depth_m`` (default: the rig's own range, ``cameras.depth.rig_depth_range``,
+  3.06-7.33 m for Human3.6M). Floor points follow the corpus's ``placement.method``:
+  ``region`` (inside the rig's region, the root path within ``root_slack_m`` of it) or
+  ``view`` (in the camera's field of view at a floor distance in the depth range).
+  Each of ``attempts`` attempts draws a camera and a yaw, then ``candidates`` floor
+  points; the first candidate in that order that fits is taken. A window that no
+  candidate fits (a 10 m walk cannot stay 3-7 m from a camera) gets the candidate
+  with the largest worst slack (``view_rules.worst_slack``: the least, in metres, of
+  the near-plane and pinhole image-bound margins of the coarse frames' joints and the
+  depth-range margins of every frame's root), so some of its joints leave the image;
+  it is counted (``view_unplaced`` of a batch, ``ViewTally`` in training).
 
-The draws are a pure function of (seed, epoch, sample index) (``windows.sample_words``),
-so a batch and the samples one by one get the same views, and each epoch new ones. The
-accepted placement is applied as ``placement.apply_placement`` does (its yaw matrix, one
-window at a time in one matmul) and projected with the camera's own ``world_to_camera`` /
-``project`` (what ``projection.project_view`` calls), so a view equals the pipeline's
-projection of that placement (tested against ``project_view``).
+The draws are a pure function of (seed, pass, window) (``windows.sample_words``), so a
+batch equals its windows one by one and a resumed run draws what the uninterrupted one
+did. ``view_rules`` is the per-window NumPy reference, ``view_batch`` the batched torch
+path (CPU or CUDA) the loader uses; tests compare the two.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import torch
 
 from ..cameras import Rig
-from ..config import PlacementConfig
+from ..cameras.depth import depth_against, rig_depth_range
 from ..convert import load_pipeline_rig
 from ..errors import ConfigError
-from ..placement import yaw_matrix
-from .windows import sample_words, uniform
+from .view_batch import BatchViews, Draws, RigTensors, Scratch, views_batch
+from .view_rules import (
+    FLOOR_RULES,
+    VIEW_RULES,
+    ViewRule,
+    WindowView,
+    authors_window,
+    in_view_window,
+)
 
-#: first random stream of the view draws (streams 1-3 are stride, phase and flip)
-_FIRST_STREAM = 16
-
-
-@dataclass
-class Views:
-    """Views of B windows. camera: (B,) int64 index into the rig's cameras, -1 where no
-    placement was found (the stored view is used). yaw_rad: (B,) float64, about world +z.
-    offset_m: (B, 3) float64 floor translation after the turn (z = 0)."""
-
-    camera: np.ndarray
-    yaw_rad: np.ndarray
-    offset_m: np.ndarray
-
-    @property
-    def fresh(self) -> np.ndarray:
-        """(B,) bool: windows with a view drawn afresh."""
-        return self.camera >= 0
+__all__ = ["FLOOR_RULES", "VIEW_RULES", "BatchViews", "Draws", "FreshViews", "ViewRule",
+           "ViewTally", "WindowView", "depth_summary", "drawn_depths", "window_tensors"]
 
 
 class FreshViews:
-    """Draws and projects views for windows of world joints (see the module docstring).
+    """Draws and projects the views of batches of world windows (see the module docstring).
 
     Parameters
     ----------
-    rig : Rig, the corpus's rig (its cameras and floor region)
-    settings : PlacementConfig, the corpus's placement settings; margin_px (pixels),
-        near_m (m), root_slack_m (m) and max_retries (attempts per window) are used
+    rig : Rig, the cameras (and floor region) views are drawn from
+    rule : ViewRule, the rule and its settings
     root : int, the root joint's index in J
-    candidates : int, floor points tried per attempt (as the pipeline's placement)
-    coarse_frames : int, grid frames the candidates are checked on before the full check
-    method : str, the corpus's placement rule: "region" (floor points in the rig's region,
-        the root within root_slack_m of it) or "view" (the root may leave the region)
-    root_depth_m : (float, float), metres, the view rule's (min, max) root depth: floor
-        points are drawn in the camera's field of view at these depths, and every frame's
-        root depth must keep them
+    device : torch device the views are computed on (CPU or CUDA)
+    dtype : torch.float32 or torch.float64, the dtype of the projection
     """
 
-    def __init__(self, rig: Rig, settings: PlacementConfig, root: int, candidates: int = 8,
-                 coarse_frames: int = 8, method: str = "region",
-                 root_depth_m: tuple[float, float] = (3.0, 10.0)) -> None:
-        self.rig, self.settings, self.root = rig, settings, root
-        self.candidates, self.coarse = candidates, coarse_frames
-        self.method, self.root_depth_m = method, root_depth_m
+    def __init__(self, rig: Rig, rule: ViewRule, root: int,
+                 device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
+                 ) -> None:
+        if dtype not in (torch.float32, torch.float64):
+            raise ConfigError(f"view dtype must be float32 or float64, got {dtype}")
+        self.rig, self.rule, self.root = rig, rule, root
+        self.device, self.dtype = torch.device(device), dtype
+        self.tensors = RigTensors.of(rig, rule.margin_px, self.device).cast(dtype)
         self.intrinsics = np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
                                     for c in rig.cameras], np.float32)      # (C, 6)
+        self.rig_range_m = rig_depth_range(rig)
+        self._scratch = Scratch()
 
     @classmethod
-    def of_corpus(cls, folder: str | Path, manifest: dict, root: int) -> FreshViews:
-        """The rig and placement settings a corpus was made with (its manifest's config);
-        a rig that cannot be loaded any more is a ConfigError naming the manifest key."""
+    def of_corpus(cls, folder: str | Path, manifest: dict, root: int, *,
+                  rule: str = "in_view", root_depth_m: tuple[float, float] | None = None,
+                  device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
+                  ) -> FreshViews:
+        """The views of a corpus: its rig, its placement settings (margin_px, near_m,
+        root_slack_m, max_retries as attempts, method as the floor rule) and the root
+        depth range ``root_depth_m`` (None: the rig's own); a rig that cannot be loaded
+        any more is a ConfigError naming the manifest key."""
         config = manifest.get("config", {})
         where = Path(folder) / "manifest.json"
         try:
@@ -97,143 +101,190 @@ class FreshViews:
                               f"corpus's rig cannot be loaded ({error}); make that rig file "
                               "available at this path, or use the stored views") from None
         placement = config.get("placement", {})
-        defaults = PlacementConfig()
-        settings = PlacementConfig(**{key: placement.get(key, getattr(defaults, key))
-                                      for key in ("margin_px", "near_m", "max_retries",
-                                                  "root_slack_m")})
-        method = str(placement.get("method", "region"))
-        if method not in ("region", "view"):
-            raise ConfigError(f"{where}: key 'config.placement.method' = {method!r}: views "
+        floor = str(placement.get("method", "region"))
+        if floor not in FLOOR_RULES:
+            raise ConfigError(f"{where}: key 'config.placement.method' = {floor!r}: views "
                               "can be drawn afresh for the 'region' and 'view' rules only")
-        depth = (float(placement.get("min_root_depth_m", 3.0)),
-                 float(placement.get("max_root_depth_m", 10.0)))
-        return cls(rig, settings, root, method=method, root_depth_m=depth)
+        depth = root_depth_m or rig_depth_range(rig)
+        settings = ViewRule(rule, floor, float(placement.get("margin_px", 10.0)),
+                            float(placement.get("near_m", 0.5)),
+                            float(placement.get("root_slack_m", 1.0)),
+                            (float(depth[0]), float(depth[1])),
+                            int(placement.get("max_retries", 32)))
+        return cls(rig, settings, root, device, dtype)
 
-    # ------------------------------------------------------------------ drawing
+    def draw(self, world_m: np.ndarray | torch.Tensor, seed: int, epoch: int,
+             index: np.ndarray, mirrored: np.ndarray | None = None,
+             flip_perm: np.ndarray | None = None) -> BatchViews:
+        """The views of windows ``world_m`` (B, M, J, 3) m (world, z-up) of sample
+        indices ``index`` (B,) in pass ``epoch``, computed on ``device`` in ``dtype``.
 
-    def draw(self, world_m: np.ndarray, seed: int, epoch: int, index: np.ndarray) -> Views:
-        """Views of windows ``world_m`` (B, M, J, 3) float64 world metres (z-up) of sample
-        indices ``index`` (B,) in epoch ``epoch``."""
-        b = len(world_m)
-        views = Views(np.full(b, -1, np.int64), np.zeros(b), np.zeros((b, 3)))
-        root_xy = world_m[:, :, self.root, :2]
-        pivot = (root_xy.min(1) + root_xy.max(1)) / 2                        # (B, 2)
-        relative = world_m - np.concatenate([pivot, np.zeros((b, 1))], 1)[:, None, None]
-        coarse = relative[:, _spread(world_m.shape[1], self.coarse)]         # (B, C, J, 3)
-        pending = np.arange(b)
-        for attempt in range(self.settings.max_retries):
-            if not len(pending):
-                break
-            found = self._attempt(world_m, pivot, relative, coarse, pending, attempt,
-                                  seed, epoch, index)
-            for k, (cam, yaw, offset) in found.items():
-                views.camera[k], views.yaw_rad[k], views.offset_m[k] = cam, yaw, offset
-            pending = pending[~np.isin(pending, list(found))]
+        Parameters
+        ----------
+        world_m : (B, M, J, 3) float array or tensor, m
+        seed, epoch : int; index : (B,) int, the windows' sample indices
+        mirrored : (B,) bool or None: authors rule only, windows mirrored in the world
+            before projecting (the in_view rule's flips mirror the image: ``window_tensors``)
+        flip_perm : (J,) int, the joint set's left / right permutation (with mirrored)
+        """
+        world = torch.as_tensor(world_m).to(self.device, self.dtype)
+        flips = None
+        if mirrored is not None and self.rule.rule == "authors":
+            flips = torch.as_tensor(np.asarray(mirrored, bool), device=self.device)
+            perm = torch.as_tensor(np.asarray(flip_perm), dtype=torch.long, device=self.device)
+            world = torch.where(flips[:, None, None, None], world[:, :, perm], world)
+        return self.draw_frames(world.transpose(2, 3), seed, epoch, index, flips)
+
+    def draw_frames(self, frames: np.ndarray | torch.Tensor, seed: int, epoch: int,
+                    index: np.ndarray, mirrored: np.ndarray | torch.Tensor | None = None,
+                    scratch: bool = False) -> BatchViews:
+        """``draw`` of windows given as frames (B, M, 3, J) m (per frame the world x, y, z
+        of every joint: how the loader gathers them), where the joints of ``mirrored``
+        windows (authors rule) are already swapped left / right; ``scratch``: the views'
+        tensors are work buffers reused by the next call."""
+        frames = torch.as_tensor(frames).to(self.device, self.dtype)
+        planes = frames.permute(0, 2, 1, 3).contiguous()                 # (B, 3, M, J)
+        flips = None
+        if mirrored is not None and self.rule.rule == "authors":
+            flips = torch.as_tensor(np.asarray(mirrored, bool) if isinstance(
+                mirrored, np.ndarray) else mirrored, device=self.device)
+        return views_batch(planes, self.tensors, Draws(seed, epoch, index), self.rule,
+                           self.root, flips, self._scratch if scratch else None)
+
+    def draw_reference(self, world_m: np.ndarray, seed: int, epoch: int, index: np.ndarray,
+                       mirrored: np.ndarray | None = None,
+                       flip_perm: np.ndarray | None = None) -> list[WindowView]:
+        """``draw`` one window at a time with the NumPy float64 reference rules
+        (``view_rules``): the slow, obvious path the tests hold ``draw`` to."""
+        draws = Draws(seed, epoch, index)
+        u = draws.uniform(np.arange(len(draws.index)), 0, self.rule.streams)
+        views = []
+        for b, window in enumerate(np.asarray(world_m, dtype=np.float64)):
+            if self.rule.rule == "authors":
+                flip = mirrored is not None and bool(mirrored[b])
+                views.append(authors_window(window, self.rig, u[b],
+                                            np.asarray(flip_perm) if flip else None))
+            else:
+                views.append(in_view_window(window, self.rig, u[b], self.rule, self.root))
         return views
 
-    def _attempt(self, world_m, pivot, relative, coarse, pending, attempt, seed, epoch,
-                 index) -> dict[int, tuple[int, float, np.ndarray]]:
-        """One attempt for the windows ``pending``: {window: (camera, yaw, offset)} of those
-        it places."""
-        k = self.candidates
-        streams = _FIRST_STREAM + attempt * (2 + 2 * k) + np.arange(2 + 2 * k)
-        u = uniform(sample_words(seed, epoch, index[pending], streams))      # (P, 2 + 2K)
-        cams = np.minimum((u[:, 0] * len(self.rig.cameras)).astype(np.int64),
-                          len(self.rig.cameras) - 1)
-        yaws = -math.pi + 2 * math.pi * u[:, 1]
-        c, s = np.cos(yaws), np.sin(yaws)
-        turn = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (P, 2, 2)
-        draws = u[:, 2:].reshape(-1, k, 2)                                   # (P, K, 2)
-        if self.method == "region":
-            targets, feasible = self._region_targets(
-                turn, relative[pending, :, self.root, :2], draws)
-        else:
-            targets, feasible = np.empty_like(draws), np.ones(len(pending), bool)
-        found: dict[int, tuple[int, float, np.ndarray]] = {}
-        for cam in np.unique(cams[feasible]):
-            sel = np.flatnonzero(feasible & (cams == cam))
-            camera = self.rig.cameras[int(cam)]
-            if self.method == "view":
-                targets[sel] = self._view_targets(camera, draws[sel])
-            ok = self._candidates_visible(camera, coarse[pending[sel]], turn[sel],
-                                          targets[sel])                     # (p, K)
-            hit = np.flatnonzero(ok.any(1))
-            first = np.argmax(ok[hit], 1)
-            i = pending[sel[hit]]
-            yaw = yaws[sel[hit]]
-            turn_pivot = np.einsum("pij,pj->pi", turn[sel[hit]], pivot[i])
-            offset = np.pad(targets[sel[hit], first] - turn_pivot, ((0, 0), (0, 1)))
-            placed = camera.world_to_camera(_place(world_m[i], yaw, offset))
-            full = camera.visible(placed, self.settings.margin_px,
-                                  self.settings.near_m).all(axis=(1, 2))
-            if self.method == "view":
-                depth = placed[:, :, self.root, 2]
-                full &= ((depth >= self.root_depth_m[0])
-                         & (depth <= self.root_depth_m[1])).all(1)
-            for j in np.flatnonzero(full):  # the full check, on what ``project`` computes
-                found[int(i[j])] = (int(cam), float(yaw[j]), offset[j])
-        return found
 
-    def _region_targets(self, turn: np.ndarray, root_xy: np.ndarray, draws: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """The region rule: floor points (P, K, 2) for the pivot, uniform in the box that
-        keeps it in the rig's region and the turned root path (P, M, 2) within
-        root_slack_m of it, from draws (P, K, 2) in [0, 1); and (P,) whether any exists."""
-        turned = np.einsum("pij,pmj->pmi", turn, root_xy)
-        region, slack = self.rig.region, self.settings.root_slack_m
-        lo = np.maximum(region.lo_m, region.lo_m - slack - turned.min(1))   # (P, 2)
-        hi = np.minimum(region.hi_m, region.hi_m + slack - turned.max(1))
-        return lo[:, None] + draws * (hi - lo)[:, None], (lo <= hi).all(1)
+def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
+                   negate: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    """A batch's model tensors from its views, float32 on the views' device: ``pose_2d``
+    (B, M, J, 2) normalised 2D, zero where ``mask`` (B, M) is False (non-key-frames);
+    ``pose_3d`` (B, M, J, 3) m, camera frame, relative to the root joint; ``root_3d``
+    (B, M, 3) m. ``negate`` (B,) bool: rows whose image is mirrored (x of the 2D and of
+    the camera frame negated; their joints must already be swapped left / right).
 
-    def _view_targets(self, camera, draws: np.ndarray) -> np.ndarray:
-        """The view rule's floor points (p, K, 2): at a ground distance from the camera in
-        the root depth range, within the camera's horizontal field of view, from draws
-        (p, K, 2) in [0, 1) (the depth and visibility checks then decide)."""
-        centre, axis = camera.centre_m[:2], camera.axis_world[:2]
-        heading = math.atan2(axis[1], axis[0])
-        half_fov = math.atan2(camera.width / 2, camera.fx)
-        near, far = self.root_depth_m
-        distance = near + (far - near) * draws[..., 0]
-        angle = heading + half_fov * (2 * draws[..., 1] - 1)
-        return centre + distance[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
-
-    def _candidates_visible(self, camera, coarse: np.ndarray, turn: np.ndarray,
-                            targets: np.ndarray) -> np.ndarray:
-        """(p, K) bool: the coarse frames (p, C, J, 3) (relative to the pivot), turned by
-        ``turn`` (p, 2, 2) and moved to each floor point of ``targets`` (p, K, 2), are
-        all visible (the cheap check before the full one)."""
-        turn3 = np.zeros((len(turn), 3, 3))
-        turn3[:, :2, :2], turn3[:, 2, 2] = turn, 1.0
-        moved = np.einsum("pij,pcnj->pcni", turn3, coarse)[:, None] + np.pad(
-            targets, ((0, 0), (0, 0), (0, 1)))[:, :, None, None]          # (p, K, C, J, 3)
-        return camera.visible(camera.world_to_camera(moved), self.settings.margin_px,
-                              self.settings.near_m).all(axis=(2, 3))
-
-    # ------------------------------------------------------------------ projecting
-
-    def project(self, world_m: np.ndarray, views: Views) -> tuple[np.ndarray, np.ndarray]:
-        """(joints_3d_camera (B, M, J, 3) metres, joints_2d (B, M, J, 2) pixels with lens
-        distortion), float64, of the windows ``world_m`` (B, M, J, 3) through their views;
-        windows without a fresh view get NaN."""
-        j3d = np.full(world_m.shape, np.nan)
-        j2d = np.full((*world_m.shape[:-1], 2), np.nan)
-        for cam in np.unique(views.camera[views.fresh]):
-            sel = np.flatnonzero(views.camera == cam)
-            camera = self.rig.cameras[int(cam)]
-            j3d[sel] = camera.world_to_camera(_place(world_m[sel], views.yaw_rad[sel],
-                                                     views.offset_m[sel]))
-            j2d[sel] = camera.project(j3d[sel])
-        return j3d, j2d
+    The views' tensors are used up: the arithmetic is done in place on their planes
+    (contiguous, cheap), then each output is written once, interleaving."""
+    cam, uv = views.cam, views.uv                                      # (B, 3|2, M, J)
+    b, _, m, j = cam.shape
+    dev = cam.device
+    if negate is not None and bool(np.any(negate)):
+        sign = torch.as_tensor(np.where(negate, -1.0, 1.0), dtype=cam.dtype, device=dev)
+        cam[:, 0].mul_(sign[:, None, None])
+        uv[:, 0].mul_(sign[:, None, None])
+    base = cam[:, :, :, root].clone()                                  # (B, 3, M)
+    cam.sub_(base[..., None])
+    uv.mul_(torch.as_tensor(mask, device=dev)[:, None, :, None])
+    if dev.type != "cpu":
+        return {"pose_2d": uv.permute(0, 2, 3, 1).float(),
+                "pose_3d": cam.permute(0, 2, 3, 1).float(),
+                "root_3d": base.transpose(1, 2).float()}
+    rel = np.empty((b, m, j, 3), np.float32)
+    pose = np.empty((b, m, j, 2), np.float32)
+    for c, plane in enumerate(cam.numpy().transpose(1, 0, 2, 3)):
+        rel[..., c] = plane   # a strided copy per coordinate: NumPy's is the fastest
+    for c, plane in enumerate(uv.numpy().transpose(1, 0, 2, 3)):
+        pose[..., c] = plane
+    return {"pose_2d": torch.from_numpy(pose), "pose_3d": torch.from_numpy(rel),
+            "root_3d": base.transpose(1, 2).float().contiguous()}
 
 
-def _place(world_m: np.ndarray, yaw_rad: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
-    """``placement.apply_placement`` of n windows at once: world_m (n, M, J, 3) metres,
-    yaw_rad (n,), offset_m (n, 3) -> (n, M, J, 3) placed joints (the same float64 values
-    as one call per window; the tests compare with ``projection.project_view``)."""
-    turn = np.array([yaw_matrix(float(y)) for y in yaw_rad]).reshape(-1, 3, 3)
-    return np.matmul(world_m, turn.transpose(0, 2, 1)[:, None]) + offset_m[:, None, None]
+# ------------------------------------------------------------------ depths and counts
+
+#: edges (m) of the root depth histogram of drawn views: 0.1 m bins from 0 to 20 m
+DEPTH_EDGES_M = np.round(np.arange(0, 201) * 0.1, 1)
 
 
-def _spread(count: int, most: int) -> np.ndarray:
-    """Up to `most` evenly spread indices of range(count), first and last included."""
-    return np.unique(np.linspace(0, count - 1, min(count, most)).round().astype(np.int64))
+@dataclass
+class ViewTally:
+    """Running counts of drawn views over rows of training batches: rows, rows whose
+    in_view search fell back (``unplaced``), and a histogram of root depths (m, one per
+    row, ``DEPTH_EDGES_M``; depths beyond its ends in the first / last bin) with exact
+    counts below / inside / above the rig's own range ``range_m``."""
+
+    range_m: tuple[float, float]
+    rows: int = 0
+    unplaced: int = 0
+    below: int = 0
+    inside: int = 0
+    above: int = 0
+    histogram: list[int] = field(default_factory=lambda: [0] * (len(DEPTH_EDGES_M) - 1))
+
+    def add(self, unplaced: np.ndarray, root_depth_m: np.ndarray) -> None:
+        """Count rows: unplaced (n,) bool, root_depth_m (n,) m."""
+        depth = np.asarray(root_depth_m, dtype=np.float64).reshape(-1)
+        self.rows += len(depth)
+        self.unplaced += int(np.asarray(unplaced).sum())
+        lo, hi = self.range_m
+        below, above = int((depth < lo).sum()), int((depth > hi).sum())
+        self.below, self.above = self.below + below, self.above + above
+        self.inside += len(depth) - below - above
+        clipped = np.clip(depth, DEPTH_EDGES_M[0], DEPTH_EDGES_M[-1])
+        counts = np.histogram(clipped, DEPTH_EDGES_M)[0]
+        self.histogram = (np.asarray(self.histogram) + counts).tolist()
+
+    def summary(self) -> dict[str, Any]:
+        """Flat numbers for a log line: rows, unplaced and its share, the shares of root
+        depths inside / below / above the rig's range, and the 5th, 50th and 95th
+        percentiles of the depth (to the bin: bin centres)."""
+        rows = max(self.rows, 1)
+        out: dict[str, Any] = {
+            "view_rows": self.rows, "view_unplaced": self.unplaced,
+            "view_unplaced_share": round(self.unplaced / rows, 6),
+            "view_root_depth_in_rig_range": round(self.inside / rows, 6),
+            "view_root_depth_below_rig_range": round(self.below / rows, 6),
+            "view_root_depth_above_rig_range": round(self.above / rows, 6)}
+        out.update(depth_summary(np.asarray(self.histogram)))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"range_m": list(self.range_m), "rows": self.rows, "unplaced": self.unplaced,
+                "below": self.below, "inside": self.inside, "above": self.above,
+                "histogram": list(self.histogram)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ViewTally:
+        values = dict(data)
+        values["range_m"] = tuple(values["range_m"])
+        return cls(**values)
+
+
+def depth_summary(histogram: np.ndarray) -> dict[str, float | None]:
+    """Percentiles 5, 50, 95 (m, bin centres) of a root depth histogram over
+    ``DEPTH_EDGES_M`` (None when empty)."""
+    counts = np.asarray(histogram, dtype=np.int64)
+    total = int(counts.sum())
+    centres = (DEPTH_EDGES_M[:-1] + DEPTH_EDGES_M[1:]) / 2
+    out: dict[str, float | None] = {}
+    for q in (5, 50, 95):
+        key = f"view_root_depth_p{q}_m"
+        if not total:
+            out[key] = None
+            continue
+        rank = np.searchsorted(np.cumsum(counts), q / 100 * total)
+        out[key] = round(float(centres[min(int(rank), len(centres) - 1)]), 2)
+    return out
+
+
+def drawn_depths(depth_m: np.ndarray, rig: Rig) -> dict[str, Any]:
+    """Root depths (N,) m of drawn views against the rig's own range: shares below,
+    inside and above it (``cameras.depth.depth_against``) and percentiles 5 / 50 / 95."""
+    depth = np.asarray(depth_m, dtype=np.float64).reshape(-1)
+    out = depth_against(depth, rig_depth_range(rig))
+    out["percentiles_m"] = {q: round(float(np.percentile(depth, q)), 3) if len(depth)
+                            else None for q in (5, 50, 95)}
+    return out

@@ -1,6 +1,8 @@
-"""Views drawn afresh in the loader (``views="fresh"``, keep_world corpora) equal the
-pipeline's own projection (``projection.project_view``) of the placement they report,
-keep every joint in the image, change each epoch, and the batch equals the samples."""
+"""Views drawn afresh in the loader (``PoseWindows(views="fresh")``, corpora with world
+joints): a batch equals the per-window reference views of the same windows read from the
+shard files (both rules, flips, training and evaluation), equals its samples one by one,
+changes with the pass, reads nothing but the world joints, and flags the windows no
+candidate places."""
 
 from __future__ import annotations
 
@@ -11,18 +13,18 @@ import numpy as np
 import pytest
 import torch
 
-from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cameras import load_rig, mirror_points
+from mocap_pipeline.cameras.depth import rig_depth_range
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
-from mocap_pipeline.placement import Placement
-from mocap_pipeline.projection import project_view
+from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, window_indices
 from mocap_pipeline.runner import run
 from mocap_pipeline.shards import read_shard
 
 FILES = ("CMU/01/01_01_poses.npz", "KIT/3/turn_left01_poses.npz",
          "TotalCapture/s1/walking2_poses.npz")
 SPEC = WindowSpec(81, 2, (4, 10, 20))
+H36M = load_rig("h36m")
 
 
 @pytest.fixture(scope="module", params=["parquet", "hdf5"])
@@ -44,53 +46,73 @@ def windows(folder, **kw) -> PoseWindows:
     return PoseWindows(Corpus(folder, None, world=True), SPEC, seed=5, views="fresh", **kw)
 
 
-def sample_indices(ds: PoseWindows) -> np.ndarray:
+def sample_indices(ds: PoseWindows, count: int = 40) -> np.ndarray:
     """Some samples of every clip, its first and last centres among them (edge padding)."""
     edges = np.r_[ds._starts[:-1], ds._starts[1:] - 1]
-    return np.unique(np.r_[np.random.default_rng(0).integers(0, len(ds), 60), edges])
+    return np.unique(np.r_[np.random.default_rng(0).integers(0, len(ds), count), edges])
 
 
-def test_fresh_views_are_the_pipelines_projection(world_corpus):
-    ds = windows(world_corpus, flip="none")
-    ds.set_epoch(2)
-    idx = sample_indices(ds)
-    batch = ds.batch(idx)
-    assert bool(batch["view_camera"].ge(0).all())
-    rig = load_rig("h36m")
-    clips = {}
-    for k, i in enumerate(idx.tolist()):
+def world_windows(ds: PoseWindows, idx: np.ndarray) -> np.ndarray:
+    """(B, M, J, 3) float64 world joints of samples idx, read from the shard files with
+    the loader's grid and edge padding (``window_indices``)."""
+    clips, out = {}, []
+    for i in idx.tolist():
         si, ci, centre = ds.locate(i)
         path = ds.corpus.shards[si].path
         clips.setdefault(path, read_shard(path)[0])
         clip = clips[path][int(ds.corpus.shards[si].clip_ids[ci])]
-        camera = rig.cameras[int(batch["view_camera"][k])]
-        n = clip.num_frames
-        placement = Placement(camera, float(batch["view_yaw_rad"][k]),
-                              batch["view_offset_m"][k].numpy(), 0, n)
-        j3d, j2d = project_view(clip.joints_3d_world.astype(np.float64), placement)
-        frames = [min(max(centre + o, 0), n - 1) for o in range(-40, 41, 2)]
-        cam3d, px = j3d[frames].astype(np.float32), j2d[frames].astype(np.float32)
-        # the placement rule: every joint of every frame in front and inside the image
-        assert (j3d[frames, :, 2] > 0.5).all()
-        assert ((px >= 10) & (px <= [camera.width - 10, camera.height - 10])).all()
-        w, h = np.float32(camera.width), np.float32(camera.height)
-        norm = px / w * 2 - np.array([1, h / w], np.float32)
-        keys = batch["keyframe_mask"][k].numpy()
-        want_2d = np.where(keys[:, None, None], norm, 0)
-        assert torch.equal(batch["pose_2d"][k], torch.from_numpy(want_2d))
-        assert torch.equal(batch["root_3d"][k], torch.from_numpy(cam3d[:, 0]))
-        assert torch.equal(batch["pose_3d"][k], torch.from_numpy(cam3d - cam3d[:, :1]))
-        assert batch["camera"][k].tolist() == pytest.approx(
-            [camera.fx, camera.fy, camera.cx, camera.cy, w, h])
-    # drawn from the whole rig, anew each epoch
-    assert len(set(batch["view_camera"].tolist())) >= 8
+        _, frames = window_indices(centre, clip.num_frames, ds.spec)
+        out.append(clip.joints_3d_world[frames].astype(np.float64))
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("rule", ["in_view", "authors"])
+@pytest.mark.parametrize("train", [True, False])
+def test_fresh_windows_are_the_reference_views(world_corpus, rule, train):
+    """Every window of a batch (float64 views, then float32 as the loader returns them)
+    equals the reference rule's view of the same world joints (``view_rules``, one window
+    at a time, through the pipeline's placement and projection): the drawn camera's
+    intrinsics, root-relative camera-frame joints, root, normalised 2D at key-frames and 0
+    elsewhere; a flipped window is, for the in_view rule, the mirror image of its view,
+    for the authors rule the view of the world window mirrored, through the same camera."""
+    ds = windows(world_corpus, flip="random", train=train, view_rule=rule,
+                 view_dtype=torch.float64)
     ds.set_epoch(3)
-    again = ds.batch(idx)
-    assert (again["view_camera"] != batch["view_camera"]).float().mean() > 0.5
+    idx = sample_indices(ds)[::-1]                      # unsorted: across both shards
+    batch = ds.batch(idx)
+    flip = batch["flipped"].numpy()
+    assert 0 < flip.sum() < len(idx)
+    world = world_windows(ds, idx)
+    perm = ds.corpus.flip_perm
+    mirrored = flip if rule == "authors" else None
+    refs = ds.views.draw_reference(world, ds.seed, 3, idx, mirrored, perm)
+    for k, ref in enumerate(refs):
+        j3d, p2d = ref.joints_3d_camera, ref.pose_2d
+        if rule == "in_view" and flip[k]:
+            j3d, p2d = mirror_points(j3d, perm), mirror_points(p2d, perm)
+        keys = batch["keyframe_mask"][k].numpy()
+        camera = H36M.cameras[ref.camera]
+        assert int(batch["view_camera"][k]) == ref.camera
+        assert bool(batch["view_unplaced"][k]) == (not ref.placed)
+        assert batch["camera"][k].tolist() == pytest.approx(
+            [camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height])
+        np.testing.assert_allclose(batch["root_3d"][k], j3d[:, 0], atol=1e-6)
+        np.testing.assert_allclose(batch["pose_3d"][k], j3d - j3d[:, :1], atol=1e-6)
+        np.testing.assert_allclose(batch["pose_2d"][k], np.where(keys[:, None, None], p2d, 0),
+                                   atol=1e-6)
+        assert float(batch["view_root_depth_m"][k]) == pytest.approx(j3d[20, 0, 2], abs=1e-6)
+    single = windows(world_corpus, flip="random", train=train, view_rule=rule)
+    single.set_epoch(3)
+    fast = single.batch(idx)                            # the default: float32 views
+    same = fast["view_camera"] == batch["view_camera"]
+    assert float(same.float().mean()) > 0.95
+    for key in ("pose_3d", "root_3d", "pose_2d"):
+        np.testing.assert_allclose(fast[key][same], batch[key][same], atol=2e-5, rtol=2e-5)
 
 
-def test_fresh_batch_equals_samples(world_corpus):
-    ds = windows(world_corpus, flip="random", train=True)
+@pytest.mark.parametrize("rule", ["in_view", "authors"])
+def test_fresh_batch_equals_samples(world_corpus, rule):
+    ds = windows(world_corpus, flip="random", train=True, view_rule=rule)
     ds.set_epoch(1)
     idx = sample_indices(ds)[::-3]  # unsorted, across both shards
     batch = ds.batch(idx)
@@ -101,15 +123,59 @@ def test_fresh_batch_equals_samples(world_corpus):
     assert 0 < int(batch["flipped"].sum()) < len(idx)
 
 
-def test_unplaceable_windows_keep_their_stored_view(world_corpus):
-    ds = windows(world_corpus, flip="always", train=False)
-    ds.views.settings.margin_px = 1e4  # no camera can keep a joint 10,000 px from the border
-    stored = PoseWindows(Corpus(world_corpus, None), SPEC, seed=5, flip="always", train=False)
+def test_views_are_drawn_anew_each_pass_and_seeded(world_corpus):
+    """Another pass, other views; the same (seed, pass, window), the same views in another
+    dataset; another seed, others."""
+    ds = windows(world_corpus)
     idx = sample_indices(ds)
-    batch, want = ds.batch(idx), stored.batch(idx)
-    assert bool((batch["view_camera"] == -1).all())
+    ds.set_epoch(2)
+    first = ds.batch(idx)
+    assert len(set(first["view_camera"].tolist())) >= 8       # the whole rig
+    ds.set_epoch(3)
+    assert (ds.batch(idx)["view_camera"] != first["view_camera"]).float().mean() > 0.5
+    other = windows(world_corpus)
+    other.set_epoch(2)
+    assert torch.equal(other.batch(idx)["pose_2d"], first["pose_2d"])
+    reseeded = PoseWindows(Corpus(world_corpus, None, world=True), SPEC, seed=6,
+                           views="fresh")
+    reseeded.set_epoch(2)
+    assert (reseeded.batch(idx)["view_camera"] != first["view_camera"]).any()
+
+
+@pytest.mark.parametrize("rule", ["in_view", "authors"])
+def test_fresh_views_read_nothing_but_the_world_joints(world_corpus, rule, monkeypatch):
+    """With the corpus's arrays cut down to what a world corpus holds (the clips' frame
+    offsets and world joints: no stored 2D, camera-frame joints or cameras), batches are
+    the same."""
+    ds = windows(world_corpus, flip="random", view_rule=rule)
+    idx = sample_indices(ds)
+    want = ds.batch(idx)
+    ds = windows(world_corpus, flip="random", view_rule=rule)
+    full = ds.corpus.shard_arrays
+
+    def world_only(index, keep=True):
+        arrays = full(index, keep)
+        return {"offsets": arrays["offsets"], "joints_3d_world": arrays["joints_3d_world"]}
+
+    monkeypatch.setattr(ds.corpus, "shard_arrays", world_only)
+    got = ds.batch(idx)
     for key, value in want.items():
-        assert torch.equal(batch[key], value), key
+        assert torch.equal(got[key], value), key
+
+
+def test_unplaceable_windows_are_flagged_and_get_the_fallback(world_corpus):
+    """A root depth range of 5 cm fits hardly any window: those are flagged, keep a view
+    of the rig (finite, not the stored one) and their root depths leave the range."""
+    ds = windows(world_corpus, flip="none", train=False, view_root_depth_m=(4.0, 4.05))
+    stored = PoseWindows(Corpus(world_corpus, None), SPEC, seed=5, train=False)
+    idx = sample_indices(ds)
+    batch = ds.batch(idx)
+    unplaced = batch["view_unplaced"]
+    assert float(unplaced.float().mean()) > 0.8
+    depth = batch["root_3d"][unplaced][..., 2]
+    assert bool(((depth < 4.0) | (depth > 4.05)).any(1).all())
+    assert bool(torch.isfinite(batch["pose_2d"]).all())
+    assert not torch.equal(batch["pose_3d"], stored.batch(idx)["pose_3d"])
 
 
 def test_fresh_views_need_world_joints(parquet_corpus):
@@ -117,65 +183,32 @@ def test_fresh_views_need_world_joints(parquet_corpus):
         Corpus(parquet_corpus[0], None, world=True)
     with pytest.raises(ConfigError, match="world=True"):
         PoseWindows(Corpus(parquet_corpus[0], None), SPEC, views="fresh")
+    with pytest.raises(ConfigError, match="view_rule"):
+        PoseWindows(Corpus(parquet_corpus[0], None), SPEC, view_rule="nearest")
 
 
-def test_view_rule_corpora_get_root_depths_in_their_range(world_corpus, tmp_path):
-    """A corpus placed by the 'view' rule (root anywhere, its depth in a range) gets fresh
-    views by that rule: every frame's root depth in [min, max], every joint in view."""
+def test_root_depths_keep_the_range_the_rigs_own_by_default(world_corpus, tmp_path):
+    """A corpus placed by the 'view' rule (configured 3-10 m): fresh in_view views put
+    every frame's root in the rig's own range (3.06-7.33 m) by default, in a given range
+    when asked, and keep every joint in view; an unknown placement rule is refused."""
     folder = tmp_path / "view-rule"
     shutil.copytree(world_corpus, folder)
     manifest = json.loads((folder / "manifest.json").read_text())
-    manifest["config"]["placement"].update(method="view", min_root_depth_m=3.5,
-                                           max_root_depth_m=6.0)
+    manifest["config"]["placement"].update(method="view", min_root_depth_m=3.0,
+                                           max_root_depth_m=10.0)
     (folder / "manifest.json").write_text(json.dumps(manifest))
-    ds = windows(folder, flip="none")
-    batch = ds.batch(sample_indices(ds))
-    fresh = batch["view_camera"] >= 0
-    assert fresh.float().mean() > 0.9
-    depth = batch["root_3d"][fresh][..., 2]
-    assert bool(((depth >= 3.5) & (depth <= 6.0)).all())
-    rig = load_rig("h36m")
-    for k in torch.nonzero(fresh).flatten()[:20].tolist():
-        camera = rig.cameras[int(batch["view_camera"][k])]
-        cam3d = (batch["pose_3d"][k] + batch["root_3d"][k][:, None]).numpy()
-        assert camera.visible(cam3d, 10.0, 0.5).all()
+    for given, (lo, hi) in ((None, rig_depth_range(H36M)), ((3.5, 6.0), (3.5, 6.0))):
+        ds = windows(folder, flip="none", view_root_depth_m=given)
+        batch = ds.batch(sample_indices(ds))
+        placed = ~batch["view_unplaced"]
+        assert float(placed.float().mean()) > 0.9
+        depth = batch["root_3d"][placed][..., 2]
+        assert bool(((depth >= lo - 1e-5) & (depth <= hi + 1e-5)).all())
+        for k in torch.nonzero(placed).flatten()[:10].tolist():
+            camera = H36M.cameras[int(batch["view_camera"][k])]
+            cam3d = (batch["pose_3d"][k] + batch["root_3d"][k][:, None]).double().numpy()
+            assert camera.visible(cam3d, 9.99, 0.5).all()
     manifest["config"]["placement"]["method"] = "grid"
     (folder / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ConfigError, match="placement.method"):
         windows(folder)
-
-
-def test_fresh_region_views_put_the_root_paths_centre_in_the_region():
-    """The region rule turns a window about the middle of its root path's bounding box and
-    puts that middle in the rig's region, the root within root_slack_m of it. Windows of
-    a 2.3 m walk (20 frames) then 21 frames standing at its end, whose mean root position
-    is 0.6 m from that middle, on a 0.5 m x 0.5 m region with 1 m of slack; checked on the
-    placement applied by the pipeline's own ``apply_placement``."""
-    from mocap_pipeline.cameras import Region, Rig
-    from mocap_pipeline.config import PlacementConfig
-    from mocap_pipeline.loader import FreshViews
-    from mocap_pipeline.placement import apply_placement
-    from tests.test_placement import walk
-
-    h36m = load_rig("h36m")
-    centre = h36m.region.centre_m[:2]
-    small = Region(centre[0] + np.array([-0.25, 0.25]), centre[1] + np.array([-0.25, 0.25]))
-    rig = Rig("small", h36m.cameras, small)
-    windows = []
-    for k in range(12):
-        moving = walk(2.3, 20, heading_rad=0.5 * k, start=(k - 6.0, 3.0))
-        windows.append(np.concatenate([moving, np.repeat(moving[-1:], 21, axis=0)]))
-    world = np.stack(windows)                                     # (12, 41, 17, 3)
-    settings = PlacementConfig(margin_px=10.0, near_m=0.5, root_slack_m=1.0, max_retries=16)
-    views = FreshViews(rig, settings, root=0).draw(world, seed=1, epoch=0,
-                                                  index=np.arange(12))
-    assert views.fresh.sum() >= 10
-    for k in np.flatnonzero(views.fresh):
-        placement = Placement(rig.cameras[int(views.camera[k])], float(views.yaw_rad[k]),
-                              views.offset_m[k], 0, 41)
-        root = apply_placement(world[k], placement)[:, 0, :2]
-        middle = (root.min(0) + root.max(0)) / 2
-        assert small.contains(middle), (k, middle)
-        assert np.all(root >= small.lo_m - 1.0 - 1e-9) and np.all(root <= small.hi_m + 1.0
-                                                                     + 1e-9), k
-        assert abs(root.mean(0) - middle).max() > 0.1   # the mean would be another pivot

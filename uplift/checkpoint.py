@@ -23,6 +23,7 @@ import torch
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic
+from mocap_pipeline.loader import ViewTally
 from mocap_pipeline.regressors import load_joint_set
 
 from .data import WindowStream
@@ -155,7 +156,9 @@ def config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
 class RunState:
     """Where a run stands: `step` steps done, the per-epoch `history` rows, the `best`
     validation so far (metric, value, epoch, step; None before one), and the current
-    epoch's loss sum, step count and seconds (reset at each epoch end)."""
+    epoch's loss sum, step count and seconds (reset at each epoch end); with fresh views
+    the current epoch's ``views`` tally (rows, unplaced, root depths) and the run's
+    ``view_totals`` [rows, unplaced]."""
 
     step: int = 0
     history: list = dataclasses.field(default_factory=list)
@@ -163,6 +166,8 @@ class RunState:
     loss_sum: float = 0.0
     loss_count: int = 0
     seconds: float = 0.0
+    views: ViewTally | None = None
+    view_totals: list = dataclasses.field(default_factory=lambda: [0, 0])
 
 
 def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
@@ -189,6 +194,8 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
             "scaler": scaler.state_dict() if scaler is not None else None,
             "rng": rng_state(), "history": run.history, "best": run.best,
             "epoch_loss": [run.loss_sum, run.loss_count], "seconds": run.seconds,
+            "views": run.views.to_dict() if run.views is not None else None,
+            "view_totals": list(run.view_totals),
             "stream": {"step": run.step, "per_step": stream.per_step,
                        "pass_length": stream.pass_length, "seed": stream.seed,
                        "shuffle": stream.shuffle},
@@ -244,4 +251,6 @@ def restore(saved: dict[str, Any], model: torch.nn.Module, ema: torch.nn.Module 
     if scaler is not None and ts.get("scaler"):
         scaler.load_state_dict(ts["scaler"])
     set_rng_state(ts["rng"])
-    return RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"])
+    views = ViewTally.from_dict(ts["views"]) if ts.get("views") else None
+    return RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"],
+                    views, list(ts.get("view_totals", [0, 0])))

@@ -10,7 +10,8 @@ the authors' ``dataset.repeat().batch()``), so every sample is used exactly once
 pass and epochs (6,000 steps) are independent of passes.
 
 Samples: with in-batch flips a sample is a window and the batch is the L windows
-followed by their mirrors (2L rows); with flips as separate samples a pass holds every
+followed by their mirrors (2L rows; fresh views of the authors' rule: the mirrored world
+window through the same camera); with flips as separate samples a pass holds every
 window twice (code ``i`` plain, ``i + n`` mirrored), so half of all rows are mirrored;
 without flips a sample is a window. Key-frame stride and phase come from ``PoseWindows``
 (seeded by seed, ``2 * pass + mirrored`` and the window), so a batch depends on the step
@@ -102,7 +103,11 @@ class StreamBatches(Dataset):
     """Map-style dataset whose item k is the whole batch of step k (for a DataLoader with
     ``batch_size=None``; workers then build whole batches). Items hold ``pose_2d``
     (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d`` (B, M, J, 3) root-relative metres,
-    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``."""
+    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``;
+    with fresh views also ``view_unplaced`` and ``view_root_depth_m``. A mirrored row
+    mirrors the image of its window (stored views, in_view), or with the authors' rule
+    (``PoseWindows.mirrors_world``) is the world window mirrored, projected through the
+    camera of its pass (an in-batch mirror: the camera of the window it follows)."""
 
     def __init__(self, dataset: PoseWindows, stream: WindowStream, in_batch_flip: bool,
                  flip_perm: np.ndarray | list[int]) -> None:
@@ -114,41 +119,67 @@ class StreamBatches(Dataset):
 
     def __getitem__(self, step: int) -> dict[str, torch.Tensor]:
         index, mirrored, passes = self.stream.windows(int(step))
-        batch = _stack_rows(self.dataset, index, 2 * passes + mirrored.astype(np.int64))
+        epochs = 2 * passes + mirrored.astype(np.int64)
+        if self.dataset.mirrors_world:
+            return self._world_mirrors(index, mirrored, passes, epochs)
+        batch = _stack_rows(self.dataset, index, epochs)
         batch["index"] = torch.as_tensor(index)
         batch["mirrored"] = torch.as_tensor(mirrored)
         batch["pass"] = torch.as_tensor(passes)
         if mirrored.any():
-            sel = batch["mirrored"]
+            sel = batch["mirrored"].to(batch["pose_2d"].device)
             batch["pose_2d"][sel], batch["pose_3d"][sel] = mirror(
-                batch["pose_2d"][sel], batch["pose_3d"][sel], self.perm)
+                batch["pose_2d"][sel], batch["pose_3d"][sel], self.perm.to(sel.device))
         if self.in_batch_flip:
-            f2, f3 = mirror(batch["pose_2d"], batch["pose_3d"], self.perm)
+            perm = self.perm.to(batch["pose_2d"].device)
+            f2, f3 = mirror(batch["pose_2d"], batch["pose_3d"], perm)
             batch = {"pose_2d": torch.cat([batch["pose_2d"], f2]),
                      "pose_3d": torch.cat([batch["pose_3d"], f3]),
                      "mirrored": torch.cat([batch["mirrored"], ~batch["mirrored"]]),
-                     **{k: torch.cat([batch[k], batch[k]])
-                        for k in ("keyframe_mask", "clip", "frame", "index", "pass")}}
+                     **{k: torch.cat([batch[k], batch[k]]) for k in
+                        ("keyframe_mask", "clip", "frame", "index", "pass", *_VIEW_KEYS)
+                        if k in batch}}
+        return batch
+
+    def _world_mirrors(self, index: np.ndarray, mirrored: np.ndarray, passes: np.ndarray,
+                       epochs: np.ndarray) -> dict[str, torch.Tensor]:
+        """The batch when a flip mirrors the world window (fresh views, authors rule):
+        mirrored rows are built mirrored by the dataset, an in-batch mirror under the
+        camera of the window it mirrors (same pass: same draws)."""
+        if self.in_batch_flip:
+            index, passes = np.r_[index, index], np.r_[passes, passes]
+            epochs, mirrored = np.r_[epochs, epochs], np.r_[mirrored, ~mirrored]
+        batch = _stack_rows(self.dataset, index, epochs, mirrored)
+        batch["index"] = torch.as_tensor(index)
+        batch["mirrored"] = torch.as_tensor(mirrored)
+        batch["pass"] = torch.as_tensor(passes)
         return batch
 
 
-_ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame")
+#: per-row fields of fresh views (``loader.views``): the in_view fallback flag and the
+#: centre frame's root depth (m)
+_VIEW_KEYS = ("view_unplaced", "view_root_depth_m")
+_ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame", *_VIEW_KEYS)
 
 
-def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray
-                ) -> dict[str, torch.Tensor]:
-    """``dataset[index[r]]`` under epoch ``epochs[r]`` for every row r, stacked: built with
-    the dataset's batched path, one call per distinct epoch (a step spans one or two
-    passes, plain and mirrored), then put back in row order."""
+def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray,
+                flip: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    """``dataset[index[r]]`` under epoch ``epochs[r]`` for every row r (mirrored where
+    ``flip[r]``, when given), stacked: built with the dataset's batched path, one call
+    per distinct epoch (a step spans one or two passes, plain and mirrored), then put
+    back in row order."""
     out: dict[str, torch.Tensor] = {}
     for epoch in np.unique(epochs):
         rows = np.flatnonzero(epochs == epoch)
         dataset.set_epoch(int(epoch))
-        part = dataset.batch(index[rows])
+        part = dataset.batch(index[rows], None if flip is None else flip[rows])
         for k in _ROW_KEYS:
+            if k not in part:
+                continue
             if k not in out:
-                out[k] = torch.empty((len(index), *part[k].shape[1:]), dtype=part[k].dtype)
-            out[k][torch.as_tensor(rows)] = part[k]
+                out[k] = torch.empty((len(index), *part[k].shape[1:]), dtype=part[k].dtype,
+                                     device=part[k].device)
+            out[k][torch.as_tensor(rows, device=part[k].device)] = part[k]
     return out
 
 

@@ -18,6 +18,11 @@ this module reproduces:
   a step loads ``batch_size / 2`` windows and appends their mirrors; without it (and
   ``flip``) every window appears twice per pass, plain and mirrored, as separate samples
   of one shuffle (half of all samples are mirrored).
+- ``views``: "stored" (the corpus's views) or "fresh" (a camera of the corpus's rig for
+  every window and pass, ``loader.views``; corpora with world joints): ``view_rule``
+  "authors" (their projection: a rig camera, no placement) or "in_view" (the window
+  placed inside the image, in ``view_root_depth_m`` or the rig's own depth range),
+  computed on ``view_device`` ("auto": the training device without loader workers).
 - ``shuffle``: "global" (the authors': one permutation of all windows per pass) holds the
   training split in memory (read before DataLoader workers fork, so they share it);
   "shards" streams a few shards at a time through the loader's ``ShardMixSampler`` for
@@ -39,7 +44,7 @@ from typing import Any
 import yaml
 
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.loader import WindowSpec
+from mocap_pipeline.loader import VIEW_RULES, WindowSpec
 from mocap_pipeline.strict_yaml import check_keys, read_mapping
 
 from .model import ModelConfig
@@ -47,6 +52,7 @@ from .model import ModelConfig
 #: recipe names shipped in uplift/configs
 RECIPES = ("amass_351", "h36m_351", "h36m_351_pt", "h36m_81")
 SHUFFLES = ("global", "shards")
+VIEWS = ("stored", "fresh")
 METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "aw_mpjpe_mm", "aw_n_mpjpe_mm",
            "aw_p_mpjpe_mm")
 
@@ -54,8 +60,9 @@ METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "aw_mpjpe_mm", "aw_n_mpjpe_mm
 @dataclass
 class TrainConfig:
     """Everything a training run needs besides the corpus. Defaults: the AMASS
-    pre-training recipe (``amass_351.yaml``) except ``val_interval`` 1 and ``best_metric``
-    auto. Units: lr per step, weight decay as the
+    pre-training recipe (``amass_351.yaml``) except ``val_interval`` 1, ``best_metric``
+    auto and ``views`` stored (any corpus; the recipe draws fresh views, which need world
+    joints). Units: lr per step, weight decay as the
     fraction of each weight removed per step (decoupled), ``frames`` and strides in
     frames of the corpus (50 Hz)."""
 
@@ -68,6 +75,10 @@ class TrainConfig:
     flip: bool = True                          # flip augmentation at all
     shuffle: str = "global"                    # "global" (corpus in memory) or "shards"
     shards_at_once: int = 4                    # shards per group with shuffle "shards"
+    views: str = "stored"                      # "fresh": a view drawn per window and pass
+    view_rule: str = "in_view"                 # fresh views: "in_view" or "authors"
+    view_root_depth_m: tuple[float, ...] = ()  # in_view root depths [min, max] m; []: rig's
+    view_device: str = "auto"                  # fresh views built on: auto, cpu, cuda[:N]
     steps_per_epoch: int = 6000
     epochs: int = 100
     lr: float = 4e-5
@@ -120,6 +131,7 @@ class TrainConfig:
             raise bad("weight_decay / lr_decay", "weight_decay >= 0 and 0 < lr_decay <= 1")
         if not 0 <= self.ema < 1:
             raise bad("ema", f"must be in [0, 1), got {self.ema}")
+        self._check_views(bad)
         if self.shuffle not in SHUFFLES:
             raise bad("shuffle", f"one of {', '.join(SHUFFLES)}, got {self.shuffle!r}")
         if self.best_metric not in ("auto",) + METRICS:
@@ -134,6 +146,24 @@ class TrainConfig:
             self.spec()
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+
+
+    def _check_views(self, bad: Any) -> None:
+        """The fresh-view keys (``loader.views``)."""
+        if self.views not in VIEWS:
+            raise bad("views", f"one of {', '.join(VIEWS)}, got {self.views!r}")
+        if self.view_rule not in VIEW_RULES:
+            raise bad("view_rule", f"one of {', '.join(VIEW_RULES)}, got {self.view_rule!r}")
+        depth = tuple(self.view_root_depth_m)
+        if depth and not (len(depth) == 2 and 0 < depth[0] < depth[1]):
+            raise bad("view_root_depth_m", "[] (the rig's own range) or [min, max] metres "
+                      f"with 0 < min < max, got {list(depth)}")
+        if self.view_device not in ("auto", "cpu") and \
+                not self.view_device.split(":")[0] == "cuda":
+            raise bad("view_device", f"auto, cpu, cuda or cuda:N, got {self.view_device!r}")
+        if self.view_device.startswith("cuda") and self.num_workers:
+            raise bad("view_device", f"{self.view_device!r}: fresh views on a GPU are drawn "
+                      "in the main process; set num_workers: 0 (or view_device: cpu)")
 
 
 def lr_at(cfg: TrainConfig, step: int) -> float:

@@ -13,9 +13,14 @@ Human3.6M, MPJPE otherwise).
 Files in the output folder: ``checkpoint.pt`` (everything needed to continue: model,
 EMA, optimiser, AMP scaler, step, RNG states, history; written at every epoch end and on
 Ctrl-C), ``best.pt`` (the evaluated weights of the best validation), ``history.json``,
-``config.yaml`` (the full recipe) and with TensorBoard ``tb/``. ``resume=True`` continues
-from ``checkpoint.pt`` to the same weights an uninterrupted run reaches (the batch of a
-step depends on the step number alone; drop path draws from the restored torch RNG).
+``config.yaml`` (the full recipe) and with TensorBoard ``tb/``. With fresh views
+(``views: fresh``) every epoch's row also counts the drawn views: ``view_rows``,
+``view_unplaced`` (windows the in_view rule could not place; they took the
+least-violating candidate), its share and the run's totals, and the root depths against
+the rig's own range (shares below / inside / above, percentiles 5 / 50 / 95).
+``resume=True`` continues from ``checkpoint.pt`` to the same weights an uninterrupted
+run reaches (the batch of a step depends on the step number alone, fresh views
+included; drop path draws from the restored torch RNG).
 
     uplift train --config amass_351 --corpus demo_out/corpus --out runs/pt
 
@@ -48,8 +53,9 @@ from tqdm import tqdm
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
+from mocap_pipeline.loader import ViewTally
 
-from .checkpoint import StopRequest, load_checkpoint, save_checkpoint
+from .checkpoint import RunState, StopRequest, load_checkpoint, save_checkpoint
 from .data import mirror
 from .evaluate import corpus_sequences, evaluate, predict_centre
 from .metrics import mpjpe, uplift_loss
@@ -125,6 +131,17 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
     return loss.detach()
 
 
+def count_views(run: RunState, batch: dict[str, torch.Tensor]) -> None:
+    """Add a batch's fresh views (rows, unplaced rows, centre root depths) to the epoch's
+    tally and the run's totals (nothing for stored views)."""
+    if run.views is None or "view_unplaced" not in batch:
+        return
+    unplaced = batch["view_unplaced"].cpu().numpy()
+    run.views.add(unplaced, batch["view_root_depth_m"].cpu().numpy())
+    run.view_totals = [run.view_totals[0] + len(unplaced),
+                       run.view_totals[1] + int(unplaced.sum())]
+
+
 def set_step_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
     """lr and weight decay of step `step` in every param group of a torch AdamW. Torch
     removes ``lr * weight_decay`` of each weight per step; the authors' (decoupled,
@@ -180,6 +197,7 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
                 if t.ema is not None:
                     update_ema(t.ema, t.model, ema_decay(run.step, cfg.ema))
                 run.step += 1
+                count_views(run, batch)
                 run.loss_sum += float(loss)
                 run.loss_count += 1
                 now = time.perf_counter()
@@ -246,7 +264,7 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
            "train_loss_m": run.loss_sum / max(run.loss_count, 1),
            "seconds": round(run.seconds, 2),
            "steps_per_s": round(steps_done / run.seconds, 3) if run.seconds else None,
-           **scores}
+           **_view_fields(run), **scores}
     if scores and t.best_metric in scores and (
             run.best is None or scores[t.best_metric] < run.best["value"]):
         run.best = {"metric": t.best_metric, "value": scores[t.best_metric], "epoch": epoch,
@@ -266,6 +284,18 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
                 writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
         writer.flush()
     return row
+
+
+def _view_fields(run: RunState) -> dict[str, Any]:
+    """The epoch's fresh-view figures for its row (``ViewTally.summary``: rows, unplaced
+    and its share, root depths against the rig's own range, percentiles) and the run's
+    totals so far; the epoch's tally starts again. Empty for stored views."""
+    if run.views is None:
+        return {}
+    fields = run.views.summary()
+    fields["view_rows_total"], fields["view_unplaced_total"] = run.view_totals
+    run.views = ViewTally(run.views.range_m)
+    return fields
 
 
 def _save(t: Training) -> Path:

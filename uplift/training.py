@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from mocap_pipeline.errors import ConfigError
-from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+from mocap_pipeline.loader import Corpus, FreshViews, PoseWindows, ViewTally, WindowSpec
 
 from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable, restore
 from .data import StreamBatches, WindowStream
@@ -73,7 +73,9 @@ class Training:
 def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
           init: str | Path | None = None, resume: bool = False,
           note: Callable[[str], None] | None = None) -> Training:
-    """A run ready for its first (or, with `resume`, its next) step; writes nothing.
+    """A run ready for its first (or, with `resume`, its next) step; writes nothing. With
+    fresh views (``cfg.views``) `note` is told the view rule and depth range, and the run
+    state counts the drawn views (``RunState.views``).
 
     Parameters
     ----------
@@ -92,7 +94,7 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     torch.manual_seed(cfg.seed)
     spec = cfg.spec()
     corpus = _training_corpus(corpus_dir, cfg)
-    batches = step_batches(corpus, cfg)
+    batches = step_batches(corpus, cfg, view_device(cfg, device))
     joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
     model = build_model(cfg, spec, len(joints.names), init).to(device)
@@ -108,7 +110,37 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     if saved is not None:
         t.run = restore(saved, model, ema, opt, scaler)
         tell(f"resuming after step {t.run.step}")
+    views = batches.dataset.views
+    if views is not None:
+        if t.run.views is None:
+            t.run.views = ViewTally(views.rig_range_m)
+        tell(views_note(views))
     return t
+
+
+def views_note(views: FreshViews) -> str:
+    """One line on the fresh views of a run: rule, floor rule, root depth range against
+    the rig's own, where they are computed."""
+    rule = views.rule
+    own = "{:.2f}-{:.2f} m".format(*views.rig_range_m)
+    if rule.rule == "authors":
+        return (f"fresh views: rule authors (a camera of rig {views.rig.name!r} per window "
+                f"and pass, no placement; the rig's own root depths {own}), on "
+                f"{views.device}")
+    depth = "{:.2f}-{:.2f} m".format(*rule.root_depth_m)
+    return (f"fresh views: rule in_view, floor {rule.floor}, root depths {depth} (the "
+            f"rig's own: {own}), {rule.attempts} attempts x {rule.candidates} floor points, "
+            f"unplaced windows take the least-violating candidate and are counted "
+            f"(view_unplaced), on {views.device}")
+
+
+def view_device(cfg: TrainConfig, device: torch.device) -> torch.device:
+    """Where fresh views are computed: ``cfg.view_device``, "auto" being the training
+    device when batches are built in the main process (no loader workers), else the
+    CPU (CUDA is not for forked workers)."""
+    if cfg.view_device == "auto":
+        return device if cfg.num_workers == 0 else torch.device("cpu")
+    return resolve_device(cfg.view_device)
 
 
 def _resumable(out: Path, cfg: TrainConfig, resume: bool) -> dict | None:
@@ -125,7 +157,7 @@ def _resumable(out: Path, cfg: TrainConfig, resume: bool) -> dict | None:
 def _training_corpus(corpus_dir: str | Path, cfg: TrainConfig) -> Corpus:
     """The training split; with the global shuffle every shard read now, before the
     loader's workers fork (they then share its pages)."""
-    corpus = Corpus(corpus_dir, cfg.train_split)
+    corpus = Corpus(corpus_dir, cfg.train_split, world=cfg.views == "fresh")
     if not corpus.num_clips:
         raise ConfigError(f"{corpus_dir}: no clips in split {cfg.train_split!r}")
     if cfg.shuffle == "global":  # random access to any window: every shard in memory
@@ -135,16 +167,20 @@ def _training_corpus(corpus_dir: str | Path, cfg: TrainConfig) -> Corpus:
     return corpus
 
 
-def step_batches(corpus: Corpus, cfg: TrainConfig) -> StreamBatches:
+def step_batches(corpus: Corpus, cfg: TrainConfig,
+                 views_on: torch.device | str = "cpu") -> StreamBatches:
     """The batch of every step in the authors' order (``uplift.data``).
 
     Parameters
     ----------
-    corpus : Corpus, the training split
-    cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed)
+    corpus : Corpus, the training split (opened with ``world=True`` for fresh views)
+    cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed, views)
+    views_on : device fresh views are computed on (``view_device``)
     """
     windows = PoseWindows(corpus, cfg.spec(), train=True, centre_stride=cfg.centre_stride,
-                          seed=cfg.seed)
+                          seed=cfg.seed, views=cfg.views, view_rule=cfg.view_rule,
+                          view_root_depth_m=tuple(cfg.view_root_depth_m) or None,
+                          view_device=views_on)
     stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
                           cfg.shuffle, cfg.shards_at_once, cfg.seed)
     return StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm)
@@ -218,8 +254,10 @@ def step_loader(t: Training) -> torch.utils.data.DataLoader:
     """The batches of steps ``t.run.step`` to the last, built by ``cfg.num_workers``
     workers (whole batches per item; Ctrl-C left to the main process)."""
     cfg = t.cfg
+    views = t.batches.dataset.views
+    on_cpu = views is None or views.device.type == "cpu"  # GPU views: already on the GPU
     return torch.utils.data.DataLoader(
         t.batches, batch_size=None, sampler=range(t.run.step, cfg.total_steps),
-        num_workers=cfg.num_workers, pin_memory=t.device.type == "cuda",
+        num_workers=cfg.num_workers, pin_memory=t.device.type == "cuda" and on_cpu,
         worker_init_fn=ignore_sigint if cfg.num_workers else None,
         generator=torch.Generator().manual_seed(cfg.seed))  # not the global torch RNG

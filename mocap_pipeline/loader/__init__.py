@@ -35,11 +35,11 @@ from torch.utils.data import DataLoader
 from .corpus import Corpus, ShardIntegrityError, SyntheticDataWarning, clip_table
 from .dataset import PoseWindows
 from .samplers import ShardMixSampler, ShardPoolSampler, ShardStream
-from .views import BatchViews, FreshViews, ViewRule, ViewTally, drawn_depths
+from .views import VIEW_RULES, BatchViews, FreshViews, ViewRule, ViewTally, drawn_depths
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 __all__ = [
-    "BatchViews", "Corpus", "FreshViews", "PoseWindows", "ShardIntegrityError",
+    "VIEW_RULES", "BatchViews", "Corpus", "FreshViews", "PoseWindows", "ShardIntegrityError",
     "ShardMixSampler", "ShardPoolSampler", "ShardStream", "SyntheticDataWarning", "ViewRule",
     "ViewTally", "WindowSpec", "clip_table", "drawn_depths", "keyframe_mask", "make_loader",
     "sample_draws", "window_indices",

@@ -14,7 +14,7 @@ from ..cameras import mirror_points, normalize_pixels
 from ..errors import ConfigError
 from .corpus import Corpus
 from .prepared import PreparedCache
-from .views import FreshViews, window_tensors
+from .views import VIEW_RULES, FreshViews, window_tensors
 from .windows import WindowSpec, keyframe_mask, sample_draws, window_indices
 
 # ---------------------------------------------------------------------- the dataset
@@ -65,6 +65,9 @@ class PoseWindows(Dataset):
             raise ConfigError(f"flip must be none, random or always, got {flip!r}")
         if views not in ("stored", "fresh"):
             raise ConfigError(f"views must be stored or fresh, got {views!r}")
+        if view_rule not in VIEW_RULES:
+            raise ConfigError(f"view_rule must be one of {', '.join(VIEW_RULES)}, got "
+                              f"{view_rule!r}")
         if views == "fresh" and not corpus.world:
             raise ConfigError("views='fresh' needs the world joints: open the corpus with "
                               "Corpus(..., world=True)")

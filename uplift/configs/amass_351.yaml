@@ -7,6 +7,10 @@ batch_size: 512           # 256 windows + their mirrors
 in_batch_flip: true
 flip: true
 shuffle: global
+views: fresh              # a camera of the rig drawn for every window and pass (needs a
+                          # corpus with world joints: keep_world, or a world corpus)
+view_rule: in_view        # the window placed in the image; authors: their projection
+view_root_depth_m: []     # in_view root depths: [] = the rig's own range (H36M 3.1-7.3 m)
 steps_per_epoch: 6000
 epochs: 100
 lr: 4.0e-5

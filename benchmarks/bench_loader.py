@@ -7,10 +7,14 @@ Builds corpora from synthetic AMASS-format archives with the real pipeline, then
 - windows/s for N = 81 and N = 351 (batch 512, training, random flips) of
   ``PoseWindows.batch``, of a plain vectorised NumPy gather of the same windows from the
   same arrays (the baseline; our/gather is the figure of merit), of the per-sample path
-  (``ds[i]``), of views drawn afresh (``views="fresh"``; the throughput corpus keeps its
-  world joints), and of ``make_loader`` with 0, 1 and 2 workers. Batch and gather are
+  (``ds[i]``) and of ``make_loader`` with 0, 1 and 2 workers. Batch and gather are
   timed alternately, batch by batch, and each batch's best of ``--repeats`` is kept, so
   the ratio holds on a machine others share;
+- fresh views (``views="fresh"``, ``loader.views``; the throughput corpus keeps its world
+  joints): windows/s of fresh-view batches by each rule (in_view, authors) next to
+  stored-view batches of the same windows, timed alternately in the same process with
+  one torch thread, and their ratio; then the fresh rates with every core, and on the
+  GPU when CUDA is present;
 - distinct source sequences and subsets per batch of 512 on a corpus of many short
   sequences (``--div-*``, at least 50 shards) written in sorted and in mixed
   (``shard_order: mixed``) input order: ShardMixSampler (4 shards), ShardPoolSampler at
@@ -139,20 +143,68 @@ def throughput(folder: Path, batches: int, repeats: int) -> None:
         for i in single:
             ds[int(i)]
         per_sample = len(single) / (time.perf_counter() - t0)
-        fresh = PoseWindows(corpus, spec, train=True, flip="random", views="fresh")
-        t0 = time.perf_counter()
-        done = sum(len(fresh.batch(b)["frame"]) for b in order[:4])
-        fresh_rate = done / (time.perf_counter() - t0)
         print(f"N={n}: gather {gather:,.0f} windows/s; PoseWindows.batch {ours:,.0f} "
               f"(ratio {ours / gather:.2f}); per-sample ds[i] {per_sample:,.0f} "
-              f"(ratio {per_sample / gather:.3f}); views='fresh' batch {fresh_rate:,.0f} "
-              f"(ratio {fresh_rate / gather:.3f})")
+              f"(ratio {per_sample / gather:.3f})")
         for workers in (0, 1, 2):
             loader = make_loader(folder, "train", spec, 512, flip="random",
                                  num_workers=workers, pool_shards=32)
             first, rate = loader_rate(loader, batches)
             print(f"  make_loader, {workers} worker(s): first batch {first:.2f} s, then "
                   f"{rate:,.0f} windows/s (ratio to the in-process gather {rate / gather:.2f})")
+
+
+def fresh_rates(folder: Path, n: int, batches: int, repeats: int) -> None:
+    """Fresh-view batches (both rules) against stored-view batches of the same windows."""
+    spec = SPECS[n]
+    corpus = Corpus(folder, "train", cache_shards=64, world=True)
+    stored = PoseWindows(corpus, spec, train=True, flip="random")
+    order = list(ShardPoolSampler(stored, 512, pool_shards=32).batches())[:batches]
+
+    def kinds(device: str = "cpu") -> dict[str, PoseWindows]:
+        return {rule: PoseWindows(corpus, spec, train=True, flip="random", views="fresh",
+                                  view_rule=rule, view_device=device)
+                for rule in ("in_view", "authors")}
+
+    def timed(sets: dict[str, PoseWindows], sync=lambda: None) -> dict[str, float]:
+        for ds in sets.values():        # warm: shards read and prepared, buffers made
+            for b in order:
+                ds.batch(b)
+        best = {name: [float("inf")] * len(order) for name in sets}
+        for k, b in enumerate(order):   # alternately, best of `repeats` per batch
+            for _ in range(repeats):
+                for name, ds in sets.items():
+                    t0 = time.perf_counter()
+                    ds.batch(b)
+                    sync()
+                    best[name][k] = min(best[name][k], time.perf_counter() - t0)
+        count = sum(len(b) for b in order)
+        return {name: count / sum(times) for name, times in best.items()}
+
+    torch.set_num_threads(1)
+    fresh = kinds()
+    rates = timed({"stored": stored, **fresh})
+    unplaced = float(np.mean([fresh["in_view"].batch(b)["view_unplaced"].float().mean()
+                              for b in order]))
+    print(f"N={n} ({spec.tokens} tokens), batch 512, train, flip random, 1 torch thread: "
+          f"stored-view batches {rates['stored']:,.0f} windows/s; fresh in_view "
+          f"{rates['in_view']:,.0f} (ratio {rates['in_view'] / rates['stored']:.2f}, "
+          f"{unplaced:.1%} unplaced); fresh authors {rates['authors']:,.0f} (ratio "
+          f"{rates['authors'] / rates['stored']:.2f})")
+    threads = os.cpu_count() or 1
+    if threads > 1:
+        torch.set_num_threads(threads)
+        wide = timed(fresh)
+        torch.set_num_threads(1)
+        print(f"  fresh with {threads} torch threads: in_view {wide['in_view']:,.0f}, "
+              f"authors {wide['authors']:,.0f} windows/s (ratio to the 1-thread stored "
+              f"batches {wide['in_view'] / rates['stored']:.2f}, "
+              f"{wide['authors'] / rates['stored']:.2f})")
+    if torch.cuda.is_available():
+        gpu = timed(kinds("cuda"), torch.cuda.synchronize)
+        print(f"  fresh on {torch.cuda.get_device_name()}: in_view {gpu['in_view']:,.0f}, "
+              f"authors {gpu['authors']:,.0f} windows/s (world joints gathered on the CPU, "
+              "views and tensors on the GPU)")
 
 
 def verify_cost(folder: Path, label: str) -> None:
@@ -218,7 +270,9 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=30, help="batches timed per setting")
     ap.add_argument("--repeats", type=int, default=5, help="timings per batch (best kept)")
     ap.add_argument("--pools", type=int, nargs="+", default=[8, 16, 32])
-    ap.add_argument("--skip", nargs="*", default=[], choices=["verify", "speed", "diversity"])
+    ap.add_argument("--fresh-batches", type=int, default=12, help="batches timed per rule")
+    ap.add_argument("--skip", nargs="*", default=[],
+                    choices=["verify", "speed", "fresh", "diversity"])
     ap.add_argument("--demo", help="also measure verify cost on this (demo) corpus folder")
     ap.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
     args = ap.parse_args()
@@ -235,6 +289,9 @@ def main() -> None:
         verify_cost(folder, "bench corpus")
     if "speed" not in args.skip:
         throughput(folder, args.batches, args.repeats)
+    if "fresh" not in args.skip:
+        for n in (351, 81):
+            fresh_rates(folder, n, args.fresh_batches, args.repeats)
     if "diversity" not in args.skip:
         for order in ("sorted", "mixed"):
             t0 = time.perf_counter()

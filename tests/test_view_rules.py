@@ -300,3 +300,30 @@ def test_view_tally_counts_rows_unplaced_and_depths():
     assert sum(tally.histogram) == 1000 and len(tally.histogram) == len(DEPTH_EDGES_M) - 1
     again = ViewTally.from_dict(tally.to_dict())
     assert again.summary() == s
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_model_tensors_are_the_same_built_by_torch_or_numpy(dtype):
+    """``window_tensors`` interleaves with NumPy on the CPU and with torch elsewhere (the
+    GPU): both give the same float32 tensors, new ones (the views' work buffers may be
+    reused), root-relative 3D, the root, 2D at key-frames only, mirrored rows negated;
+    checked against the views' own tensors here."""
+    from mocap_pipeline.loader.views import window_tensors
+
+    world = windows(8, seed=2)
+    views = FreshViews(H36M, rule("view"), 0, dtype=dtype)
+    mask = np.random.default_rng(0).random((8, 41)) < 0.3
+    negate = np.arange(8) % 3 == 0
+    j3d = views.draw(world, 1, 1, np.arange(8)).joints_3d_camera().double().numpy()
+    p2d = views.draw(world, 1, 1, np.arange(8)).pose_2d().double().numpy()
+    sign = np.where(negate, -1.0, 1.0)[:, None, None]
+    j3d[..., 0] *= sign
+    p2d[..., 0] *= sign
+    built = {flag: window_tensors(views.draw(world, 1, 1, np.arange(8)), 0, mask, negate,
+                                  numpy=flag) for flag in (True, False)}
+    for key in ("pose_2d", "pose_3d", "root_3d"):
+        assert built[True][key].dtype == torch.float32 and built[True][key].is_contiguous()
+        assert torch.equal(built[True][key], built[False][key]), key
+    np.testing.assert_allclose(built[True]["root_3d"], j3d[:, :, 0], atol=1e-6)
+    np.testing.assert_allclose(built[True]["pose_3d"], j3d - j3d[:, :, :1], atol=1e-6)
+    np.testing.assert_allclose(built[True]["pose_2d"], p2d * mask[:, :, None, None], atol=1e-6)

@@ -21,8 +21,8 @@ differs:
   first positive root of ``d(r radial(r)) / dr`` (``RigTensors.r2_fold_max``). A window
   that fails it goes on to its next screened candidate. While every window is unplaced,
   all of them are projected at once (those without a candidate for nothing).
-- Attempts go in blocks (the first ``FIRST_BLOCK`` for every window, then the rest for
-  the windows still unplaced).
+- Attempts go in blocks (``BLOCK_ENDS``: the first attempt for every window, the next
+  three for the windows still unplaced, then the rest).
 
 Memory traffic, not arithmetic, is what costs on a CPU: windows are planes (B, 3, M * J)
 (window-major, x y z), one batched 3 x 3 product turns them into the camera frame, and
@@ -47,8 +47,10 @@ from .windows import sample_words, uniform
 
 #: first random stream of the view draws (streams 1-3 are stride, phase and flip)
 FIRST_STREAM = 16
-#: attempts every window makes in the first block (then the rest, for those unplaced)
-FIRST_BLOCK = 2
+#: where blocks of attempts end: every window makes the first block's, the windows
+#: still unplaced the next block's, ... (on the bench corpus 87 % of windows are placed
+#: by their first attempt, 96 % by their third)
+BLOCK_ENDS = (1, 4)
 #: windows projected at a time (their work buffers stay in the CPU's cache)
 CHUNK_ROWS = 128
 
@@ -542,19 +544,26 @@ def in_view_batch(planes: torch.Tensor, rig: RigTensors, draws: Draws, rule: Vie
     """
     search = _Search(planes, rule, root, scratch, rig)
     b, dev = len(search.planes), planes.device
-    split = min(FIRST_BLOCK, rule.attempts)
     every = torch.arange(b, device=dev)
-    cand = _block(search, every, 0, split, draws)
-    screened = _place_round(search, every, cand, cand.screened, whole=True)
-    rows = torch.nonzero(~search.placed).flatten()
-    if len(rows):
-        cand, screened = cand.take(rows), screened[rows]
-        if split < rule.attempts:  # the other attempts, after what is left of the first
-            more = _block(search, rows, split, rule.attempts, draws)
-            cand, screened = _Candidates.join(cand, more), torch.cat([screened,
-                                                                     more.screened], 1)
-        while bool(screened.any()):
-            screened = _place_round(search, rows, cand, screened)
+    cand, screened, pending = None, None, every
+    for first, stop in _blocks(rule.attempts):
+        rows = torch.nonzero(~search.placed).flatten()
+        if not len(rows):
+            break
+        more = _block(search, rows, first, stop, draws)
+        if cand is None:
+            cand, screened = more, more.screened
+        else:  # what is left of the earlier blocks' candidates comes first
+            keep = torch.searchsorted(pending, rows)
+            cand = _Candidates.join(cand.take(keep), more)
+            screened = torch.cat([screened[keep], more.screened], 1)
+        pending = rows
+        # one round per block (all windows at once in the first), what is left joins the
+        # next block's candidates; the last block's rounds go on until none is left
+        screened = _place_round(search, rows, cand, screened, whole=len(rows) == b)
+        if stop == rule.attempts:
+            while bool(screened.any()):
+                screened = _place_round(search, rows, cand, screened)
     rest = torch.nonzero(~search.placed).flatten()
     if len(rest):  # the fallback: the candidate with the largest worst slack
         out = search.project(rest, search.cam[rest], search.yaw[rest], search.target[rest],
@@ -564,6 +573,12 @@ def in_view_batch(planes: torch.Tensor, rig: RigTensors, draws: Draws, rule: Vie
     offset = search.offset(every, search.yaw, search.target)
     return BatchViews(search.cam, search.yaw, offset.to(torch.float64), search.placed,
                       search.out.cam.view(b, 3, m, j), search.out.uv.view(b, 2, m, j))
+
+
+def _blocks(attempts: int) -> list[tuple[int, int]]:
+    """[first, stop) attempt ranges of the blocks, up to ``attempts``."""
+    ends = [e for e in BLOCK_ENDS if e < attempts] + [attempts]
+    return list(zip([0, *ends[:-1]], ends, strict=True))
 
 
 def _block(search: _Search, rows: torch.Tensor, first: int, stop: int,

@@ -170,7 +170,8 @@ class FreshViews:
 
 
 def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
-                   negate: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+                   negate: np.ndarray | None = None, *, numpy: bool | None = None
+                   ) -> dict[str, torch.Tensor]:
     """A batch's model tensors from its views, float32 on the views' device: ``pose_2d``
     (B, M, J, 2) normalised 2D, zero where ``mask`` (B, M) is False (non-key-frames);
     ``pose_3d`` (B, M, J, 3) m, camera frame, relative to the root joint; ``root_3d``
@@ -178,7 +179,9 @@ def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
     the camera frame negated; their joints must already be swapped left / right).
 
     The views' tensors are used up: the arithmetic is done in place on their planes
-    (contiguous, cheap), then each output is written once, interleaving."""
+    (contiguous, cheap), then each output is written once, interleaving: by NumPy
+    (``numpy``; None: on the CPU, where its strided copy is the fastest) or by torch.
+    The outputs are new tensors (never the views' work buffers)."""
     cam, uv = views.cam, views.uv                                      # (B, 3|2, M, J)
     b, _, m, j = cam.shape
     dev = cam.device
@@ -186,13 +189,12 @@ def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
         sign = torch.as_tensor(np.where(negate, -1.0, 1.0), dtype=cam.dtype, device=dev)
         cam[:, 0].mul_(sign[:, None, None])
         uv[:, 0].mul_(sign[:, None, None])
-    base = cam[:, :, :, root].clone()                                  # (B, 3, M)
-    cam.sub_(base[..., None])
+    base = cam[:, :, :, root].transpose(1, 2).to(torch.float32, copy=True)  # (B, M, 3)
+    cam.sub_(cam[:, :, :, root:root + 1].clone())
     uv.mul_(torch.as_tensor(mask, device=dev)[:, None, :, None])
-    if dev.type != "cpu":
-        return {"pose_2d": uv.permute(0, 2, 3, 1).float(),
-                "pose_3d": cam.permute(0, 2, 3, 1).float(),
-                "root_3d": base.transpose(1, 2).float()}
+    if not (dev.type == "cpu" if numpy is None else numpy):
+        return {"pose_2d": _interleaved(uv), "pose_3d": _interleaved(cam),
+                "root_3d": base.contiguous()}
     rel = np.empty((b, m, j, 3), np.float32)
     pose = np.empty((b, m, j, 2), np.float32)
     for c, plane in enumerate(cam.numpy().transpose(1, 0, 2, 3)):
@@ -200,7 +202,14 @@ def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
     for c, plane in enumerate(uv.numpy().transpose(1, 0, 2, 3)):
         pose[..., c] = plane
     return {"pose_2d": torch.from_numpy(pose), "pose_3d": torch.from_numpy(rel),
-            "root_3d": base.transpose(1, 2).float().contiguous()}
+            "root_3d": base.contiguous()}
+
+
+def _interleaved(planes: torch.Tensor) -> torch.Tensor:
+    """(B, C, M, J) planes -> a new contiguous float32 (B, M, J, C) tensor (one copy)."""
+    b, c, m, j = planes.shape
+    out = torch.empty((b, m, j, c), dtype=torch.float32, device=planes.device)
+    return out.copy_(planes.permute(0, 2, 3, 1))
 
 
 # ------------------------------------------------------------------ depths and counts

@@ -327,3 +327,59 @@ def test_model_tensors_are_the_same_built_by_torch_or_numpy(dtype):
     np.testing.assert_allclose(built[True]["root_3d"], j3d[:, :, 0], atol=1e-6)
     np.testing.assert_allclose(built[True]["pose_3d"], j3d - j3d[:, :, :1], atol=1e-6)
     np.testing.assert_allclose(built[True]["pose_2d"], p2d * mask[:, :, None, None], atol=1e-6)
+
+
+@pytest.mark.parametrize("k", [(-0.2, 0.25, 0.0), (0.3, 0.0, 0.0), (-1.5, 0.0, 0.0)],
+                         ids=["h36m-like", "pincushion", "folding barrel"])
+def test_full_check_is_the_pipelines_visibility_test(k):
+    """The batched full check of a placement (``_project(check=...)``) against
+    ``Camera.visible`` of every joint plus the root depth range, on 1,200 windows (a small
+    figure walking towards the camera) put anywhere 0.3 to 8 m in front of a camera whose
+    lens pushes edge points out (pincushion: the distorted bound decides) or folds back
+    inside the image (barrel
+    k1 = -1.5: the monotonic range decides); with a near plane of 2 m and roots allowed
+    from 1 m, the near plane decides too. Each of those decides some windows alone."""
+    import dataclasses
+
+    from mocap_pipeline.loader.view_batch import _project
+
+    camera = dataclasses.replace(H36M.cameras[0], k=np.array(k))
+    rig = Rig("one", [camera], H36M.region)
+    settings = ViewRule("in_view", "view", margin_px=10.0, near_m=2.0,
+                        root_depth_m=(1.0, 5.0))
+    rng = np.random.default_rng(4)
+    body = walk(0.6, 41, heading_rad=math.pi / 2) / 2       # a 0.86 m figure, 0.3 m walk
+    body = body - body[:1, :1]                               # (41, 17, 3), root at 0
+    n = 1200
+    where = np.stack([rng.uniform(-3, 3, n), rng.uniform(-0.5, 1.2, n),
+                      rng.uniform(0.3, 8.0, n)], -1)        # root, camera frame
+    cam_frame = body[None] @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]]).T + where[:, None,
+                                                                                    None]
+    world = (cam_frame - camera.t) @ camera.R                 # back to the world frame
+    tensors = RigTensors.of(rig, settings.margin_px, "cpu")
+    planes = torch.as_tensor(world.transpose(0, 3, 1, 2).reshape(n, 3, -1).copy())
+    A = torch.as_tensor(camera.R).expand(n, 3, 3)
+    b = torch.as_tensor(camera.t).expand(n, 3)
+    out = _project(planes, A, b, torch.zeros(n, dtype=torch.long), tensors, check=settings,
+                   root=0, joints=17)
+    visible = camera.visible(cam_frame, 10.0, 2.0)
+    depth = cam_frame[:, :, 0, 2]
+    in_range = (depth.min(1) >= 1.0) & (depth.max(1) <= 5.0)
+    want = visible.all((1, 2)) & in_range
+    assert out.fits.numpy().tolist() == want.tolist()
+    assert 50 < want.sum() < n - 50
+    # which test alone decides, per window (the reference's pieces)
+    px, lin = camera.project(cam_frame), camera.project_linear(cam_frame)
+
+    def inside(p):
+        return ((p[..., 0] >= 10) & (p[..., 0] <= camera.width - 10) & (p[..., 1] >= 10)
+                & (p[..., 1] <= camera.height - 10)).all((1, 2))
+
+    front = (cam_frame[..., 2] > 2.0).all((1, 2))
+    mono = camera.lens_monotonic(cam_frame).all((1, 2))
+    alone = {"near": ~front & inside(lin) & inside(px) & mono & in_range,
+             "depth": front & inside(lin) & inside(px) & mono & ~in_range,
+             "lens": front & inside(lin) & (~inside(px) | ~mono) & in_range}
+    assert alone["near"].any() and alone["depth"].any(), {k: v.sum() for k, v in alone.items()}
+    if k[0] != -0.2:
+        assert alone["lens"].any()

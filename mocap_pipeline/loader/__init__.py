@@ -54,8 +54,8 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
                 spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
                 flip: str = "none", num_workers: int = 0, seed: int = 0,
                 centre_stride: int = 1, shards_at_once: int | None = None,
-                verify: bool = True, pool_shards: int = 32, views: str = "stored"
-                ) -> DataLoader:
+                verify: bool = True, pool_shards: int = 32, views: str = "stored",
+                view_rule: str = "in_view") -> DataLoader:
     """A torch DataLoader of PoseWindows batches (dicts of (B, ...) tensors, built whole by
     ``PoseWindows.batch``) over a corpus folder.
 
@@ -65,12 +65,13 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
     (ShardStream). Call ``loader.dataset.set_epoch(e)`` (or the sampler's) before each
     epoch. verify: see ``Corpus`` (sha256 of every shard against the manifest, Parquet
     page checksums), checked here, before any batch. views: "stored" or "fresh" (a view
-    drawn from the corpus's rig per window and epoch; ``keep_world: true`` corpora only).
+    drawn from the corpus's rig per window and epoch by ``view_rule``, "in_view" or
+    "authors"; corpora with world joints only, ``loader.views``).
     """
     cache = shards_at_once or pool_shards
     corpus = Corpus(folder, split, cache_shards=cache, verify=verify, world=views == "fresh")
     ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
-                     seed=seed, views=views)
+                     seed=seed, views=views, view_rule=view_rule)
     sampler: ShardMixSampler | ShardPoolSampler
     if shards_at_once:
         sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)

@@ -556,54 +556,32 @@ def test_fresh_views_of_whole_sequences(world_corpora, fmt):
         want = root * np.float32(-1 if bool(sample["flipped"]) else 1) ** np.array(
             [1, 0, 0], np.float32)
         assert torch.allclose(sample["root_3d"], torch.from_numpy(want), atol=1e-6)
-        assert not bool(sample["view_fallback"])  # the demo's short motions always fit
+        assert not bool(sample["view_unplaced"])  # the demo's short motions always fit
     epoch2 = ds.batch(idx[:10])
     ds.set_epoch(2)
     assert not torch.equal(ds.batch(idx[:10])["view_camera"], epoch2["view_camera"]) or \
         not torch.equal(ds.batch(idx[:10])["view_yaw_rad"], epoch2["view_yaw_rad"])
 
 
-def test_a_window_no_attempt_places_gets_the_fallback_view(world_corpora):
+def test_a_window_no_attempt_places_is_flagged_and_keeps_a_view(world_corpora):
+    """A world corpus has no stored view to fall back to: a window no in_view candidate
+    fits (root depths of 0.2-0.5 m: nothing fits) takes its least-violating candidate, is
+    flagged, and is still a view of the rig (finite 2D, a rig camera, its samples equal)."""
     folder = world_corpora["parquet"]
-    ds = PoseWindows(Corpus(folder, None, world=True), SPEC, seed=9, views="fresh")
-    ds.views.settings.max_retries = 0          # no attempt at all: every window falls back
-    ds.views.root_depth_m = (0.2, 0.5)         # from 0.5 m away: the distance must double
+    ds = PoseWindows(Corpus(folder, None, world=True), SPEC, seed=9, views="fresh",
+                     view_root_depth_m=(0.2, 0.5))
     idx = np.arange(0, len(ds), 37)
     batch = ds.batch(idx)
-    assert bool(batch["view_fallback"].all())
-    assert torch.equal(batch["view_yaw_rad"], torch.zeros(len(idx), dtype=torch.float64))
+    assert bool(batch["view_unplaced"].all())
     cameras = batch["view_camera"].numpy()
     assert cameras.min() >= 0 and cameras.max() < 28 and len(set(cameras.tolist())) >= 8
-    rig = load_rig("h36m")
-    for k, i in enumerate(idx.tolist()):
-        si, ci, centre = ds.locate(i)
-        clip = read_shard(ds.corpus.shards[si].path)[0][int(ds.corpus.shards[si].clip_ids[ci])]
-        camera = rig.cameras[int(cameras[k])]
-        n = clip.num_frames
-        placement = Placement(camera, 0.0, batch["view_offset_m"][k].numpy(), 0, n)
-        j3d, j2d = project_view(clip.joints_3d_world.astype(np.float64), placement)
-        grid = [centre + o for o in range(-40, 41, 2)]  # the authors' edge padding:
-        inside = [g for g in grid if 0 <= g < n]        # first / last in-range grid frame
-        frames = [min(max(g, inside[0]), inside[-1]) for g in grid]
-        # every joint in front and inside the image with the corpus's 10 px margin
-        assert (j3d[frames, :, 2] > 0.5).all()
-        assert ((j2d[frames] >= 10) & (j2d[frames] <= [camera.width - 10,
-                                                       camera.height - 10])).all()
-        # the centre of the window's root path (x-y box centre, mean height) lies on the
-        # camera's optical axis, 0.5 m times a power of two away
-        root = clip.joints_3d_world[frames, 0].astype(np.float64)
-        centre3 = np.r_[(root[:, :2].min(0) + root[:, :2].max(0)) / 2, root[:, 2].mean()]
-        on_axis = camera.world_to_camera(centre3 + batch["view_offset_m"][k].numpy())
-        assert np.abs(on_axis[:2]).max() < 1e-6
-        assert np.log2(on_axis[2] / 0.5) == pytest.approx(round(np.log2(on_axis[2] / 0.5)))
-        w, h = np.float32(camera.width), np.float32(camera.height)
-        norm = j2d[frames].astype(np.float32) / w * 2 - np.array([1, h / w], np.float32)
-        keys = batch["keyframe_mask"][k].numpy()
-        assert torch.equal(batch["pose_2d"][k],
-                           torch.from_numpy(np.where(keys[:, None, None], norm, 0)))
-
-
-# ----------------------------------------------------------------------- edge padding
+    assert torch.isfinite(batch["pose_2d"]).all() and torch.isfinite(batch["pose_3d"]).all()
+    for k, i in enumerate(idx[:5].tolist()):
+        sample = ds[i]
+        for key, value in sample.items():
+            assert torch.equal(value, batch[key][k]), key
+    placed = PoseWindows(Corpus(folder, None, world=True), SPEC, seed=9, views="fresh")
+    assert not bool(placed.batch(idx)["view_unplaced"].any())  # the rig's own range fits
 
 
 def padding_by_loop(lengths, starts, stops, n: int) -> tuple[float, float]:

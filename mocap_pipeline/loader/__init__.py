@@ -37,7 +37,7 @@ from torch.utils.data import DataLoader
 from .corpus import Corpus, ShardIntegrityError, SyntheticDataWarning, clip_table
 from .dataset import PoseWindows
 from .samplers import ShardMixSampler, ShardPoolSampler, ShardStream
-from .views import FreshViews, Views
+from .views import VIEW_RULES, BatchViews, FreshViews, ViewRule, ViewTally, drawn_depths
 from .windows import (
     KeyframeDraws,
     WindowSpec,
@@ -50,10 +50,11 @@ from .windows import (
 )
 
 __all__ = [
-    "Corpus", "FreshViews", "KeyframeDraws", "PoseWindows", "ShardIntegrityError",
-    "ShardMixSampler", "ShardPoolSampler", "ShardStream", "SyntheticDataWarning", "Views",
-    "WindowSpec", "clip_table", "grid_frames", "keyframe_mask", "lockstep_draws",
-    "lockstep_supported", "make_loader", "sample_draws", "window_indices",
+    "VIEW_RULES", "BatchViews", "Corpus", "FreshViews", "KeyframeDraws", "PoseWindows",
+    "ShardIntegrityError", "ShardMixSampler", "ShardPoolSampler", "ShardStream",
+    "SyntheticDataWarning", "ViewRule", "ViewTally", "WindowSpec", "clip_table",
+    "drawn_depths", "grid_frames", "keyframe_mask", "lockstep_draws", "lockstep_supported",
+    "make_loader", "sample_draws", "window_indices",
 ]
 
 
@@ -65,8 +66,8 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
                 spec: WindowSpec = WindowSpec(), batch_size: int = 512, train: bool = True,
                 flip: str = "none", num_workers: int = 0, seed: int = 0,
                 centre_stride: int = 1, shards_at_once: int | None = None,
-                verify: bool = True, pool_shards: int = 32, views: str = "stored"
-                ) -> DataLoader:
+                verify: bool = True, pool_shards: int = 32, views: str = "stored",
+                view_rule: str = "in_view") -> DataLoader:
     """A torch DataLoader of PoseWindows batches (dicts of (B, ...) tensors, built whole by
     ``PoseWindows.batch``) over a corpus folder.
 
@@ -76,13 +77,14 @@ def make_loader(folder: str | Path, split: str | Sequence[str] | None = "train",
     (ShardStream). Call ``loader.dataset.set_epoch(e)`` (or the sampler's) before each
     epoch. verify: see ``Corpus`` (sha256 of every shard against the manifest, Parquet
     page checksums), checked here, before any batch. views: "stored" or "fresh" (a view
-    drawn from the corpus's rig per window and epoch; ``keep_world: true`` corpora and world
-    corpora, which have no stored views: "stored" is a one-line ConfigError for them).
+    drawn from the corpus's rig per window and epoch by ``view_rule``, "in_view" or
+    "authors", from the world joints alone: ``keep_world: true`` corpora and world corpora,
+    which have no stored views: "stored" is a one-line ConfigError for them).
     """
     cache = shards_at_once or pool_shards
     corpus = Corpus(folder, split, cache_shards=cache, verify=verify, world=views == "fresh")
     ds = PoseWindows(corpus, spec, train=train, flip=flip, centre_stride=centre_stride,
-                     seed=seed, views=views)
+                     seed=seed, views=views, view_rule=view_rule)
     sampler: ShardMixSampler | ShardPoolSampler
     if shards_at_once:
         sampler = ShardMixSampler(ds, shards_at_once, seed, shuffle=train)

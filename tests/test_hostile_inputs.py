@@ -81,6 +81,7 @@ def test_a_second_run_on_a_locked_folder_exits_2_naming_the_holder(workspace, tm
     assert sorted(os.listdir(out)) == [LOCK_FILE]  # nothing of the refused run
 
 
+@pytest.mark.slow
 def test_two_concurrent_runs_the_second_refused_the_first_valid(workspace, tmp_path):
     out = tmp_path / "out"
     first = subprocess.Popen([sys.executable, "-m", "mocap_pipeline.cli", "run",

@@ -124,6 +124,7 @@ def test_two_workers_give_identical_bytes(reference, workspace):
     assert tree_digest(Path(cfg.output)) == tree_digest(reference[0])
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_identical_bytes(reference, workspace):
     distributed = pytest.importorskip("distributed")
     cfg = config(workspace, "dask")

@@ -60,6 +60,7 @@ def test_the_installed_package_is_the_one_imported(wheel_site, tmp_path):
     assert Path(found).is_relative_to(wheel_site), found
 
 
+@pytest.mark.slow
 def test_a_run_from_the_wheel_with_a_config_it_wrote(wheel_site, tmp_path, model_dir,
                                                      demo_archive):
     work = tmp_path / "elsewhere"

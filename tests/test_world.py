@@ -208,6 +208,7 @@ def test_world_joints_equal_smplx_forward_and_the_regressor(world_corpora, works
     assert np.abs(got - want).max() <= SMPLX_TOL_M
 
 
+@pytest.mark.slow
 def test_same_bytes_with_two_workers_and_after_a_resume(world_corpora, workspace):
     one = world_corpora["parquet"]
     two = make(workspace, "parquet", "world-two", workers=2)

@@ -35,6 +35,10 @@ from mocap_pipeline.sources.amass import read_motion
 from mocap_pipeline.sources.h36m import read_npz_object
 from tests.conftest import CORPUS_CONFIG
 from tests.helpers import reference_joints
+from uplift.fresh_validation import FreshValidationSet
+from uplift.model import ModelConfig, UpliftUpsample
+from uplift.recipe import TrainConfig
+from uplift.train import train
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")  # synthetic-corpus notice
 
@@ -677,3 +681,65 @@ def test_demo_long_world_prints_the_padding_of_the_three_kinds(tmp_path, capsys)
     assert set(rows) == {"world corpus", "views, view rule", "views, region rule"}
     assert rows["world corpus"].count("cuts  0.0 %") == 2
     assert "cuts  0.0 %" not in rows["views, region rule"]
+
+
+# ------------------------------------------------------------- training on a world corpus
+
+TINY_MODEL = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2,
+                  drop_path=0.0)
+
+
+def test_fresh_validation_scores_each_window_once_through_its_fixed_view(world_corpora):
+    """A world corpus has no stored views: validation draws one view per window (pass 0,
+    the recipe's seed). Oracle: every val window's sample, the model run on it and the
+    root-aligned joint error averaged by hand; the same score on every call."""
+    folder = world_corpora["parquet"]
+    spec = WindowSpec(25, 2, (4,))
+    val = FreshValidationSet(folder, "val", spec, 4, seed=3, view_rule="in_view")
+    lengths = [len(j) for r, j in world_clips(folder).items()
+               if next(i for i in manifest_of(folder)["inputs"]
+                       if i["relpath"] == r)["split"] == "val"]
+    assert len(val) == sum(-(-n // 4) for n in lengths) > 0  # a centre every 4th frame
+    torch.manual_seed(0)
+    model = UpliftUpsample(ModelConfig(tokens=spec.tokens, num_joints=17, **TINY_MODEL)).eval()
+    got = val.score(model, flip_average=False, batch_size=7)
+    ds = PoseWindows(Corpus(folder, "val", world=True), WindowSpec(25, 2, (4,), 4),
+                     train=False, centre_stride=4, seed=3, views="fresh")
+    errors = []
+    with torch.no_grad():
+        for i in range(len(ds)):
+            s = ds[i]
+            _, centre = model(s["pose_2d"][None], s["keyframe_mask"][None])
+            pred = centre[0].numpy().astype(np.float64)
+            gt = s["pose_3d"][6].numpy().astype(np.float64)  # the centre of 13 tokens
+            errors.append(np.linalg.norm((pred - pred[0]) - (gt - gt[0]), axis=1).mean())
+    assert got["mpjpe_mm"] == pytest.approx(1000 * np.mean(errors), rel=1e-5)
+    assert val.score(model, flip_average=False, batch_size=64) == pytest.approx(got)
+    two = FreshValidationSet(folder, "val", WindowSpec(25, 2, (4, 8)), 4, seed=3,
+                             view_rule="authors")
+    counts = [len(idx) for _, idx in two.by_stride]
+    assert sum(counts) == len(val) and min(counts) > 0.3 * len(val)
+    for ds, idx in two.by_stride:  # key-frames every s_in frames of the sequence's grid
+        b = ds.batch(idx[:5])
+        s_in = ds.spec.eval_stride
+        assert (b["in_stride"] == s_in).all()
+        grid = b["frame"][:, None] + torch.arange(-6, 7) * 2  # 13 tokens, s_out 2
+        assert torch.equal(b["keyframe_mask"], grid % s_in == 0)
+
+
+def test_uplift_train_on_a_world_corpus_validates_on_fresh_views(world_corpora, tmp_path):
+    folder = world_corpora["parquet"]
+    cfg = TrainConfig(frames=9, out_stride=2, in_strides=(4,), batch_size=8,
+                      steps_per_epoch=3, epochs=1, centre_stride=5, val_centre_stride=8,
+                      device="cpu", views="fresh", model=ModelConfig(**TINY_MODEL))
+    notes = []
+    history = train(folder, tmp_path / "run", cfg, note=notes.append)
+    assert history[-1]["steps"] == 3 and history[-1]["view_rows"] == 3 * 8
+    assert np.isfinite(history[-1]["mpjpe_mm"])
+    assert any("world corpus" in n and "in_view rule" in n for n in notes)
+    val = FreshValidationSet(folder, "val", cfg.spec(), 8, seed=0, view_rule="in_view")
+    best = torch.load(tmp_path / "run" / "best.pt", weights_only=True)
+    model = UpliftUpsample(ModelConfig(**best["model_config"]))
+    model.load_state_dict(best["model"])
+    assert val.score(model, cfg.val_flip)["mpjpe_mm"] == pytest.approx(
+        history[-1]["mpjpe_mm"], rel=1e-6)

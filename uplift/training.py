@@ -15,11 +15,14 @@ from pathlib import Path
 import torch
 
 from mocap_pipeline.errors import ConfigError
+from mocap_pipeline.kinds import WORLD, manifest_kind
 from mocap_pipeline.loader import Corpus, FreshViews, PoseWindows, ViewTally, WindowSpec
+from mocap_pipeline.report.tables import read_manifest
 
 from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable, restore
 from .data import StreamBatches, WindowStream
 from .evaluate import JointInfo, ValidationSet, corpus_sequences
+from .fresh_validation import FreshValidationSet
 from .model import UpliftUpsample
 from .optim import KerasAdamW
 from .recipe import TrainConfig
@@ -204,14 +207,26 @@ def validation(corpus_dir: str | Path, cfg: TrainConfig, joints: JointInfo,
     joints : the corpus's joint set
     note : told when the metric falls back from AW-MPJPE (no actions in the split)
     """
-    val_seqs, _ = corpus_sequences(corpus_dir, cfg.val_split)
     best_metric = cfg.best_metric
-    if not val_seqs:
-        warnings.warn(f"{corpus_dir}: no clips in split {cfg.val_split!r}: no validation; "
-                      "best.pt will be the last weights", stacklevel=4)
-        return None, best_metric
-    val = ValidationSet(val_seqs, cfg.spec(), cfg.in_strides, joints, cfg.val_centre_stride,
-                        seed=cfg.seed)
+    val: ValidationSet | FreshValidationSet
+    if manifest_kind(read_manifest(corpus_dir)) == WORLD:  # no stored views: draw them
+        val = FreshValidationSet(corpus_dir, cfg.val_split, cfg.spec(), cfg.val_centre_stride,
+                                 cfg.seed, view_rule=cfg.view_rule,
+                                 view_root_depth_m=tuple(cfg.view_root_depth_m) or None)
+        if not len(val):
+            warnings.warn(f"{corpus_dir}: no sequences in split {cfg.val_split!r}: no "
+                          "validation; best.pt will be the last weights", stacklevel=4)
+            return None, best_metric
+        note(f"validating on split {cfg.val_split!r} of a world corpus: {len(val)} windows, "
+             f"each with one view drawn by the {cfg.view_rule} rule (seed {cfg.seed})")
+    else:
+        val_seqs, _ = corpus_sequences(corpus_dir, cfg.val_split)
+        if not val_seqs:
+            warnings.warn(f"{corpus_dir}: no clips in split {cfg.val_split!r}: no "
+                          "validation; best.pt will be the last weights", stacklevel=4)
+            return None, best_metric
+        val = ValidationSet(val_seqs, cfg.spec(), cfg.in_strides, joints,
+                            cfg.val_centre_stride, seed=cfg.seed)
     if best_metric == "auto":
         best_metric = "aw_mpjpe_mm" if val.actions else "mpjpe_mm"
     elif best_metric.startswith("aw_") and not val.actions:

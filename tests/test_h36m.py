@@ -18,6 +18,9 @@ from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.shards import read_shard, validate_corpus
 from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
 
+# two threads on a shared 2-core machine are several times slower than one
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def fake_positions(subjects=("S1", "S9"), actions=("Walking", "Eating"), frames=60, seed=0):
     """{subject: {action: (T, 32, 3)}} standing people near the H36M stage centre, metres."""

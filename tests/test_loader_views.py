@@ -21,6 +21,9 @@ from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, window_indice
 from mocap_pipeline.runner import run
 from mocap_pipeline.shards import read_shard
 
+# two threads on a shared 2-core machine are several times slower than one
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 FILES = ("CMU/01/01_01_poses.npz", "KIT/3/turn_left01_poses.npz",
          "TotalCapture/s1/walking2_poses.npz")
 SPEC = WindowSpec(81, 2, (4, 10, 20))

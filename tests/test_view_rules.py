@@ -23,6 +23,9 @@ from mocap_pipeline.projection import project_view
 from mocap_pipeline.regressors import load_joint_set
 from tests.test_placement import walk
 
+# two threads on a shared 2-core machine are several times slower than one
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 FIXTURE = Path(__file__).parent / "data" / "authors_views" / "authors_views.npz"
 H36M = load_rig("h36m")
 PERM = load_joint_set("h36m17").flip_permutation()

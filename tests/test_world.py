@@ -21,10 +21,12 @@ import yaml
 
 from mocap_pipeline.body import find_dmpl_file, find_model_file, load_body_model
 from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cameras.depth import rig_depth_range
 from mocap_pipeline.cli import main
 from mocap_pipeline.config import load_config
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec, make_loader, window_indices
+from mocap_pipeline.loader.view_sample import sample_fresh_views
 from mocap_pipeline.placement import Placement, yaw_matrix
 from mocap_pipeline.projection import project_view
 from mocap_pipeline.regressors import load_joint_set, load_regressor
@@ -40,7 +42,11 @@ from uplift.model import ModelConfig, UpliftUpsample
 from uplift.recipe import TrainConfig
 from uplift.train import train
 
-pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")  # synthetic-corpus notice
+pytestmark = [
+    # two threads on a shared 2-core machine are several times slower than one
+    pytest.mark.usefixtures("one_torch_thread"),
+    pytest.mark.filterwarnings("ignore::UserWarning"),  # the synthetic-corpus notice
+]
 
 SPEC = WindowSpec(81, 2, (4, 10, 20))
 #: float32 storage of world joints within ~10 m of the origin: spacing 1e-6 m; a placement
@@ -364,8 +370,9 @@ def test_validate_inspect_and_report_commands(world_corpora, fmt, capsys):
     tables = json.loads(capsys.readouterr().out)
     assert tables["kind"] == "world" and tables["rig"]["cameras"] == 28
     assert tables["hours"] == pytest.approx(m["totals"]["frames"] / 50 / 3600)
-    assert run_cli("report", folder) == 0
+    assert run_cli("report", folder, "--fresh-windows", "0") == 0
     stats = json.loads(capsys.readouterr().out)
+    assert "fresh_views" not in stats  # asked for none
     clips = world_clips(folder)
     lengths = np.array([len(j) for j in clips.values()])
     assert stats["kind"] == "world" and stats["sequences"] == 13
@@ -406,10 +413,17 @@ def test_report_page_and_previews_are_3d_only(world_corpora, tmp_path, capsys):
     pytest.importorskip("matplotlib")
     folder = world_corpora["parquet"]
     assert run_cli("report", folder, "--out", tmp_path / "page", "--previews", "2",
+                   "--fresh-windows", "300",
                    "--plot", tmp_path / "overview.png") == 0
     page = (tmp_path / "page" / "index.html").read_text()
     assert '<p id="world">A world corpus' in page and "13 sequences" in page
-    assert "no 2D previews" in page and "root depth" not in page
+    assert "no 2D previews" in page and "Window padding and root depth" not in page
+    printed = capsys.readouterr().out
+    fresh = json.loads(printed[:printed.rindex("}") + 1])["fresh_views"]  # the JSON printed
+    assert fresh["windows"] == 300
+    for rule, r in fresh["rules"].items():
+        assert (f"<tr><td>{rule}</td><td class=\"num\">{100 * r['unplaced_share']:.1f} %</td>"
+                in page)
     figures = sorted(p.name for p in (tmp_path / "page" / "figures").iterdir())
     assert figures == ["lengths.png", "paths.png", "splits.png"]
     assert len(list((tmp_path / "page" / "previews").glob("*.png"))) == 2
@@ -511,7 +525,10 @@ def test_readers_of_stored_views_refuse_a_world_corpus_in_one_line(world_corpora
             attempt()
         one_line(caught.value)
     capsys.readouterr()
-    assert uplift_main(["train", "--corpus", str(folder), "--out", str(tmp_path / "t")]) == 2
+    # the stored-views recipe refuses; the shipped default (amass_351, fresh views) would
+    # train a paper-sized model here
+    assert uplift_main(["train", "--corpus", str(folder), "--out", str(tmp_path / "t"),
+                        "--set", "views=stored"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"uplift: error: {where}") and "\n" not in err
     assert run_cli("export", folder, "--format", "videopose3d", "--output",
@@ -706,9 +723,10 @@ def test_fresh_validation_scores_each_window_once_through_its_fixed_view(world_c
     ds = PoseWindows(Corpus(folder, "val", world=True), WindowSpec(25, 2, (4,), 4),
                      train=False, centre_stride=4, seed=3, views="fresh")
     errors = []
+    every = ds.batch(np.arange(len(ds)))  # (the batch equals ds[i] row by row: tested above)
     with torch.no_grad():
         for i in range(len(ds)):
-            s = ds[i]
+            s = {k: v[i] for k, v in every.items()}
             _, centre = model(s["pose_2d"][None], s["keyframe_mask"][None])
             pred = centre[0].numpy().astype(np.float64)
             gt = s["pose_3d"][6].numpy().astype(np.float64)  # the centre of 13 tokens
@@ -743,3 +761,36 @@ def test_uplift_train_on_a_world_corpus_validates_on_fresh_views(world_corpora, 
     model.load_state_dict(best["model"])
     assert val.score(model, cfg.val_flip)["mpjpe_mm"] == pytest.approx(
         history[-1]["mpjpe_mm"], rel=1e-6)
+
+
+def test_the_report_shows_the_views_training_draws(world_corpora):
+    """world_statistics' fresh_views against the same windows' batch counted by hand: the
+    share of unplaced windows, centre root depths (camera z of root_3d) against the rig's
+    own range, and key-frame joints whose pixels leave the image."""
+    folder = world_corpora["hdf5"]
+    spec = WindowSpec(351, 5, (5, 10, 20))  # the report's (the AMASS recipe's) windows
+    got = sample_fresh_views(folder, spec=spec, max_windows=10**6, seed=5)
+    rig = load_rig("h36m")
+    lo, hi = rig_depth_range(rig)
+    assert got["rig_range_m"] == pytest.approx([lo, hi], abs=1e-4)
+    for rule in ("in_view", "authors"):
+        ds = PoseWindows(Corpus(folder, None, world=True), spec, seed=5, views="fresh",
+                         view_rule=rule)
+        b = ds.batch(np.arange(len(ds)))
+        r = got["rules"][rule]
+        assert got["windows"] == len(ds)
+        assert r["unplaced_share"] == pytest.approx(float(b["view_unplaced"].float().mean()),
+                                                     abs=1e-6)
+        depth = b["root_3d"][:, 35, 2].numpy()
+        assert r["root_depth"]["inside"] == pytest.approx(((depth >= lo) & (depth <= hi)).mean(),
+                                                          abs=1e-4)
+        assert r["root_depth"]["percentiles_m"][50] == pytest.approx(np.median(depth), abs=2e-3)
+        w, h = b["camera"][:, 4, None, None].numpy(), b["camera"][:, 5, None, None].numpy()
+        px = (b["pose_2d"][..., 0].numpy() + 1) * w / 2
+        py = (b["pose_2d"][..., 1].numpy() + h / w) * w / 2
+        keys = b["keyframe_mask"].numpy()[:, :, None]
+        off = ((px < 0) | (px > w) | (py < 0) | (py > h)) & keys
+        assert r["joints_off_image_share"] == pytest.approx(off.sum() / (keys.sum() * 17),
+                                                            abs=1e-5)
+    assert got["rules"]["authors"]["joints_off_image_share"] > 0  # theirs keeps them
+    assert 0 < got["rules"]["in_view"]["unplaced_share"] < 0.5  # 7 s windows of short motions

@@ -73,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
                      "extra)")
     rep.add_argument("--previews", type=int, default=4, metavar="N",
                      help="clips previewed on the --out page (default 4)")
+    rep.add_argument("--fresh-windows", type=int, default=2000, metavar="N",
+                     help="world corpora: training windows (N = 351) a view is drawn for by "
+                     "each rule, to show unplaced windows, root depths and off-image joints "
+                     "(default 2000; 0: skip)")
 
     pre = sub.add_parser("preview", help="2D and 3D skeletons of one clip as PNG, GIF or MP4")
     pre.add_argument("folder")

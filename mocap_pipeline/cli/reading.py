@@ -128,7 +128,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     warn_unfinished(folder)
     sample = collect(folder)
-    print(json.dumps(corpus_statistics(folder, sample), indent=1))
+    stats = corpus_statistics(folder, sample, fresh_windows=max(0, args.fresh_windows))
+    print(json.dumps(stats, indent=1))
     if not sample.num_clips:
         print(f"{folder}: empty corpus (no clips)", file=sys.stderr)
     if args.plot and sample.num_clips:
@@ -140,7 +141,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.out:
         from ..report.page import write_html_report
 
-        print(f"report: {write_html_report(folder, args.out, max(0, args.previews))}")
+        page = write_html_report(folder, args.out, max(0, args.previews), stats=stats)
+        print(f"report: {page}")
     return EXIT_OK
 
 

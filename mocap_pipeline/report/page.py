@@ -87,10 +87,11 @@ def preview_name(index: int, clip_id: str) -> str:
 
 
 def write_html_report(folder: str | Path, out_dir: str | Path,
-                      previews: int = PREVIEW_CLIPS) -> Path:
+                      previews: int = PREVIEW_CLIPS, *, stats: dict | None = None) -> Path:
     """Write ``out_dir/index.html`` and its PNGs for the corpus in ``folder``; returns the
     page's path. previews: how many sampled clips get a preview. An empty corpus (no
     clips) gets a page that says so, with the tables and skip reasons but no figures.
+    stats: the folder's ``corpus_statistics``, when the caller has them already.
     Raises VizMissing without matplotlib (unless the corpus is empty)."""
     folder, out_dir = Path(folder), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -117,8 +118,10 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
             src = quote(path.relative_to(out_dir).as_posix())
             parts.append(f'<figure id="figure-{key}"><img src="{src}" alt="{_e(key)}">'
                          f"<figcaption>{_e(_FIGURES[key])}</figcaption></figure>")
-        stats = corpus_statistics(folder, sample)
+        stats = corpus_statistics(folder, sample) if stats is None else stats
         parts += [_world_percentiles(stats) if world else _percentiles(stats), _padding(stats)]
+        if world and "fresh_views" in stats:
+            parts.append(_fresh_views(stats["fresh_views"]))
         parts.append(_previews(folder, out_dir, sample_clip_ids(sample.clip_id, previews),
                                world))
     page = out_dir / "index.html"
@@ -207,6 +210,31 @@ def _padding(stats: dict) -> str:
     return ("<h2>Window padding and root depth</h2><p>Share of the frames of every training "
             "window (centre on each clip frame) that are edge padding: where a placement cut "
             "the sequence, and beyond the source sequence's own ends.</p>" + table + depths)
+
+
+def _fresh_views(fresh: dict) -> str:
+    """The views training draws (``loader.view_sample``): per rule, the windows the in_view
+    rule could not place, root depths against the rig's own range, joints off the image."""
+    lo, hi = fresh["rig_range_m"]
+    rows = []
+    for rule, r in fresh["rules"].items():
+        d = r["root_depth"]
+        rows.append([rule, f"{100 * r['unplaced_share']:.1f} %",
+                     *(f"{100 * d[k]:.1f} %" for k in ("below", "inside", "above")),
+                     *(f"{d['percentiles_m'][q]:.2f}" for q in (5, 50, 95)),
+                     f"{100 * r['joints_off_image_share']:.2f} %"])
+    header = ["rule", "unplaced windows", "root depth below", "inside", "above",
+              "p5 (m)", "p50 (m)", "p95 (m)", "2D joints off the image"]
+    return ("<h2>Views drawn at training time</h2>"
+            f"<p>A view drawn for each of {fresh['windows']:,} training windows of "
+            f"N = {fresh['frames']} frames (evenly spread, pass 0, seed 0) by each rule of "
+            "<code>uplift train</code> (<code>view_rule</code>): <code>in_view</code> places "
+            "the window so every joint is in the image (a window no candidate fits takes the "
+            "least-violating one and counts as unplaced); <code>authors</code> projects the "
+            "world joints through a rig camera as they are. Root depths of the centre frames "
+            f"against the rig's own range {lo:.2f}-{hi:.2f} m; off-image joints among the "
+            "key-frame 2D inputs.</p>"
+            + _table("fresh-views", header, rows, set(range(1, len(header)))))
 
 
 def _previews(folder: Path, out_dir: Path, ids: list[str], world: bool = False) -> str:

@@ -134,8 +134,8 @@ def yaw_histogram(yaw_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.histogram(yaw_rad, bins=YAW_BINS, range=(-np.pi, np.pi))
 
 
-def corpus_statistics(folder: str | Path, sample: CorpusSample | WorldSample | None = None
-                      ) -> dict:
+def corpus_statistics(folder: str | Path, sample: CorpusSample | WorldSample | None = None,
+                      *, fresh_windows: int = 2000) -> dict:
     """Summary numbers of a corpus folder (JSON-friendly).
 
     root_depth_m: percentiles of the root joint's camera depth; root_u / root_v: percentiles
@@ -147,12 +147,13 @@ def corpus_statistics(folder: str | Path, sample: CorpusSample | WorldSample | N
     (and the configured range of ``placement.method: view``). An empty corpus gives
     ``{"clips": 0}``; a world corpus ``world.world_statistics``.
     sample: an already collected CorpusSample (WorldSample) of the folder.
+    fresh_windows: windows a world corpus's ``fresh_views`` are drawn for (0: none).
     """
     d = collect(folder) if sample is None else sample
     if not isinstance(d, CorpusSample):
         from .world import world_statistics
 
-        return world_statistics(folder, d)
+        return world_statistics(folder, d, fresh_windows=fresh_windows)
     if not d.num_clips:
         return {"clips": 0}
     pct = percentiles

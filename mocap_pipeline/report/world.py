@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..loader.view_sample import sample_fresh_views
 from ..shards import read_shard_data
 from .padding import REPORT_WINDOWS, window_padding
 from .summaries import frames_by, percentiles, sequence_frames
@@ -98,14 +99,18 @@ def collect_world(folder: str | Path, manifest: dict | None = None) -> WorldSamp
                        np.asarray(extent), paths, sequence_frames(manifest, relpath))
 
 
-def world_statistics(folder: str | Path, sample: WorldSample | None = None) -> dict:
+def world_statistics(folder: str | Path, sample: WorldSample | None = None, *,
+                     fresh_windows: int = 2000) -> dict:
     """Summary numbers of a world corpus (JSON-friendly).
 
     kind "world"; sequences (= clips), frames, hours; percentiles of sequence_seconds,
     root_height_m (per frame), root_travel_m and root_extent_m (per sequence);
     frames_per_split; window_padding: per window length N (81, 351) the shares of window
     frames padded beyond the sequences' ends and beyond clip cuts (none: every sequence
-    is whole). An empty corpus gives ``{"kind": "world", "clips": 0}``.
+    is whole); fresh_views: the views training draws (``loader.view_sample``, up to
+    `fresh_windows` windows of N = 351 by each rule: unplaced share, root depths against
+    the rig's own range, joints off the image; left out when `fresh_windows` is 0). An
+    empty corpus gives ``{"kind": "world", "clips": 0}``.
     """
     d = collect_world(folder) if sample is None else sample
     if not d.num_clips:
@@ -120,6 +125,8 @@ def world_statistics(folder: str | Path, sample: WorldSample | None = None) -> d
         "frames_per_split": frames_by(d.split, d.frames),
         "window_padding": {str(n): window_padding(zeros, d.frames, d.sequence_frames, n)
                            for n in REPORT_WINDOWS},
+        **({"fresh_views": sample_fresh_views(folder, max_windows=fresh_windows)}
+           if fresh_windows > 0 else {}),
     }
 
 

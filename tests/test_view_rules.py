@@ -88,10 +88,11 @@ def test_authors_batch_equals_their_projection(theirs, dtype):
     with joints swapped, as the loader gathers them), float64 and float32."""
     world = np.concatenate([theirs["world"], theirs["world"][:, :, PERM]])
     mirrored = np.r_[np.zeros(12, bool), np.ones(12, bool)]
-    planes = torch.as_tensor(world.transpose(0, 3, 1, 2).copy(), dtype=dtype)
+    planes = torch.as_tensor(world.transpose(3, 0, 1, 2).copy(), dtype=dtype)
     rig = RigTensors.of(H36M, 10.0, "cpu").cast(dtype)
     draws = FixedDraws(draws_of_camera(np.r_[theirs["rig_camera"], theirs["rig_camera"]]))
-    views = authors_batch(planes, rig, draws, torch.as_tensor(mirrored))
+    views = authors_batch(planes, planes[..., 0].contiguous(), rig, draws,
+                          torch.as_tensor(mirrored))
     want_3d = np.concatenate([theirs["camera_3d"], theirs["camera_3d_flipped"]])
     want_2d = np.concatenate([theirs["keypoints_2d"], theirs["keypoints_2d_flipped"]])
     assert views.camera.tolist() == 2 * theirs["rig_camera"].tolist()
@@ -332,7 +333,7 @@ def test_model_tensors_are_the_same_built_by_torch_or_numpy(dtype):
 @pytest.mark.parametrize("k", [(-0.2, 0.25, 0.0), (0.3, 0.0, 0.0), (-1.5, 0.0, 0.0)],
                          ids=["h36m-like", "pincushion", "folding barrel"])
 def test_full_check_is_the_pipelines_visibility_test(k):
-    """The batched full check of a placement (``_project(check=...)``) against
+    """The batched full check of a placement (``project(check=...)``) against
     ``Camera.visible`` of every joint plus the root depth range, on 1,200 windows (a small
     figure walking towards the camera) put anywhere 0.3 to 8 m in front of a camera whose
     lens pushes edge points out (pincushion: the distorted bound decides) or folds back
@@ -341,7 +342,7 @@ def test_full_check_is_the_pipelines_visibility_test(k):
     from 1 m, the near plane decides too. Each of those decides some windows alone."""
     import dataclasses
 
-    from mocap_pipeline.loader.view_batch import _project
+    from mocap_pipeline.loader.view_project import Projected, project
 
     camera = dataclasses.replace(H36M.cameras[0], k=np.array(k))
     rig = Rig("one", [camera], H36M.region)
@@ -357,16 +358,17 @@ def test_full_check_is_the_pipelines_visibility_test(k):
                                                                                     None]
     world = (cam_frame - camera.t) @ camera.R                 # back to the world frame
     tensors = RigTensors.of(rig, settings.margin_px, "cpu")
-    planes = torch.as_tensor(world.transpose(0, 3, 1, 2).reshape(n, 3, -1).copy())
+    planes = torch.as_tensor(world.transpose(3, 0, 1, 2).copy())   # (3, n, 41, 17)
     A = torch.as_tensor(camera.R).expand(n, 3, 3)
     b = torch.as_tensor(camera.t).expand(n, 3)
-    out = _project(planes, A, b, torch.zeros(n, dtype=torch.long), tensors, check=settings,
-                   root=0, joints=17)
+    fits = project(planes.reshape(3, n, -1), planes[..., 0].contiguous(), A, b,
+                   torch.zeros(n, dtype=torch.long), tensors,
+                   Projected.empty(n, 41 * 17, 41, planes), check=settings)
     visible = camera.visible(cam_frame, 10.0, 2.0)
     depth = cam_frame[:, :, 0, 2]
     in_range = (depth.min(1) >= 1.0) & (depth.max(1) <= 5.0)
     want = visible.all((1, 2)) & in_range
-    assert out.fits.numpy().tolist() == want.tolist()
+    assert fits.numpy().tolist() == want.tolist()
     assert 50 < want.sum() < n - 50
     # which test alone decides, per window (the reference's pieces)
     px, lin = camera.project(cam_frame), camera.project_linear(cam_frame)

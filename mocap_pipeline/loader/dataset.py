@@ -112,6 +112,7 @@ class PoseWindows(Dataset):
         self._e_shard_frames = np.array([corpus.shards[si].frames for si, _ in self._where],
                                         dtype=np.int64)
         self._prepared = PreparedCache(corpus.cache_shards)
+        self._planes: tuple[np.ndarray, np.ndarray] | None = None  # fresh views' world
         #: build batches in shared memory (set in DataLoader workers: no copy on hand-over)
         self.shared_outputs = False
 
@@ -304,10 +305,10 @@ class PoseWindows(Dataset):
         are gathered with left and right joints swapped; the authors rule then mirrors the
         world, the in_view rule the image (``window_tensors``)."""
         views = self.views
-        frames = self._world_frames(entry, shard, frame, flip)
+        planes, roots = self._world_planes(entry, shard, frame, flip)
         world_flip = flip if self.mirrors_world else None
-        drawn = views.draw_frames(frames, self.seed, self.epoch, idx, world_flip,
-                                  scratch=True)
+        drawn = views.draw_planes(planes, self.seed, self.epoch, idx, world_flip,
+                                  scratch=True, roots=roots)
         out: dict[str, Any] = window_tensors(drawn, self.corpus.root, mask,
                                              None if self.mirrors_world else flip)
         camera = drawn.camera.cpu()
@@ -317,13 +318,17 @@ class PoseWindows(Dataset):
                       "view_unplaced": ~drawn.placed.cpu(),
                       "view_root_depth_m": out["root_3d"][:, frame.shape[1] // 2, 2].cpu()}
 
-    def _world_frames(self, entry: np.ndarray, shard: np.ndarray, frame: np.ndarray,
-                      flip: np.ndarray) -> np.ndarray:
-        """(B, M, 3, J) float32 world x, y, z (m) of a shard-sorted batch's grid frames
-        ``frame`` (B, M) (clip frame indices, edge padding done); rows ``flip`` with their
-        left and right joints swapped."""
+    def _world_planes(self, entry: np.ndarray, shard: np.ndarray, frame: np.ndarray,
+                      flip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((3, B, M, J), (3, B, M)) float32 world x, y, z planes (m) of a shard-sorted
+        batch's grid frames ``frame`` (B, M) (clip frame indices, edge padding done), of
+        every joint and of the root; rows ``flip`` with their left and right joints
+        swapped. The arrays are reused by the next call (their pages stay mapped)."""
         b, m = frame.shape
-        out = np.empty((b, m, 3, len(self.corpus.joint_names)), np.float32)
+        shape = (3, b, m, len(self.corpus.joint_names))
+        if self._planes is None or self._planes[0].shape != shape:
+            self._planes = np.empty(shape, np.float32), np.empty(shape[:3], np.float32)
+        out, roots = self._planes
         mirrored = bool(flip.any())
         cuts = np.flatnonzero(np.diff(shard)) + 1
         for a, z in zip(np.r_[0, cuts], np.r_[cuts, b], strict=True):
@@ -331,9 +336,10 @@ class PoseWindows(Dataset):
             fidx = prep.offsets[self._e_row[entry[a:z]]][:, None] + frame[a:z]
             if mirrored:
                 fidx += prep.frames * flip[a:z, None]
-            # in range by construction (see _gather)
-            np.take(prep.frames_xyz, fidx, axis=0, out=out[a:z], mode="clip")
-        return out
+            for c in range(3):  # in range by construction (see _gather)
+                np.take(prep.planes[c], fidx, axis=0, out=out[c, a:z], mode="clip")
+                np.take(prep.roots[c], fidx, axis=0, out=roots[c, a:z], mode="clip")
+        return out, roots
 
 
 def _buffer(shape: tuple[int, ...], shared: bool) -> tuple[torch.Tensor, np.ndarray]:

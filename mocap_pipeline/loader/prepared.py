@@ -74,14 +74,17 @@ def prepare_shard(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarra
 class PreparedWorld:
     """The world joints of one shard as planes, for gathers of fresh-view windows.
 
-    offsets: (n + 1,) int64 frame offsets of the clips. frames_xyz: (F, 3, J) float32,
-    per frame the world x, y, z (m) of every joint (one gather row per frame, the
-    coordinates apart); with ``mirrored`` (2F, 3, J): frames F.. hold the same frames with
-    the left and right joints swapped (nothing negated: the view rule mirrors).
+    offsets: (n + 1,) int64 frame offsets of the clips. planes: (3, F, J) float32, the
+    world x, y, z (m) of every joint, one plane per coordinate (a batch gathers each
+    straight into its own plane, ``view_tensors``); with ``mirrored`` (3, 2F, J): frames
+    F.. hold the same frames with the left and right joints swapped (nothing negated:
+    the view rule mirrors). roots: (3, F) (or (3, 2F)) float32, the root joint's planes
+    (the same values; a batch's roots gathered apart are contiguous).
     """
 
     offsets: np.ndarray
-    frames_xyz: np.ndarray
+    planes: np.ndarray
+    roots: np.ndarray
     mirrored: bool
 
     @property
@@ -89,16 +92,18 @@ class PreparedWorld:
         return int(self.offsets[-1])
 
 
-def prepare_world(arrays: dict[str, np.ndarray], flip_perm: np.ndarray,
+def prepare_world(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarray,
                   mirrored: bool) -> PreparedWorld:
     """The PreparedWorld of one shard's arrays (``Corpus.shard_arrays`` of a corpus opened
-    with ``world=True``: ``joints_3d_world`` (F, J, 3) m, ``offsets`` (n + 1,)); with
-    ``mirrored`` also the frames with left / right joints swapped (``flip_perm`` (J,))."""
+    with ``world=True``: ``joints_3d_world`` (F, J, 3) m, ``offsets`` (n + 1,)), root
+    joint ``root``; with ``mirrored`` also the frames with left / right joints swapped
+    (``flip_perm`` (J,))."""
     world = arrays["joints_3d_world"]
     if mirrored:
         world = np.concatenate([world, world[:, flip_perm]])
-    frames = np.ascontiguousarray(world.transpose(0, 2, 1), dtype=np.float32)
-    return PreparedWorld(arrays["offsets"], frames, mirrored)
+    planes = np.ascontiguousarray(world.transpose(2, 0, 1), dtype=np.float32)
+    return PreparedWorld(arrays["offsets"], planes, np.ascontiguousarray(planes[:, :, root]),
+                         mirrored)
 
 
 class PreparedCache:
@@ -126,7 +131,7 @@ class PreparedCache:
             self._items.move_to_end(key)
             return self._items[key]
         arrays = corpus.shard_arrays(index, keep=False)
-        prepared = prepare_world(arrays, corpus.flip_perm, mirrored) if world else \
+        prepared = prepare_world(arrays, corpus.root, corpus.flip_perm, mirrored) if world else \
             prepare_shard(arrays, corpus.root, corpus.flip_perm, mirrored)
         self._items[key] = prepared
         while len(self._items) > self.size:

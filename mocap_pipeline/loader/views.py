@@ -133,23 +133,26 @@ class FreshViews:
             flips = torch.as_tensor(np.asarray(mirrored, bool), device=self.device)
             perm = torch.as_tensor(np.asarray(flip_perm), dtype=torch.long, device=self.device)
             world = torch.where(flips[:, None, None, None], world[:, :, perm], world)
-        return self.draw_frames(world.transpose(2, 3), seed, epoch, index, flips)
+        return self.draw_planes(world.permute(3, 0, 1, 2), seed, epoch, index, flips)
 
-    def draw_frames(self, frames: np.ndarray | torch.Tensor, seed: int, epoch: int,
+    def draw_planes(self, planes: np.ndarray | torch.Tensor, seed: int, epoch: int,
                     index: np.ndarray, mirrored: np.ndarray | torch.Tensor | None = None,
-                    scratch: bool = False) -> BatchViews:
-        """``draw`` of windows given as frames (B, M, 3, J) m (per frame the world x, y, z
-        of every joint: how the loader gathers them), where the joints of ``mirrored``
-        windows (authors rule) are already swapped left / right; ``scratch``: the views'
-        tensors are work buffers reused by the next call."""
-        frames = torch.as_tensor(frames).to(self.device, self.dtype)
-        planes = frames.permute(0, 2, 1, 3).contiguous()                 # (B, 3, M, J)
+                    scratch: bool = False, roots: np.ndarray | torch.Tensor | None = None
+                    ) -> BatchViews:
+        """``draw`` of windows given as coordinate-major planes (3, B, M, J) m (world x, y,
+        z: how the loader gathers them), where the joints of ``mirrored`` windows (authors
+        rule) are already swapped left / right; ``scratch``: the views' tensors are work
+        buffers reused by the next call; ``roots`` (3, B, M): the root joint's planes when
+        gathered apart (None: taken from the planes)."""
+        world = torch.as_tensor(planes).to(self.device, self.dtype).contiguous()
+        roots = world[..., self.root].contiguous() if roots is None else \
+            torch.as_tensor(roots).to(self.device, self.dtype).contiguous()
         flips = None
         if mirrored is not None and self.rule.rule == "authors":
             flips = torch.as_tensor(np.asarray(mirrored, bool) if isinstance(
                 mirrored, np.ndarray) else mirrored, device=self.device)
-        return views_batch(planes, self.tensors, Draws(seed, epoch, index), self.rule,
-                           self.root, flips, self._scratch if scratch else None)
+        return views_batch(world, roots, self.tensors, Draws(seed, epoch, index), self.rule,
+                           flips, self._scratch if scratch else None)
 
     def draw_reference(self, world_m: np.ndarray, seed: int, epoch: int, index: np.ndarray,
                        mirrored: np.ndarray | None = None,
@@ -179,37 +182,43 @@ def window_tensors(views: BatchViews, root: int, mask: np.ndarray,
     the camera frame negated; their joints must already be swapped left / right).
 
     The views' tensors are used up: the arithmetic is done in place on their planes
-    (contiguous, cheap), then each output is written once, interleaving: by NumPy
+    (contiguous, cheap; the 2D's normalisation, mask and sign as one scale and one
+    shift per frame), then each output is written once, interleaving: by NumPy
     (``numpy``; None: on the CPU, where its strided copy is the fastest) or by torch.
     The outputs are new tensors (never the views' work buffers)."""
-    cam, uv = views.cam, views.uv                                      # (B, 3|2, M, J)
-    b, _, m, j = cam.shape
+    cam, uv = views.cam, views.lens                                    # (3|2, B, M, J)
+    _, b, m, j = cam.shape
     dev = cam.device
+    sign = torch.ones(b, dtype=cam.dtype, device=dev)
     if negate is not None and bool(np.any(negate)):
         sign = torch.as_tensor(np.where(negate, -1.0, 1.0), dtype=cam.dtype, device=dev)
-        cam[:, 0].mul_(sign[:, None, None])
-        uv[:, 0].mul_(sign[:, None, None])
-    base = cam[:, :, :, root].transpose(1, 2).to(torch.float32, copy=True)  # (B, M, 3)
-    cam.sub_(cam[:, :, :, root:root + 1].clone())
-    uv.mul_(torch.as_tensor(mask, device=dev)[:, None, :, None])
+    base = views.root                                                  # (3, B, M)
+    cam.sub_(base[..., None])
+    if negate is not None and bool(np.any(negate)):
+        cam[0].mul_(sign[:, None, None])
+        base[0].mul_(sign[:, None])
+    keys = torch.as_tensor(mask, device=dev).to(cam.dtype)[None, :, :, None]
+    flip = torch.stack([sign, torch.ones_like(sign)])[:, :, None, None]   # (2, B, 1, 1)
+    uv.mul_(views.f_norm.T[:, :, None, None] * flip * keys)
+    uv.add_(views.c_norm.T[:, :, None, None] * flip * keys)
+    root_3d = base.permute(1, 2, 0).to(torch.float32).contiguous()
     if not (dev.type == "cpu" if numpy is None else numpy):
-        return {"pose_2d": _interleaved(uv), "pose_3d": _interleaved(cam),
-                "root_3d": base.contiguous()}
+        return {"pose_2d": _interleaved(uv), "pose_3d": _interleaved(cam), "root_3d": root_3d}
     rel = np.empty((b, m, j, 3), np.float32)
     pose = np.empty((b, m, j, 2), np.float32)
-    for c, plane in enumerate(cam.numpy().transpose(1, 0, 2, 3)):
+    for c, plane in enumerate(cam.numpy()):
         rel[..., c] = plane   # a strided copy per coordinate: NumPy's is the fastest
-    for c, plane in enumerate(uv.numpy().transpose(1, 0, 2, 3)):
+    for c, plane in enumerate(uv.numpy()):
         pose[..., c] = plane
     return {"pose_2d": torch.from_numpy(pose), "pose_3d": torch.from_numpy(rel),
-            "root_3d": base.contiguous()}
+            "root_3d": root_3d}
 
 
 def _interleaved(planes: torch.Tensor) -> torch.Tensor:
-    """(B, C, M, J) planes -> a new contiguous float32 (B, M, J, C) tensor (one copy)."""
-    b, c, m, j = planes.shape
+    """(C, B, M, J) planes -> a new contiguous float32 (B, M, J, C) tensor (one copy)."""
+    c, b, m, j = planes.shape
     out = torch.empty((b, m, j, c), dtype=torch.float32, device=planes.device)
-    return out.copy_(planes.permute(0, 2, 3, 1))
+    return out.copy_(planes.permute(1, 2, 3, 0))
 
 
 # ------------------------------------------------------------------ depths and counts

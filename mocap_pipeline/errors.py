@@ -22,6 +22,11 @@ class RunFailure(PipelineError):
     a usage error. What was finished is kept on disk, so rerunning the command resumes."""
 
 
+class SyntheticDataWarning(UserWarning):
+    """A corpus made with the synthetic body models (not SMPL) is being read. The command
+    lines print their own one-line note instead (``cli.common.note_synthetic``)."""
+
+
 def input_reason(message: str, relpath: str) -> str:
     """The one-line manifest reason of an error about input `relpath`: the message without
     its leading ``relpath: `` (the manifest row names the file already), first line only."""

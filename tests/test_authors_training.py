@@ -437,8 +437,9 @@ def test_h36m_81_training_batches_draw_key_frames_as_theirs(parquet_corpus):
         rows = slice(64 * step, 64 * step + 64)
         np.testing.assert_array_equal(s_in, z["h36m_81_s_in"][rows])
         np.testing.assert_array_equal(phase, z["h36m_81_phase"][rows])
-    assert [load_recipe(n).phase_draw for n in RECIPES] == \
-        ["uniform", "uniform", "uniform", "authors"]
+    assert {n: load_recipe(n).phase_draw for n in RECIPES} == {
+        "amass_351": "uniform", "h36m_351": "uniform", "h36m_351_pt": "uniform",
+        "h36m_81": "authors", "demo_cpu": "uniform", "demo_cpu_ft": "uniform"}
     with pytest.raises(ConfigError, match="phase_draw: 'authors' needs every input stride"):
         load_recipe("h36m_351", ["phase_draw=authors"])
     uniform = step_batches(corpus, dataclasses.replace(cfg, phase_draw="uniform"))
@@ -501,4 +502,5 @@ def test_evaluate_scores_the_last_weights_of_human36m_runs(h36m_corpus, tmp_path
     capsys.readouterr()
     assert evaluate_report(other, h36m_corpus, tmp_path / "o", capsys)["checkpoint"] == \
         str(other / "best.pt")
-    assert [load_recipe(n).eval_weights for n in RECIPES] == ["best", "last", "last", "last"]
+    assert [load_recipe(n).eval_weights for n in RECIPES] == ["best", "last", "last", "last",
+                                                              "best", "last"]

@@ -169,6 +169,47 @@ def test_synthetic_corpora_say_so(parquet_corpus, hdf5_corpus):
             Corpus(folder, splits="val")  # once per folder: the second loader is quiet
 
 
+def _as_if_real(src: Path, dst: Path) -> Path:
+    """A copy of a corpus whose manifest's label says real body models made it (shards and
+    input rows are the same: only the corpus-level label differs)."""
+    folder = copy_corpus(src, dst)
+    m = json.loads((folder / "manifest.json").read_text())
+    m["synthetic_body_models"] = False
+    m.pop("notice")
+    (folder / "manifest.json").write_text(json.dumps(m, indent=1))
+    return folder
+
+
+def test_every_reader_says_synthetic_in_one_clean_line_and_only_then(parquet_corpus,
+                                                                     tmp_path, capsys):
+    """validate, inspect, report (and its page), export: a corpus of the synthetic
+    models gets one ``note:`` line on stderr (no Python warning, no source line); the same
+    corpus labelled real gets none, and its page says nothing of it."""
+    synthetic = copy_corpus(parquet_corpus[0], tmp_path / "synthetic")
+    real = _as_if_real(parquet_corpus[0], tmp_path / "real")
+    for folder in (synthetic, real):
+        capsys.readouterr()
+        commands = [("validate", folder), ("inspect", folder),
+                    ("report", folder, "--fresh-windows", "0", "--previews", "0", "--out",
+                     folder.parent / (folder.name + "_page")),
+                    ("export", folder, "--format", "npz", "--output",
+                     folder.parent / (folder.name + "_npz"))]
+        for command in commands:
+            assert run_cli(*command) == 0, command
+            err = capsys.readouterr().err
+            notes = [line for line in err.splitlines() if "SYNTHETIC" in line]
+            if folder is synthetic:
+                assert notes == [f"note: {folder}: built with the project's SYNTHETIC body "
+                                 "models (not SMPL): for trying the tool and testing, never "
+                                 "for research results"], (command, err)
+            else:
+                assert notes == [], (command, err)
+            assert "Warning" not in err and "warnings.warn" not in err, (command, err)
+        page = (folder.parent / (folder.name + "_page") / "index.html").read_text()
+        assert ('id="synthetic"' in page) == (folder is synthetic)
+        assert ("SYNTHETIC" in page) == (folder is synthetic)
+
+
 def test_demo_announces_its_broken_files_and_does_not_pair_real_data_with_fakes(
         model_dir, tmp_path, capsys):
     shutil.copytree(model_dir, tmp_path / "demo" / "models")  # the slow part, done already

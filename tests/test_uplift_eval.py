@@ -359,7 +359,10 @@ def test_evaluate_and_predict_commands_on_a_human36m_corpus(h36m_corpus, tmp_pat
     r = report["results"][0]
     assert set(r["all_frames"]["per_action"]) == {"Walking", "Eating", "Directions"}
     assert r["all_frames"]["frames"] == 2 * 4 * (33 + 28 + 25)
-    assert "| s_in | Key-frames |" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "| s_in | Key-frames |" in captured.out
+    # Human3.6M data: no synthetic body model made it, so no notice anywhere
+    assert "SYNTHETIC" not in captured.err + captured.out and "notice" not in report
     assert main(["predict", "--checkpoint", ckpt, "--input", str(root / "data_2d.npz"),
                  "--output", str(tmp_path / "p.npz"), "--device", "cpu"]) == 0
     with np.load(tmp_path / "p.npz", allow_pickle=True) as z:
@@ -374,6 +377,16 @@ def test_evaluate_and_predict_commands_on_a_human36m_corpus(h36m_corpus, tmp_pat
     assert sorted(cpos) == ["S11", "S9"] and cpos["S11"]["Eating"][2].shape == (28, 17, 3)
     # the same 2D (the corpus stores the file's detections, same image sizes): same 3D
     np.testing.assert_allclose(cpos["S11"]["Eating"][2], pos["S11"]["Eating"][2], atol=1e-5)
+    # root-relative as labelled: the root joint at zero, and the plain distance to the
+    # ground truth made root-relative (no alignment of the prediction) is evaluate's MPJPE
+    from uplift.evaluate import corpus_sequences
+
+    seqs, _ = corpus_sequences(corpus, "test")
+    preds = [cpos[s.subject][s.sequence].pop(0) for s in seqs]
+    assert all(np.abs(p[:, 0]).max() < 1e-7 for p in preds)
+    plain = np.concatenate([np.linalg.norm(p - (s.pose_3d - s.pose_3d[:, :1]), axis=-1)
+                            .mean(-1) for p, s in zip(preds, seqs, strict=True)])
+    assert 1000 * plain.mean() == pytest.approx(r["all_frames"]["mpjpe_mm"], abs=1e-3)
     assert main(["evaluate", "--checkpoint", ckpt, "--corpus", str(root)]) == 2
 
 

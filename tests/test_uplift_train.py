@@ -19,7 +19,7 @@ from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from uplift.data import StreamBatches, WindowStream, batch_diversity, mirror
 from uplift.model import ModelConfig
 from uplift.recipe import (
-    RECIPES,
+    PAPER_RECIPES,
     TrainConfig,
     ema_decay,
     load_recipe,
@@ -71,7 +71,7 @@ AUTHORS = {
 }
 
 
-@pytest.mark.parametrize("name", RECIPES)
+@pytest.mark.parametrize("name", PAPER_RECIPES)
 def test_shipped_recipes_equal_the_authors_configs(name):
     cfg = load_recipe(name)
     for key, value in AUTHORS[name].items():
@@ -525,3 +525,85 @@ def test_quick_loader_score_keeps_its_former_interface(parquet_corpus):
     scores = evaluate(model, loader, perm, max_batches=2)
     assert set(scores) == {"mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc"}
     assert scores["p_mpjpe_mm"] <= scores["mpjpe_mm"]
+
+
+# ------------------------------------------------------------- a run that speaks
+
+
+def test_progress_lines_come_every_interval_without_a_terminal():
+    """No bar: one line per `interval_s` of the clock, with done / total, the postfix and
+    the rate of this task's units (not counting those done before it started)."""
+    from uplift.progress import Progress
+
+    now, lines = [100.0], []
+    p = Progress(bar=False, say=lines.append, interval_s=10.0, clock=lambda: now[0])
+    p.start("epoch 2/3", 50, "step", initial=10)
+    for _ in range(20):           # 20 steps at 1 s each: lines at 110 s and 120 s
+        now[0] += 1.0
+        p.update(1, "loss 0.5000")
+    assert lines == ["epoch 2/3: 20/50 steps, loss 0.5000, 1.00 steps/s",
+                     "epoch 2/3: 30/50 steps, loss 0.5000, 1.00 steps/s"]
+    p.close()
+    p.start("validation after epoch 2", 8, "window")
+    now[0] += 4.0
+    p.update(8)
+    assert not p.active or lines[-1].startswith("epoch")   # 4 s < 10 s: no line yet
+    now[0] += 20.0
+    p.update(0)
+    assert lines[-1] == "validation after epoch 2: 8/8 windows, 0.33 windows/s"
+    quiet = Progress(bar=False, say=None, clock=lambda: now[0])
+    quiet.start("x", 3)
+    now[0] += 60
+    quiet.update(3)               # no say: nothing to call, no error
+
+
+def test_cli_train_says_what_it_runs_before_step_one_and_shows_progress(
+        tmp_path, parquet_corpus, monkeypatch, capsys):
+    """Without a terminal: the start block (parameters, windows per pass, steps,
+    validation windows) comes before the first epoch's row, then a progress line per
+    step and per validation batch (the interval set to 0 here)."""
+    import uplift.progress as progress_module
+    from uplift.cli import main
+    from uplift.model import UpliftUpsample, num_parameters
+
+    monkeypatch.setattr(progress_module, "LINE_INTERVAL_S", 0.0)
+    args = [a for a in _cli_train_args(parquet_corpus[0], tmp_path / "run")
+            if a != "--no-progress"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    model = UpliftUpsample(ModelConfig(tokens=5, num_joints=17, d_joint=8, d_temp=16,
+                                       spatial_blocks=1, temporal_blocks=1, heads=2))
+    windows = len(PoseWindows(Corpus(parquet_corpus[0], "train"), WindowSpec(9, 2, (4, 8)),
+                              train=True, centre_stride=5))
+    block = [line for line in err if line.startswith(("uplift: model:", "uplift: windows:",
+                                                      "uplift: steps:",
+                                                      "uplift: validation:"))]
+    assert len(block) == 4
+    assert f"{num_parameters(model):,} parameters" in block[0] and "device cpu" in block[0]
+    assert f"uplift: windows: {windows:,} per pass of split 'train'" in block[1]
+    assert "steps: 8 (2 epochs of 4" in block[2]
+    steps = [line for line in err if line.startswith("uplift: epoch 1/2: ")]
+    assert [s.split(": ")[2].split(" ")[0] for s in steps] == ["1/4", "2/4", "3/4", "4/4"]
+    assert all("loss " in s and "steps/s" in s for s in steps)
+    val = [line for line in err if line.startswith("uplift: validation after epoch 2: ")]
+    assert val and val[-1].split(": ")[2].startswith(block[3].split(" ")[2].replace(",", ""))
+    assert err.index(block[-1]) < err.index(steps[0])
+    # the corpus is synthetic: said once, as a clean line, first
+    notes = [line for line in err if "SYNTHETIC" in line]
+    assert notes == [f"uplift: note: {parquet_corpus[0]}: built with the project's SYNTHETIC "
+                     "body models (not SMPL): for trying the tool and testing, never for "
+                     "research results"] and err[0] == notes[0]
+    assert "Warning" not in captured.err
+    # and so do what evaluate and predict write of it
+    rep = tmp_path / "eval"
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--corpus",
+                 str(parquet_corpus[0]), "--split", "val", "--out", str(rep)]) == 0
+    assert json.loads(rep.with_suffix(".json").read_text())["notice"] == notes[0][14:]
+    assert "SYNTHETIC body models" in rep.with_suffix(".md").read_text()
+    assert main(["predict", "--checkpoint", str(tmp_path / "run"), "--input",
+                 str(parquet_corpus[0]), "--split", "val", "--output",
+                 str(tmp_path / "p.npz")]) == 0
+    with np.load(tmp_path / "p.npz", allow_pickle=True) as z:
+        assert z["metadata"].item()["notice"] == notes[0][14:]
+    assert captured.out.splitlines()[0].startswith('{"epoch": 1')

@@ -503,6 +503,13 @@ def test_export_npz_of_a_world_corpus(world_corpora, tmp_path):
 # ------------------------------------------------------------- readers of stored views
 
 
+def without_notes(err: str) -> str:
+    """stderr without the lines a command says before it works (the synthetic-data note:
+    ``note: ...``, ``uplift: note: ...``; the recipe ``uplift: recipe: ...``), stripped."""
+    return "\n".join(line for line in err.strip().splitlines()
+                     if not line.startswith(("note: ", "uplift: note: ", "uplift: recipe: ")))
+
+
 def test_readers_of_stored_views_refuse_a_world_corpus_in_one_line(world_corpora,
                                                                    parquet_corpus,
                                                                    tmp_path, capsys):
@@ -529,16 +536,16 @@ def test_readers_of_stored_views_refuse_a_world_corpus_in_one_line(world_corpora
     # train a paper-sized model here
     assert uplift_main(["train", "--corpus", str(folder), "--out", str(tmp_path / "t"),
                         "--set", "views=stored"]) == 2
-    err = capsys.readouterr().err.strip()
+    err = without_notes(capsys.readouterr().err)
     assert err.startswith(f"uplift: error: {where}") and "\n" not in err
     assert run_cli("export", folder, "--format", "videopose3d", "--output",
                    tmp_path / "vp") == 2
-    err = capsys.readouterr().err.strip()
+    err = without_notes(capsys.readouterr().err)
     assert "a world corpus (config store: world) has no views" in err and "\n" not in err
     assert "--format amass" in err and not (tmp_path / "vp").exists()
     assert run_cli("export", parquet_corpus[0], "--format", "amass", "--output",
                    tmp_path / "am") == 2
-    err = capsys.readouterr().err.strip()
+    err = without_notes(capsys.readouterr().err)
     assert "this is a view corpus" in err and "\n" not in err
 
 

@@ -14,7 +14,8 @@ subjects, so the authors' numbers come from the last weights), ``best.pt`` for t
 recipe (selected on its val split, which is no test set). ``evaluate`` says which weights
 it scores and, for a ``best.pt``, what it was selected on.
 
-``--config`` takes a shipped recipe (amass_351, h36m_351, h36m_351_pt, h36m_81) or a YAML
+``--config`` takes a shipped recipe (the authors' amass_351, h36m_351, h36m_351_pt, h36m_81;
+the CPU-sized demo_cpu, demo_cpu_ft for trying the tool in minutes) or a YAML
 file; ``--set key=value`` (repeatable; ``model.key=value`` for the model) and the
 shortcut flags override single keys (``--precision bf16``: bfloat16 autocast instead of
 the authors' fp32). Exit status: 0 done, 2 bad input or config (the message says which
@@ -30,7 +31,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from mocap_pipeline.errors import PipelineError
+from mocap_pipeline.errors import PipelineError, SyntheticDataWarning
 
 from .recipe import RECIPES, apply_overrides, config_from_mapping, config_to_mapping, load_recipe
 
@@ -117,9 +118,7 @@ def _parser() -> argparse.ArgumentParser:
 def _config(args: argparse.Namespace, default: str):
     from .checkpoint import checkpoint_config
 
-    overrides = list(args.overrides)
-    overrides += [f"{key}={getattr(args, flag)}" for flag, key in _SHORTCUTS.items()
-                  if getattr(args, flag) is not None]
+    overrides = _overrides(args)
     resumed = Path(args.out) / "checkpoint.pt"
     if args.config is None and args.resume and resumed.is_file():
         saved = checkpoint_config(resumed)
@@ -129,19 +128,36 @@ def _config(args: argparse.Namespace, default: str):
     return load_recipe(args.config or default, overrides)
 
 
+def _overrides(args: argparse.Namespace) -> list[str]:
+    """The ``key=value`` overrides of --set and the shortcut flags, in that order."""
+    return list(args.overrides) + [f"{key}={getattr(args, flag)}"
+                                   for flag, key in _SHORTCUTS.items()
+                                   if getattr(args, flag) is not None]
+
+
+def _say(text: str) -> None:
+    print(f"uplift: {text}", file=sys.stderr, flush=True)
+
+
 def _train(args: argparse.Namespace) -> int:
     from .checkpoint import WeightsInfo, weights_file
+    from .progress import Progress
     from .train import train
 
     default = "h36m_351_pt" if args.command == "finetune" else "amass_351"
     cfg = _config(args, default)
     init = weights_file(args.checkpoint) if args.command == "finetune" else args.init
-    with warnings.catch_warnings():
-        warnings.simplefilter("once")  # the synthetic-data notice once, not per read
-        history = train(args.corpus, args.out, cfg, init=None if args.resume else init,
-                        resume=args.resume, progress=not args.no_progress and sys.stderr.isatty(),
-                        log=lambda line: print(line, flush=True), tensorboard=args.tensorboard,
-                        note=lambda text: print(f"uplift: {text}", file=sys.stderr))
+    _note_synthetic(args.corpus)
+    say = _say
+    say(f"recipe: {args.config or default}"
+        + "".join(f" --set {o}" for o in _overrides(args)))
+    terminal = sys.stderr.isatty()
+    progress = Progress(bar=terminal and not args.no_progress,
+                        say=None if terminal or args.no_progress else say)
+    history = train(args.corpus, args.out, cfg, init=None if args.resume else init,
+                    resume=args.resume, progress=progress,
+                    log=lambda line: print(line, flush=True), tensorboard=args.tensorboard,
+                    note=say)
     if history:
         out = Path(args.out)
         print(f"done: {history[-1]['steps']} steps; outputs in {out}", file=sys.stderr)
@@ -187,6 +203,9 @@ def _evaluate(args: argparse.Namespace) -> int:
                                 annot3=annot3)
     report.update(checkpoint=str(weights.path), weights=weights.describe(),
                   corpus=str(args.corpus), split=args.split)
+    notice = _note_synthetic(args.corpus)
+    if notice:
+        report["notice"] = notice
     out = Path(args.out) if args.out else weights.path.parent / f"eval_{args.split}"
     js, md = write_report(report, out, f"{weights.path.name} on {args.split}")
     print(Path(md).read_text())
@@ -221,6 +240,7 @@ def _predict(args: argparse.Namespace) -> int:
     from .training import resolve_device
 
     device = resolve_device(args.device)
+    _note_synthetic(args.input)
     path = weights_file(args.checkpoint)
     model = load_checkpoint(path, str(device))
     cfg = checkpoint_config(path)
@@ -234,11 +254,28 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _note_synthetic(folder: str | Path) -> str | None:
+    """The corpus's synthetic-data notice, also said on stderr in one line (None: a corpus
+    of real data, or no corpus folder)."""
+    from mocap_pipeline.shards import synthetic_notice
+
+    notice = synthetic_notice(folder) if Path(folder).is_dir() else None
+    if notice:
+        print(f"uplift: note: {notice}", file=sys.stderr)
+    return notice
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``uplift`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    with warnings.catch_warnings():  # the commands say it in one line (_note_synthetic)
+        warnings.simplefilter("ignore", SyntheticDataWarning)
+        return _command(args)
+
+
+def _command(args: argparse.Namespace) -> int:
     from .train import TrainingInterrupted
 
-    args = _parser().parse_args(argv)
     try:
         if args.command in ("train", "finetune"):
             return _train(args)

@@ -36,7 +36,7 @@ All poses are root-relative in the corpus's camera frame; errors are reported in
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -226,9 +226,10 @@ def _batches(seqs: Sequence[EvalSequence], jobs: Sequence[_Job], spec: WindowSpe
 
 def predict_jobs(model: UpliftUpsample, seqs: Sequence[EvalSequence], jobs: Sequence[_Job],
                  spec: WindowSpec, flip_perm: Sequence[int], flip_average: bool = True,
-                 batch_size: int = 512, device: str | torch.device = "cpu"
-                 ) -> list[np.ndarray]:
-    """Centre predictions (K, J, 3) float64 of every job's windows."""
+                 batch_size: int = 512, device: str | torch.device = "cpu",
+                 on_batch: Callable[[int], None] | None = None) -> list[np.ndarray]:
+    """Centre predictions (K, J, 3) float64 of every job's windows; `on_batch` is called
+    with the number of windows of each batch done."""
     model.eval()
     perm = torch.as_tensor(list(flip_perm), dtype=torch.long, device=device)
     out = []
@@ -236,6 +237,8 @@ def predict_jobs(model: UpliftUpsample, seqs: Sequence[EvalSequence], jobs: Sequ
         pred = predict_centre(model, torch.from_numpy(p2).to(device),
                               torch.from_numpy(m).to(device), perm, flip_average)
         out.append(pred.double().cpu().numpy())
+        if on_batch is not None:
+            on_batch(len(p2))
     flat = np.concatenate(out) if out else np.zeros((0, 0, 3))
     ends = np.cumsum([len(j.centres) for j in jobs])
     return np.split(flat, ends[:-1]) if len(jobs) else []
@@ -286,7 +289,8 @@ def full_rate_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence],
                           flip_average: bool = True, model_fps: float | None = None,
                           batch_size: int = 512, device: str | torch.device = "cpu"
                           ) -> list[np.ndarray]:
-    """(T, J, 3) root-relative prediction of every frame of every clip (metres)."""
+    """(T, J, 3) prediction of every frame of every clip (metres, camera frame; the
+    root where the model puts it: near zero, not exactly)."""
     model_seqs, jobs, times = sequence_jobs(seqs, spec, s_in, model_fps)
     jobs = [_Job(k, j.centres, j.in_strides, j.align) for k, j in enumerate(jobs)]
     preds = predict_jobs(model, model_seqs, jobs, spec, flip_perm, flip_average, batch_size,
@@ -387,9 +391,10 @@ class ValidationSet:
         return sum(len(j.centres) for j in self.jobs)
 
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
-              device: str | torch.device = "cpu") -> dict[str, float]:
+              device: str | torch.device = "cpu",
+              on_batch: Callable[[int], None] | None = None) -> dict[str, float]:
         preds = predict_jobs(model, self.seqs, self.jobs, self.spec, self.joints.flip_perm,
-                             flip_average, batch_size, device)
+                             flip_average, batch_size, device, on_batch)
         errs = [pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
                 for p, j in zip(preds, self.jobs, strict=True)]
         cat = {k: np.concatenate([e[k] for e in errs]) for k in _POSE_METRICS}

@@ -12,6 +12,7 @@ same windows through the same cameras.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -62,8 +63,10 @@ class FreshValidationSet:
 
     @torch.no_grad()
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
-              device: str | torch.device = "cpu") -> dict[str, float]:
-        """Frame-wise MPJPE, N-MPJPE and P-MPJPE (mm) of the (flip-averaged) centre output."""
+              device: str | torch.device = "cpu",
+              on_batch: Callable[[int], None] | None = None) -> dict[str, float]:
+        """Frame-wise MPJPE, N-MPJPE and P-MPJPE (mm) of the (flip-averaged) centre output;
+        `on_batch` is called with the number of windows of each batch done."""
         model.eval()
         preds, targets = [], []
         perm = self.perm.to(device)
@@ -74,6 +77,8 @@ class FreshValidationSet:
                                       b["keyframe_mask"].to(device), perm, flip_average)
                 preds.append(pred.float().cpu().numpy())
                 targets.append(b["pose_3d"][:, b["pose_3d"].shape[1] // 2].numpy())
+                if on_batch is not None:
+                    on_batch(len(pred))
         errors = pose_errors(np.concatenate(preds), np.concatenate(targets), self.root)
         out = summarise(errors, None)
         out.pop("frames", None)

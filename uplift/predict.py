@@ -32,6 +32,7 @@ from mocap_pipeline.cameras import load_rig, normalize_pixels
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic
 from mocap_pipeline.loader import WindowSpec
+from mocap_pipeline.shards import synthetic_notice
 from mocap_pipeline.sources.h36m import read_npz_object
 
 from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
@@ -111,6 +112,20 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
     return out
 
 
+def root_relative(poses: np.ndarray, root: int) -> np.ndarray:
+    """(T, J, 3) float32 poses with the root joint subtracted from every joint: the model
+    is trained to put its root at zero (the authors' loss) but never exactly does, and
+    the output is labelled root-relative.
+
+    Parameters
+    ----------
+    poses : array (T, J, 3), m, camera frame
+    root : int, index of the root joint
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    return (poses - poses[:, root:root + 1]).astype(np.float32)
+
+
 def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                  spec: WindowSpec, s_in: int, joints: JointInfo, split: str = "test",
                  flip_average: bool = True, width: float | None = None,
@@ -129,13 +144,16 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     flat = [s for acts in grouped.values() for views in acts.values() for s in views]
     preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
                                   None, batch_size, device)
-    it = iter(preds)
-    positions = {subject: {action: [next(it).astype(np.float32) for _ in views]
+    it = iter(root_relative(p, joints.root) for p in preds)
+    positions = {subject: {action: [next(it) for _ in views]
                            for action, views in acts.items()}
                  for subject, acts in grouped.items()}
     meta = {"s_in": int(s_in), "out_stride": spec.out_stride, "frames": spec.frames,
             "joint_names": list(joints.names), "units": "metres, root-relative, camera frame",
             "source": str(source), "clip_ids": [s.name for s in flat]}
+    notice = synthetic_notice(source) if source.is_dir() else None
+    if notice:
+        meta["notice"] = notice
     output = Path(output)
 
     def write(tmp: Path) -> None:

@@ -68,7 +68,9 @@ from .metrics import LOSS_ROOTS
 from .model import ModelConfig
 
 #: recipe names shipped in uplift/configs
-RECIPES = ("amass_351", "h36m_351", "h36m_351_pt", "h36m_81")
+#: the authors' recipes (their configs), then CPU-sized ones for trying the tool
+PAPER_RECIPES = ("amass_351", "h36m_351", "h36m_351_pt", "h36m_81")
+RECIPES = PAPER_RECIPES + ("demo_cpu", "demo_cpu_ft")
 SHUFFLES = ("global", "shards")
 OPTIMIZERS = ("authors", "torch")
 PHASE_DRAWS = ("uniform", "authors")

@@ -34,6 +34,8 @@ def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
     meta = {k: report.get(k) for k in ("checkpoint", "corpus", "split", "protocol", "frames",
                                        "out_stride", "flip_average", "model_fps", "clips")}
     lines += [", ".join(f"{k}: {v}" for k, v in meta.items() if v is not None), ""]
+    if report.get("notice"):
+        lines += [f"**Note: {report['notice']}**", ""]
     protocol = report["protocol"]
     if protocol == "3dhp":
         lines += ["| s_in | PCK (150 mm) ↑ | AUC 0:5:150 mm ↑ | AUC 5:5:150 mm ↑ | MPJPE (mm) ↓ |",

@@ -55,7 +55,6 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
-from tqdm import tqdm
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
@@ -67,6 +66,7 @@ from .evaluate import corpus_sequences, evaluate, predict_centre
 from .metrics import mpjpe, uplift_loss
 from .model import num_parameters
 from .optim import KerasAdamW
+from .progress import Progress
 from .recipe import (
     TrainConfig,
     config_to_mapping,
@@ -75,7 +75,7 @@ from .recipe import (
     lr_at,
     weight_decay_at,
 )
-from .training import Training, resolve_device, setup, step_loader
+from .training import Training, resolve_device, setup, start_lines, step_loader
 
 __all__ = ["Training", "TrainConfig", "TrainingInterrupted", "end_epoch", "evaluate",
            "finetune", "flip_batch", "load_checkpoint", "predict_centre", "pretrain",
@@ -173,7 +173,7 @@ def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> No
 
 
 def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
-              module: torch.nn.Module | None = None, progress: bool = False,
+              module: torch.nn.Module | None = None, progress: bool | Progress = False,
               log: Callable[[str], None] | None = None, writer: Any = None,
               on_step: Callable[[int], bool | None] | None = None) -> None:
     """Train on `batches` (those of steps ``t.run.step`` on): per step the rates, a
@@ -187,20 +187,21 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
     batches : an iterable of step batches (``step_loader(t)``)
     module : what the steps run (default ``t.model``; a data-parallel wrapper of it: the
         EMA and checkpoints keep ``t.model``'s weights and keys)
-    progress : a tqdm bar per epoch; log : called with each epoch's JSON line
+    progress : a Progress (a bar, or lines every few seconds), or True for a tqdm bar per
+        epoch; log : called with each epoch's JSON line
     writer : a TensorBoard SummaryWriter or None
     on_step : called with the number of steps done after each step
     """
     cfg, run, total = t.cfg, t.run, t.cfg.total_steps
     module = module or t.model
-    bar = _EpochBar(cfg, progress)
+    bar = progress if isinstance(progress, Progress) else Progress(bar=bool(progress))
     try:
         with StopRequest() as stop:
             tick = time.perf_counter()
             module.train()
             for batch in batches:
                 epoch = run.step // cfg.steps_per_epoch + 1
-                bar.open(epoch, run.step)
+                _open_epoch(bar, cfg, epoch, run.step)
                 set_step_rates(t.opt, cfg, run.step)
                 loss = train_step(module, t.opt, t.scaler, batch, cfg, root=t.joints.root,
                                   amp_dtype=t.amp_dtype)
@@ -213,10 +214,10 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
                 now = time.perf_counter()
                 run.seconds += now - tick
                 tick = now
-                bar.advance(run.loss_sum / run.loss_count)
+                bar.update(1, f"loss {run.loss_sum / run.loss_count:.4f}")
                 if run.step % cfg.steps_per_epoch == 0 or run.step >= total:
                     bar.close()
-                    end_epoch(t, epoch, log=log, writer=writer)
+                    end_epoch(t, epoch, log=log, writer=writer, progress=bar)
                     module.train()
                     tick = time.perf_counter()
                 if (on_step is not None and on_step(run.step)) or stop.requested:
@@ -226,33 +227,17 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
         bar.close()
 
 
-class _EpochBar:
-    """The tqdm bar of the current epoch (none when disabled draws nothing)."""
-
-    def __init__(self, cfg: TrainConfig, enabled: bool) -> None:
-        self.cfg, self.enabled, self.bar = cfg, enabled, None
-
-    def open(self, epoch: int, step: int) -> None:
-        if self.bar is not None:
-            return
-        first = (epoch - 1) * self.cfg.steps_per_epoch
-        self.bar = tqdm(total=min(self.cfg.steps_per_epoch, self.cfg.total_steps - first),
-                        initial=step - first, desc=f"epoch {epoch}/{self.cfg.epochs}",
-                        unit="step", disable=not self.enabled, dynamic_ncols=True,
-                        leave=False)
-
-    def advance(self, loss: float) -> None:
-        self.bar.update(1)
-        self.bar.set_postfix(loss=f"{loss:.4f}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
+def _open_epoch(progress: Progress, cfg: TrainConfig, epoch: int, step: int) -> None:
+    """The progress of epoch `epoch` (steps done: `step` in all), unless it is shown."""
+    if progress.active:
+        return
+    first = (epoch - 1) * cfg.steps_per_epoch
+    progress.start(f"epoch {epoch}/{cfg.epochs}",
+                   min(cfg.steps_per_epoch, cfg.total_steps - first), "step", step - first)
 
 
 def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = None,
-              writer: Any = None) -> dict[str, Any]:
+              writer: Any = None, progress: Progress | None = None) -> dict[str, Any]:
     """The end of epoch `epoch`: validation (every ``val_interval`` epochs and at the end)
     of the evaluated weights (the EMA when kept), ``best.pt`` (selected on
     ``cfg.val_split``), the history row (returned; also in ``history.json``),
@@ -263,12 +248,12 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
     t : Training after the epoch's last step
     epoch : int, 1-based
     log : called with the row as one JSON line; writer : SummaryWriter or None
+    progress : shows the validation's windows as they are scored (None: silent)
     """
     cfg, run = t.cfg, t.run
     evaluated = t.ema or t.model
     due = epoch % cfg.val_interval == 0 or run.step >= cfg.total_steps
-    scores = t.val.score(evaluated, cfg.val_flip, cfg.batch_size, t.device) \
-        if t.val is not None and due else {}
+    scores = _validate(t, evaluated, epoch, progress) if t.val is not None and due else {}
     steps_done = run.step - (epoch - 1) * cfg.steps_per_epoch
     row = {"epoch": epoch, "steps": run.step, "parameters": num_parameters(t.model),
            "lr": lr_at(cfg, run.step - 1), "weight_decay": weight_decay_at(cfg, run.step - 1),
@@ -295,6 +280,18 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
                 writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
         writer.flush()
     return row
+
+
+def _validate(t: Training, model: torch.nn.Module, epoch: int,
+              progress: Progress | None) -> dict[str, float]:
+    """The validation scores of `model` (mm), its windows shown as they are scored."""
+    progress = progress or Progress(bar=False)
+    progress.start(f"validation after epoch {epoch}", len(t.val), "window")
+    try:
+        return t.val.score(model, t.cfg.val_flip, t.cfg.batch_size, t.device,
+                           on_batch=progress.update)
+    finally:
+        progress.close()
 
 
 def _view_fields(run: RunState) -> dict[str, Any]:
@@ -340,7 +337,8 @@ def _tensorboard(out: Path):
 
 
 def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None,
-          init: str | Path | None = None, resume: bool = False, progress: bool = False,
+          init: str | Path | None = None, resume: bool = False,
+          progress: bool | Progress = False,
           log: Callable[[str], None] | None = None, tensorboard: bool = False,
           on_step: Callable[[int], bool | None] | None = None,
           note: Callable[[str], None] | None = None) -> list[dict]:
@@ -355,7 +353,8 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     init : a checkpoint whose weights start the run (fine-tuning), or None
     resume : continue the run in `out_dir` from its ``checkpoint.pt`` (the config must
         match, except epochs, max_steps, workers and device)
-    progress : a tqdm bar per epoch (loss, steps/s)
+    progress : True for a tqdm bar per epoch (loss, steps/s), or a Progress (a bar, or a
+        line every few seconds where there is no terminal)
     log : called with one JSON line per epoch as it ends
     tensorboard : write TensorBoard logs to ``out_dir/tb`` (the ``train`` extra)
     on_step : called with the step count after each step; returning True stops the run
@@ -368,6 +367,9 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     """
     cfg = copy.deepcopy(cfg or TrainConfig())
     t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note)
+    if note is not None:
+        for line in start_lines(t, corpus_dir):
+            note(line)
     t.out.mkdir(parents=True, exist_ok=True)
     config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
     write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))

@@ -23,7 +23,7 @@ from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable
 from .data import StreamBatches, WindowStream
 from .evaluate import JointInfo, ValidationSet, corpus_sequences
 from .fresh_validation import FreshValidationSet
-from .model import UpliftUpsample
+from .model import UpliftUpsample, num_parameters
 from .optim import KerasAdamW
 from .recipe import TrainConfig
 
@@ -123,6 +123,39 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
             t.run.views = ViewTally(views.rig_range_m)
         tell(views_note(views))
     return t
+
+
+def start_lines(t: Training, corpus_dir: str | Path) -> list[str]:
+    """What a run says before its first step: the model and where it runs, the windows,
+    the schedule, the validation.
+
+    Parameters
+    ----------
+    t : Training from ``setup``
+    corpus_dir : the corpus folder (as the user named it)
+    """
+    cfg, m = t.cfg, t.model.cfg
+    windows = len(t.batches.dataset)
+    mirrors = " (each followed by its mirror)" if cfg.flip and cfg.in_batch_flip else ""
+    passes = cfg.total_steps * cfg.loaded_per_step / max(windows, 1)
+    lines = [
+        f"model: {num_parameters(t.model):,} parameters ({m.tokens} tokens x {m.num_joints} "
+        f"joints, d_joint {m.d_joint}, d_temp {m.d_temp}, blocks {m.spatial_blocks} spatial "
+        f"+ {m.temporal_blocks} temporal + {m.strided_blocks} strided); device {t.device}, "
+        f"precision {cfg.precision}",
+        f"windows: {windows:,} per pass of split {cfg.train_split!r} of {corpus_dir} (N = "
+        f"{cfg.frames}, s_out {cfg.out_stride}, s_in {list(cfg.in_strides)}, a centre "
+        f"every {cfg.centre_stride} frame(s), views {cfg.views}); {cfg.loaded_per_step} "
+        f"loaded per step{mirrors}, batch {cfg.batch_size}",
+        f"steps: {cfg.total_steps:,} ({cfg.epochs} epochs of {cfg.steps_per_epoch:,}, "
+        f"{passes:.1f} passes), lr {cfg.lr:g} x {cfg.lr_decay:g} per epoch, optimizer "
+        f"{cfg.optimizer}, loss_root {cfg.loss_root}, ema {cfg.ema:g}"
+        + (f"; resuming after step {t.run.step:,}" if t.run.step else ""),
+    ]
+    if t.val is not None:
+        lines.append(f"validation: {len(t.val):,} windows of split {cfg.val_split!r} every "
+                     f"{cfg.val_interval} epoch(s) and at the end")
+    return lines
 
 
 def views_note(views: FreshViews) -> str:

@@ -14,8 +14,9 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import warnings
 
-from ..errors import PipelineError, RunFailure
+from ..errors import PipelineError, RunFailure, SyntheticDataWarning
 from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from .making import (
     cmd_3dhp,
@@ -57,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                "schema": cmd_schema, "check-regressor": cmd_check_regressor,
                "init-config": cmd_init_config, "compose-regressor": cmd_compose_regressor,
                "export": cmd_export}[args.command]
-    return _guard(lambda: handler(args))
+    with warnings.catch_warnings():  # the commands say it in one line (note_synthetic)
+        warnings.simplefilter("ignore", SyntheticDataWarning)
+        return _guard(lambda: handler(args))
 
 
 def _guard(fn) -> int:

@@ -46,3 +46,13 @@ def warn_unfinished(folder: Path) -> None:
     if unfinished:
         print(f"warning: {unfinished}; what follows describes the last finished run",
               file=sys.stderr)
+
+
+def note_synthetic(folder: str | Path) -> None:
+    """One line on stderr when the corpus in `folder` was made with the synthetic body
+    models (``note: <folder>: built with ... SYNTHETIC body models ...``)."""
+    from ..shards import synthetic_notice
+
+    notice = synthetic_notice(folder)
+    if notice:
+        print(f"note: {notice}", file=sys.stderr)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..files import write_bytes
 from ..options import RunOptions
-from .common import EXIT_FAILED, EXIT_OK, make_output
+from .common import EXIT_FAILED, EXIT_OK, make_output, note_synthetic
 from .reading import inspect_text
 
 
@@ -31,6 +31,7 @@ def _run_and_report(cfg, options: RunOptions) -> int:
     result = run(cfg, options)
     print(summary_table(result))
     print(f"manifest: {result.manifest_path}")
+    note_synthetic(Path(result.manifest_path).parent)
     failure = result.failure(cfg.max_skipped_fraction)
     if failure:
         print(f"error: {failure}", file=sys.stderr)

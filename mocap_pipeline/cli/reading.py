@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..files import write_bytes
-from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, is_corpus, warn_unfinished
+from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, is_corpus, note_synthetic, warn_unfinished
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -19,6 +19,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
                                schema_only=args.schema_only, progress=progress and not args.json,
                                inputs_root=args.inputs)
     what = "schema-only" if args.schema_only else "full"
+    note_synthetic(args.folder)
     if args.json:
         print(json.dumps(validation_report(Path(args.folder), problems, what), indent=1))
         return EXIT_OK if not problems else EXIT_FAILED
@@ -113,6 +114,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if not is_corpus(folder):
         return EXIT_USAGE
     warn_unfinished(folder)
+    note_synthetic(folder)
     if args.json:
         print(json.dumps(inspect_tables(folder), indent=1))
     else:
@@ -127,6 +129,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     if not is_corpus(folder):
         return EXIT_USAGE
     warn_unfinished(folder)
+    note_synthetic(folder)
     sample = collect(folder)
     stats = corpus_statistics(folder, sample, fresh_windows=max(0, args.fresh_windows))
     print(json.dumps(stats, indent=1))
@@ -156,6 +159,7 @@ def cmd_preview(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         print("error: --frames must be at least 1", file=sys.stderr)
         return EXIT_USAGE
+    note_synthetic(folder)
     view = load_clips(folder, [args.clip])[args.clip]
     print(f"preview: {write_preview(view, args.out, args.frames)}")
     return EXIT_OK
@@ -166,6 +170,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     if not is_corpus(Path(args.folder)):
         return EXIT_USAGE
+    note_synthetic(args.folder)
     for path in export_corpus(args.folder, args.format, args.output, args.split,
                               args.overwrite, args.name, args.h36m32):
         print(path)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, SyntheticDataWarning
 from ..files import sha256_file
 from ..kinds import WORLD as WORLD_KIND
 from ..kinds import manifest_kind
@@ -23,10 +23,6 @@ from ..shards import SYNTHETIC_NOTICE, read_shard_data, unfinished_run
 from ..shards.schema import WORLD, ShardData
 
 # ---------------------------------------------------------------------- the corpus
-
-
-class SyntheticDataWarning(UserWarning):
-    """A corpus made with the synthetic body models (not SMPL) is being read."""
 
 
 @functools.cache

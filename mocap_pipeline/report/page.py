@@ -18,6 +18,7 @@ import shlex
 from pathlib import Path
 from urllib.parse import quote
 
+from ..shards import SYNTHETIC_NOTICE
 from .figures import write_figures
 from .preview import load_clips, sample_clip_ids, write_preview
 from .stats import CorpusSample, collect, corpus_statistics
@@ -31,6 +32,7 @@ FILES_PER_REASON = 8
 _CSS = """
 body { font-family: sans-serif; margin: 1.5em auto; max-width: 1150px; color: #222; }
 h1 { font-size: 1.5em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+.notice { background: #fff3cd; border: 1px solid #e0b400; padding: 0.5em 0.8em; }
 table { border-collapse: collapse; margin: 0.5em 0 1em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }
 td.num, th.num { text-align: right; font-variant-numeric: tabular-nums; }
@@ -99,7 +101,11 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
     tables = corpus_tables(folder, manifest)
     sample = collect(folder)
     world = not isinstance(sample, CorpusSample)
-    parts = [f"<h1>Corpus report: {_e(folder)}</h1>", _summary(tables)]
+    parts = [f"<h1>Corpus report: {_e(folder)}</h1>"]
+    if manifest.get("synthetic_body_models") is True:  # where people look, before any figure
+        parts.append(f'<p class="notice" id="synthetic"><strong>This corpus was '
+                     f"{_e(SYNTHETIC_NOTICE)}.</strong></p>")
+    parts.append(_summary(tables))
     if world:
         rig = tables["rig"]
         parts.append('<p id="world">A world corpus: every resampled sequence stored once, '

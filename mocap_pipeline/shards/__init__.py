@@ -15,6 +15,7 @@ from .manifest import (
     build_manifest,
     manifest_schema,
     schema_errors,
+    synthetic_notice,
     unfinished_run,
     validate_corpus,
 )
@@ -35,7 +36,7 @@ from .validate import REPROJECTION_TOL_PX, validate_shard
 
 __all__ = [
     "CLIP_COLUMNS", "FORMATS", "FRAME_ARRAYS", "IN_PROGRESS", "META_KEY", "REPROJECTION_TOL_PX",
-    "SCHEMA_VERSION", "SYNTHETIC_NOTICE", "Column", "ShardData", "arrow_schema",
+    "SCHEMA_VERSION", "SYNTHETIC_NOTICE", "synthetic_notice", "Column", "ShardData", "arrow_schema",
     "build_manifest", "clip_to_row", "clips_to_data", "convert", "data_to_clips",
     "manifest_schema", "read_shard", "read_shard_data", "row_to_clip", "schema_errors",
     "shard_format", "unfinished_run", "validate_corpus", "validate_shard", "write_shard",

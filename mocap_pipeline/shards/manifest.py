@@ -43,6 +43,23 @@ SYNTHETIC_NOTICE = ("built with the project's SYNTHETIC body models (not SMPL): 
                     "the tool and testing, never for research results")
 
 
+def synthetic_notice(folder: str | Path) -> str | None:
+    """``"<folder>: built with the project's SYNTHETIC body models ..."`` when the corpus
+    in `folder` says it was made with the synthetic stand-ins, else None (real body
+    models, or no readable manifest: the reader's own checks report that).
+
+    Parameters
+    ----------
+    folder : str or Path, the corpus folder (``manifest.json``)
+    """
+    try:
+        manifest = json.loads((Path(folder) / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return None
+    synthetic = isinstance(manifest, dict) and manifest.get("synthetic_body_models") is True
+    return f"{folder}: {SYNTHETIC_NOTICE}" if synthetic else None
+
+
 def build_manifest(cfg: PipelineConfig | dict, parts: list[dict], joint_set: JointSet,
                    regressor: dict | None = None, world: dict | None = None) -> dict:
     """The manifest from part-manifests in task order; `cfg` a PipelineConfig or, for

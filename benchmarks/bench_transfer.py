@@ -1,0 +1,403 @@
+"""Transfer: does pre-training on a synthetic AMASS-like world corpus help a small
+Human3.6M-format target at equal compute? (issue 18, part 5)
+
+Pre-training data: the long-locomotion archive plus the demo archive (walks, runs,
+circles, wanders; short stands, sways, jumps, squats, turns), made into two corpora by
+the shipped configs: ``amass_h36m_world`` (``store: world``; trained with ``views: fresh``,
+rule ``in_view``: a camera of the Human3.6M rig drawn and the window placed in it for every
+window and pass) and ``amass_h36m`` (the same motions as 4 stored views per sequence,
+``views: stored``). Splits as the shipped AMASS table; pre-training trains on ``train``.
+
+Target: a Human3.6M-format corpus made by ``mocap-pipeline h36m`` from VideoPose3D-layout
+files written here (``data_3d_h36m.npz`` with 32 joints, the 17 kept ones real, and a 2D
+detection file). Its motions differ from the pre-training ones: another archive
+(``write_archive``, seed 18: other motion seeds, body shapes and frame rates), only the
+in-place kinds and walks (stand, arm swing, squat, jump, turn, walk; the runs and long
+walks would leave the stage), each recentred on the stage with a random heading, as a
+Human3.6M subject performs in the middle of the capture volume, and seen by the real
+calibrated cameras of its subject (no placement search). Subjects S1, S5, S6, S7, S8 train,
+S9, S11 test, one sequence per kind and subject (7 x 6 sequences of 4 s at 50 Hz, 4 cameras
+each: 28,000 training frames, Human3.6M is 1.5 M; the pre-training train split 15,741
+world frames seen by a camera anew in every pass).
+
+Detector-like 2D (pixels, 1000 x 1000 images): per-joint Gaussian noise, 2.5 px on the
+torso up to 6 px on wrists and ankles (detectors localise the extremities worst),
+AR(1)-correlated over frames (rho 0.8 at 50 Hz: neighbouring frames look alike, so a
+detector's error persists), plus outlier bursts (0.3 % of joint-frames start one, 3-10
+frames long, a Student-t offset with 3 degrees of freedom at 15 px scale: the heavy tail
+of a detector's wrong peaks). The pre-training 2D is the clean projection, as AMASS's.
+
+Arms, each for every seed (the model of ``bench_train``: 13 tokens, d_temp 64, 245 k
+parameters; N = 61, s_out = 5, s_in 5 / 10 / 20 as the paper's N = 351 recipe; one
+recipe for every run, no per-arm tuning; lr and weight decay fall by ``lr_decay`` every
+``EPOCH_STEPS`` steps from the start of each run):
+(a) scratch, F steps on the target; (b) scratch, P + F steps (equal total compute; (a) is
+the same run stopped at F, the batch and lr of a step depending on the step alone, so (b)
+resumes (a)); (c) pre-train with fresh views P steps, then F steps on the target; (d)
+pre-train on the 4 stored views P steps, then F steps on the target. Plus the mean pose
+(the mean root-relative training pose of the target). Scores: the authors' protocol
+(``uplift.evaluate.evaluate_sequences``, h36m) on S9 / S11 with the last weights:
+AW-MPJPE at s_in 5 / 10 / 20 over all frames and key-frames; mean and min-max over seeds.
+Diagnostics: the target validation curve of every run (``history.json``) and the
+scratch-run scores at F, 2F, ... steps.
+
+    python benchmarks/bench_transfer.py --out transfer.json        # ~25 min, 1 thread
+    python benchmarks/bench_transfer.py --quick --out quick.json   # ~2 min smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mocap_pipeline.cameras import load_rig
+from mocap_pipeline.cli import main as pipeline_cli
+from mocap_pipeline.config import load_config
+from mocap_pipeline.loader import Corpus
+from mocap_pipeline.runner import run
+from mocap_pipeline.shipped_configs import PIPELINE_DIR
+from mocap_pipeline.sources.h36m import KEPT_JOINTS, TEST_SUBJECTS, TRAIN_SUBJECTS
+from mocap_pipeline.synthetic import (
+    write_all,
+    write_archive,
+    write_demo_archive,
+    write_long_archive,
+)
+from uplift.checkpoint import load_checkpoint
+from uplift.evaluate import corpus_sequences, evaluate_sequences, score_predictions
+from uplift.model import ModelConfig
+from uplift.recipe import TrainConfig
+from uplift.train import train
+
+SUBJECTS = TRAIN_SUBJECTS + TEST_SUBJECTS
+#: target kinds (write_archive's cycle of 8; runs and long walks leave the stage) -> action
+TARGET_ACTIONS = {"walk": "Walking", "turn": "Turning", "arm_swing": "ArmSwing",
+                  "squat": "Squat", "jump": "Jumping", "stand": "Standing"}
+ARCHIVE_KINDS = 8
+#: per-joint 2D noise sigma (px), h36m17 order: hip, r leg x3, l leg x3, spine, thorax,
+#: neck/nose, head, l arm x3, r arm x3
+SIGMA_PX = np.array([2.5, 3, 4, 6, 3, 4, 6, 2.5, 2.5, 3, 3, 3, 4, 6, 3, 4, 6])
+RHO, BURST_P, BURST_PX, BURST_FRAMES = 0.8, 0.003, 15.0, (3, 10)
+EPOCH_STEPS = 100
+S_IN = (5, 10, 20)
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How big the run is: pre-training steps P, fine-tuning steps F (multiples of
+    EPOCH_STEPS), seeds, windows per step (mirrors included), target seconds."""
+
+    pre_steps: int = 2100
+    fine_steps: int = 700
+    seeds: int = 3
+    batch: int = 32
+    seconds: float = 4.0
+
+
+QUICK = Sizes(pre_steps=200, fine_steps=100, seeds=1, batch=32, seconds=2.0)
+
+
+# ------------------------------------------------------------------ corpora
+
+
+def shipped_corpus(name: str, root: Path, source: Path, out: Path) -> Path:
+    """Run the shipped pipeline config `name` on the synthetic archive `source`."""
+    cfg = load_config(PIPELINE_DIR / f"{name}.yaml", input=str(source),
+                      body_models=str(root / "models"), output=str(out),
+                      regressor="h36m17", splits="amass", shard_frames=200_000)
+    run(cfg, workers=1, progress=False)
+    return out
+
+
+def pretraining_corpora(root: Path) -> tuple[Path, Path]:
+    """(world corpus, 4-view corpus) of the long archive plus the demo archive."""
+    write_demo_archive(root / "pre")
+    write_long_archive(root / "pre")
+    return (shipped_corpus("amass_h36m_world", root, root / "pre", root / "pre_world"),
+            shipped_corpus("amass_h36m", root, root / "pre", root / "pre_views4"))
+
+
+def target_motions(root: Path, seconds: float) -> dict[str, dict[str, np.ndarray]]:
+    """{subject: {action: (T, 17, 3) world metres}}: write_archive's sequences (group g of
+    8 kinds -> subject g), joints by the world-corpus pipeline, kinds not in
+    TARGET_ACTIONS dropped."""
+    arch = write_archive(root / "tgt_amass", ARCHIVE_KINDS * len(SUBJECTS), seconds, seed=18)
+    world = Corpus(shipped_corpus("amass_h36m_world", root, arch, root / "tgt_world"),
+                   None, world=True)
+    out: dict[str, dict[str, np.ndarray]] = {s: {} for s in SUBJECTS}
+    for si, shard in enumerate(world.shards):
+        arrays = world.shard_arrays(si)
+        for clip, rel in zip(shard.clip_ids.tolist(), shard.sources.tolist(), strict=True):
+            index, kind = Path(rel).name.split("_poses")[0].split("_", 1)
+            if kind in TARGET_ACTIONS:
+                lo, hi = arrays["offsets"][clip], arrays["offsets"][clip + 1]
+                subject = SUBJECTS[int(index) // ARCHIVE_KINDS]
+                out[subject][TARGET_ACTIONS[kind]] = arrays["joints_3d_world"][lo:hi]
+    return out
+
+
+def on_stage(joints_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(T, 17, 3) world joints turned by a random heading about z and moved so the mean
+    root stands within 0.3 m of the stage centre (the rig's world origin); floor kept."""
+    yaw = rng.uniform(-np.pi, np.pi)
+    c, s = np.cos(yaw), np.sin(yaw)
+    turned = joints_m @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+    shift = np.r_[rng.uniform(-0.3, 0.3, 2) - turned[:, 0, :2].mean(0), 0.0]
+    return turned + shift
+
+
+def detector_noise(frames: int, rng: np.random.Generator) -> np.ndarray:
+    """(T, 17, 2) px noise: AR(1) Gaussian per joint (SIGMA_PX, RHO) plus outlier bursts."""
+    white = rng.normal(size=(frames, 17, 2)) * SIGMA_PX[:, None]
+    noise = np.empty_like(white)
+    noise[0] = white[0]
+    for t in range(1, frames):  # stationary: keeps SIGMA_PX at every frame
+        noise[t] = RHO * noise[t - 1] + np.sqrt(1 - RHO ** 2) * white[t]
+    for t, j in zip(*np.nonzero(rng.random((frames, 17)) < BURST_P), strict=True):
+        length = rng.integers(BURST_FRAMES[0], BURST_FRAMES[1] + 1)
+        noise[t:t + length, j] += BURST_PX * rng.standard_t(3, size=2)
+    return noise
+
+
+def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path, Path, dict]:
+    """Write data_3d_h36m.npz (32 joints: the kept 17 real, the others the root) and a
+    noisy 2D detection file; returns their paths and the 2D noise statistics (px)."""
+    rng, rig = np.random.default_rng(seed), load_rig("h36m")
+    pos3d, pos2d, err, inside = {}, {}, [], []
+    for subject, actions in motions.items():
+        cams = [c for c in rig.cameras if c.name.split("/")[0] == subject]
+        pos3d[subject], pos2d[subject] = {}, {}
+        for action, joints in actions.items():
+            staged = on_stage(joints.astype(np.float64), rng)
+            full = np.repeat(staged[:, :1], 32, axis=1)
+            full[:, KEPT_JOINTS] = staged
+            pos3d[subject][action] = full.astype(np.float32)
+            views = []
+            for cam in cams:
+                clean = cam.project_world(staged)
+                noisy = clean + detector_noise(len(staged), rng)
+                err.append(np.linalg.norm(noisy - clean, axis=-1).ravel())
+                inside.append(((clean >= 0) & (clean < [cam.width, cam.height])).all(-1))
+                views.append(noisy.astype(np.float32))
+            pos2d[subject][action] = views
+    folder.mkdir(parents=True, exist_ok=True)
+    p3, p2 = folder / "data_3d_h36m.npz", folder / "data_2d_h36m_det.npz"
+    np.savez(p3, positions_3d=np.array(pos3d, dtype=object))
+    np.savez(p2, positions_2d=np.array(pos2d, dtype=object),
+             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
+    e = np.concatenate(err)
+    stats = {"mean_px": float(e.mean()), "median_px": float(np.median(e)),
+             "p99_px": float(np.percentile(e, 99)),
+             "joints_in_image_pct": 100 * float(np.mean(np.concatenate(
+                 [i.ravel() for i in inside])))}
+    return p3, p2, stats
+
+
+def h36m_corpus(out: Path, data_3d: Path, data_2d: Path | None) -> Path:
+    """``mocap-pipeline h36m`` (without `data_2d`: the 2D projected from the 3D)."""
+    args = ["h36m", "--data-3d", str(data_3d), "--output", str(out)]
+    code = pipeline_cli(args + (["--data-2d", str(data_2d)] if data_2d else []))
+    if code:
+        raise SystemExit(f"mocap-pipeline h36m failed ({code})")
+    return out
+
+
+def target_corpora(root: Path, seconds: float) -> tuple[Path, Path, dict]:
+    """The Human3.6M-format target corpus with detector-like 2D, the same with the clean
+    projection (for the domain-gap diagnostics), and the 2D noise statistics."""
+    p3, p2, stats = videopose3d_files(target_motions(root, seconds), root / "vp3d")
+    return (h36m_corpus(root / "target", p3, p2), h36m_corpus(root / "target_clean", p3, None),
+            stats)
+
+
+# ------------------------------------------------------------------ training
+
+
+def recipe(sizes: Sizes, seed: int, steps: int, **keys) -> TrainConfig:
+    """The one recipe of every run (keys: views, val_split); `steps` in all."""
+    return TrainConfig(frames=61, out_stride=5, in_strides=S_IN, batch_size=sizes.batch,
+                       steps_per_epoch=EPOCH_STEPS, epochs=-(-steps // EPOCH_STEPS),
+                       max_steps=steps, lr=1e-3, weight_decay=1e-5, lr_decay=0.93,
+                       val_centre_stride=8, val_interval=max(1, sizes.fine_steps
+                                                             // EPOCH_STEPS // 2),
+                       eval_weights="last", seed=seed, device="cpu",
+                       model=ModelConfig(d_joint=16, d_temp=64, spatial_blocks=1,
+                                         temporal_blocks=2, heads=4, drop_path=0.0),
+                       **keys)
+
+
+def score(run_dir: Path, target: Path) -> dict:
+    """AW-MPJPE (mm) of the run's last weights on the target's test split, per s_in."""
+    model = load_checkpoint(run_dir / "checkpoint.pt")
+    seqs, joints = corpus_sequences(target, "test")
+    cfg = recipe(Sizes(), 0, 1)
+    report = evaluate_sequences(model, seqs, cfg.spec(), S_IN, joints, "h36m")
+    return summary(report["results"])
+
+
+def summary(results: list[dict]) -> dict:
+    """{"all_5": mm, "key_5": mm, ...} from evaluate_sequences / score_predictions."""
+    out = {}
+    for s_in, r in zip(S_IN, results, strict=True):
+        out[f"all_{s_in}"] = r["all_frames"]["aw_mpjpe_mm"]
+        out[f"key_{s_in}"] = r["key_frames"]["aw_mpjpe_mm"]
+    return out
+
+
+def mean_pose_scores(target: Path) -> dict:
+    """The mean root-relative training pose, scored as a prediction by the protocol."""
+    train_seqs, joints = corpus_sequences(target, "train")
+    mean = np.concatenate([s.pose_3d - s.pose_3d[:, joints.root:joints.root + 1]
+                           for s in train_seqs]).mean(0)
+    seqs, _ = corpus_sequences(target, "test")
+    preds = [np.broadcast_to(mean, s.pose_3d.shape) for s in seqs]
+    return summary([score_predictions(seqs, preds, s, joints, "h36m") for s in S_IN])
+
+
+def curve(run_dir: Path) -> list[list[float]]:
+    """[steps, validation AW-MPJPE mm] of a run's validations."""
+    rows = json.loads((run_dir / "history.json").read_text())
+    return [[r["steps"], round(r.get("aw_mpjpe_mm", r.get("mpjpe_mm")), 1)]
+            for r in rows if "mpjpe_mm" in r]
+
+
+def timed(fn, *args, **kwargs) -> float:
+    t0 = time.perf_counter()
+    fn(*args, **kwargs)
+    return time.perf_counter() - t0
+
+
+def scratch_arms(target: Path, runs: Path, sizes: Sizes, seed: int) -> dict:
+    """(a) at F and every F after it up to (b) at P + F: one run, resumed."""
+    out, seconds, d = {}, {}, runs / f"scratch_s{seed}"
+    total = sizes.pre_steps + sizes.fine_steps
+    stops = sorted({*range(sizes.fine_steps, total, sizes.fine_steps), total})
+    for steps in stops:
+        cfg = recipe(sizes, seed, total, val_split="test")
+        cfg = replace(cfg, max_steps=steps)
+        seconds[steps] = round(timed(train, target, d, cfg, resume=steps != stops[0]), 1)
+        out[steps] = score(d, target)
+    return {"a": out[sizes.fine_steps], "b": out[total], "scratch_by_steps": out,
+            "seconds_a": seconds[stops[0]], "seconds_ab": round(sum(seconds.values()), 1),
+            "curve_b": curve(d)}
+
+
+def pretrained_arm(pre: Path, views: str, target: dict[str, Path], runs: Path, sizes: Sizes,
+                   seed: int) -> dict:
+    """Pre-train P steps on `pre` with `views`, fine-tune F steps on the noisy target;
+    the pre-trained weights scored zero-shot on the noisy and the clean target too."""
+    p, f = runs / f"pre_{views}_s{seed}", runs / f"fine_{views}_s{seed}"
+    t_pre = timed(train, pre, p, recipe(sizes, seed, sizes.pre_steps, views=views))
+    t_fine = timed(train, target["noisy"], f, recipe(sizes, seed, sizes.fine_steps,
+                                                     val_split="test"),
+                   init=p / "checkpoint.pt")
+    return {"scores": score(f, target["noisy"]), "seconds_pre": round(t_pre, 1),
+            "seconds_fine": round(t_fine, 1),
+            "zero_shot": {k: score(p, v) for k, v in target.items()},
+            "curve_pre": curve(p), "curve_fine": curve(f)}
+
+
+# ------------------------------------------------------------------ report
+
+
+ARMS = (("a", "scratch, F steps"), ("b", "scratch, P+F steps"),
+        ("c", "fresh views P + F"), ("d", "4 stored views P + F"))
+
+
+def cells(runs: list[dict], cols: list[str]) -> str:
+    """' | '-joined mean [min-max] of each column over the runs."""
+    return " | ".join(f"{np.mean([r[c] for r in runs]):.1f} [{min(r[c] for r in runs):.1f}-"
+                      f"{max(r[c] for r in runs):.1f}]" for c in cols)
+
+
+def arm_seconds(row: dict) -> dict[str, float]:
+    """Wall seconds of each arm of one seed ((a) is part of (b))."""
+    return {"a": row["seconds_a"], "b": row["seconds_ab"],
+            **{k: row[f"detail_{k}"]["seconds_pre"] + row[f"detail_{k}"]["seconds_fine"]
+               for k in "cd"}}
+
+
+def table(results: dict, sizes: Sizes) -> str:
+    """Markdown: mean [min-max] over seeds of every arm and score, the mean pose, the
+    pre-trained weights zero-shot, and wall seconds per arm."""
+    cols = [f"{w}_{s}" for w in ("all", "key") for s in S_IN]
+    seeds = results["seeds"]
+    lines = [f"P = {sizes.pre_steps}, F = {sizes.fine_steps}, batch {sizes.batch}, "
+             f"{sizes.seeds} seeds; AW-MPJPE mm on S9/S11, mean [min-max] over seeds", "",
+             "| arm | " + " | ".join(c.replace("_", " s_in ") for c in cols) + " | wall s |",
+             "|" + "---|" * (len(cols) + 2)]
+    for key, name in ARMS:
+        wall = np.mean([arm_seconds(r)[key] for r in seeds])
+        lines.append(f"| ({key}) {name} | {cells([r[key] for r in seeds], cols)} | "
+                     f"{wall:.0f} |")
+    mp = results["mean_pose"]
+    lines.append("| mean pose | " + " | ".join(f"{mp[c]:.1f}" for c in cols) + " | |")
+    for key, views in (("c", "fresh"), ("d", "stored")):
+        for target in ("noisy", "clean"):
+            runs = [r[f"detail_{key}"]["zero_shot"][target] for r in seeds]
+            lines.append(f"| {views}-view pre-training alone, {target} 2D | "
+                         f"{cells(runs, cols)} | |")
+    return "\n".join(lines)
+
+
+def one_seed(corpora: dict, target: dict[str, Path], runs: Path, sizes: Sizes, seed: int
+             ) -> dict:
+    """All four arms of one seed, with their wall times."""
+    row = scratch_arms(target["noisy"], runs, sizes, seed)
+    for key, views, corpus in (("c", "fresh", corpora["world"]),
+                               ("d", "stored", corpora["views4"])):
+        arm = pretrained_arm(corpus, views, target, runs, sizes, seed)
+        row[key] = arm.pop("scores")
+        row[f"detail_{key}"] = arm
+    print(json.dumps({"seed": seed, **{k: row[k] for k in "abcd"},
+                      "seconds": arm_seconds(row)}, default=lambda v: round(v, 1)),
+          flush=True)
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="a ~2 minute smoke run")
+    ap.add_argument("--out", default=None, help="JSON file of every figure")
+    ap.add_argument("--work", default=None, help="folder for corpora and runs (default tmp)")
+    args = ap.parse_args()
+    sizes = QUICK if args.quick else Sizes()
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
+    machine = {"machine": platform.machine(), "processor": platform.processor(),
+               "python": platform.python_version(), "torch": torch.__version__,
+               "torch_threads": torch.get_num_threads()}
+    print(json.dumps(machine))
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.work or tmp)
+        write_all(root / "models")
+        world, views4 = pretraining_corpora(root)
+        noisy, clean, noise = target_corpora(root, sizes.seconds)
+        target = {"noisy": noisy, "clean": clean}
+        print(json.dumps({"target_2d_noise": noise, "corpora_s": round(
+            time.perf_counter() - t0, 1)}))
+        results = {"machine": machine, "sizes": vars(sizes), "target_2d_noise": noise,
+                   "mean_pose": mean_pose_scores(noisy), "seeds": []}
+        for seed in range(sizes.seeds):
+            results["seeds"].append(one_seed({"world": world, "views4": views4}, target,
+                                             root / "runs", sizes, seed))
+    results["wall_s"] = round(time.perf_counter() - t0, 1)
+    print(table(results, sizes))
+    print(f"wall time {results['wall_s']} s")
+    if args.out:
+        Path(args.out).write_text(json.dumps(results, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

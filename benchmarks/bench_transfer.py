@@ -65,7 +65,12 @@ from mocap_pipeline.config import load_config
 from mocap_pipeline.loader import Corpus
 from mocap_pipeline.runner import run
 from mocap_pipeline.shipped_configs import PIPELINE_DIR
-from mocap_pipeline.sources.h36m import KEPT_JOINTS, TEST_SUBJECTS, TRAIN_SUBJECTS
+from mocap_pipeline.sources.h36m import (
+    KEPT_JOINTS,
+    TEST_SUBJECTS,
+    TRAIN_SUBJECTS,
+    subject_cameras,
+)
 from mocap_pipeline.synthetic import (
     write_all,
     write_archive,
@@ -88,7 +93,8 @@ ARCHIVE_KINDS = 8
 SIGMA_PX = np.array([2.5, 3, 4, 6, 3, 4, 6, 2.5, 2.5, 3, 3, 3, 4, 6, 3, 4, 6])
 RHO, BURST_P, BURST_PX, BURST_FRAMES = 0.8, 0.003, 15.0, (3, 10)
 EPOCH_STEPS = 100
-S_IN = (5, 10, 20)
+FRAMES, S_IN = 61, (5, 10, 20)
+MARGIN_PX = 10.0  # the shipped configs' placement margin
 
 
 @dataclass(frozen=True)
@@ -168,25 +174,49 @@ def detector_noise(frames: int, rng: np.random.Generator) -> np.ndarray:
     return noise
 
 
-def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path, Path, dict]:
-    """Write data_3d_h36m.npz (32 joints: the kept 17 real, the others the root) and a
-    noisy 2D detection file; returns their paths and the 2D noise statistics (px)."""
-    rng, rig = np.random.default_rng(seed), load_rig("h36m")
-    pos3d, pos2d, err, inside = {}, {}, [], []
+def in_view_span(joints_m: np.ndarray, cams: list) -> slice:
+    """The longest run of frames in which every joint is inside every camera's image with
+    MARGIN_PX: a Human3.6M subject stays in all four views (walks that leave are cut)."""
+    ok = np.all([c.visible(c.world_to_camera(joints_m), MARGIN_PX).all(-1) for c in cams], 0)
+    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+    starts, stops = edges[::2], edges[1::2]
+    best = int(np.argmax(stops - starts)) if len(starts) else 0
+    return slice(int(starts[best]), int(stops[best])) if len(starts) else slice(0, 0)
+
+
+def staged_motions(motions: dict, rig, rng: np.random.Generator) -> dict:
+    """{subject: {action: (T', 17, 3)}}: each motion on the stage (``on_stage``) and cut to
+    its in-view span; spans shorter than a window (N = 61) are dropped."""
+    out = {}
     for subject, actions in motions.items():
-        cams = [c for c in rig.cameras if c.name.split("/")[0] == subject]
-        pos3d[subject], pos2d[subject] = {}, {}
+        cams = subject_cameras(rig, subject)
+        out[subject] = {}
         for action, joints in actions.items():
             staged = on_stage(joints.astype(np.float64), rng)
-            full = np.repeat(staged[:, :1], 32, axis=1)
-            full[:, KEPT_JOINTS] = staged
+            staged = staged[in_view_span(staged, cams)]
+            if len(staged) >= FRAMES:
+                out[subject][action] = staged
+    return out
+
+
+def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path, Path, dict]:
+    """Write data_3d_h36m.npz (32 joints: the kept 17 real, the others the root) and a
+    noisy 2D detection file of the staged motions; returns their paths and statistics
+    (2D error px, frames kept of the motions)."""
+    rng, rig = np.random.default_rng(seed), load_rig("h36m")
+    staged = staged_motions(motions, rig, rng)
+    pos3d, pos2d, err = {}, {}, []
+    for subject, actions in staged.items():
+        pos3d[subject], pos2d[subject] = {}, {}
+        for action, joints in actions.items():
+            full = np.repeat(joints[:, :1], 32, axis=1)
+            full[:, KEPT_JOINTS] = joints
             pos3d[subject][action] = full.astype(np.float32)
             views = []
-            for cam in cams:
-                clean = cam.project_world(staged)
-                noisy = clean + detector_noise(len(staged), rng)
+            for cam in subject_cameras(rig, subject):
+                clean = cam.project_world(joints)
+                noisy = clean + detector_noise(len(joints), rng)
                 err.append(np.linalg.norm(noisy - clean, axis=-1).ravel())
-                inside.append(((clean >= 0) & (clean < [cam.width, cam.height])).all(-1))
                 views.append(noisy.astype(np.float32))
             pos2d[subject][action] = views
     folder.mkdir(parents=True, exist_ok=True)
@@ -195,11 +225,11 @@ def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path,
     np.savez(p2, positions_2d=np.array(pos2d, dtype=object),
              metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
     e = np.concatenate(err)
-    stats = {"mean_px": float(e.mean()), "median_px": float(np.median(e)),
-             "p99_px": float(np.percentile(e, 99)),
-             "joints_in_image_pct": 100 * float(np.mean(np.concatenate(
-                 [i.ravel() for i in inside])))}
-    return p3, p2, stats
+    kept = sum(len(j) for a in staged.values() for j in a.values())
+    return p3, p2, {"mean_px": float(e.mean()), "median_px": float(np.median(e)),
+                    "p99_px": float(np.percentile(e, 99)), "frames_kept": kept,
+                    "frames_of_motions": sum(len(j) for a in motions.values()
+                                             for j in a.values())}
 
 
 def h36m_corpus(out: Path, data_3d: Path, data_2d: Path | None) -> Path:
@@ -224,7 +254,7 @@ def target_corpora(root: Path, seconds: float) -> tuple[Path, Path, dict]:
 
 def recipe(sizes: Sizes, seed: int, steps: int, **keys) -> TrainConfig:
     """The one recipe of every run (keys: views, val_split); `steps` in all."""
-    return TrainConfig(frames=61, out_stride=5, in_strides=S_IN, batch_size=sizes.batch,
+    return TrainConfig(frames=FRAMES, out_stride=5, in_strides=S_IN, batch_size=sizes.batch,
                        steps_per_epoch=EPOCH_STEPS, epochs=-(-steps // EPOCH_STEPS),
                        max_steps=steps, lr=1e-3, weight_decay=1e-5, lr_decay=0.93,
                        val_centre_stride=8, val_interval=max(1, sizes.fine_steps

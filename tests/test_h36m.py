@@ -150,3 +150,25 @@ def test_2d_files_in_another_layout_or_shape_are_refused(h36m_files, tmp_path):
                                           dtype=object))
     with pytest.raises(BadInput, match="expected 4 cameras"):
         load_positions_2d(three)
+
+
+def test_a_clip_leaving_the_image_is_one_problem_not_one_per_input(tmp_path):
+    """Projected 2D of a subject walked 3 m off the stage leaves the image: validation
+    names that (the corpus keeps margin 0) and nothing else; before, every input of the
+    failed shard was also reported as holding 0 clips. An input whose manifest count is
+    wrong is still reported."""
+    pos = fake_positions(actions=("Walking", "Eating", "Posing"))
+    pos["S1"]["Walking"] = pos["S1"]["Walking"] + np.float32([3.0, 0.0, 0.0])
+    np.savez(tmp_path / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))
+    out = tmp_path / "h36m"
+    main(["h36m", "--data-3d", str(tmp_path / "data_3d_h36m.npz"), "--output", str(out)])
+    problems = validate_corpus(out)
+    assert problems and all(": image: joints_2d: joints outside the image" in p
+                            for p in problems), problems
+    manifest = json.loads((out / "manifest.json").read_text())
+    eating = next(i for i in manifest["inputs"] if i["relpath"].endswith("S9/Eating"))
+    eating["clips"] += 1
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    miscounted = [p for p in validate_corpus(out) if ": inputs: " in p]
+    assert len(miscounted) == 1 and "S9/Eating' lists 5 clips, shards hold 4" in \
+        miscounted[0], miscounted

@@ -333,6 +333,17 @@ def _kind_lines(p: Path, meta: dict, manifest: dict) -> list[str]:
             f"store: {wanted}); rerun the `mocap-pipeline run` that made the corpus"]
 
 
+def _count_clips(p: Path, clips_by_input: Counter) -> None:
+    """Count the clips of a shard that failed ``validate_shard`` by input, when its
+    relpath column still reads: one bad clip is then one problem, not also a count
+    mismatch for every input of its shard."""
+    try:
+        relpaths = read_shard_data(p, only=["relpath"]).columns["relpath"]
+    except Exception:  # any reader failure: the shard's own problem is reported already
+        return
+    clips_by_input.update(str(r) for r in relpaths)
+
+
 def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
                  clips_by_input: Counter) -> list[str]:
     if not p.is_file():
@@ -346,6 +357,7 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
     found = validate_shard(p, margin_px=margin_px)
     problems += found
     if found:
+        _count_clips(p, clips_by_input)
         return problems
     # validate_shard has checked the frames; the counts need only two small columns
     data = read_shard_data(p, only=["relpath", "num_frames", "fps"])

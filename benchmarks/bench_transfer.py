@@ -107,6 +107,7 @@ class Sizes:
     seeds: int = 3
     batch: int = 32
     seconds: float = 4.0
+    train_subjects: int = 5  # the first k of S1, S5, S6, S7, S8 (fewer: a smaller target)
 
 
 QUICK = Sizes(pre_steps=200, fine_steps=100, seeds=1, batch=32, seconds=2.0)
@@ -199,10 +200,12 @@ def staged_motions(motions: dict, rig, rng: np.random.Generator) -> dict:
     return out
 
 
-def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path, Path, dict]:
+def videopose3d_files(motions: dict, folder: Path, keep: tuple[str, ...], seed: int = 5
+                      ) -> tuple[Path, Path, dict]:
     """Write data_3d_h36m.npz (32 joints: the kept 17 real, the others the root) and a
-    noisy 2D detection file of the staged motions; returns their paths and statistics
-    (2D error px, frames kept of the motions)."""
+    noisy 2D detection file of the staged motions of the subjects in `keep` (all are
+    drawn, so a subject's data never depends on `keep`); returns their paths and
+    statistics (2D error px, frames kept of the motions)."""
     rng, rig = np.random.default_rng(seed), load_rig("h36m")
     staged = staged_motions(motions, rig, rng)
     pos3d, pos2d, err = {}, {}, []
@@ -221,6 +224,7 @@ def videopose3d_files(motions: dict, folder: Path, seed: int = 5) -> tuple[Path,
             pos2d[subject][action] = views
     folder.mkdir(parents=True, exist_ok=True)
     p3, p2 = folder / "data_3d_h36m.npz", folder / "data_2d_h36m_det.npz"
+    pos3d, pos2d = ({k: v for k, v in d.items() if k in keep} for d in (pos3d, pos2d))
     np.savez(p3, positions_3d=np.array(pos3d, dtype=object))
     np.savez(p2, positions_2d=np.array(pos2d, dtype=object),
              metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
@@ -241,12 +245,15 @@ def h36m_corpus(out: Path, data_3d: Path, data_2d: Path | None) -> Path:
     return out
 
 
-def target_corpora(root: Path, seconds: float) -> tuple[Path, Path, dict]:
+def target_corpora(root: Path, sizes: Sizes) -> tuple[Path, Path, dict]:
     """The Human3.6M-format target corpus with detector-like 2D, the same with the clean
     projection (for the domain-gap diagnostics), and the 2D noise statistics."""
-    p3, p2, stats = videopose3d_files(target_motions(root, seconds), root / "vp3d")
-    return (h36m_corpus(root / "target", p3, p2), h36m_corpus(root / "target_clean", p3, None),
-            stats)
+    keep = TRAIN_SUBJECTS[:sizes.train_subjects] + TEST_SUBJECTS
+    p3, p2, stats = videopose3d_files(target_motions(root, sizes.seconds), root / "vp3d",
+                                      keep)
+    noisy = h36m_corpus(root / "target", p3, p2)
+    stats["train_frames"] = int(sum(n.sum() for n in Corpus(noisy, "train").clip_lengths()))
+    return noisy, h36m_corpus(root / "target_clean", p3, None), stats
 
 
 # ------------------------------------------------------------------ training
@@ -362,7 +369,8 @@ def table(results: dict, sizes: Sizes) -> str:
     cols = [f"{w}_{s}" for w in ("all", "key") for s in S_IN]
     seeds = results["seeds"]
     lines = [f"P = {sizes.pre_steps}, F = {sizes.fine_steps}, batch {sizes.batch}, "
-             f"{sizes.seeds} seeds; AW-MPJPE mm on S9/S11, mean [min-max] over seeds", "",
+             f"{sizes.seeds} seeds, {sizes.train_subjects} training subjects; AW-MPJPE mm "
+             "on S9/S11, mean [min-max] over seeds", "",
              "| arm | " + " | ".join(c.replace("_", " s_in ") for c in cols) + " | wall s |",
              "|" + "---|" * (len(cols) + 2)]
     for key, name in ARMS:
@@ -399,8 +407,12 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="a ~2 minute smoke run")
     ap.add_argument("--out", default=None, help="JSON file of every figure")
     ap.add_argument("--work", default=None, help="folder for corpora and runs (default tmp)")
+    ap.add_argument("--seeds", type=int, default=0, help="seeds (default 3, quick 1)")
+    ap.add_argument("--train-subjects", type=int, default=5, choices=range(1, 6),
+                    help="target training subjects (a smaller target: the data-limited case)")
     args = ap.parse_args()
-    sizes = QUICK if args.quick else Sizes()
+    sizes = replace(QUICK if args.quick else Sizes(), train_subjects=args.train_subjects)
+    sizes = replace(sizes, seeds=args.seeds or sizes.seeds)
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
     machine = {"machine": platform.machine(), "processor": platform.processor(),
@@ -412,7 +424,7 @@ def main() -> int:
         root = Path(args.work or tmp)
         write_all(root / "models")
         world, views4 = pretraining_corpora(root)
-        noisy, clean, noise = target_corpora(root, sizes.seconds)
+        noisy, clean, noise = target_corpora(root, sizes)
         target = {"noisy": noisy, "clean": clean}
         print(json.dumps({"target_2d_noise": noise, "corpora_s": round(
             time.perf_counter() - t0, 1)}))

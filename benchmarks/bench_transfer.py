@@ -1,45 +1,37 @@
 """Transfer: does pre-training on a synthetic AMASS-like world corpus help a small
 Human3.6M-format target at equal compute? (issue 18, part 5)
 
-Pre-training data: the long-locomotion archive plus the demo archive (walks, runs,
-circles, wanders; short stands, sways, jumps, squats, turns), made into two corpora by
-the shipped configs: ``amass_h36m_world`` (``store: world``; trained with ``views: fresh``,
-rule ``in_view``: a camera of the Human3.6M rig drawn and the window placed in it for every
-window and pass) and ``amass_h36m`` (the same motions as 4 stored views per sequence,
-``views: stored``). Splits as the shipped AMASS table; pre-training trains on ``train``.
+Pre-training: the long-locomotion archive plus the demo archive through the shipped
+configs: ``amass_h36m_world`` (``store: world``, trained with ``views: fresh``, rule
+``in_view``: a camera of the Human3.6M rig drawn and the window placed for every window
+and pass) and ``amass_h36m`` (the same motions as 4 stored views, ``views: stored``);
+the AMASS split table, ``train`` split (15,741 world frames at 50 Hz).
 
-Target: a Human3.6M-format corpus made by ``mocap-pipeline h36m`` from VideoPose3D-layout
-files written here (``data_3d_h36m.npz`` with 32 joints, the 17 kept ones real, and a 2D
-detection file). Its motions differ from the pre-training ones: another archive
-(``write_archive``, seed 18: other motion seeds, body shapes and frame rates), only the
-in-place kinds and walks (stand, arm swing, squat, jump, turn, walk; the runs and long
-walks would leave the stage), each recentred on the stage with a random heading, as a
-Human3.6M subject performs in the middle of the capture volume, and seen by the real
-calibrated cameras of its subject (no placement search). Subjects S1, S5, S6, S7, S8 train,
-S9, S11 test, one sequence per kind and subject (7 x 6 sequences of 4 s at 50 Hz, 4 cameras
-each: 28,000 training frames, Human3.6M is 1.5 M; the pre-training train split 15,741
-world frames seen by a camera anew in every pass).
+Target: ``mocap-pipeline h36m`` on VideoPose3D-layout files written here
+(``data_3d_h36m.npz``, 32 joints of which the 17 kept are real; a 2D detection file).
+Other motions: another archive (``write_archive`` seed 18: other motion seeds, body
+shapes, frame rates), its in-place kinds and walks only (stand, arm swing, squat, jump,
+turn, walk), each turned to a random heading, centred on the stage and cut to its span
+inside all four cameras' images, as Human3.6M subjects stay in view; the subject's real
+calibrated cameras (no placement). S1, S5, S6, S7, S8 train, S9, S11 test, one 4 s
+sequence per kind and subject: 23,664 training frames (4 cameras), Human3.6M has 1.5 M.
+Detector-like 2D (px, 1000 x 1000 images): per-joint Gaussian noise, 2.5 px on the torso
+to 6 px on wrists and ankles (detectors localise extremities worst), AR(1) over frames
+with rho 0.8 at 50 Hz (neighbouring images look alike, so errors persist), and outlier
+bursts (0.3 % of joint-frames start one, 3-10 frames, Student-t offset, 3 dof, 15 px
+scale: the heavy tail of wrong peaks). Pre-training 2D is the clean projection.
 
-Detector-like 2D (pixels, 1000 x 1000 images): per-joint Gaussian noise, 2.5 px on the
-torso up to 6 px on wrists and ankles (detectors localise the extremities worst),
-AR(1)-correlated over frames (rho 0.8 at 50 Hz: neighbouring frames look alike, so a
-detector's error persists), plus outlier bursts (0.3 % of joint-frames start one, 3-10
-frames long, a Student-t offset with 3 degrees of freedom at 15 px scale: the heavy tail
-of a detector's wrong peaks). The pre-training 2D is the clean projection, as AMASS's.
-
-Arms, each for every seed (the model of ``bench_train``: 13 tokens, d_temp 64, 245 k
-parameters; N = 61, s_out = 5, s_in 5 / 10 / 20 as the paper's N = 351 recipe; one
-recipe for every run, no per-arm tuning; lr and weight decay fall by ``lr_decay`` every
-``EPOCH_STEPS`` steps from the start of each run):
-(a) scratch, F steps on the target; (b) scratch, P + F steps (equal total compute; (a) is
-the same run stopped at F, the batch and lr of a step depending on the step alone, so (b)
-resumes (a)); (c) pre-train with fresh views P steps, then F steps on the target; (d)
-pre-train on the 4 stored views P steps, then F steps on the target. Plus the mean pose
-(the mean root-relative training pose of the target). Scores: the authors' protocol
-(``uplift.evaluate.evaluate_sequences``, h36m) on S9 / S11 with the last weights:
-AW-MPJPE at s_in 5 / 10 / 20 over all frames and key-frames; mean and min-max over seeds.
-Diagnostics: the target validation curve of every run (``history.json``) and the
-scratch-run scores at F, 2F, ... steps.
+Arms per seed, one recipe for all (``bench_train``'s 245 k-parameter model; N = 61,
+s_out = 5, 13 tokens, s_in 5 / 10 / 20; lr and weight decay x ``lr_decay`` every
+``EPOCH_STEPS`` steps from each run's start; no per-arm tuning): (a) scratch, F target
+steps; (b) scratch, P + F (equal compute; (a) is that run stopped at F, a step's batch
+and rates depend on the step alone, and (b) resumes it); (c) fresh-view pre-training P,
+then F target steps; (d) the same on the 4 stored views. Plus the mean root-relative
+training pose of the target. Scored by the authors' protocol (``evaluate_sequences``,
+h36m; last weights) on S9 / S11: AW-MPJPE at s_in 5 / 10 / 20, all frames and
+key-frames, mean and [min-max] over seeds. Diagnostics: validation curves (S9 / S11,
+``history.json``), scratch at F, 2F, ..., the pre-trained weights zero-shot on the
+target with detector and with clean 2D, and ``--train-subjects`` for a smaller target.
 
     python benchmarks/bench_transfer.py --out transfer.json        # ~25 min, 1 thread
     python benchmarks/bench_transfer.py --quick --out quick.json   # ~2 min smoke run
@@ -59,31 +51,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mocap_pipeline import synthetic
 from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main as pipeline_cli
 from mocap_pipeline.config import load_config
 from mocap_pipeline.loader import Corpus
 from mocap_pipeline.runner import run
 from mocap_pipeline.shipped_configs import PIPELINE_DIR
-from mocap_pipeline.sources.h36m import (
-    KEPT_JOINTS,
-    TEST_SUBJECTS,
-    TRAIN_SUBJECTS,
-    subject_cameras,
-)
-from mocap_pipeline.synthetic import (
-    write_all,
-    write_archive,
-    write_demo_archive,
-    write_long_archive,
-)
+from mocap_pipeline.sources import h36m
 from uplift.checkpoint import load_checkpoint
 from uplift.evaluate import corpus_sequences, evaluate_sequences, score_predictions
 from uplift.model import ModelConfig
 from uplift.recipe import TrainConfig
 from uplift.train import train
 
-SUBJECTS = TRAIN_SUBJECTS + TEST_SUBJECTS
+SUBJECTS = h36m.TRAIN_SUBJECTS + h36m.TEST_SUBJECTS
 #: target kinds (write_archive's cycle of 8; runs and long walks leave the stage) -> action
 TARGET_ACTIONS = {"walk": "Walking", "turn": "Turning", "arm_swing": "ArmSwing",
                   "squat": "Squat", "jump": "Jumping", "stand": "Standing"}
@@ -127,8 +109,8 @@ def shipped_corpus(name: str, root: Path, source: Path, out: Path) -> Path:
 
 def pretraining_corpora(root: Path) -> tuple[Path, Path]:
     """(world corpus, 4-view corpus) of the long archive plus the demo archive."""
-    write_demo_archive(root / "pre")
-    write_long_archive(root / "pre")
+    synthetic.write_demo_archive(root / "pre")
+    synthetic.write_long_archive(root / "pre")
     return (shipped_corpus("amass_h36m_world", root, root / "pre", root / "pre_world"),
             shipped_corpus("amass_h36m", root, root / "pre", root / "pre_views4"))
 
@@ -137,7 +119,8 @@ def target_motions(root: Path, seconds: float) -> dict[str, dict[str, np.ndarray
     """{subject: {action: (T, 17, 3) world metres}}: write_archive's sequences (group g of
     8 kinds -> subject g), joints by the world-corpus pipeline, kinds not in
     TARGET_ACTIONS dropped."""
-    arch = write_archive(root / "tgt_amass", ARCHIVE_KINDS * len(SUBJECTS), seconds, seed=18)
+    arch = synthetic.write_archive(root / "tgt_amass", ARCHIVE_KINDS * len(SUBJECTS), seconds,
+                                   seed=18)
     world = Corpus(shipped_corpus("amass_h36m_world", root, arch, root / "tgt_world"),
                    None, world=True)
     out: dict[str, dict[str, np.ndarray]] = {s: {} for s in SUBJECTS}
@@ -190,7 +173,7 @@ def staged_motions(motions: dict, rig, rng: np.random.Generator) -> dict:
     its in-view span; spans shorter than a window (N = 61) are dropped."""
     out = {}
     for subject, actions in motions.items():
-        cams = subject_cameras(rig, subject)
+        cams = h36m.subject_cameras(rig, subject)
         out[subject] = {}
         for action, joints in actions.items():
             staged = on_stage(joints.astype(np.float64), rng)
@@ -213,10 +196,10 @@ def videopose3d_files(motions: dict, folder: Path, keep: tuple[str, ...], seed: 
         pos3d[subject], pos2d[subject] = {}, {}
         for action, joints in actions.items():
             full = np.repeat(joints[:, :1], 32, axis=1)
-            full[:, KEPT_JOINTS] = joints
+            full[:, h36m.KEPT_JOINTS] = joints
             pos3d[subject][action] = full.astype(np.float32)
             views = []
-            for cam in subject_cameras(rig, subject):
+            for cam in h36m.subject_cameras(rig, subject):
                 clean = cam.project_world(joints)
                 noisy = clean + detector_noise(len(joints), rng)
                 err.append(np.linalg.norm(noisy - clean, axis=-1).ravel())
@@ -248,7 +231,7 @@ def h36m_corpus(out: Path, data_3d: Path, data_2d: Path | None) -> Path:
 def target_corpora(root: Path, sizes: Sizes) -> tuple[Path, Path, dict]:
     """The Human3.6M-format target corpus with detector-like 2D, the same with the clean
     projection (for the domain-gap diagnostics), and the 2D noise statistics."""
-    keep = TRAIN_SUBJECTS[:sizes.train_subjects] + TEST_SUBJECTS
+    keep = h36m.TRAIN_SUBJECTS[:sizes.train_subjects] + h36m.TEST_SUBJECTS
     p3, p2, stats = videopose3d_files(target_motions(root, sizes.seconds), root / "vp3d",
                                       keep)
     noisy = h36m_corpus(root / "target", p3, p2)
@@ -422,7 +405,7 @@ def main() -> int:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.work or tmp)
-        write_all(root / "models")
+        synthetic.write_all(root / "models")
         world, views4 = pretraining_corpora(root)
         noisy, clean, noise = target_corpora(root, sizes)
         target = {"noisy": noisy, "clean": clean}

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from mocap_pipeline.body.model import BodyModel
@@ -85,3 +89,32 @@ def copy_padded_frames(grid: list[int], num_frames: int) -> list[int]:
     first grid frame inside the clip, those after it the last one."""
     inside = [g for g in grid if 0 <= g < num_frames]
     return [inside[0] if g < 0 else inside[-1] if g >= num_frames else g for g in grid]
+
+
+#: Debian's Chromium (``apt-get install chromium``), which renders the HTML pages in tests
+CHROMIUM = Path("/usr/bin/chromium")
+#: set (to 1) where a missing browser must fail the page tests instead of skipping them:
+#: ``.ci/run`` installs Chromium and sets it
+REQUIRE_BROWSER = "MOCAP_PIPELINE_REQUIRE_BROWSER"
+
+
+def chromium_or_skip() -> None:
+    """Skip the calling test without /usr/bin/chromium, or fail it where the environment
+    variable REQUIRE_BROWSER says the browser must be there (CI)."""
+    if CHROMIUM.exists():
+        return
+    message = (f"no {CHROMIUM} (Debian's `apt-get install chromium`): the page is not "
+               "rendered")
+    if os.environ.get(REQUIRE_BROWSER, "") not in ("", "0"):
+        pytest.fail(f"{message}, and {REQUIRE_BROWSER} is set")
+    pytest.skip(message)
+
+
+def run_chromium(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
+    """Headless Chromium with `args` (e.g. ``--screenshot=FILE URL``), a fresh profile in
+    `tmp_path`, no network services."""
+    return subprocess.run(
+        [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", *args],
+        capture_output=True, text=True, timeout=180)

@@ -1,8 +1,9 @@
 """What a person looks at: the report page (report --out), its figures and tables, and clip
 previews (preview); also the report without matplotlib and on an empty corpus.
 
-The browser test runs Debian's Chromium headless when /usr/bin/chromium exists (CI has
-none: it is skipped there, saying so).
+The browser test runs Debian's Chromium headless when /usr/bin/chromium exists; elsewhere
+it is skipped, saying so, unless MOCAP_PIPELINE_REQUIRE_BROWSER is set (``.ci/run``
+installs Chromium and sets it), where a missing browser fails it.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ from mocap_pipeline.report import (
     sample_clip_ids,
     skip_reasons,
 )
+from tests.helpers import chromium_or_skip, run_chromium
 
-CHROMIUM = Path("/usr/bin/chromium")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -256,19 +257,10 @@ def test_skip_reasons_group_by_reason_most_frequent_first():
     assert got[0]["relpaths"] == ["A/1.npz", "A/3.npz"]
 
 
-def _chromium(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", *args],
-        capture_output=True, text=True, timeout=180)
-
-
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="no /usr/bin/chromium (Debian's "
-                    "`apt-get install chromium`; CI has none): the page is not rendered")
 def test_page_renders_in_a_headless_browser(page, tmp_path):
+    chromium_or_skip()
     shot = tmp_path / "shot.png"
-    done = _chromium([f"--screenshot={shot}", "--window-size=1200,2000",
+    done = run_chromium([f"--screenshot={shot}", "--window-size=1200,2000",
                       page.resolve().as_uri()], tmp_path)
     assert shot.is_file(), done.stderr[-2000:]
     image = rgb(shot)
@@ -278,7 +270,7 @@ def test_page_renders_in_a_headless_browser(page, tmp_path):
     # icons are grey
     saturation = image.max(-1) - image.min(-1)
     assert (saturation > 80).mean() > 0.03
-    dom = _chromium(["--dump-dom", page.resolve().as_uri()], tmp_path).stdout
+    dom = run_chromium(["--dump-dom", page.resolve().as_uri()], tmp_path).stdout
     p = PageParser()
     p.feed(dom)
     assert {"figure-image", "figure-yaw_splits", "per-split", "skip-reasons"} <= p.ids

@@ -109,6 +109,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--width", type=float, default=None, help="image width, pixels")
     r.add_argument("--height", type=float, default=None, help="image height, pixels")
     r.add_argument("--no-flip", action="store_true")
+    r.add_argument("--preview", default=None, metavar="FILE", help="also draw one "
+                   "sequence's 2D input beside its 3D prediction (and the ground truth for a "
+                   "corpus): .gif, .mp4 (ffmpeg) or .png; needs matplotlib (the viz extra)")
+    r.add_argument("--preview-sequence", default=None, metavar="NAME", help="the sequence "
+                   "--preview draws: a clip id of the corpus or SUBJECT/ACTION#CAMERA of a "
+                   "keypoint file (default: the first)")
     r.add_argument("--batch-size", type=int, default=256)
     r.add_argument("--device", default="auto")
     return ap
@@ -191,7 +197,22 @@ def _evaluate(args: argparse.Namespace) -> int:
     js, md = write_report(report, out, f"{weights.path.name} on {args.split}")
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)
+    _evaluation_pictures(report, Path(md), f"{weights.path.name} on {args.split}")
     return 0
+
+
+def _evaluation_pictures(report: dict, md: Path, title: str) -> None:
+    """``<out>.png`` and ``<out>.html`` beside the report; without matplotlib one line."""
+    from mocap_pipeline.report.viz import VizMissing
+
+    from .eval_page import write_evaluation_page
+
+    try:
+        png, page = write_evaluation_page(report, md.read_text(), md.with_suffix(""), title)
+    except VizMissing as missing:
+        print(f"uplift: no figure: {missing}", file=sys.stderr)
+        return
+    print(f"wrote {png} and {page}", file=sys.stderr)
 
 
 def _corpus_config(corpus: str) -> dict:
@@ -229,7 +250,8 @@ def _predict(args: argparse.Namespace) -> int:
     spec, _ = _spec(model, cfg, [s_in])
     summary = predict_file(model, args.input, args.output, spec, s_in,
                            checkpoint_joints(path), args.split, not args.no_flip,
-                           args.width, args.height, args.batch_size, device)
+                           args.width, args.height, args.batch_size, device,
+                           preview=args.preview, preview_sequence=args.preview_sequence)
     print(json.dumps(summary))
     return 0
 

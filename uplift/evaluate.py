@@ -78,7 +78,9 @@ def action_of(sequence: str) -> str:
 class EvalSequence:
     """One clip to evaluate: ``pose_2d`` (T, J, 2) normalised 2D (``X / w * 2 - [1, h / w]``),
     ``pose_3d`` (T, J, 3) camera-frame metres; ``frame_start``: index of its first frame
-    in the recording (key-frames align to it); ``fps`` its frame rate (Hz)."""
+    in the recording (key-frames align to it); ``fps`` its frame rate (Hz);
+    ``image_size_px`` (width, height) of the image the 2D was normalised with, when
+    known (previews draw the 2D in pixels)."""
 
     pose_2d: np.ndarray
     pose_3d: np.ndarray
@@ -88,6 +90,7 @@ class EvalSequence:
     subset: str = ""
     frame_start: int = 0
     fps: float = 50.0
+    image_size_px: tuple[float, float] | None = None
 
     @property
     def action(self) -> str:
@@ -139,7 +142,7 @@ def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
                 name=str(meta["clip_id"][clip]), subject=str(meta["subject"][clip]),
                 sequence=str(meta["sequence"][clip]), subset=str(meta["subset"][clip]),
                 frame_start=int(meta["placement_frame_start"][clip]),
-                fps=float(meta["fps"][clip])))
+                fps=float(meta["fps"][clip]), image_size_px=(float(w), float(h))))
     return seqs, JointInfo.of_corpus(corpus)
 
 

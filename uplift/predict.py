@@ -36,6 +36,7 @@ from mocap_pipeline.sources.h36m import read_npz_object
 
 from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
 from .model import UpliftUpsample
+from .prediction_preview import chosen_sequence, preview_prediction
 
 
 @functools.cache
@@ -106,7 +107,8 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
                 p2d = normalize_pixels(view, w, h).astype(np.float32)
                 seqs.append(EvalSequence(p2d, np.zeros(p2d.shape[:2] + (3,), np.float32),
                                          name=f"{subject}/{action}#{ci}",
-                                         subject=str(subject), sequence=str(action)))
+                                         subject=str(subject), sequence=str(action),
+                                         image_size_px=(w, h)))
             out.setdefault(str(subject), {})[str(action)] = seqs
     return out
 
@@ -115,9 +117,11 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                  spec: WindowSpec, s_in: int, joints: JointInfo, split: str = "test",
                  flip_average: bool = True, width: float | None = None,
                  height: float | None = None, batch_size: int = 512,
-                 device: str | torch.device = "cpu") -> dict[str, Any]:
+                 device: str | torch.device = "cpu", *, preview: str | Path | None = None,
+                 preview_sequence: str | None = None) -> dict[str, Any]:
     """Predict every sequence of a keypoint file or corpus folder `source`; write
-    `output` (.npz); returns a summary (sequences, frames)."""
+    `output` (.npz); returns a summary (sequences, frames, and ``preview``: the path of
+    the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``)."""
     source = Path(source)
     if source.is_dir():
         seqs, _ = corpus_sequences(source, split)
@@ -127,6 +131,8 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     else:
         grouped = keypoint_file_sequences(source, model.cfg.num_joints, width, height)
     flat = [s for acts in grouped.values() for views in acts.values() for s in views]
+    shown = None if preview is None else chosen_sequence(flat, preview, preview_sequence,
+                                                         str(source))
     preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
                                   None, batch_size, device)
     it = iter(preds)
@@ -144,5 +150,10 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                                 metadata=np.array(meta, dtype=object))
 
     write_atomic(output, write)
-    return {"sequences": len(flat), "frames": int(sum(len(s) for s in flat)),
-            "output": str(output)}
+    summary = {"sequences": len(flat), "frames": int(sum(len(s) for s in flat)),
+               "output": str(output)}
+    if shown is not None:
+        summary["preview"] = str(preview_prediction(flat[shown], preds[shown], preview,
+                                                    names=joints.names, source=source,
+                                                    s_in=s_in))
+    return summary

@@ -9,6 +9,8 @@ from typing import Any
 
 from mocap_pipeline.files import write_atomic
 
+from .eval_tables import action_stride_lines
+
 _POSE_METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm")
 #: the 15 Human3.6M actions in the paper's column order
 H36M_ACTIONS = ("Directions", "Discussion", "Eating", "Greeting", "Phoning", "Photo",
@@ -76,6 +78,7 @@ def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
                 other = [a for a in per if a not in H36M_ACTIONS]
                 if other:
                     lines.append(f"\nnot Human3.6M action names (in Avg): {', '.join(other)}")
+        lines += action_stride_lines(report)
     return "\n".join(lines) + "\n"
 
 

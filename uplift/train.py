@@ -52,7 +52,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import yaml
 from tqdm import tqdm
@@ -61,10 +60,12 @@ from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import ViewTally
 
+from .baselines import corpus_baselines
 from .checkpoint import RunState, StopRequest, load_checkpoint, save_checkpoint
 from .data import mirror
-from .evaluate import corpus_sequences, evaluate, predict_centre
-from .metrics import mpjpe, uplift_loss
+from .evaluate import evaluate, predict_centre
+from .figures import write_learning_curve
+from .metrics import uplift_loss
 from .model import num_parameters
 from .optim import KerasAdamW
 from .recipe import (
@@ -375,9 +376,13 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     try:
         run_steps(t, step_loader(t), progress=progress, log=log, writer=writer,
                   on_step=on_step)
+    except TrainingInterrupted:
+        write_learning_curve(t, note)
+        raise
     finally:
         if writer is not None:
             writer.close()
+    write_learning_curve(t, note)
     return t.run.history
 
 
@@ -424,15 +429,7 @@ def finetune(checkpoint: str | Path, corpus_dir: str | Path, out_dir: str | Path
 
 
 def baseline_scores(corpus_dir: str | Path, cfg: TrainConfig, split: str = "val"
-                      ) -> dict[str, float]:
+                    ) -> dict[str, float]:
     """Baselines for a learning check: validation MPJPE (mm) of the mean root-relative
-    training pose and of the zero pose, on the centres of ``ValidationSet``."""
-    train_seqs, joints = corpus_sequences(corpus_dir, cfg.train_split)
-    rel = [s.pose_3d - s.pose_3d[:, joints.root: joints.root + 1] for s in train_seqs]
-    mean_pose = np.concatenate(rel).mean(0)
-    val_seqs, _ = corpus_sequences(corpus_dir, split)
-    gts = np.concatenate([s.pose_3d[::cfg.val_centre_stride] for s in val_seqs])
-    g = torch.from_numpy(gts.astype(np.float64))
-    m = torch.from_numpy(np.broadcast_to(mean_pose, gts.shape).astype(np.float64))
-    return {"mean_pose_mpjpe_mm": 1000 * float(mpjpe(m, g, joints.root)),
-            "zero_pose_mpjpe_mm": 1000 * float(mpjpe(torch.zeros_like(g), g, joints.root))}
+    training pose and of the zero pose (``uplift.baselines.corpus_baselines``)."""
+    return corpus_baselines(corpus_dir, cfg, split)

@@ -298,7 +298,8 @@ class SkeletonArtists:
                             f"frame {t}")
 
 
-def _legend(fig: Figure) -> None:
+def side_legend(fig: Figure) -> None:
+    """The figure's legend of the side colours (``side_colours``)."""
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=LEFT, linewidth=3, label="subject's left (left_*)"),
@@ -356,7 +357,7 @@ def world_still_figure(view: WorldClipView, frames: int = STILL_FRAMES) -> Figur
                         "world").show(t)
     RootPath(fig.add_subplot(2, 1, 2), view, _root_index(view), picked)
     fig.suptitle(_title(view), fontsize=10)
-    _legend(fig)
+    side_legend(fig)
     return fig
 
 
@@ -377,7 +378,7 @@ def still_figure(view: ClipView | WorldClipView, frames: int = STILL_FRAMES) -> 
         SkeletonArtists(fig.add_subplot(3, n, 2 * n + k + 1, projection="3d"), view,
                         "3d").show(t)
     fig.suptitle(_title(view), fontsize=10)
-    _legend(fig)
+    side_legend(fig)
     return fig
 
 
@@ -422,7 +423,7 @@ def _write_animation(view: ClipView | WorldClipView, out: Path, frames: int, dpi
                      SkeletonArtists(fig.add_subplot(1, 3, 3, projection="3d"), view,
                                      "3d")]
     fig.suptitle(_title(view), fontsize=10)
-    _legend(fig)
+    side_legend(fig)
     out.parent.mkdir(parents=True, exist_ok=True)
     with writer.saving(fig, str(out), dpi):
         for t in picked.tolist():

@@ -190,7 +190,7 @@ class Stub(torch.nn.Module):
 def h36m_report():
     rng = np.random.default_rng(4)
     seqs = []
-    for k, a in enumerate(("Directions 1", "Walking", "Smoking", "Walking 2")):
+    for k, a in enumerate(("Directions 1", "Walking", "WalkTogether", "Walking 2")):
         n = 14 + k
         seqs.append(EvalSequence(rng.normal(0, 0.3, (n, 4, 2)).astype(np.float32),
                                  rng.normal(0, 0.3, (n, 4, 3)).astype(np.float32),
@@ -221,16 +221,18 @@ def test_per_action_and_stride_tables(h36m_report):
     rows = _table(text, "MPJPE (mm) ↓ per action and s_in (all frames and key-frames only):")
     assert rows[0] == ["action", "s_in = 2, all", "s_in = 2, key", "s_in = 4, all",
                        "s_in = 4, key"]
-    assert [r[0] for r in rows[1:]] == ["Directions", "Smoking", "Walking", "AW"]
+    # the paper's order (not the alphabet's: WalkTogether < Walking)
+    assert [r[0] for r in rows[1:]] == ["Directions", "Walking", "WalkTogether", "AW"]
     by = {r[0]: r[1:] for r in rows[1:]}
     for c, (k, fs) in enumerate([(0, "all_frames"), (0, "key_frames"), (1, "all_frames"),
                                  (1, "key_frames")]):
         per = h36m_report["results"][k][fs]["per_action"]
-        for a in ("Directions", "Smoking", "Walking"):
+        for a in ("Directions", "Walking", "WalkTogether"):
             assert by[a][c] == f"{per[a]['mpjpe_mm']:.1f}"
         # AW: the mean of the action rows (to the rounding of three cells)
         assert float(by["AW"][c]) == pytest.approx(
-            np.mean([float(by[a][c]) for a in ("Directions", "Smoking", "Walking")]), abs=0.1)
+            np.mean([float(by[a][c]) for a in ("Directions", "Walking", "WalkTogether")]),
+            abs=0.1)
     assert "P-MPJPE (mm) ↓ per action and s_in" in text
     assert "per action and s_in" not in markdown_report({**h36m_report, "protocol": "frames"})
 
@@ -246,10 +248,10 @@ def test_evaluation_figure_bars(h36m_report):
                                    [r[fs]["aw_mpjpe_mm"] for r in h36m_report["results"]])
     assert [t.get_text() for t in strides.get_xticklabels()] == ["2", "4"]
     assert [c.get_label() for c in actions.containers] == ["s_in 2", "s_in 4"]
-    assert [t.get_text() for t in actions.get_xticklabels()] == ["Directions", "Smoking",
-                                                                "Walking"]
+    assert [t.get_text() for t in actions.get_xticklabels()] == ["Directions", "Walking",
+                                                                "WalkTogether"]
     walking = h36m_report["results"][1]["all_frames"]["per_action"]["Walking"]["mpjpe_mm"]
-    assert actions.containers[1][2].get_height() == pytest.approx(walking)
+    assert actions.containers[1][1].get_height() == pytest.approx(walking)
     assert len(evaluation_figure({**h36m_report, "protocol": "frames"}).axes) == 1
 
 
@@ -389,5 +391,22 @@ def test_predict_preview_command_on_a_corpus(tmp_path, parquet_corpus, capsys):
     assert main(args + ["--preview", str(tmp_path / "p.png"), "--preview-sequence",
                         clip]) == 0
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
-    assert summary["preview"] == str(tmp_path / "p.png")
+    assert summary["preview"] == str(tmp_path / "p.png") and summary["preview_sequence"] == clip
     assert (tmp_path / "p.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_a_missing_browser_fails_where_one_is_required(monkeypatch, tmp_path):
+    from tests import helpers
+
+    def outcome() -> type:
+        try:
+            helpers.chromium_or_skip()
+        except BaseException as stop:  # pytest's skip and fail are BaseExceptions
+            return type(stop)
+        return type(None)
+
+    monkeypatch.setattr(helpers, "CHROMIUM", tmp_path / "no-chromium")
+    monkeypatch.delenv(helpers.REQUIRE_BROWSER, raising=False)
+    assert outcome() is pytest.skip.Exception
+    monkeypatch.setenv(helpers.REQUIRE_BROWSER, "1")
+    assert outcome() is pytest.fail.Exception

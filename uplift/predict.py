@@ -153,6 +153,7 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     summary = {"sequences": len(flat), "frames": int(sum(len(s) for s in flat)),
                "output": str(output)}
     if shown is not None:
+        summary["preview_sequence"] = flat[shown].name
         summary["preview"] = str(preview_prediction(flat[shown], preds[shown], preview,
                                                     names=joints.names, source=source,
                                                     s_in=s_in))

@@ -6,7 +6,8 @@ skeletons (``mocap_pipeline.report.preview.SkeletonArtists``): the 2D in the ima
 Output by suffix (``mocap_pipeline.report.preview.SUFFIXES``): ``.gif`` (Pillow) or
 ``.mp4`` (ffmpeg) an animation of up to ``ANIMATION_FRAMES`` frames at the sequence's real
 speed; ``.png`` a still of ``STILL_FRAMES`` frames. The model reads only the key-frames
-(global frame index a multiple of s_in): the 2D of the other frames is drawn faded.
+(global frame index a multiple of s_in): the 2D of the other frames is drawn faded and
+titled "not read".
 """
 
 from __future__ import annotations
@@ -145,8 +146,8 @@ class PredictionPanels:
         seen = bool(self.key[t])
         for line in self.image.bone_lines + self.image.joint_marks:
             line.set_alpha(1.0 if seen else FADED)
-        self.image.title.set_text(f"2D input, frame {t}: " + (
-            "a key-frame (read)" if seen else "between key-frames (not read)"))
+        self.image.title.set_text(f"2D input, frame {t} (" + (
+            "key-frame)" if seen else "not read)"))
         for k, space in enumerate(self.spaces):
             space.show(t)
             what = "3D prediction" if k == 0 else "ground truth"

@@ -589,6 +589,10 @@ def test_cli_train_says_what_it_runs_before_step_one_and_shows_progress(
     val = [line for line in err if line.startswith("uplift: validation after epoch 2: ")]
     assert val and val[-1].split(": ")[2].startswith(block[3].split(" ")[2].replace(",", ""))
     assert err.index(block[-1]) < err.index(steps[0])
+    saved = json.loads((tmp_path / "run" / "baselines.json").read_text())
+    assert (f"uplift: baselines on the validation centres: the mean training pose "
+            f"{saved['mean_pose_mpjpe_mm']:.1f} mm, the zero pose "
+            f"{saved['zero_pose_mpjpe_mm']:.1f} mm (MPJPE)") in err[:err.index(steps[0])]
     # the corpus is synthetic: said once, as a clean line, first
     notes = [line for line in err if "SYNTHETIC" in line]
     assert notes == [f"uplift: note: {parquet_corpus[0]}: built with the project's SYNTHETIC "

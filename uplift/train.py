@@ -59,7 +59,7 @@ from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import ViewTally
 
-from .baselines import corpus_baselines
+from .baselines import corpus_baselines, run_baselines
 from .checkpoint import RunState, StopRequest, load_checkpoint, save_checkpoint
 from .data import mirror
 from .evaluate import evaluate, predict_centre
@@ -368,10 +368,15 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     """
     cfg = copy.deepcopy(cfg or TrainConfig())
     t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note)
+    t.out.mkdir(parents=True, exist_ok=True)
     if note is not None:
         for line in start_lines(t, corpus_dir):
             note(line)
-    t.out.mkdir(parents=True, exist_ok=True)
+        base = run_baselines(t)   # saved in the run folder: the learning curve draws them
+        if base is not None:
+            note(f"baselines on the validation centres: the mean training pose "
+                 f"{base['mean_pose_mpjpe_mm']:.1f} mm, the zero pose "
+                 f"{base['zero_pose_mpjpe_mm']:.1f} mm (MPJPE)")
     config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
     write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))
     writer = _tensorboard(t.out) if tensorboard else None

@@ -131,7 +131,30 @@ def _config(args: argparse.Namespace, default: str):
         if saved is not None:
             data = config_to_mapping(saved)
             return config_from_mapping(apply_overrides(data, overrides), str(resumed))
+    if args.command == "finetune" and args.config is None:
+        return _finetune_config(args, default, overrides)
     return load_recipe(args.config or default, overrides)
+
+
+#: what a fine-tuning without --config takes from the pre-trained checkpoint's config
+_MODEL_KEYS = ("frames", "out_stride", "in_strides", "model")
+
+
+def _finetune_config(args: argparse.Namespace, default: str, overrides: list[str]):
+    """The fine-tuning recipe `default` with the window and model keys of the checkpoint
+    it starts from (its model is trained on), then the overrides."""
+    from .checkpoint import checkpoint_config, weights_file
+    from .recipe import read_mapping, recipe_path
+
+    path = weights_file(args.checkpoint)
+    saved = checkpoint_config(path)
+    data = read_mapping(recipe_path(default))
+    if saved is not None:
+        data.update({k: v for k, v in config_to_mapping(saved).items() if k in _MODEL_KEYS})
+        _say(f"fine-tuning recipe {default} with the checkpoint's model and windows "
+             f"(frames {saved.frames}, out_stride {saved.out_stride}, in_strides "
+             f"{list(saved.in_strides)}; a --config sets them instead)")
+    return config_from_mapping(apply_overrides(data, overrides), f"{default} + {path}")
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
@@ -261,7 +284,6 @@ def _predict(args: argparse.Namespace) -> int:
     from .training import resolve_device
 
     device = resolve_device(args.device)
-    _note_synthetic(args.input)
     path = weights_file(args.checkpoint)
     model = load_checkpoint(path, str(device))
     cfg = checkpoint_config(path)
@@ -273,6 +295,7 @@ def _predict(args: argparse.Namespace) -> int:
                            args.width, args.height, args.batch_size, device,
                            preview=args.preview, preview_sequence=args.preview_sequence)
     print(json.dumps(summary))
+    _note_synthetic(args.input)
     return 0
 
 

@@ -49,10 +49,35 @@ def _h36m_sizes() -> dict[str, list[tuple[float, float]]]:
     return sizes
 
 
-def _image_size(subject: str, camera: int, meta: dict, width: float | None,
-                height: float | None, where: str) -> tuple[float, float]:
+def export_cameras(path: Path) -> tuple[Path | None, dict]:
+    """(the file, its ``cameras`` dict) of ``mocap-pipeline export --format videopose3d``
+    beside the 2D file `path` (``data_2d_<name>_<det>.npz`` -> ``cameras_<name>.npz``, the
+    longest such name), else (None, {})."""
+    stem = path.stem.removeprefix("data_2d_")
+    found = sorted((c for c in path.parent.glob("cameras_*.npz")
+                    if stem.startswith(c.stem.removeprefix("cameras_") + "_")),
+                   key=lambda c: len(c.stem))
+    if not found:
+        return None, {}
+    cameras = read_npz_object(found[-1], "cameras")
+    if not isinstance(cameras, dict):
+        raise ConfigError(f"{found[-1]}: cameras is not a dict of subjects (an export of "
+                          "mocap-pipeline holds cameras[subject][action][view]); move it "
+                          "away or give --width and --height")
+    return found[-1], cameras
+
+
+def _image_size(subject: str, action: str, camera: int, meta: dict, cameras: dict,
+                width: float | None, height: float | None, where: str
+                ) -> tuple[float, float]:
+    """(width, height) pixels of a view: --width / --height, else the export's cameras
+    file, else the 2D file's ``video_metadata``, else the Human3.6M camera."""
     if width and height:
         return float(width), float(height)
+    views = (cameras.get(subject) or {}).get(action) or []
+    if camera < len(views) and isinstance(views[camera], dict) and \
+            {"res_w", "res_h"} <= set(views[camera]):
+        return float(views[camera]["res_w"]), float(views[camera]["res_h"])
     video = (meta.get("video_metadata") or {}).get(subject) if isinstance(meta, dict) else None
     if isinstance(video, dict) and "w" in video and "h" in video:
         return float(video["w"]), float(video["h"])
@@ -73,10 +98,13 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
     ----------
     path : str or Path, the ``.npz`` (``positions_2d``, optional ``metadata``)
     num_joints : int, joints J the model takes (the file must hold (T, J, 2) arrays)
-    width, height : image size in pixels for every sequence, or None: the file's
+    width, height : image size in pixels for every sequence, or None: each view's size
+        from the export's ``cameras_<name>.npz`` beside the file, else the file's
         ``video_metadata``, else the Human3.6M camera of that subject and camera number
     """
+    path = Path(path)
     data = read_npz_object(path, "positions_2d")
+    _, cameras = export_cameras(path) if not (width and height) else (None, {})
     try:
         meta = read_npz_object(path, "metadata")
     except Exception:  # optional
@@ -104,7 +132,8 @@ def keypoint_file_sequences(path: str | Path, num_joints: int, width: float | No
                 if view.ndim != 3 or view.shape[1] != num_joints:
                     raise ConfigError(f"{path}: {subject}/{action} camera {ci} has shape "
                                       f"{view.shape}; expected (T, {num_joints}, 2)")
-                w, h = _image_size(str(subject), ci, meta, width, height, str(path))
+                w, h = _image_size(str(subject), str(action), ci, meta, cameras, width,
+                                   height, str(path))
                 p2d = normalize_pixels(view, w, h).astype(np.float32)
                 seqs.append(EvalSequence(p2d, np.zeros(p2d.shape[:2] + (3,), np.float32),
                                          name=f"{subject}/{action}#{ci}",

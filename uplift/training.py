@@ -19,7 +19,14 @@ from mocap_pipeline.kinds import WORLD, manifest_kind
 from mocap_pipeline.loader import Corpus, FreshViews, PoseWindows, ViewTally, WindowSpec
 from mocap_pipeline.report.tables import read_manifest
 
-from .checkpoint import RunState, ignore_sigint, load_checkpoint, read_resumable, restore
+from .checkpoint import (
+    RunState,
+    checkpoint_config,
+    ignore_sigint,
+    load_checkpoint,
+    read_resumable,
+    restore,
+)
 from .data import StreamBatches, WindowStream
 from .evaluate import JointInfo, ValidationSet, corpus_sequences
 from .fresh_validation import FreshValidationSet
@@ -290,11 +297,15 @@ def build_model(cfg: TrainConfig, spec: WindowSpec, num_joints: int,
     model = load_checkpoint(init, "cpu")
     mcfg = model.cfg
     if (mcfg.tokens, mcfg.num_joints) != (spec.tokens, num_joints):
-        raise ConfigError(f"{init}: key model_config: the model takes {mcfg.tokens} frames "
+        saved = checkpoint_config(init)
+        fits = (f"--set frames={saved.frames} --set out_stride={saved.out_stride} (its "
+                "training windows), or no --config (uplift finetune then takes the "
+                "checkpoint's model and windows)") if saved is not None else \
+            "the frames and out_stride the checkpoint was trained with"
+        raise ConfigError(f"{init}: key model_config: the model takes {mcfg.tokens} tokens "
                           f"x {mcfg.num_joints} joints; the windows have {spec.tokens} x "
                           f"{num_joints} (frames {spec.frames}, out_stride "
-                          f"{spec.out_stride}): use the frames and out_stride the "
-                          "checkpoint was trained with, on a corpus of its joint set")
+                          f"{spec.out_stride}): use {fits}, on a corpus of its joint set")
     return model
 
 

@@ -159,9 +159,9 @@ def cmd_preview(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         print("error: --frames must be at least 1", file=sys.stderr)
         return EXIT_USAGE
-    note_synthetic(folder)
     view = load_clips(folder, [args.clip])[args.clip]
     print(f"preview: {write_preview(view, args.out, args.frames)}")
+    note_synthetic(folder)
     return EXIT_OK
 
 
@@ -170,8 +170,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     if not is_corpus(Path(args.folder)):
         return EXIT_USAGE
-    note_synthetic(args.folder)
     for path in export_corpus(args.folder, args.format, args.output, args.split,
                               args.overwrite, args.name, args.h36m32):
         print(path)
+    note_synthetic(args.folder)   # after the work: an error stays one line
     return EXIT_OK

@@ -10,7 +10,9 @@ per-view cameras those files need and do not hold (``cameras_<name>.npz``).
 - ``positions_2d[subject][action]``: a list, one (T, J, 2) float32 pixel array per camera
   (view), with lens distortion; ``metadata``: ``layout_name`` (``h36m`` for the h36m17
   joint order), ``num_joints``, ``keypoints_symmetry`` ([left joints], [right joints]),
-  plus ``joint_names``, ``joint_parents`` and ``fps``.
+  plus ``joint_names``, ``joint_parents``, ``fps`` and ``video_metadata`` ({subject:
+  {"w", "h"}} pixels, VideoPose3D's ``CustomDataset``: the size of the subject's first
+  view).
 - ``cameras[subject][action]``: a list, per view, of dicts: ``R`` (3, 3), ``t`` (3,)
   metres, source world to camera (``X_cam = R X + t``); VideoPose3D's ``orientation``
   (w, x, y, z quaternion, camera to world) and ``translation`` (camera centre, metres), so
@@ -70,8 +72,9 @@ def write_videopose3d(arrays: CorpusArrays, out: Path, name: str,
     det = "det" if arrays.detected_2d else "gt"
     files = {
         out / f"data_3d_{name}.npz": {"positions_3d": positions_3d},
-        out / f"data_2d_{name}_{det}.npz": {"positions_2d": positions_2d,
-                                           "metadata": metadata(arrays)},
+        out / f"data_2d_{name}_{det}.npz": {
+            "positions_2d": positions_2d,
+            "metadata": metadata(arrays) | {"video_metadata": video_metadata(cameras)}},
         out / f"cameras_{name}.npz": {"cameras": cameras, "splits": splits},
     }
     for path, content in files.items():
@@ -97,6 +100,23 @@ def metadata(arrays: CorpusArrays) -> dict[str, Any]:
             "keypoints_symmetry": [list(js["flip_left"]), list(js["flip_right"])],
             "joint_names": list(js["names"]), "joint_parents": list(js["parents"]),
             "fps": fps[0] if len(fps) == 1 else fps}
+
+
+def video_metadata(cameras: dict[str, dict[str, list[dict[str, Any]]]]
+                   ) -> dict[str, dict[str, int]]:
+    """``{subject: {"w": width, "h": height}}`` pixels, what VideoPose3D's
+    ``CustomDataset`` reads (one image size per subject: that of the subject's first view;
+    the size of every view is in ``cameras_<name>.npz``, which ``uplift predict`` reads).
+
+    Parameters
+    ----------
+    cameras : the ``cameras`` dict of the export (``camera_entry`` per view)
+    """
+    out = {}
+    for subject, actions in cameras.items():
+        first = next(view for views in actions.values() for view in views)
+        out[subject] = {"w": int(first["res_w"]), "h": int(first["res_h"])}
+    return out
 
 
 def _take_cameras(arrays: CorpusArrays, take: Take) -> list[dict[str, Any]]:
@@ -148,7 +168,8 @@ Made by `mocap-pipeline export --format videopose3d` (split: {split}). {notice}
 - `data_2d_{name}_{det}.npz`: `positions_2d[subject][action][camera]` (T, {joints}, 2)
   float32, pixels (u right, v down, lens distortion applied); `metadata` (`layout_name`,
   `num_joints`, `keypoints_symmetry` = [left joints, right joints], `joint_names`,
-  `joint_parents`, `fps`). `{det}`: {det_text}.
+  `joint_parents`, `fps`, `video_metadata` = {{subject: {{"w", "h"}}}} pixels: the size of
+  the subject's first view). `{det}`: {det_text}.
 - `cameras_{name}.npz`: `cameras[subject][action][camera]`, a dict per camera: `R` (3, 3)
   and `t` (3,) metres with `X_cam = R @ X_world + t` (camera frame x right, y down, z
   forward); `orientation` (w, x, y, z, camera to world) and `translation` (camera centre,
@@ -162,6 +183,23 @@ Every view of a corpus clip is one camera of its action: the cameras differ per 
 (virtual cameras sampled per view), so read them from `cameras_{name}.npz`, not from a
 table of fixed cameras per subject. Subjects: {subjects}. Actions: the sequence, with
 ` <start>-<stop>` (frames) appended when the sequence was cut into several clips.
+
+Which VideoPose3D code reads what:
+
+- `common/custom_dataset.py` `CustomDataset(path)` opens the 2D file (it reads
+  `metadata["video_metadata"]` and gives every subject one dummy Human3.6M camera of that
+  size). Its `run.py -d custom` path then wants `positions_2d[video]["custom"]` = [one
+  (T, J, 2) array]: to run VideoPose3D's inference on a view, re-key a copy of the file
+  that way (one `video` per subject, action and view).
+- `common/h36m_dataset.py` `Human36mDataset(path)` opens the 3D file exported with
+  `--h36m32` (it selects 17 of 32 joints by row). It attaches Human3.6M's fixed cameras to
+  subjects `S1` .. `S11` and projects every action through them; our views come from
+  virtual cameras that differ per action. To train on this export, give each action its
+  own cameras from `cameras_{name}.npz` (`orientation`, `translation`, `res_w`, `res_h`,
+  `intrinsic`: the keys VideoPose3D's camera dicts use) in place of the per-subject
+  table, and pair `positions_2d[subject][action][i]` with `cameras[subject][action][i]`.
+- `uplift predict --input data_2d_{name}_{det}.npz` (this project) reads the image size of
+  every view from `cameras_{name}.npz` beside it.
 
 ```python
 import numpy as np

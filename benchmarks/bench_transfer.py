@@ -52,13 +52,13 @@ import numpy as np
 import torch
 
 from mocap_pipeline import synthetic
-from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.cli import main as pipeline_cli
 from mocap_pipeline.config import load_config
 from mocap_pipeline.loader import Corpus
 from mocap_pipeline.runner import run
 from mocap_pipeline.shipped_configs import PIPELINE_DIR
 from mocap_pipeline.sources import h36m
+from mocap_pipeline.synthetic.h36m_prepared import write_prepared
 from uplift.checkpoint import load_checkpoint
 from uplift.evaluate import corpus_sequences, evaluate_sequences, score_predictions
 from uplift.model import ModelConfig
@@ -70,13 +70,8 @@ SUBJECTS = h36m.TRAIN_SUBJECTS + h36m.TEST_SUBJECTS
 TARGET_ACTIONS = {"walk": "Walking", "turn": "Turning", "arm_swing": "ArmSwing",
                   "squat": "Squat", "jump": "Jumping", "stand": "Standing"}
 ARCHIVE_KINDS = 8
-#: per-joint 2D noise sigma (px), h36m17 order: hip, r leg x3, l leg x3, spine, thorax,
-#: neck/nose, head, l arm x3, r arm x3
-SIGMA_PX = np.array([2.5, 3, 4, 6, 3, 4, 6, 2.5, 2.5, 3, 3, 3, 4, 6, 3, 4, 6])
-RHO, BURST_P, BURST_PX, BURST_FRAMES = 0.8, 0.003, 15.0, (3, 10)
 EPOCH_STEPS = 100
 FRAMES, S_IN = 61, (5, 10, 20)
-MARGIN_PX = 10.0  # the shipped configs' placement margin
 
 
 @dataclass(frozen=True)
@@ -135,88 +130,12 @@ def target_motions(root: Path, seconds: float) -> dict[str, dict[str, np.ndarray
     return out
 
 
-def on_stage(joints_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """(T, 17, 3) world joints turned by a random heading about z and moved so the mean
-    root stands within 0.3 m of the stage centre (the rig's world origin); floor kept."""
-    yaw = rng.uniform(-np.pi, np.pi)
-    c, s = np.cos(yaw), np.sin(yaw)
-    turned = joints_m @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
-    shift = np.r_[rng.uniform(-0.3, 0.3, 2) - turned[:, 0, :2].mean(0), 0.0]
-    return turned + shift
-
-
-def detector_noise(frames: int, rng: np.random.Generator) -> np.ndarray:
-    """(T, 17, 2) px noise: AR(1) Gaussian per joint (SIGMA_PX, RHO) plus outlier bursts."""
-    white = rng.normal(size=(frames, 17, 2)) * SIGMA_PX[:, None]
-    noise = np.empty_like(white)
-    noise[0] = white[0]
-    for t in range(1, frames):  # stationary: keeps SIGMA_PX at every frame
-        noise[t] = RHO * noise[t - 1] + np.sqrt(1 - RHO ** 2) * white[t]
-    for t, j in zip(*np.nonzero(rng.random((frames, 17)) < BURST_P), strict=True):
-        length = rng.integers(BURST_FRAMES[0], BURST_FRAMES[1] + 1)
-        noise[t:t + length, j] += BURST_PX * rng.standard_t(3, size=2)
-    return noise
-
-
-def in_view_span(joints_m: np.ndarray, cams: list) -> slice:
-    """The longest run of frames in which every joint is inside every camera's image with
-    MARGIN_PX: a Human3.6M subject stays in all four views (walks that leave are cut)."""
-    ok = np.all([c.visible(c.world_to_camera(joints_m), MARGIN_PX).all(-1) for c in cams], 0)
-    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
-    starts, stops = edges[::2], edges[1::2]
-    best = int(np.argmax(stops - starts)) if len(starts) else 0
-    return slice(int(starts[best]), int(stops[best])) if len(starts) else slice(0, 0)
-
-
-def staged_motions(motions: dict, rig, rng: np.random.Generator) -> dict:
-    """{subject: {action: (T', 17, 3)}}: each motion on the stage (``on_stage``) and cut to
-    its in-view span; spans shorter than a window (N = 61) are dropped."""
-    out = {}
-    for subject, actions in motions.items():
-        cams = h36m.subject_cameras(rig, subject)
-        out[subject] = {}
-        for action, joints in actions.items():
-            staged = on_stage(joints.astype(np.float64), rng)
-            staged = staged[in_view_span(staged, cams)]
-            if len(staged) >= FRAMES:
-                out[subject][action] = staged
-    return out
-
-
 def videopose3d_files(motions: dict, folder: Path, keep: tuple[str, ...], seed: int = 5
                       ) -> tuple[Path, Path, dict]:
-    """Write data_3d_h36m.npz (32 joints: the kept 17 real, the others the root) and a
-    noisy 2D detection file of the staged motions of the subjects in `keep` (all are
-    drawn, so a subject's data never depends on `keep`); returns their paths and
-    statistics (2D error px, frames kept of the motions)."""
-    rng, rig = np.random.default_rng(seed), load_rig("h36m")
-    staged = staged_motions(motions, rig, rng)
-    pos3d, pos2d, err = {}, {}, []
-    for subject, actions in staged.items():
-        pos3d[subject], pos2d[subject] = {}, {}
-        for action, joints in actions.items():
-            full = np.repeat(joints[:, :1], 32, axis=1)
-            full[:, h36m.KEPT_JOINTS] = joints
-            pos3d[subject][action] = full.astype(np.float32)
-            views = []
-            for cam in h36m.subject_cameras(rig, subject):
-                clean = cam.project_world(joints)
-                noisy = clean + detector_noise(len(joints), rng)
-                err.append(np.linalg.norm(noisy - clean, axis=-1).ravel())
-                views.append(noisy.astype(np.float32))
-            pos2d[subject][action] = views
-    folder.mkdir(parents=True, exist_ok=True)
-    p3, p2 = folder / "data_3d_h36m.npz", folder / "data_2d_h36m_det.npz"
-    pos3d, pos2d = ({k: v for k, v in d.items() if k in keep} for d in (pos3d, pos2d))
-    np.savez(p3, positions_3d=np.array(pos3d, dtype=object))
-    np.savez(p2, positions_2d=np.array(pos2d, dtype=object),
-             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
-    e = np.concatenate(err)
-    kept = sum(len(j) for a in staged.values() for j in a.values())
-    return p3, p2, {"mean_px": float(e.mean()), "median_px": float(np.median(e)),
-                    "p99_px": float(np.percentile(e, 99)), "frames_kept": kept,
-                    "frames_of_motions": sum(len(j) for a in motions.values()
-                                             for j in a.values())}
+    """data_3d_h36m.npz and a noisy 2D detection file of the staged motions of the
+    subjects in `keep` (``synthetic.h36m_prepared``); their paths and statistics."""
+    files = write_prepared(motions, folder, keep=keep, seed=seed, min_frames=FRAMES)
+    return files.data_3d, files.data_2d, files.stats
 
 
 def h36m_corpus(out: Path, data_3d: Path, data_2d: Path | None) -> Path:

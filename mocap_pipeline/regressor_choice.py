@@ -37,10 +37,8 @@ GENDERS = ("neutral", "male", "female")
 
 #: where the fitted matrix of a joint set comes from, for the refusal's message
 FITTED_SOURCES = {
-    "h36m17": ("the fitted Human3.6M regressor J_regressor_h36m.npy (17 x 6890, for SMPL "
-               "and SMPL-H; distributed with SPIN, downloaded by its fetch_data.sh); for "
-               "SMPL-X bodies compose one with `mocap-pipeline compose-regressor`. Check a "
-               "download with `mocap-pipeline check-regressor FILE --body-models DIR`"),
+    "h36m17": ("Human3.6M regressor J_regressor_h36m.npy (SPIN's fetch_data.sh; for SMPL-X "
+               "`mocap-pipeline compose-regressor`)"),
 }
 
 
@@ -106,13 +104,10 @@ def check_regressor_choice(cfg: PipelineConfig) -> dict:
 
 def _refusal(where: str, reg: Regressor, model: BodyModel, joint_set: str) -> str:
     fitted = FITTED_SOURCES.get(joint_set, f"a fitted regressor for joint set {joint_set}")
-    return (f"{where}: key 'regressor': {reg.name} ({reg.source}) is an approximate "
-            f"regressor and {model.path} is a real {model.model_type} body model: its joints "
-            "lie centimetres from the target dataset's own, so a pre-training corpus would "
-            "teach a skeleton the fine-tuning set does not have. Fix: give the fitted matrix, "
-            f"{fitted}, as --regressor FILE (pipelines/amass_h36m.yaml reads it from "
-            "${H36M_REGRESSOR}), or set `allow_approximate_regressor: true` in the config to "
-            "use the approximation knowingly")
+    return (f"{where}: key 'regressor': {reg.name} is approximate and {model.path} is a "
+            f"real {model.model_type} model (its joints would sit centimetres off the "
+            f"dataset's own); give the fitted {fitted} as --regressor FILE, or set "
+            "`allow_approximate_regressor: true` to use it knowingly (README: Real data)")
 
 
 def check_regressor_file(spec: str, body_models: str | Path,

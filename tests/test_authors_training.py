@@ -484,7 +484,7 @@ def test_evaluate_scores_the_last_weights_of_human36m_runs(h36m_corpus, tmp_path
     run = tmp_path / "run"
     train_h36m(h36m_corpus, run)
     err = capsys.readouterr().err
-    reports = {name: evaluate_report(given, h36m_corpus, tmp_path / name, capsys)
+    reports = {name: evaluate_report(given, h36m_corpus, tmp_path / f"eval_{name}", capsys)
                for name, given in (("run", run), ("last", run / "checkpoint.pt"),
                                    ("best", run / "best.pt"))}
     assert reports["run"]["checkpoint"] == str(run / "checkpoint.pt")

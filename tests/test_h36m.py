@@ -132,7 +132,7 @@ def test_finetune_from_a_pretrained_checkpoint(h36m_files, tmp_path):
     history = finetune(tmp_path / "pre.pt", out, tmp_path / "ft", cfg)
     assert history[0]["steps"] == 5 and math.isfinite(history[0]["mpjpe_mm"])
     bad = TrainConfig(frames=41, out_stride=2, in_strides=(2,), eval_stride=2, model=tiny)
-    with pytest.raises(ConfigError, match="model takes 13 frames"):
+    with pytest.raises(ConfigError, match="model takes 13 tokens"):
         finetune(tmp_path / "pre.pt", out, tmp_path / "ft2", bad)
 
 

@@ -61,7 +61,8 @@ def test_approximate_regressor_with_real_models_is_refused(real_world, capsys):
     code = _run(_config(real_world, "refused", "h36m17"), out)
     err = capsys.readouterr().err
     assert code == 2
-    assert "is an approximate regressor" in err and "real smplh body model" in err
+    assert "is approximate and" in err and "is a real smplh model" in err
+    assert len(err.strip()) < 560 and err.strip().count("\n") == 0   # one readable line
     assert "J_regressor_h36m.npy" in err and "allow_approximate_regressor: true" in err
     assert "--regressor" in err and "Traceback" not in err
     assert not (out / "manifest.json").exists()

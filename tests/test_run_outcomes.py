@@ -363,3 +363,18 @@ def test_pre_commit_hook_runs_the_schema_check(parquet_corpus):
     assert hook["pass_filenames"] is False
     assert main(command[1:] + [str(parquet_corpus[0])]) == 0
     assert hook["language"] == "python"
+
+
+def test_version_on_both_tools_and_validate_of_no_folder_is_a_usage_error(tmp_path, capsys):
+    from mocap_pipeline import __version__
+    from uplift.cli import main as uplift_main
+
+    for tool, name in ((main, "mocap-pipeline"), (uplift_main, "uplift")):
+        with pytest.raises(SystemExit) as done:
+            tool(["--version"])
+        assert done.value.code == 0
+        assert capsys.readouterr().out.startswith(f"{name} {__version__}")
+    assert run_cli("validate", tmp_path / "nowhere") == 2   # the README's exit-code rules
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {tmp_path / 'nowhere'}: no such folder") and \
+        err.count("\n") == 1

@@ -76,7 +76,11 @@ def _training_args(p: argparse.ArgumentParser, default_config: str) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from mocap_pipeline import __version__
+
     ap = argparse.ArgumentParser(prog="uplift", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version",
+                    version=f"%(prog)s {__version__} (mocap-pipeline's training package)")
     sub = ap.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train on a corpus (AMASS pre-training by default)")
     _training_args(t, "amass_351")
@@ -98,8 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-flip", action="store_true", help="no flip averaging")
     e.add_argument("--batch-size", type=int, default=256)
     e.add_argument("--device", default="auto")
-    e.add_argument("--out", default=None, help="report path without suffix (default: "
-                   "next to the checkpoint, eval_<split>)")
+    e.add_argument("--out", default=None, help="report path without suffix, or a folder "
+                   "(a trailing / or an existing folder: eval_<split> in it); default: "
+                   "eval_<split> next to the checkpoint. Writes .json, .md, .png, .html")
     r = sub.add_parser("predict", help="3D poses from a 2D keypoint file or a corpus")
     r.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     r.add_argument("--input", required=True, help="VideoPose3D-style .npz or corpus folder")
@@ -235,7 +240,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     notice = _note_synthetic(args.corpus)
     if notice:
         report["notice"] = notice
-    out = Path(args.out) if args.out else weights.path.parent / f"eval_{args.split}"
+    out = _report_stem(args.out, weights.path.parent, args.split)
     js, md = write_report(report, out, f"{weights.path.name} on {args.split}")
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)
@@ -255,6 +260,18 @@ def _evaluation_pictures(report: dict, md: Path, title: str) -> None:
         print(f"uplift: no figure: {missing}", file=sys.stderr)
         return
     print(f"wrote {png} and {page}", file=sys.stderr)
+
+
+def _report_stem(given: str | None, run: Path, split: str) -> Path:
+    """Where evaluate's report goes, without suffix: `given` (a folder, named with a
+    trailing slash or existing: ``eval_<split>`` in it), else ``eval_<split>`` beside the
+    weights."""
+    if given is None:
+        return run / f"eval_{split}"
+    if given.endswith(("/", "\\")) or Path(given).is_dir():
+        Path(given).mkdir(parents=True, exist_ok=True)
+        return Path(given) / f"eval_{split}"
+    return Path(given)
 
 
 def _corpus_config(corpus: str) -> dict:

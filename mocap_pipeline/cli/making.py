@@ -74,11 +74,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(_padding_comparison(out, fmt, Path(cfg.output), options))
     elif args.long and not problems:
         print(_padding_text(Path(cfg.output)))
+    h36m_failed = False
+    if args.h36m and not problems:
+        from .h36m_demo import h36m_demo
+
+        h36m_failed = _report_target(*h36m_demo(out, fmt, options)) != EXIT_OK
     print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
           "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
           "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
           "MODELS_DIR --regressor J_regressor_h36m.npy --output DIR` (README: Real data)")
-    return code if not problems else EXIT_FAILED
+    return code if not problems and not h36m_failed else EXIT_FAILED
 
 
 def _demo_config(out: Path, fmt: str, long: bool, world: bool, method: str = "view"):
@@ -183,7 +188,7 @@ def cmd_3dhp_train(args: argparse.Namespace) -> int:
     return code
 
 
-def _report_target(m: dict, output: str) -> int:
+def _report_target(m: dict, output: str | Path) -> int:
     from ..shards import validate_corpus
 
     t = m["totals"]

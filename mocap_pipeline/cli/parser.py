@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from .. import __version__
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mocap-pipeline", description=(
         "Convert AMASS SMPL-family motion capture into sharded 2D-3D pose corpora."))
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a pipeline YAML over an AMASS archive")
@@ -24,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--long", action="store_true",
                       help="the long-locomotion archive instead (8 walks, runs, circles and "
                       "wanders of 20-60 s) with view placement, and its padding figures")
+    demo.add_argument("--h36m", action="store_true",
+                      help="also a Human3.6M-format corpus (corpus_h36m) from synthetic "
+                      "prepared files of other motions seen through the Human3.6M cameras, "
+                      "with detector-like 2D noise: the fine-tuning side of the demo")
     demo.add_argument("--world", action="store_true",
                       help="make a world corpus (store: world): every sequence once, whole, "
                       "in the world frame, views drawn at training time; with --long its "

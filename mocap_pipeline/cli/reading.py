@@ -14,6 +14,10 @@ from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, is_corpus, note_synthetic,
 def cmd_validate(args: argparse.Namespace) -> int:
     from ..shards import validate_corpus
 
+    if not Path(args.folder).is_dir():  # a usage error (exit 2), not a failed check
+        print(f"error: {args.folder}: no such folder (give a corpus folder: the --output "
+              "of mocap-pipeline run)", file=sys.stderr)
+        return EXIT_USAGE
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     problems = validate_corpus(args.folder, margin_px=args.margin_px,
                                schema_only=args.schema_only, progress=progress and not args.json,

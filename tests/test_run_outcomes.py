@@ -378,3 +378,23 @@ def test_version_on_both_tools_and_validate_of_no_folder_is_a_usage_error(tmp_pa
     err = capsys.readouterr().err
     assert err.startswith(f"error: {tmp_path / 'nowhere'}: no such folder") and \
         err.count("\n") == 1
+
+
+def test_every_option_of_both_tools_says_what_it_is():
+    """``--help`` has a line of text for every option and argument of every command."""
+    import argparse
+
+    from mocap_pipeline.cli.parser import build_parser
+    from uplift.cli import _parser
+
+    missing = []
+    for tool, parser in (("mocap-pipeline", build_parser()), ("uplift", _parser())):
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        for name, command in sub.choices.items():
+            for action in command._actions:
+                if isinstance(action, argparse._HelpAction) or action.help == argparse.SUPPRESS:
+                    continue
+                if not (action.help or "").strip():
+                    flag = "/".join(action.option_strings) or action.dest
+                    missing.append(f"{tool} {name} {flag}")
+    assert missing == []

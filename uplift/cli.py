@@ -91,17 +91,21 @@ def _parser() -> argparse.ArgumentParser:
                    "checkpoint.pt (last) or best.pt (best validation on its val_split)")
     e = sub.add_parser("evaluate", help="the paper's evaluation protocol")
     e.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
-    e.add_argument("--corpus", required=True)
-    e.add_argument("--split", default="test")
-    e.add_argument("--protocol", default="auto", choices=("auto", "h36m", "3dhp", "frames"))
+    e.add_argument("--corpus", required=True, help="corpus folder to score (a view corpus: "
+                   "mocap-pipeline h36m, 3dhp-test, run)")
+    e.add_argument("--split", default="test", help="split scored (default test)")
+    e.add_argument("--protocol", default="auto", choices=("auto", "h36m", "3dhp", "frames"),
+                   help="auto: h36m for a corpus with Human3.6M actions, 3dhp for "
+                   "MPI-INF-3DHP, else frames (frame-wise means)")
     e.add_argument("--in-strides", type=int, nargs="+", default=None,
                    help="key-frame strides to evaluate (default: those of training)")
     e.add_argument("--model-fps", type=float, default=None,
                    help="frame rate the model runs at (3dhp default 25; clips at a higher "
                         "rate are sampled down and the predictions upsampled)")
     e.add_argument("--no-flip", action="store_true", help="no flip averaging")
-    e.add_argument("--batch-size", type=int, default=256)
-    e.add_argument("--device", default="auto")
+    e.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
+    e.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
+                   "cuda:N")
     e.add_argument("--out", default=None, help="report path without suffix, or a folder "
                    "(a trailing / or an existing folder: eval_<split> in it); default: "
                    "eval_<split> next to the checkpoint. Writes .json, .md, .png, .html")
@@ -109,20 +113,22 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     r.add_argument("--input", required=True, help="VideoPose3D-style .npz or corpus folder")
     r.add_argument("--output", required=True, help=".npz to write")
-    r.add_argument("--split", default="test", help="corpus split (corpus input)")
+    r.add_argument("--split", default="test", help="split predicted when --input is a "
+                   "corpus folder (default test)")
     r.add_argument("--in-stride", type=int, default=None,
                    help="key-frame stride s_in (default: the smallest of training)")
     r.add_argument("--width", type=float, default=None, help="image width, pixels")
     r.add_argument("--height", type=float, default=None, help="image height, pixels")
-    r.add_argument("--no-flip", action="store_true")
+    r.add_argument("--no-flip", action="store_true", help="no flip averaging")
     r.add_argument("--preview", default=None, metavar="FILE", help="also draw one "
                    "sequence's 2D input beside its 3D prediction (and the ground truth for a "
                    "corpus): .gif, .mp4 (ffmpeg) or .png; needs matplotlib (the viz extra)")
     r.add_argument("--preview-sequence", default=None, metavar="NAME", help="the sequence "
                    "--preview draws: a clip id of the corpus or SUBJECT/ACTION#CAMERA of a "
                    "keypoint file (default: the first)")
-    r.add_argument("--batch-size", type=int, default=256)
-    r.add_argument("--device", default="auto")
+    r.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
+    r.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
+                   "cuda:N")
     return ap
 
 

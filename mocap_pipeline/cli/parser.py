@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "padding figures against the view corpora's")
 
     val = sub.add_parser("validate", help="check a corpus folder: schema, checksums, values")
-    val.add_argument("folder")
+    val.add_argument("folder", help="corpus folder (manifest.json + shards)")
     val.add_argument("--margin-px", type=float, default=None,
                      help="2D margin to enforce (default: the one the corpus was made with)")
     val.add_argument("--schema-only", action="store_true",
@@ -68,12 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
                      "world (store: world, schema 1.1: ids and joints_3d_world only)")
 
     ins = sub.add_parser("inspect", help="totals, per-split and per-subset table of a corpus")
-    ins.add_argument("folder")
+    ins.add_argument("folder", help="corpus folder (manifest.json + shards)")
     ins.add_argument("--json", action="store_true", help="print the tables as JSON")
 
     rep = sub.add_parser("report", help="statistics (JSON), and with --plot a figure, with "
                          "--out an HTML page, of a corpus")
-    rep.add_argument("folder")
+    rep.add_argument("folder", help="corpus folder (manifest.json + shards)")
     rep.add_argument("--plot", help="write an overview PNG figure here (needs the viz extra)")
     rep.add_argument("--out", metavar="DIR", help="write an HTML page DIR/index.html (figures, "
                      "tables, skip reasons, clip previews; PNGs beside it; needs the viz "
@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default 2000; 0: skip)")
 
     pre = sub.add_parser("preview", help="2D and 3D skeletons of one clip as PNG, GIF or MP4")
-    pre.add_argument("folder")
+    pre.add_argument("folder", help="corpus folder (manifest.json + shards)")
     pre.add_argument("--clip", required=True, metavar="ID",
                      help="clip id (the clip_id column, e.g. 'CMU/01/01_01_poses.npz#0-250.0')")
     pre.add_argument("--out", required=True, metavar="FILE",
@@ -99,19 +99,22 @@ def build_parser() -> argparse.ArgumentParser:
     h36m.add_argument("--data-3d", required=True, help="data_3d_h36m.npz (positions_3d)")
     h36m.add_argument("--data-2d", help="2D detections, e.g. data_2d_h36m_cpn_ft_h36m_dbb.npz "
                       "(default: project the 3D joints)")
-    h36m.add_argument("--output", required=True)
-    h36m.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+    h36m.add_argument("--output", required=True, help="corpus folder to write (created)")
+    h36m.add_argument("--format", choices=["parquet", "hdf5"], default="parquet",
+                      help="shard format (default parquet)")
 
     hp = sub.add_parser("3dhp-test", help="convert the MPI-INF-3DHP test set into a corpus")
     hp.add_argument("--root", required=True, help="folder with TS1..TS6/annot_data.mat")
-    hp.add_argument("--output", required=True)
+    hp.add_argument("--output", required=True, help="corpus folder to write (created)")
     hp.add_argument("--annot3", choices=["annot3", "univ_annot3"], default="annot3",
                     help="3D ground truth: camera-frame mm (default) or universal skeleton")
-    hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+    hp.add_argument("--format", choices=["parquet", "hdf5"], default="parquet",
+                    help="shard format (default parquet)")
 
     ini = sub.add_parser("init-config", help="write a shipped pipeline config (amass_h36m, "
                          "amass_h36m_world, amass_3dhp, demo) to edit")
-    ini.add_argument("name", help="shipped config name")
+    ini.add_argument("name", help="shipped config name: amass_h36m, amass_h36m_world, "
+                     "amass_3dhp or demo")
     ini.add_argument("--output", required=True, help="the YAML to write (or a folder)")
     ini.add_argument("--overwrite", action="store_true", help="replace an existing file")
 
@@ -134,12 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     ht = sub.add_parser("3dhp-train", help="convert the MPI-INF-3DHP training set (annot.mat, "
                         "camera.calibration) into a 25 Hz corpus")
     ht.add_argument("--root", required=True, help="folder with S1..S8/Seq1..Seq2/annot.mat")
-    ht.add_argument("--output", required=True)
+    ht.add_argument("--output", required=True, help="corpus folder to write (created)")
     ht.add_argument("--cameras", help="comma-separated camera indices (default 0,1,2,4,5,6,7,8)")
     ht.add_argument("--annot3", choices=["annot3", "univ_annot3"], default="annot3",
                     help="3D ground truth: camera-frame mm (default) or universal skeleton")
     ht.add_argument("--fps", type=float, default=25.0, help="output rate, Hz (default 25)")
-    ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet")
+    ht.add_argument("--format", choices=["parquet", "hdf5"], default="parquet",
+                    help="shard format (default parquet)")
 
     exp = sub.add_parser("export", help="write a corpus as files other training code reads "
                          "(VideoPose3D layout, the authors' AMASS layout, plain NumPy)")
@@ -162,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     fit = sub.add_parser("fit-regressor", add_help=False,
                          help="fit a sparse non-negative joint regressor (see --help)")
-    fit.add_argument("rest", nargs=argparse.REMAINDER)
+    fit.add_argument("rest", nargs=argparse.REMAINDER,
+                     help="the fit's own arguments (mocap-pipeline fit-regressor --help)")
     return ap
 
 
@@ -173,9 +178,12 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--regressor", help="regressor: shipped name or matrix file, e.g. the "
                    "fitted J_regressor_h36m.npy (overrides the config)")
     p.add_argument("--workers", type=int, default=1, help="joblib worker processes")
-    p.add_argument("--backend", choices=["joblib", "dask"], default="joblib")
+    p.add_argument("--backend", choices=["joblib", "dask"], default="joblib",
+                   help="joblib: processes on this machine; dask: an existing cluster "
+                   "(--scheduler)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
-    p.add_argument("--format", choices=["parquet", "hdf5"])
+    p.add_argument("--format", choices=["parquet", "hdf5"],
+                   help="shard format (overrides the config's format)")
     p.add_argument("--force", action="store_true", help="redo every task (no resume)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a corpus made from another config in the output folder")

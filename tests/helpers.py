@@ -118,3 +118,19 @@ def run_chromium(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", *args],
         capture_output=True, text=True, timeout=180)
+
+
+#: a model of a few thousand parameters: training tests run in seconds
+TINY = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2, drop_path=0.0)
+
+
+def tiny_config(**kw):
+    """A TrainConfig of the tiny model on 9-frame windows (``kw`` override its keys)."""
+    from uplift.model import ModelConfig
+    from uplift.recipe import TrainConfig
+
+    base = dict(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16, steps_per_epoch=4,
+                epochs=2, lr=1e-3, weight_decay=1e-4, centre_stride=5, val_centre_stride=16,
+                device="cpu", model=ModelConfig(**TINY))
+    base.update(kw)
+    return TrainConfig(**base)

@@ -7,37 +7,23 @@ from __future__ import annotations
 import json
 import sys
 import types
-import warnings
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 import torch
 
-from tests.helpers import chromium_or_skip, run_chromium
+from tests.helpers import chromium_or_skip, run_chromium, tiny_config
 from uplift.evaluate import EvalSequence, JointInfo, evaluate_sequences
 from uplift.model import ModelConfig
-from uplift.recipe import TrainConfig
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-TINY = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2, drop_path=0.0)
 
 
-@pytest.fixture(autouse=True)
-def no_synthetic_notice():
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
-        yield
 
 
-def tiny_config(**kw) -> TrainConfig:
-    base = dict(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16, steps_per_epoch=4,
-                epochs=2, lr=1e-3, weight_decay=1e-4, centre_stride=5, val_centre_stride=16,
-                device="cpu", model=ModelConfig(**TINY))
-    base.update(kw)
-    return TrainConfig(**base)
 
 
 class ConstantPose(torch.nn.Module):

@@ -16,11 +16,11 @@ import torch
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
+from tests.helpers import TINY, tiny_config
 from uplift.data import StreamBatches, WindowStream, batch_diversity, mirror
 from uplift.model import ModelConfig
 from uplift.recipe import (
     PAPER_RECIPES,
-    TrainConfig,
     ema_decay,
     load_recipe,
     lr_at,
@@ -31,8 +31,6 @@ from uplift.recipe import (
 # two threads on a shared 2-core machine are several times slower than one
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TINY = dict(d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1, heads=2,
-            drop_path=0.0)
 
 
 
@@ -44,12 +42,6 @@ def no_synthetic_notice():
         yield
 
 
-def tiny_config(**kw) -> TrainConfig:
-    base = dict(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16, steps_per_epoch=4,
-                epochs=2, lr=1e-3, weight_decay=1e-4, centre_stride=5, val_centre_stride=16,
-                device="cpu", model=ModelConfig(**TINY))
-    base.update(kw)
-    return TrainConfig(**base)
 
 
 # ------------------------------------------------------------------ the recipe files

@@ -57,6 +57,7 @@ from ..errors import BadInput
 from ..kinds import VIEWS
 from ..kinds import WORLD as WORLD_KIND
 from ..records import Clip, WorldClip
+
 # the layouts (``shards.layout``), re-exported: the shard modules import them from here
 from .layout import CLIP_COLUMNS as CLIP_COLUMNS
 from .layout import COLUMNS_BY_NAME as COLUMNS_BY_NAME

@@ -210,3 +210,95 @@ def test_joint_permutations_follow_the_joints_names():
     mirrored = ["r_" + n[2:] if n.startswith("l_") else "l_" + n[2:] if n.startswith("r_")
                 else n for n in THEIR_NAMES]
     assert [THEIR_NAMES[i] for i in their_flip] == mirrored
+
+
+# ------------------------------------------------------------- hostile weight files
+
+KERNEL = "spatial_block_1/spatial_block_1/mha/dense/kernel:0"
+
+
+def _damaged(tmp_path: Path, how) -> Path:
+    """A copy of the 41-frame fixture with `how(h5py.File, dataset_path)` applied to the
+    first attention kernel."""
+    path = tmp_path / "w.h5"
+    shutil.copy(_files(NAMES[0])[0], path)
+    with h5py.File(path, "r+") as f:
+        how(f, KERNEL)
+    return path
+
+
+def _nan(f, name):
+    f[name][0, 0] = np.nan
+
+
+def _text(f, name):
+    shape = f[name].shape
+    del f[name]
+    f.create_dataset(name, data=np.full(shape, b"x", dtype="S1"))
+
+
+def _missing(f, name):
+    del f[name]
+
+
+def _external_link(f, name):
+    other = Path(f.filename).with_name("other.h5")
+    with h5py.File(other, "w") as o:
+        o.create_dataset("k", data=f[name][()])
+    del f[name]
+    f[name] = h5py.ExternalLink(str(other), "k")
+
+
+def _soft_link(f, name):
+    f.create_dataset("elsewhere", data=f[name][()])
+    del f[name]
+    f[name] = h5py.SoftLink("/elsewhere")
+
+
+def _virtual(f, name):
+    shape, dtype = f[name].shape, f[name].dtype
+    layout = h5py.VirtualLayout(shape=shape, dtype=dtype)
+    layout[...] = h5py.VirtualSource(str(Path(f.filename).with_name("absent.h5")), "k",
+                                     shape=shape)
+    del f[name]
+    f.create_virtual_dataset(name, layout, fillvalue=0)
+
+
+def _external_raw(f, name):
+    shape, dtype = f[name].shape, f[name].dtype
+    outside = Path(f.filename).with_name("any_file_on_the_machine.bin")
+    outside.write_bytes(b"\x00" * (int(np.prod(shape)) * dtype.itemsize))
+    del f[name]
+    f.create_dataset(name, shape=shape, dtype=dtype,
+                     external=[(str(outside), 0, h5py.h5f.UNLIMITED)])
+
+
+@pytest.mark.parametrize("how, says", [
+    (_nan, "1 NaN or infinite values"), (_text, "not floating-point weights"),
+    (_missing, "is missing"), (_external_link, "is a ExternalLink to elsewhere"),
+    (_soft_link, "is a SoftLink to elsewhere"), (_virtual, "(a virtual dataset)"),
+    (_external_raw, "(external raw storage)")],
+    ids=["nan", "text", "missing", "external-link", "soft-link", "virtual", "external-raw"])
+def test_a_damaged_or_pointing_weight_file_is_one_line_naming_file_and_dataset(tmp_path, how,
+                                                                                 says):
+    """Bad values and weights that live outside the file are refused, never loaded (NaN
+    weights would give NaN poses; links and external storage read other files)."""
+    path = _damaged(tmp_path, how)
+    with pytest.raises(WeightFileError) as caught:
+        load_keras_h5(path, _files(NAMES[0])[1])
+    message = str(caught.value)
+    assert message.startswith(f"{path}: ") and says in message and "\n" not in message
+    assert "spatial_block_1" in message
+
+
+@pytest.mark.parametrize("content", [b"not an hdf5 file\n", "half"], ids=["text", "truncated"])
+def test_a_file_that_is_not_hdf5_or_is_cut_short_is_a_weight_file_error(tmp_path, content):
+    whole = _files(NAMES[0])[0].read_bytes()
+    path = tmp_path / "w.h5"
+    path.write_bytes(whole[:len(whole) // 2] if content == "half" else content)
+    with pytest.raises(WeightFileError, match=r"not a readable HDF5 file") as caught:
+        load_keras_h5(path, _files(NAMES[0])[1])
+    assert str(caught.value).startswith(f"{path}: ")
+    from mocap_pipeline.errors import ConfigError
+
+    assert isinstance(caught.value, ConfigError)   # a user error: the CLIs say it in a line

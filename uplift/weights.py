@@ -52,6 +52,8 @@ import h5py
 import numpy as np
 import torch
 
+from mocap_pipeline.errors import ConfigError
+
 from .model import ModelConfig, UpliftUpsample
 
 #: H36MOrder17P joint i is h36m17 joint OFFICIAL_FROM_H36M17[i] (their loader's indices)
@@ -62,8 +64,9 @@ H36M17_FROM_OFFICIAL = tuple(int(i) for i in np.argsort(OFFICIAL_FROM_H36M17))
 Convert = Callable[[np.ndarray], np.ndarray]
 
 
-class WeightFileError(ValueError):
-    """The weight file does not fit the model configuration (names the layer / dataset)."""
+class WeightFileError(ConfigError, ValueError):
+    """The weight file cannot be read, does not fit the model configuration, or points
+    outside itself (names the file, the layer and the dataset)."""
 
 
 @dataclass(frozen=True)
@@ -187,22 +190,52 @@ def _text(v: bytes | str) -> str:
     return v.decode("utf8") if isinstance(v, bytes) else str(v)
 
 
+def _member(group: h5py.Group, name: str, path: str, kind: type) -> Any:
+    """``group[name]`` (a ``/``-separated path) when every step is a hard link inside this
+    file and the end is a `kind` (h5py.Group or h5py.Dataset); else WeightFileError.
+    Soft and external links are refused: weights come from this file alone."""
+    node = group
+    for part in name.split("/"):
+        link = node.get(part, getlink=True) if isinstance(node, h5py.Group) else None
+        if link is None:
+            raise WeightFileError(f"{path}: '{name}' is missing (no '{part}' in "
+                                  f"'{node.name}'); the file is incomplete or another model's")
+        if not isinstance(link, h5py.HardLink):
+            raise WeightFileError(f"{path}: '{name}' is a {type(link).__name__} to "
+                                  "elsewhere; a weight file must hold its weights itself")
+        node = node[part]
+    if not isinstance(node, kind):
+        raise WeightFileError(f"{path}: '{name}' is not an HDF5 {kind.__name__.lower()}")
+    return node
+
+
 def _stored_layers(f: h5py.File, path: str) -> tuple[h5py.Group, dict[str, list[str]]]:
     """The group holding the layers (a full-model file nests them in ``model_weights``) and
     layer name -> weight_names for every layer with weights, in ``layer_names`` order (not
     f.keys(): Keras 2.15 adds an empty ``top_level_model_weights``)."""
     root = f
     if "layer_names" not in f.attrs and "model_weights" in f:
-        root = f["model_weights"]
+        root = _member(f, "model_weights", path, h5py.Group)
     if "layer_names" not in root.attrs:
         raise WeightFileError(f"{path}: no 'layer_names' attribute; not a legacy Keras HDF5 "
                               "weight file")
     stored = {}
-    for name in (_text(n) for n in root.attrs["layer_names"]):
-        names = [_text(w) for w in root[name].attrs.get("weight_names", [])]
+    for name in _texts(root.attrs["layer_names"], path, "layer_names"):
+        group = _member(root, name, path, h5py.Group)
+        names = _texts(group.attrs.get("weight_names", []), path, f"{name}: weight_names")
         if names:
             stored[name] = names
     return root, stored
+
+
+def _texts(values: Any, path: str, what: str) -> list[str]:
+    """An attribute holding names, as strings (WeightFileError for other contents)."""
+    array = np.asarray(values)
+    if array.size == 0:   # a layer without weights (Keras writes an empty attribute)
+        return []
+    if array.ndim != 1 or array.dtype.kind not in "SUO":
+        raise WeightFileError(f"{path}: attribute {what} is not a list of names")
+    return [_text(v) for v in array]
 
 
 def _check_layers(path: str, expected: Mapping[str, list[_Slot]],
@@ -221,12 +254,32 @@ def _read_slot(root: h5py.Group, path: str, layer: str, name: str, slot: _Slot) 
     if kind != slot.kind:
         raise WeightFileError(f"{where} is a '{kind}', the model expects a '{slot.kind}' "
                               "at this position")
-    data = root[layer][name]
+    data = _member(root, f"{layer}/{name}", path, h5py.Dataset)
+    if data.is_virtual or data.external:  # their bytes live in other files
+        how = "a virtual dataset" if data.is_virtual else "external raw storage"
+        raise WeightFileError(f"{where} is stored outside the file ({how}); a weight file "
+                              "must hold its weights itself")
     if tuple(data.shape) != slot.shape:
         raise WeightFileError(f"{where} has shape {tuple(data.shape)}; the model "
                               f"configuration expects {slot.shape}")
-    value = np.ascontiguousarray(slot.convert(np.asarray(data)))
+    if data.dtype.kind != "f":
+        raise WeightFileError(f"{where} holds {data.dtype}, not floating-point weights")
+    raw = np.asarray(data)
+    if not np.isfinite(raw).all():
+        raise WeightFileError(f"{where} holds {int((~np.isfinite(raw)).sum())} NaN or "
+                              "infinite values; the file is damaged or from a diverged run")
+    value = np.ascontiguousarray(slot.convert(raw))
     slot.target.copy_(torch.from_numpy(value).to(slot.target.dtype))
+
+
+def _open(path: str) -> h5py.File:
+    """The HDF5 file at `path`, read-only (WeightFileError when it is none: missing, not
+    HDF5, truncated)."""
+    try:
+        return h5py.File(path, "r")
+    except (OSError, ValueError) as exc:
+        raise WeightFileError(f"{path}: not a readable HDF5 file ({exc}); give the authors' "
+                              "Keras weight file (.h5), whole") from None
 
 
 def load_keras_h5(path: str | Path, config: ModelConfig | Mapping[str, Any] | str | Path,
@@ -234,13 +287,16 @@ def load_keras_h5(path: str | Path, config: ModelConfig | Mapping[str, Any] | st
     """Build `UpliftUpsample` for `config` (ours, or the authors' config JSON as a path or
     dict) and fill every parameter from the authors' legacy Keras HDF5 weight file `path`.
     With `to_h36m17` the model takes and returns the ``h36m17`` joint order, else theirs.
-    Raises WeightFileError, naming the layer and dataset, for a missing or extra layer or
-    weight, or a shape of another configuration. Returns the model in eval mode."""
+    Raises WeightFileError, naming the file, layer and dataset, for a file that is not HDF5
+    or is cut short, a missing or extra layer or weight, a shape of another configuration,
+    values that are not finite floats, and weights stored outside the file (soft or
+    external links, virtual datasets, external raw storage). Returns the model in eval
+    mode."""
     cfg = config if isinstance(config, ModelConfig) else config_from_official(config)
     model = UpliftUpsample(cfg)
     expected = keras_layout(model, to_h36m17)
     path = str(path)
-    with h5py.File(path, "r") as f, torch.no_grad():
+    with _open(path) as f, torch.no_grad():
         root, stored = _stored_layers(f, path)
         _check_layers(path, expected, stored)
         for layer, slots in expected.items():

@@ -419,3 +419,81 @@ def test_unreadable_checkpoints_and_keypoint_files_are_one_line_errors(tmp_path,
     err = capsys.readouterr().err
     assert "kp.npz: positions_2d S1/Walking camera 0 is not an array of numbers" in err
     assert "Traceback" not in err
+
+
+def _tiny_checkpoint(path, **change):
+    """A checkpoint file of a tiny model, with entries replaced by `change`."""
+    from dataclasses import asdict
+
+    from uplift.model import UpliftUpsample
+    from uplift.recipe import TrainConfig, config_to_mapping
+
+    mcfg = ModelConfig(tokens=5, d_joint=8, d_temp=16, spatial_blocks=1, temporal_blocks=1,
+                       heads=2)
+    content = {"model": UpliftUpsample(mcfg).state_dict(), "model_config": asdict(mcfg),
+               "train_config": config_to_mapping(TrainConfig(frames=9, out_stride=2,
+                                                             in_strides=(2, 4), model=mcfg))}
+    content.update(change)
+    content = {k: v for k, v in content.items() if v is not None}
+    torch.save(content, path)
+    return content
+
+
+@pytest.mark.parametrize("case, says", [
+    ("empty", "not a checkpoint of uplift train, or damaged"),
+    ("truncated", "not a checkpoint of uplift train, or damaged"),
+    ("bare tensor", "holds a Tensor, not a checkpoint"),
+    ("no model_config", "no key model_config"),
+    ("unknown key", "key model_config: unknown keys ['d_tmp']"),
+    ("another model", "key model: weights of another model than its model_config"),
+    ("huge model", "key model: weights of another model than its model_config"),
+    ("nan weights", "holds NaN or infinite values"),
+    ("pickle payload", "not a checkpoint of uplift train, or damaged")])
+def test_a_damaged_checkpoint_is_one_line_and_exit_2_everywhere(tmp_path, capsys, case, says):
+    """evaluate, predict and finetune refuse it before building a model; no traceback.
+    "huge model" declares d_temp 40000 over small weights: refused without allocating."""
+    from uplift.cli import main
+
+    path = tmp_path / "bad.pt"
+    good = _tiny_checkpoint(tmp_path / "good.pt")
+    if case == "empty":
+        path.write_bytes(b"")
+    elif case == "truncated":
+        whole = (tmp_path / "good.pt").read_bytes()
+        path.write_bytes(whole[: len(whole) // 2])
+    elif case == "bare tensor":
+        torch.save(torch.zeros(3), path)
+    elif case == "no model_config":
+        _tiny_checkpoint(path, model_config=None)
+    elif case == "unknown key":
+        _tiny_checkpoint(path, model_config={**good["model_config"], "d_tmp": 3})
+    elif case == "another model":
+        _tiny_checkpoint(path, model_config={**good["model_config"], "d_joint": 4})
+    elif case == "huge model":
+        _tiny_checkpoint(path, model_config={**good["model_config"], "d_temp": 40000})
+    elif case == "nan weights":
+        state = dict(good["model"])
+        first = next(k for k, v in state.items() if v.is_floating_point())
+        state[first] = torch.full_like(state[first], float("nan"))
+        _tiny_checkpoint(path, model=state)
+    else:
+        import pickle
+
+        class Payload:
+            def __reduce__(self):
+                return (print, ("code ran",))
+        path.write_bytes(pickle.dumps({"model": Payload()}))
+    (tmp_path / "in.npz").write_bytes(b"")
+    for args in (["evaluate", "--checkpoint", str(path), "--corpus", str(tmp_path)],
+                 ["predict", "--checkpoint", str(path), "--input", str(tmp_path / "in.npz"),
+                  "--output", str(tmp_path / "o.npz")],
+                 ["finetune", "--checkpoint", str(path), "--corpus", str(tmp_path), "--out",
+                  str(tmp_path / "ft")]):
+        assert main(args + ["--device", "cpu"]) == 2, (case, args[0])
+        captured = capsys.readouterr()
+        err = [line for line in captured.err.splitlines()
+               if not line.startswith(("uplift: recipe:", "uplift: evaluating",
+                                       "uplift: fine-tuning recipe"))]
+        assert len(err) == 1 and err[0].startswith(f"uplift: error: {path}: "), (case, err)
+        assert says in err[0] and "Traceback" not in captured.err, (case, err)
+        assert "code ran" not in captured.out

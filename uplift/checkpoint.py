@@ -15,6 +15,7 @@ import pickle
 import signal
 import sys
 import threading
+import zipfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -47,22 +48,76 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint file")
     try:
-        return torch.load(path, map_location=device, weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError) as error:  # not a torch file
+        content = torch.load(path, map_location=device, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
+            zipfile.BadZipFile) as error:  # not a torch file, cut short, or a code payload
         reason = str(error).strip().split(". ")[0].splitlines()[0] if str(error).strip() \
             else type(error).__name__
         raise ConfigError(f"{path}: not a checkpoint of uplift train, or damaged ({reason}); "
                           "give a checkpoint.pt / best.pt it wrote") from None
+    if not isinstance(content, dict) or "model" not in content:
+        raise ConfigError(f"{path}: holds a {type(content).__name__}, not a checkpoint of "
+                          "uplift train (a dict with 'model' and 'model_config'); give a "
+                          "checkpoint.pt / best.pt it wrote")
+    return content
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
     """The evaluated model of a ``checkpoint.pt`` (the last weights) or ``best.pt`` (the
     best validation's, on its run's ``val_split``: ``WeightsInfo``); the EMA weights when
     the run kept an EMA."""
-    ckpt = read_checkpoint(path, device)
-    model = UpliftUpsample(model_config(ckpt["model_config"]))
+    ckpt, cfg = checked_checkpoint(path, device)
+    model = UpliftUpsample(cfg)
     model.load_state_dict(ckpt["model"])
     return model.to(device)
+
+
+def checked_checkpoint(path: str | Path, device: str = "cpu"
+                       ) -> tuple[dict[str, Any], ModelConfig]:
+    """(the content, the model config) of a checkpoint whose weights fit its
+    ``model_config`` and are finite (``check_weights``); ConfigError naming the file and
+    the key otherwise. Nothing of the model is allocated."""
+    ckpt = read_checkpoint(path, device)
+    if "model_config" not in ckpt:
+        raise ConfigError(f"{path}: no key model_config (the model's shape); not a "
+                          "checkpoint of uplift train, or edited")
+    cfg = model_config(ckpt["model_config"], str(path))
+    check_weights(ckpt["model"], cfg, str(path))
+    return ckpt, cfg
+
+
+def check_weights(state: Any, cfg: ModelConfig, where: str) -> None:
+    """ConfigError unless `state` holds exactly the tensors of `cfg`'s model, with their
+    shapes, all finite. The model is built on the meta device (no memory), so a file that
+    declares a huge model is refused without allocating it.
+
+    Parameters
+    ----------
+    state : the checkpoint's ``model`` entry (a state dict)
+    cfg : ModelConfig, the checkpoint's ``model_config``
+    where : the file, for the message
+    """
+    with torch.device("meta"):
+        shapes = {k: tuple(v.shape) for k, v in UpliftUpsample(cfg).state_dict().items()}
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor)
+                                              for v in state.values()):
+        raise ConfigError(f"{where}: key model: not a dict of tensors; the file is damaged "
+                          "or not uplift's")
+    missing = sorted(shapes.keys() - state.keys())
+    extra = sorted(state.keys() - shapes.keys())
+    wrong = sorted(k for k in shapes.keys() & state.keys() if tuple(state[k].shape) != shapes[k])
+    if missing or extra or wrong:
+        first = (f"{wrong[0]} has shape {tuple(state[wrong[0]].shape)}, model_config gives "
+                 f"{shapes[wrong[0]]}") if wrong else f"e.g. {(missing or extra)[0]!r}"
+        raise ConfigError(f"{where}: key model: weights of another model than its "
+                          f"model_config ({len(missing)} missing, {len(extra)} unexpected, "
+                          f"{len(wrong)} of other shapes; {first}); the file is damaged or "
+                          "edited")
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise ConfigError(f"{where}: key model: {bad[0]} holds NaN or infinite values ({len(bad)} "
+                          "tensors); the run diverged or the file is damaged: take an earlier "
+                          "checkpoint")
 
 
 def weights_file(path: str | Path) -> Path:
@@ -135,11 +190,25 @@ def checkpoint_joints(path: str | Path) -> JointInfo:
     return JointInfo(js.names, js.root, [int(i) for i in js.flip_permutation()])
 
 
-def model_config(data: dict) -> ModelConfig:
+def model_config(data: Any, where: str = "checkpoint") -> ModelConfig:
+    """The ModelConfig of a checkpoint's ``model_config`` mapping (ConfigError naming
+    `where` and the key for another content: not a mapping, unknown keys, bad values)."""
+    known = {f.name for f in dataclasses.fields(ModelConfig)}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: key model_config: not a mapping of the model's settings")
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: key model_config: unknown keys {unknown} (another "
+                          "version's file, or edited)")
     data = dict(data)
-    data["strides"] = tuple(data.get("strides", ()))
-    data["paddings"] = tuple(tuple(p) for p in data.get("paddings", ()))
-    return ModelConfig(**data)
+    try:
+        data["strides"] = tuple(data.get("strides", ()))
+        data["paddings"] = tuple(tuple(p) for p in data.get("paddings", ()))
+        cfg = ModelConfig(**data)
+        cfg.check(f"{where}: key model_config")
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{where}: key model_config: {error}") from None
+    return cfg
 
 
 def train_config(data: dict, where: str) -> TrainConfig:

@@ -180,13 +180,15 @@ def _say(text: str) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from .checkpoint import WeightsInfo, weights_file
+    from .checkpoint import WeightsInfo, checked_checkpoint, weights_file
     from .progress import Progress
     from .train import train
 
     default = "h36m_351_pt" if args.command == "finetune" else "amass_351"
     cfg = _config(args, default)
     init = weights_file(args.checkpoint) if args.command == "finetune" else args.init
+    if init is not None and not args.resume:
+        checked_checkpoint(init)   # a damaged file is refused before the corpus is read
     _note_synthetic(args.corpus)
     say = _say
     say(f"recipe: {args.config or default}"

@@ -603,3 +603,46 @@ def test_cli_train_says_what_it_runs_before_step_one_and_shows_progress(
     with np.load(tmp_path / "p.npz", allow_pickle=True) as z:
         assert z["metadata"].item()["notice"] == notes[0][14:]
     assert captured.out.splitlines()[0].startswith('{"epoch": 1')
+
+
+def _state_moment(ts):
+    """A per-parameter optimiser state tensor of a checkpoint's train_state (a moment)."""
+    state = ts["optimizer"]["state"]
+    entry = state[next(iter(state))]
+    return entry, next(k for k, v in entry.items() if isinstance(v, torch.Tensor) and v.ndim)
+
+
+@pytest.mark.parametrize("case, key", [
+    ("negative step", "key step: -7"), ("rng", "key train_state.rng"),
+    ("moment shape", "key train_state: the optimiser or RNG state does not fit"),
+    ("nan raw weights", "key raw_model: "), ("no history", "train_state.history")])
+def test_resume_from_a_damaged_checkpoint_is_one_line_naming_file_and_key(
+        tmp_path, parquet_corpus, capsys, case, key):
+    from uplift.cli import main
+
+    out = tmp_path / "run"
+    assert main(_cli_train_args(parquet_corpus[0], out, "--max-steps", "3")) == 0
+    path = out / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    ts = ckpt["train_state"]
+    if case == "negative step":
+        ckpt["step"] = -7
+    elif case == "rng":
+        ts["rng"]["torch"] = "not a state"
+    elif case == "moment shape":
+        entry, name = _state_moment(ts)
+        entry[name] = torch.zeros(3, 3, 3)
+    elif case == "nan raw weights":
+        raw = ckpt["raw_model"] if ckpt.get("raw_model") else ckpt["model"]
+        first = next(k for k, v in raw.items() if v.is_floating_point())
+        raw[first] = torch.full_like(raw[first], float("inf"))
+        ckpt["raw_model"] = raw
+    else:
+        del ts["history"]
+    torch.save(ckpt, path)
+    capsys.readouterr()
+    assert main(_cli_train_args(parquet_corpus[0], out, "--resume")) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("uplift: error:")]
+    assert len(lines) == 1 and lines[0].startswith(f"uplift: error: {path}: "), err
+    assert key in lines[0] and "Traceback" not in err

@@ -86,7 +86,7 @@ def checked_checkpoint(path: str | Path, device: str = "cpu"
     return ckpt, cfg
 
 
-def check_weights(state: Any, cfg: ModelConfig, where: str) -> None:
+def check_weights(state: Any, cfg: ModelConfig, where: str, key: str = "model") -> None:
     """ConfigError unless `state` holds exactly the tensors of `cfg`'s model, with their
     shapes, all finite. The model is built on the meta device (no memory), so a file that
     declares a huge model is refused without allocating it.
@@ -95,13 +95,13 @@ def check_weights(state: Any, cfg: ModelConfig, where: str) -> None:
     ----------
     state : the checkpoint's ``model`` entry (a state dict)
     cfg : ModelConfig, the checkpoint's ``model_config``
-    where : the file, for the message
+    where : the file, for the message; key : the checkpoint's key holding `state`
     """
     with torch.device("meta"):
         shapes = {k: tuple(v.shape) for k, v in UpliftUpsample(cfg).state_dict().items()}
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor)
                                               for v in state.values()):
-        raise ConfigError(f"{where}: key model: not a dict of tensors; the file is damaged "
+        raise ConfigError(f"{where}: key {key}: not a dict of tensors; the file is damaged "
                           "or not uplift's")
     missing = sorted(shapes.keys() - state.keys())
     extra = sorted(state.keys() - shapes.keys())
@@ -109,13 +109,13 @@ def check_weights(state: Any, cfg: ModelConfig, where: str) -> None:
     if missing or extra or wrong:
         first = (f"{wrong[0]} has shape {tuple(state[wrong[0]].shape)}, model_config gives "
                  f"{shapes[wrong[0]]}") if wrong else f"e.g. {(missing or extra)[0]!r}"
-        raise ConfigError(f"{where}: key model: weights of another model than its "
+        raise ConfigError(f"{where}: key {key}: weights of another model than its "
                           f"model_config ({len(missing)} missing, {len(extra)} unexpected, "
                           f"{len(wrong)} of other shapes; {first}); the file is damaged or "
                           "edited")
     bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
-        raise ConfigError(f"{where}: key model: {bad[0]} holds NaN or infinite values ({len(bad)} "
+        raise ConfigError(f"{where}: key {key}: {bad[0]} holds NaN or infinite values ({len(bad)} "
                           "tensors); the run diverged or the file is damaged: take an earlier "
                           "checkpoint")
 
@@ -269,6 +269,17 @@ def rng_state() -> dict[str, Any]:
     return state
 
 
+def _check_optimizer_state(opt: torch.optim.Optimizer) -> None:
+    """ValueError when a restored per-parameter state tensor (moments) has another shape
+    than its parameter (torch's load_state_dict checks groups, not shapes)."""
+    for group in opt.param_groups:
+        for p in group["params"]:
+            for name, value in opt.state.get(p, {}).items():
+                if isinstance(value, torch.Tensor) and value.ndim and value.shape != p.shape:
+                    raise ValueError(f"state {name!r} has shape {tuple(value.shape)}, its "
+                                     f"parameter {tuple(p.shape)}")
+
+
 def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
@@ -359,11 +370,43 @@ def read_resumable(path: Path, cfg: TrainConfig) -> dict[str, Any]:
     if diff:
         raise ConfigError(f"{path}: the run was made with other values of "
                           f"{', '.join(diff)}; resume with the same config")
+    _check_train_state(saved, path, cfg)
     return saved
 
 
+#: what a resumable checkpoint's ``train_state`` holds, with the type of each entry
+_TRAIN_STATE = {"optimizer": dict, "rng": dict, "history": list, "epoch_loss": list,
+                "seconds": (int, float)}
+
+
+def _check_train_state(saved: dict[str, Any], path: Path, cfg: TrainConfig) -> None:
+    """ConfigError naming the file and the key when what a resume restores is damaged:
+    the step, the weights (``check_weights``), the optimiser, RNG and epoch state."""
+    fix = f"the run cannot be continued: start a new one from its weights with --init {path}"
+    step = saved.get("step")
+    if not isinstance(step, int) or isinstance(step, bool) or not 0 <= step <= cfg.total_steps:
+        raise ConfigError(f"{path}: key step: {step!r} is not a step of this run (0 .. "
+                          f"{cfg.total_steps}); {fix}")
+    mcfg = model_config(saved.get("model_config"), str(path))
+    for key in ("model", "raw_model"):
+        if saved.get(key) is not None:
+            check_weights(saved[key], mcfg, str(path), key)
+    ts = saved.get("train_state")
+    if not isinstance(ts, dict):
+        raise ConfigError(f"{path}: key train_state: missing or not a mapping; {fix}")
+    for key, kind in _TRAIN_STATE.items():
+        if not isinstance(ts.get(key), kind):
+            raise ConfigError(f"{path}: key train_state.{key}: missing or damaged; {fix}")
+    rng = ts["rng"].get("torch")
+    if not isinstance(rng, torch.Tensor) or rng.dtype != torch.uint8:
+        raise ConfigError(f"{path}: key train_state.rng: not a torch RNG state; {fix}")
+    if len(ts["epoch_loss"]) != 2:
+        raise ConfigError(f"{path}: key train_state.epoch_loss: damaged; {fix}")
+
+
 def restore(saved: dict[str, Any], model: torch.nn.Module, ema: torch.nn.Module | None,
-            opt: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> RunState:
+            opt: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None,
+            where: str = "checkpoint.pt") -> RunState:
     """Load a checkpoint read by ``read_resumable`` into a run built afresh: raw weights
     into `model`, the EMA into `ema`, optimiser and AMP scaler state; the torch (and CUDA)
     RNG is set to the saved state. Returns the run state (step, history, best, the
@@ -376,15 +419,22 @@ def restore(saved: dict[str, Any], model: torch.nn.Module, ema: torch.nn.Module 
     ema : its EMA module, or None when the run keeps none
     opt : the optimiser over ``model.parameters()``
     scaler : the float16 AMP GradScaler, or None
+    where : the file, for messages
     """
     model.load_state_dict(saved["raw_model"] if saved.get("raw_model") else saved["model"])
     if ema is not None:
         ema.load_state_dict(saved["model"])
     ts = saved["train_state"]
-    opt.load_state_dict(ts["optimizer"])
-    if scaler is not None and ts.get("scaler"):
-        scaler.load_state_dict(ts["scaler"])
-    set_rng_state(ts["rng"])
+    try:  # torch checks what it is given against the optimiser and the generator
+        opt.load_state_dict(ts["optimizer"])
+        _check_optimizer_state(opt)
+        if scaler is not None and ts.get("scaler"):
+            scaler.load_state_dict(ts["scaler"])
+        set_rng_state(ts["rng"])
+    except (ValueError, RuntimeError, KeyError, TypeError) as error:
+        raise ConfigError(f"{where}: key train_state: the optimiser or RNG state does not "
+                          f"fit this run ({str(error).splitlines()[0][:160]}); start a new run "
+                          f"from its weights with --init {where}") from None
     views = ViewTally.from_dict(ts["views"]) if ts.get("views") else None
     return RunState(saved["step"], ts["history"], ts["best"], *ts["epoch_loss"], ts["seconds"],
                     views, list(ts.get("view_totals", [0, 0])))

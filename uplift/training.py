@@ -122,7 +122,7 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
                  best_metric)
     if saved is not None:
-        t.run = restore(saved, model, ema, opt, scaler)
+        t.run = restore(saved, model, ema, opt, scaler, str(out / "checkpoint.pt"))
         tell(f"resuming after step {t.run.step}")
     views = batches.dataset.views
     if views is not None:

@@ -539,7 +539,7 @@ def test_progress_lines_come_every_interval_without_a_terminal():
     p.start("validation after epoch 2", 8, "window")
     now[0] += 4.0
     p.update(8)
-    assert not p.active or lines[-1].startswith("epoch")   # 4 s < 10 s: no line yet
+    assert len(lines) == 2                                   # 4 s < 10 s: no line yet
     now[0] += 20.0
     p.update(0)
     assert lines[-1] == "validation after epoch 2: 8/8 windows, 0.33 windows/s"

@@ -325,14 +325,10 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _note_synthetic(folder: str | Path) -> str | None:
-    """The corpus's synthetic-data notice, also said on stderr in one line (None: a corpus
-    of real data, or no corpus folder)."""
-    from mocap_pipeline.shards import synthetic_notice
+    """The corpus's synthetic-data notice, said on stderr as ``uplift: note: ...``."""
+    from mocap_pipeline.cli.common import note_synthetic
 
-    notice = synthetic_notice(folder) if Path(folder).is_dir() else None
-    if notice:
-        print(f"uplift: note: {notice}", file=sys.stderr)
-    return notice
+    return note_synthetic(folder, "uplift: ")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,11 +48,13 @@ def warn_unfinished(folder: Path) -> None:
               file=sys.stderr)
 
 
-def note_synthetic(folder: str | Path) -> None:
+def note_synthetic(folder: str | Path, prefix: str = "") -> str | None:
     """One line on stderr when the corpus in `folder` was made with the synthetic body
-    models (``note: <folder>: built with ... SYNTHETIC body models ...``)."""
+    models (``<prefix>note: <folder>: built with ... SYNTHETIC body models ...``); returns
+    the notice (None: real body models, or no corpus folder)."""
     from ..shards import synthetic_notice
 
-    notice = synthetic_notice(folder)
+    notice = synthetic_notice(folder) if Path(folder).is_dir() else None
     if notice:
-        print(f"note: {notice}", file=sys.stderr)
+        print(f"{prefix}note: {notice}", file=sys.stderr)
+    return notice

@@ -229,29 +229,34 @@ def train_config(data: dict, where: str) -> TrainConfig:
 
 
 class StopRequest:
-    """First SIGINT: stop after the current step (the handler only sets a flag, so no
-    step is cut in half); a second one aborts at once. Installed only in the main
-    thread; restored on exit."""
+    """First SIGINT, or a SIGTERM (a scheduler's, or torchrun's when its own Ctrl-C
+    reaches it): stop after the current step (the handler only sets a flag, so no step
+    is cut in half); a second SIGINT aborts at once. Installed only in the main thread;
+    restored on exit."""
 
     def __init__(self) -> None:
         self.requested = False
-        self._previous: Any = None
+        self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.requested:
-            raise KeyboardInterrupt
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return
         self.requested = True
         print("\nstopping after this step (Ctrl-C again to abort without saving)",
               file=sys.stderr, flush=True)
 
     def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for sig, previous in self._previous.items():
+            if previous is not None:
+                signal.signal(sig, previous)
 
 
 def ignore_sigint(_: int) -> None:
@@ -312,7 +317,8 @@ class RunState:
 
 
 def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
-                     model, ema, opt, scaler, run: RunState, stream: WindowStream) -> Path:
+                     model, ema, opt, scaler, run: RunState, stream: WindowStream, *,
+                     rank_rng: list[dict[str, Any]] | None = None) -> Path:
     """Write ``out/checkpoint.pt`` (atomically): everything ``restore`` needs to continue
     the run, and the evaluated weights for ``load_checkpoint``; returns its path.
 
@@ -323,6 +329,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
     model : the trained module (raw weights); ema : its EMA module or None
     opt : the torch optimiser; scaler : torch.amp.GradScaler or None
     run : RunState after the last step; stream : the run's WindowStream (data order)
+    rank_rng : the RNG state of every rank of a data-parallel run (rank 0's is ``rng``)
     """
     state = {
         "format": CHECKPOINT_FORMAT,
@@ -340,6 +347,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
             "stream": {"step": run.step, "per_step": stream.per_step,
                        "pass_length": stream.pass_length, "seed": stream.seed,
                        "shuffle": stream.shuffle},
+            "rank_rng": rank_rng,
         },
     }
     path = out / "checkpoint.pt"

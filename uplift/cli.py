@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -180,27 +181,44 @@ def _say(text: str) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from .distributed import Ranks
+
+    cfg = _config(args, _default_recipe(args))
+    ranks = Ranks.from_env(cfg.device)
+    try:
+        return _train_ranks(args, cfg, ranks)
+    finally:
+        ranks.close()
+
+
+def _default_recipe(args: argparse.Namespace) -> str:
+    return "h36m_351_pt" if args.command == "finetune" else "amass_351"
+
+
+def _train_ranks(args: argparse.Namespace, cfg, ranks) -> int:
+    """``uplift train`` / ``finetune`` in this process (one rank of a torchrun run, or
+    the whole run); rank 0 alone speaks."""
     from .checkpoint import WeightsInfo, checked_checkpoint, weights_file
     from .progress import Progress
     from .train import train
 
-    default = "h36m_351_pt" if args.command == "finetune" else "amass_351"
-    cfg = _config(args, default)
+    default = _default_recipe(args)
     init = weights_file(args.checkpoint) if args.command == "finetune" else args.init
     if init is not None and not args.resume:
         checked_checkpoint(init)   # a damaged file is refused before the corpus is read
-    _note_synthetic(args.corpus)
-    say = _say
-    say(f"recipe: {args.config or default}"
-        + "".join(f" --set {o}" for o in _overrides(args)))
+    if ranks.main:
+        _note_synthetic(args.corpus)
+        _say(f"recipe: {args.config or default}"
+             + "".join(f" --set {o}" for o in _overrides(args))
+             + (f"; data-parallel over {ranks.world} processes" if ranks.parallel else ""))
     terminal = sys.stderr.isatty()
     progress = Progress(bar=terminal and not args.no_progress,
-                        say=None if terminal or args.no_progress else say)
+                        say=None if terminal or args.no_progress else _say)
     history = train(args.corpus, args.out, cfg, init=None if args.resume else init,
                     resume=args.resume, progress=progress,
                     log=lambda line: print(line, flush=True), tensorboard=args.tensorboard,
-                    note=say)
-    if history:
+                    note=_say, ranks=ranks)
+    if history and ranks.main:
         out = Path(args.out)
         print(f"done: {history[-1]['steps']} steps; outputs in {out}", file=sys.stderr)
         if (out / "best.pt").is_file():
@@ -349,13 +367,16 @@ def _command(args: argparse.Namespace) -> int:
             return _evaluate(args)
         return _predict(args)
     except TrainingInterrupted as exc:
-        print(f"uplift: {exc}", file=sys.stderr)
+        if os.environ.get("RANK", "0") == "0":  # torchrun's other ranks stopped with it
+            print(f"uplift: {exc}", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
         print("uplift: interrupted", file=sys.stderr)
         return 130
     except PipelineError as exc:  # bad input / config (ConfigError): the message says which
-        print(f"uplift: error: {exc}", file=sys.stderr)
+        rank = os.environ.get("RANK", "0")
+        print(f"uplift{'' if rank == '0' else f' (rank {rank})'}: error: {exc}",
+              file=sys.stderr)
         return 2
 
 

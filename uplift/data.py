@@ -48,12 +48,19 @@ class WindowStream:
     """Which samples each training step uses (see the module docstring).
 
     dataset: the training windows (n of them); per_step: samples per step (L);
-    separate_flips: each window twice per pass, plain and mirrored."""
+    separate_flips: each window twice per pass, plain and mirrored. Data-parallel
+    (``uplift.distributed``): rank `rank` of `world` takes the contiguous ``L / world``
+    positions ``[k L + rank L / world, k L + (rank + 1) L / world)`` of step k, so the
+    ranks' shares of a step are disjoint and make up its L samples."""
 
     def __init__(self, dataset: PoseWindows, per_step: int, separate_flips: bool = False,
-                 shuffle: str = "global", shards_at_once: int = 4, seed: int = 0) -> None:
+                 shuffle: str = "global", shards_at_once: int = 4, seed: int = 0, *,
+                 rank: int = 0, world: int = 1) -> None:
         if shuffle not in ("global", "shards"):
             raise ValueError(f"shuffle must be global or shards, got {shuffle!r}")
+        if per_step % world or not 0 <= rank < world:
+            raise ValueError(f"{per_step} samples per step do not divide among {world} ranks")
+        self.rank, self.world = rank, world
         self.n = len(dataset)
         if self.n == 0:
             raise ValueError("the training split has no windows")
@@ -85,11 +92,14 @@ class WindowStream:
         return order
 
     def positions(self, step: int) -> np.ndarray:
-        """(L,) int64 stream positions of 0-based step `step`: ``[k L, (k + 1) L)``."""
-        return np.arange(step * self.per_step, (step + 1) * self.per_step, dtype=np.int64)
+        """(L / world,) int64 stream positions of 0-based step `step` this rank loads:
+        ``[k L, (k + 1) L)`` in one process."""
+        share = self.per_step // self.world
+        first = step * self.per_step + self.rank * share
+        return np.arange(first, first + share, dtype=np.int64)
 
     def codes(self, step: int) -> tuple[np.ndarray, np.ndarray]:
-        """(sample codes (L,), pass of each (L,)) of 0-based step `step`."""
+        """(sample codes (L / world,), pass of each) of 0-based step `step`."""
         passes, offsets = np.divmod(self.positions(step), self.pass_length)
         codes = np.empty_like(offsets)
         for p in np.unique(passes):
@@ -98,7 +108,7 @@ class WindowStream:
         return codes, passes
 
     def windows(self, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(window index (L,), mirrored (L,) bool, pass (L,)) of step `step`."""
+        """(window index, mirrored bool, pass), each (L / world,), of step `step`."""
         codes, passes = self.codes(step)
         return codes % self.n, codes >= self.n, passes
 

@@ -48,6 +48,7 @@ from mocap_pipeline.cameras import mirror_points, normalize_pixels
 from mocap_pipeline.loader import Corpus, WindowSpec, grid_frames
 from mocap_pipeline.shards import read_shard_data
 
+from .distributed import SINGLE, Ranks
 from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck
 from .model import UpliftUpsample
 from .report import _POSE_METRICS
@@ -395,9 +396,12 @@ class ValidationSet:
 
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
               device: str | torch.device = "cpu",
-              on_batch: Callable[[int], None] | None = None) -> dict[str, float]:
-        preds = predict_jobs(model, self.seqs, self.jobs, self.spec, self.joints.flip_perm,
-                             flip_average, batch_size, device, on_batch)
+              on_batch: Callable[[int], None] | None = None,
+              ranks: Ranks = SINGLE) -> dict[str, float]:
+        """The scores (mm); a data-parallel run's ranks each predict every world-th window
+        (``Ranks.rows``) and gather the predictions in their order, so every rank gets
+        the scores one process would."""
+        preds = self._predict(model, flip_average, batch_size, device, on_batch, ranks)
         errs = [pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
                 for p, j in zip(preds, self.jobs, strict=True)]
         cat = {k: np.concatenate([e[k] for e in errs]) for k in _POSE_METRICS}
@@ -407,6 +411,24 @@ class ValidationSet:
         out.pop("per_action", None)
         out.pop("frames", None)
         return out
+
+    def _predict(self, model: UpliftUpsample, flip_average: bool, batch_size: int,
+                 device: str | torch.device, on_batch: Callable[[int], None] | None,
+                 ranks: Ranks) -> list[np.ndarray]:
+        """Centre predictions of every job's windows, this rank's share predicted here."""
+        if not ranks.parallel:
+            return predict_jobs(model, self.seqs, self.jobs, self.spec,
+                                self.joints.flip_perm, flip_average, batch_size, device,
+                                on_batch)
+        ends = np.cumsum([len(j.centres) for j in self.jobs])
+        mine = np.zeros(int(ends[-1]) if len(ends) else 0, dtype=bool)
+        mine[ranks.rows(len(mine))] = True
+        jobs = [_Job(j.seq, j.centres[sel], j.in_strides[sel], j.align)
+                for j, sel in zip(self.jobs, np.split(mine, ends[:-1]), strict=True)]
+        part = predict_jobs(model, self.seqs, jobs, self.spec, self.joints.flip_perm,
+                            flip_average, batch_size, device, on_batch)
+        flat = np.concatenate(part) if part else np.zeros((0, len(self.joints.names), 3))
+        return np.split(ranks.join_rows(flat, len(mine)), ends[:-1])
 
 
 # ------------------------------------------------------------------ quick scores

@@ -21,6 +21,7 @@ import torch
 
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 
+from .distributed import SINGLE, Ranks
 from .evaluate import predict_centre
 from .model import UpliftUpsample
 from .scores import pose_errors, summarise
@@ -64,21 +65,29 @@ class FreshValidationSet:
     @torch.no_grad()
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
               device: str | torch.device = "cpu",
-              on_batch: Callable[[int], None] | None = None) -> dict[str, float]:
+              on_batch: Callable[[int], None] | None = None,
+              ranks: Ranks = SINGLE) -> dict[str, float]:
         """Frame-wise MPJPE, N-MPJPE and P-MPJPE (mm) of the (flip-averaged) centre output;
-        `on_batch` is called with the number of windows of each batch done."""
+        `on_batch` is called with the number of windows of each batch done. Each rank of
+        a data-parallel run scores every world-th window of each input stride and the
+        predictions are gathered in order (every rank gets one process's scores)."""
         model.eval()
         preds, targets = [], []
         perm = self.perm.to(device)
-        for ds, idx in self.by_stride:
+        for ds, every in self.by_stride:
+            idx = every[ranks.rows(len(every))]
+            mine = [np.zeros((0, len(self.perm), 3), np.float32)] * 2  # (pred, target)
             for a in range(0, len(idx), batch_size):
                 b = ds.batch(idx[a:a + batch_size])
                 pred = predict_centre(model, b["pose_2d"].to(device),
                                       b["keyframe_mask"].to(device), perm, flip_average)
-                preds.append(pred.float().cpu().numpy())
-                targets.append(b["pose_3d"][:, b["pose_3d"].shape[1] // 2].numpy())
+                mine = [np.concatenate([mine[0], pred.float().cpu().numpy()]),
+                        np.concatenate([mine[1], b["pose_3d"][:, b["pose_3d"].shape[1] // 2]
+                                        .cpu().numpy()])]
                 if on_batch is not None:
                     on_batch(len(pred))
+            preds.append(ranks.join_rows(mine[0], len(every)))
+            targets.append(ranks.join_rows(mine[1], len(every)))
         errors = pose_errors(np.concatenate(preds), np.concatenate(targets), self.root)
         out = summarise(errors, None)
         out.pop("frames", None)

@@ -52,6 +52,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import yaml
 
@@ -60,8 +61,9 @@ from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import ViewTally
 
 from .baselines import corpus_baselines, run_baselines
-from .checkpoint import RunState, StopRequest, load_checkpoint, save_checkpoint
+from .checkpoint import RunState, StopRequest, load_checkpoint, rng_state, save_checkpoint
 from .data import mirror
+from .distributed import SINGLE, Ranks
 from .evaluate import evaluate, predict_centre
 from .figures import write_learning_curve
 from .metrics import uplift_loss
@@ -139,13 +141,16 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
     return loss.detach()
 
 
-def count_views(run: RunState, batch: dict[str, torch.Tensor]) -> None:
-    """Add a batch's fresh views (rows, unplaced rows, centre root depths) to the epoch's
-    tally and the run's totals (nothing for stored views)."""
+def count_views(run: RunState, batch: dict[str, torch.Tensor], ranks: Ranks = SINGLE
+                ) -> None:
+    """Add a step's fresh views (rows, unplaced rows, centre root depths; every rank's
+    share of it) to the epoch's tally and the run's totals (nothing for stored views)."""
     if run.views is None or "view_unplaced" not in batch:
         return
-    unplaced = batch["view_unplaced"].cpu().numpy()
-    run.views.add(unplaced, batch["view_root_depth_m"].cpu().numpy())
+    shares = ranks.gather((batch["view_unplaced"].cpu().numpy(),
+                           batch["view_root_depth_m"].cpu().numpy()))
+    unplaced = np.concatenate([u for u, _ in shares])
+    run.views.add(unplaced, np.concatenate([d for _, d in shares]))
     run.view_totals = [run.view_totals[0] + len(unplaced),
                        run.view_totals[1] + int(unplaced.sum())]
 
@@ -191,7 +196,8 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
     progress : a Progress (a bar, or lines every few seconds), or True for a tqdm bar per
         epoch; log : called with each epoch's JSON line
     writer : a TensorBoard SummaryWriter or None
-    on_step : called with the number of steps done after each step
+    on_step : called with the number of steps done after each step (before that step's
+        epoch end); in a data-parallel run True on any rank stops every rank there
     """
     cfg, run, total = t.cfg, t.run, t.cfg.total_steps
     module = module or t.model
@@ -209,8 +215,10 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
                 if t.ema is not None:
                     update_ema(t.ema, t.model, ema_decay(run.step, cfg.ema))
                 run.step += 1
-                count_views(run, batch)
-                run.loss_sum += float(loss)
+                count_views(run, batch, t.ranks)
+                asked = stop.requested or (on_step is not None and bool(on_step(run.step)))
+                loss_m, stopping = t.ranks.step_end(loss, asked)  # every rank stops together
+                run.loss_sum += loss_m
                 run.loss_count += 1
                 now = time.perf_counter()
                 run.seconds += now - tick
@@ -221,9 +229,9 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
                     end_epoch(t, epoch, log=log, writer=writer, progress=bar)
                     module.train()
                     tick = time.perf_counter()
-                if (on_step is not None and on_step(run.step)) or stop.requested:
-                    if run.step < total:
-                        raise TrainingInterrupted(run.step, _save(t))
+                if (stopping or (stop.requested and not t.ranks.parallel)) and \
+                        run.step < total:
+                    raise TrainingInterrupted(run.step, _save(t))
     finally:
         bar.close()
 
@@ -271,7 +279,8 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
         _save_best(t, evaluated, scores)
     run.history.append(row)
     run.loss_sum, run.loss_count, run.seconds = 0.0, 0, 0.0
-    write_json(t.out / "history.json", run.history)
+    if t.ranks.main:
+        write_json(t.out / "history.json", run.history)
     _save(t)
     if log is not None:
         log(_log_line(row))
@@ -290,7 +299,7 @@ def _validate(t: Training, model: torch.nn.Module, epoch: int,
     progress.start(f"validation after epoch {epoch}", len(t.val), "window")
     try:
         return t.val.score(model, t.cfg.val_flip, t.cfg.batch_size, t.device,
-                           on_batch=progress.update)
+                           on_batch=progress.update, ranks=t.ranks)
     finally:
         progress.close()
 
@@ -308,11 +317,19 @@ def _view_fields(run: RunState) -> dict[str, Any]:
 
 
 def _save(t: Training) -> Path:
-    return save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
-                           t.scaler, t.run, t.batches.stream)
+    """``checkpoint.pt``, written by rank 0 (every rank calls it: the ranks' RNG states
+    are gathered into it)."""
+    rank_rng = t.ranks.gather(rng_state()) if t.ranks.parallel else None
+    path = t.out / "checkpoint.pt"
+    if t.ranks.main:
+        save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
+                        t.scaler, t.run, t.batches.stream, rank_rng=rank_rng)
+    return path
 
 
 def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
+    if not t.ranks.main:
+        return
     state = {"model": model.state_dict(), "model_config": asdict(t.model.cfg),
              "joints": asdict(t.joints), "train_config": config_to_mapping(t.cfg),
              "step": t.run.step, "best": t.run.best, "scores": scores}
@@ -342,7 +359,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
           progress: bool | Progress = False,
           log: Callable[[str], None] | None = None, tensorboard: bool = False,
           on_step: Callable[[int], bool | None] | None = None,
-          note: Callable[[str], None] | None = None) -> list[dict]:
+          note: Callable[[str], None] | None = None, ranks: Ranks = SINGLE) -> list[dict]:
     """Train on the corpus's ``cfg.train_split``, validating on ``cfg.val_split``:
     ``setup``, ``config.yaml``, then ``run_steps`` over ``step_loader``.
 
@@ -361,13 +378,18 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
     on_step : called with the step count after each step; returning True stops the run
         like Ctrl-C (saves, raises TrainingInterrupted)
     note : called with other messages (resuming, selection metric)
+    ranks : the processes of a data-parallel run (``uplift.distributed.Ranks.from_env``
+        under torchrun): each trains on its share of every step's windows; rank 0 alone
+        writes files, logs and shows progress
 
     Returns
     -------
     list of dict, the history: one row per epoch (validation scores in mm).
     """
     cfg = copy.deepcopy(cfg or TrainConfig())
-    t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note)
+    if not ranks.main:  # one voice: rank 0's
+        progress, log, tensorboard, note = False, None, False, None
+    t = setup(corpus_dir, out_dir, cfg, init=init, resume=resume, note=note, ranks=ranks)
     t.out.mkdir(parents=True, exist_ok=True)
     if note is not None:
         for line in start_lines(t, corpus_dir):
@@ -377,19 +399,22 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
             note(f"baselines on the validation centres: the mean training pose "
                  f"{base['mean_pose_mpjpe_mm']:.1f} mm, the zero pose "
                  f"{base['zero_pose_mpjpe_mm']:.1f} mm (MPJPE)")
-    config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
-    write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))
+    if ranks.main:
+        config_text = yaml.safe_dump(config_to_mapping(cfg), sort_keys=False)
+        write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))
     writer = _tensorboard(t.out) if tensorboard else None
     try:
-        run_steps(t, step_loader(t), progress=progress, log=log, writer=writer,
-                  on_step=on_step)
+        run_steps(t, step_loader(t), module=ranks.wrap(t.model, t.device),
+                  progress=progress, log=log, writer=writer, on_step=on_step)
     except TrainingInterrupted:
-        write_learning_curve(t, note)
+        if ranks.main:
+            write_learning_curve(t, note)
         raise
     finally:
         if writer is not None:
             writer.close()
-    write_learning_curve(t, note)
+    if ranks.main:
+        write_learning_curve(t, note)
     return t.run.history
 
 

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from mocap_pipeline.errors import ConfigError
@@ -26,8 +27,10 @@ from .checkpoint import (
     load_checkpoint,
     read_resumable,
     restore,
+    set_rng_state,
 )
 from .data import StreamBatches, WindowStream
+from .distributed import SINGLE, Ranks
 from .evaluate import JointInfo, ValidationSet, corpus_sequences
 from .fresh_validation import FreshValidationSet
 from .model import UpliftUpsample, num_parameters
@@ -64,7 +67,8 @@ class Training:
     amp_dtype: the autocast dtype (None: float32). batches: item k is the batch of step
     k. joints: the corpus's joint set. val: the validation windows (None: no validation
     split). best_metric: the score ``best.pt`` is selected by (on ``cfg.val_split``). run:
-    step, history, best, the epoch's sums.
+    step, history, best, the epoch's sums. ranks: the processes of a data-parallel run
+    (``SINGLE`` in one process); ``batches`` then builds this rank's share of a step.
     """
 
     cfg: TrainConfig
@@ -80,11 +84,12 @@ class Training:
     val: ValidationSet | None
     best_metric: str
     run: RunState = field(default_factory=RunState)
+    ranks: Ranks = SINGLE
 
 
 def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
           init: str | Path | None = None, resume: bool = False,
-          note: Callable[[str], None] | None = None) -> Training:
+          note: Callable[[str], None] | None = None, ranks: Ranks = SINGLE) -> Training:
     """A run ready for its first (or, with `resume`, its next) step; writes nothing. With
     fresh views (``cfg.views``) `note` is told the view rule and depth range, and the run
     state counts the drawn views (``RunState.views``).
@@ -97,16 +102,19 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     init : checkpoint whose weights start the run (fine-tuning), or None
     resume : continue from ``out_dir/checkpoint.pt`` (its config must match)
     note : called with messages (resuming, selection metric)
+    ranks : Ranks of a data-parallel run (``uplift.distributed``): this rank's device
+        and share of every step; the windows a step loads must divide among them
     """
     cfg.check()
+    ranks.check_share(cfg.loaded_per_step)
     out = Path(out_dir)
-    device = resolve_device(cfg.device)
+    device = ranks.device(cfg.device) if ranks.parallel else resolve_device(cfg.device)
     tell = note or (lambda _: None)
     saved = _resumable(out, cfg, resume)
     torch.manual_seed(cfg.seed)
     spec = cfg.spec()
     corpus = _training_corpus(corpus_dir, cfg)
-    batches = step_batches(corpus, cfg, view_device(cfg, device))
+    batches = step_batches(corpus, cfg, view_device(cfg, device), ranks)
     joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
     if val is not None:
@@ -120,10 +128,12 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     amp_dtype = _autocast_dtype(device, cfg)
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
-                 best_metric)
+                 best_metric, ranks=ranks)
     if saved is not None:
         t.run = restore(saved, model, ema, opt, scaler, str(out / "checkpoint.pt"))
         tell(f"resuming after step {t.run.step}")
+    if ranks.parallel:
+        _rank_rng(t, saved, tell)
     views = batches.dataset.views
     if views is not None:
         if t.run.views is None:
@@ -214,8 +224,28 @@ def _training_corpus(corpus_dir: str | Path, cfg: TrainConfig) -> Corpus:
     return corpus
 
 
+def _rank_rng(t: Training, saved: dict | None, tell: Callable[[str], None]) -> None:
+    """Each rank its own torch RNG (drop path draws per sample): rank 0 keeps the run's
+    seed, as one process; on resume each rank takes its saved state, and a resume on
+    another number of ranks draws ranks > 0 anew from (seed, rank, step)."""
+    states = (saved or {}).get("train_state", {}).get("rank_rng")
+    same = isinstance(states, list) and len(states) == t.ranks.world
+    if saved is not None and not same:
+        tell(f"the checkpoint was written by {len(states) if isinstance(states, list) else 1} "
+             f"process(es), this run has {t.ranks.world}: ranks > 0 draw drop path anew "
+             "(the data order and the global batch of every step are unchanged)")
+    if t.ranks.rank == 0:
+        return
+    if saved is not None and same:
+        set_rng_state(states[t.ranks.rank])
+        return
+    seed = np.random.SeedSequence([t.cfg.seed, t.ranks.rank, t.run.step])
+    torch.manual_seed(int(seed.generate_state(1, np.uint64)[0] >> 1))
+
+
 def step_batches(corpus: Corpus, cfg: TrainConfig,
-                 views_on: torch.device | str = "cpu") -> StreamBatches:
+                 views_on: torch.device | str = "cpu", ranks: Ranks = SINGLE
+                 ) -> StreamBatches:
     """The batch of every step in the authors' order (``uplift.data``).
 
     Parameters
@@ -224,13 +254,15 @@ def step_batches(corpus: Corpus, cfg: TrainConfig,
     cfg : TrainConfig (window spec, centre stride, batch size, flips, shuffle, seed,
         phase_draw, views)
     views_on : device fresh views are computed on (``view_device``)
+    ranks : Ranks; this rank's share of every step (``WindowStream``)
     """
     windows = PoseWindows(corpus, cfg.spec(), train=True, centre_stride=cfg.centre_stride,
                           seed=cfg.seed, views=cfg.views, view_rule=cfg.view_rule,
                           view_root_depth_m=tuple(cfg.view_root_depth_m) or None,
                           view_device=views_on)
     stream = WindowStream(windows, cfg.loaded_per_step, cfg.flip and not cfg.in_batch_flip,
-                          cfg.shuffle, cfg.shards_at_once, cfg.seed)
+                          cfg.shuffle, cfg.shards_at_once, cfg.seed, rank=ranks.rank,
+                          world=ranks.world)
     return StreamBatches(windows, stream, cfg.flip and cfg.in_batch_flip, corpus.flip_perm,
                          cfg.phase_draw)
 

@@ -53,6 +53,7 @@ import torch
 
 from mocap_pipeline import synthetic
 from mocap_pipeline.cli import main as pipeline_cli
+from mocap_pipeline.cli.h36m_demo import ARCHIVE_KINDS, world_motions
 from mocap_pipeline.config import load_config
 from mocap_pipeline.loader import Corpus
 from mocap_pipeline.runner import run
@@ -69,7 +70,6 @@ SUBJECTS = h36m.TRAIN_SUBJECTS + h36m.TEST_SUBJECTS
 #: target kinds (write_archive's cycle of 8; runs and long walks leave the stage) -> action
 TARGET_ACTIONS = {"walk": "Walking", "turn": "Turning", "arm_swing": "ArmSwing",
                   "squat": "Squat", "jump": "Jumping", "stand": "Standing"}
-ARCHIVE_KINDS = 8
 EPOCH_STEPS = 100
 FRAMES, S_IN = 61, (5, 10, 20)
 
@@ -116,18 +116,8 @@ def target_motions(root: Path, seconds: float) -> dict[str, dict[str, np.ndarray
     TARGET_ACTIONS dropped."""
     arch = synthetic.write_archive(root / "tgt_amass", ARCHIVE_KINDS * len(SUBJECTS), seconds,
                                    seed=18)
-    world = Corpus(shipped_corpus("amass_h36m_world", root, arch, root / "tgt_world"),
-                   None, world=True)
-    out: dict[str, dict[str, np.ndarray]] = {s: {} for s in SUBJECTS}
-    for si, shard in enumerate(world.shards):
-        arrays = world.shard_arrays(si)
-        for clip, rel in zip(shard.clip_ids.tolist(), shard.sources.tolist(), strict=True):
-            index, kind = Path(rel).name.split("_poses")[0].split("_", 1)
-            if kind in TARGET_ACTIONS:
-                lo, hi = arrays["offsets"][clip], arrays["offsets"][clip + 1]
-                subject = SUBJECTS[int(index) // ARCHIVE_KINDS]
-                out[subject][TARGET_ACTIONS[kind]] = arrays["joints_3d_world"][lo:hi]
-    return out
+    world = shipped_corpus("amass_h36m_world", root, arch, root / "tgt_world")
+    return world_motions(world, SUBJECTS, TARGET_ACTIONS)
 
 
 def videopose3d_files(motions: dict, folder: Path, keep: tuple[str, ...], seed: int = 5

@@ -38,7 +38,7 @@ def h36m_demo(out: Path, fmt: str, options: RunOptions) -> tuple[dict, Path]:
                       body_models=str(out / "models"), output=str(out / "h36m_world"),
                       regressor="h36m17")
     run(cfg, RunOptions(workers=options.workers, overwrite=True, progress=options.progress))
-    files = write_prepared(_motions(Path(cfg.output), subjects), out / "h36m_prepared",
+    files = write_prepared(world_motions(Path(cfg.output), subjects), out / "h36m_prepared",
                            min_frames=61)
     print(f"synthetic Human3.6M prepared files (NOT Human3.6M): {files.data_3d}, "
           f"{files.data_2d} (2D detector-like noise: mean {files.stats['mean_px']:.1f} px, "
@@ -47,9 +47,19 @@ def h36m_demo(out: Path, fmt: str, options: RunOptions) -> tuple[dict, Path]:
     return write_h36m_corpus(files.data_3d, corpus, files.data_2d, fmt), corpus
 
 
-def _motions(world: Path, subjects: tuple[str, ...]) -> dict[str, dict[str, np.ndarray]]:
-    """{subject: {action: (T, 17, 3) world joints}} of the world corpus of write_archive's
-    sequences (``<i>_<kind>_poses.npz``: subject i // 8)."""
+def world_motions(world: Path, subjects: tuple[str, ...] | list[str],
+                  actions: dict[str, str] | None = None) -> dict[str, dict[str, np.ndarray]]:
+    """{subject: {action: (T, J, 3) world joints, m}} of a world corpus of
+    ``synthetic.write_archive``'s sequences (``<i>_<kind>_poses.npz``: subject i //
+    ARCHIVE_KINDS).
+
+    Parameters
+    ----------
+    world : Path, the world corpus folder
+    subjects : the subject names, in archive order
+    actions : {kind: action name}: only those kinds (None: every kind, title-cased:
+        ``arm_swing`` -> ``ArmSwing``)
+    """
     from ..loader import Corpus
 
     corpus = Corpus(world, None, world=True)
@@ -58,8 +68,11 @@ def _motions(world: Path, subjects: tuple[str, ...]) -> dict[str, dict[str, np.n
         arrays = corpus.shard_arrays(si)
         for clip, rel in zip(shard.clip_ids.tolist(), shard.sources.tolist(), strict=True):
             index, kind = Path(rel).name.split("_poses")[0].split("_", 1)
+            if actions is not None and kind not in actions:
+                continue
+            action = actions[kind] if actions is not None else \
+                "".join(word.title() for word in kind.split("_"))
             lo, hi = arrays["offsets"][clip], arrays["offsets"][clip + 1]
-            action = "".join(word.title() for word in kind.split("_"))   # ArmSwing
             out[subjects[int(index) // ARCHIVE_KINDS]][action] = \
                 arrays["joints_3d_world"][lo:hi]
     return out

@@ -79,8 +79,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from .h36m_demo import h36m_demo
 
         h36m_failed = _report_target(*h36m_demo(out, fmt, options)) != EXIT_OK
-    print("this corpus was made with SYNTHETIC body models (not SMPL): for trying the tool "
-          "only. For real AMASS, use the real SMPL-H / SMPL-X downloads, e.g. "
+    print("for real AMASS (the note above: these are synthetic), use the real SMPL-H / "
+          "SMPL-X downloads, e.g. "
           "`mocap-pipeline run pipelines/amass_h36m.yaml --input AMASS_ROOT --body-models "
           "MODELS_DIR --regressor J_regressor_h36m.npy --output DIR` (README: Real data)")
     return code if not problems and not h36m_failed else EXIT_FAILED

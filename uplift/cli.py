@@ -34,6 +34,7 @@ from pathlib import Path
 
 from mocap_pipeline.errors import PipelineError, SyntheticDataWarning
 
+from .cli_experiments import adaptive_args, adaptive_settings, experiment_args, experiments_of
 from .recipe import RECIPES, apply_overrides, config_from_mapping, config_to_mapping, load_recipe
 
 #: shortcut flag -> config key
@@ -110,6 +111,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="report path without suffix, or a folder "
                    "(a trailing / or an existing folder: eval_<split> in it); default: "
                    "eval_<split> next to the checkpoint. Writes .json, .md, .png, .html")
+    experiment_args(e)
     r = sub.add_parser("predict", help="3D poses from a 2D keypoint file or a corpus")
     r.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     r.add_argument("--input", required=True, help="VideoPose3D-style .npz or corpus folder")
@@ -130,6 +132,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
     r.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
                    "cuda:N")
+    adaptive_args(r, several=False)
     return ap
 
 
@@ -236,7 +239,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         load_checkpoint,
         weights_file,
     )
-    from .evaluate import corpus_sequences, evaluate_sequences
+    from .evaluate import corpus_sequences
+    from .experiments import evaluate_with_experiments
     from .report import write_report
     from .training import resolve_device
 
@@ -250,6 +254,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     model = load_checkpoint(weights.path, str(device))
     cfg = checkpoint_config(weights.path)
     spec, strides = _spec(model, cfg, args.in_strides)
+    experiments = experiments_of(args, cfg.in_strides)   # bad options before the corpus
     seqs, joints = corpus_sequences(args.corpus, args.split)
     if not seqs:
         raise PipelineError(f"{args.corpus}: no clips in split {args.split!r}")
@@ -258,9 +263,10 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise PipelineError(f"{weights.path}: trained on joints {trained.names}; the corpus "
                             f"has {joints.names}")
     annot3 = _corpus_config(args.corpus).get("annot3", "annot3")
-    report = evaluate_sequences(model, seqs, spec, strides, joints, args.protocol,
-                                not args.no_flip, args.model_fps, args.batch_size, device,
-                                annot3=annot3)
+    report = evaluate_with_experiments(
+        model, seqs, spec, strides, joints, experiments, protocol=args.protocol,
+        flip_average=not args.no_flip, model_fps=args.model_fps, batch_size=args.batch_size,
+        device=device, annot3=annot3)
     report.update(checkpoint=str(weights.path), weights=weights.describe(),
                   corpus=str(args.corpus), split=args.split)
     notice = _note_synthetic(args.corpus)
@@ -333,10 +339,12 @@ def _predict(args: argparse.Namespace) -> int:
     s_in = args.in_stride or (cfg.eval_stride if cfg and cfg.eval_stride else None) or \
         (min(cfg.in_strides) if cfg else None)
     spec, _ = _spec(model, cfg, [s_in])
+    adaptive = adaptive_settings(args, cfg.in_strides)[0] if args.adaptive else None
     summary = predict_file(model, args.input, args.output, spec, s_in,
                            checkpoint_joints(path), args.split, not args.no_flip,
                            args.width, args.height, args.batch_size, device,
-                           preview=args.preview, preview_sequence=args.preview_sequence)
+                           preview=args.preview, preview_sequence=args.preview_sequence,
+                           adaptive=adaptive)
     print(json.dumps(summary))
     _note_synthetic(args.input)
     return 0

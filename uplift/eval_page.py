@@ -12,6 +12,7 @@ from urllib.parse import quote
 
 from mocap_pipeline.files import write_atomic
 
+from .experiment_figures import write_experiment_figures
 from .figures import write_evaluation_figure
 
 _CSS = """
@@ -62,8 +63,10 @@ def markdown_to_html(text: str) -> str:
 
 def write_evaluation_page(report: dict[str, Any], markdown: str, out: str | Path,
                           title: str = "Evaluation") -> tuple[Path, Path]:
-    """Write ``<out>.png`` and ``<out>.html`` (`out` without suffix, as ``write_report``);
-    returns both paths. Raises VizMissing without matplotlib.
+    """Write ``<out>.png`` and ``<out>.html`` (`out` without suffix, as ``write_report``),
+    and the figures of the report's experiment entries (``<out>_adaptive.png`` ...:
+    ``uplift.experiment_figures``); returns the first two paths. Raises VizMissing
+    without matplotlib.
 
     Parameters
     ----------
@@ -79,6 +82,9 @@ def write_evaluation_page(report: dict[str, Any], markdown: str, out: str | Path
             f'alt="scores per s_in and per action"><figcaption>{html.escape(title)}: '
             "scores per key-frame stride s_in, all frames against key-frames only, and per "
             "action or sequence (mm, lower is better)</figcaption></figure>\n"
+            + "".join(f'<figure><img src="{quote(p.name)}" alt="{html.escape(c)}">'
+                      f"<figcaption>{html.escape(c)}</figcaption></figure>\n"
+                      for p, c in write_experiment_figures(report, out))
             + markdown_to_html(markdown))
     text = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n<body>\n"

@@ -162,17 +162,21 @@ def detect_protocol(seqs: Sequence[EvalSequence]) -> str:
 
 
 def window_inputs(seq: EvalSequence, centres: np.ndarray, in_strides: np.ndarray | int,
-                  spec: WindowSpec, align: str = "global") -> tuple[np.ndarray, np.ndarray]:
+                  spec: WindowSpec, align: str = "global",
+                  keyframes: KeyframeRule | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Model inputs of the windows centred on `centres` (K,) of `seq`: pose_2d
     (K, M, J, 2) float32 (zero at non-key-frames) and keyframe_mask (K, M) bool.
     align "global": key-frames where ``frame_start + frame`` is a multiple of s_in;
-    "centre": where ``frame - centre`` is. Grid frames outside the clip repeat the first
+    "centre": where ``frame - centre`` is; `keyframes`, when given, decides instead
+    (``uplift.adaptive``'s mixed strides). Grid frames outside the clip repeat the first
     / last grid frame inside it."""
     centres = np.asarray(centres, dtype=np.int64)
     s_in = np.broadcast_to(np.asarray(in_strides, dtype=np.int64), centres.shape)
     grid = centres[:, None] + spec.offsets()[None]
     frames = grid_frames(centres, len(seq), spec)      # the training windows' edge rule
-    if align == "global":
+    if keyframes is not None:
+        mask = keyframes(grid)
+    elif align == "global":
         mask = (grid + seq.frame_start) % s_in[:, None] == 0
     elif align == "centre":
         mask = (grid - centres[:, None]) % s_in[:, None] == 0
@@ -201,12 +205,17 @@ def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Ten
     return (centre + mirror_points(mirrored, perm)) / 2
 
 
+#: the key-frames of grid frames: (K, M) clip frame indices (also outside) -> (K, M) bool
+KeyframeRule = Callable[[np.ndarray], np.ndarray]
+
+
 @dataclass
 class _Job:
     seq: int                 # index into the sequence list
     centres: np.ndarray      # (K,)
     in_strides: np.ndarray   # (K,)
     align: str
+    keyframes: KeyframeRule | None = None   # replaces the s_in rule when given
 
 
 def _batches(seqs: Sequence[EvalSequence], jobs: Sequence[_Job], spec: WindowSpec,
@@ -216,7 +225,8 @@ def _batches(seqs: Sequence[EvalSequence], jobs: Sequence[_Job], spec: WindowSpe
     for job in jobs:
         for a in range(0, len(job.centres), batch_size):
             p2, m = window_inputs(seqs[job.seq], job.centres[a:a + batch_size],
-                                  job.in_strides[a:a + batch_size], spec, job.align)
+                                  job.in_strides[a:a + batch_size], spec, job.align,
+                                  job.keyframes)
             pend2.append(p2)
             pendm.append(m)
             count += len(p2)
@@ -264,12 +274,13 @@ def interpolate_frames(known: np.ndarray, values: np.ndarray, num_frames: int) -
 
 
 def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
-                  model_fps: float | None = None
+                  model_fps: float | None = None, *, centres: str = "grid"
                   ) -> tuple[list[EvalSequence], list[_Job], list[np.ndarray]]:
     """The test windows of every clip at key-frame stride `s_in`: (the clips as the model
     sees them (sampled down to `model_fps` when given and lower), one job per clip
     (centres at multiples of s_out, global key-frames), the full-rate frame index of each
-    model-rate frame)."""
+    model-rate frame). centres "keys": a centre at every key-frame instead (the s_out =
+    s_in interpolation baseline; a clip without key-frame gets one centre, frame 0)."""
     model_seqs, jobs, times = [], [], []
     for i, seq in enumerate(seqs):
         factor = 1 if model_fps is None else max(1, round(seq.fps / model_fps))
@@ -281,9 +292,11 @@ def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
                                seq.fps / factor)
         else:
             keep, sub = np.arange(len(seq)), seq
-        centres = np.arange(0, len(sub), spec.out_stride)
+        at = np.nonzero((np.arange(len(sub)) + sub.frame_start) % s_in == 0)[0] \
+            if centres == "keys" else np.arange(0, len(sub), spec.out_stride)
+        at = at if len(at) else np.zeros(1, dtype=np.int64)
         model_seqs.append(sub)
-        jobs.append(_Job(i, centres, np.full(len(centres), s_in), "global"))
+        jobs.append(_Job(i, at, np.full(len(at), s_in), "global"))
         times.append(keep)
     return model_seqs, jobs, times
 
@@ -291,12 +304,18 @@ def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
 def full_rate_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence],
                           spec: WindowSpec, s_in: int, flip_perm: Sequence[int],
                           flip_average: bool = True, model_fps: float | None = None,
-                          batch_size: int = 512, device: str | torch.device = "cpu"
+                          batch_size: int = 512, device: str | torch.device = "cpu", *,
+                          centres: str = "grid",
+                          keyframes: Sequence[KeyframeRule] | None = None
                           ) -> list[np.ndarray]:
     """(T, J, 3) prediction of every frame of every clip (metres, camera frame; the
-    root where the model puts it: near zero, not exactly)."""
-    model_seqs, jobs, times = sequence_jobs(seqs, spec, s_in, model_fps)
-    jobs = [_Job(k, j.centres, j.in_strides, j.align) for k, j in enumerate(jobs)]
+    root where the model puts it: near zero, not exactly). centres: see
+    ``sequence_jobs``; keyframes: one rule per clip (on the model's clock) instead of the
+    s_in rule."""
+    model_seqs, jobs, times = sequence_jobs(seqs, spec, s_in, model_fps, centres=centres)
+    rules = list(keyframes) if keyframes is not None else [None] * len(jobs)
+    jobs = [_Job(k, j.centres, j.in_strides, j.align, rule)
+            for k, (j, rule) in enumerate(zip(jobs, rules, strict=True))]
     preds = predict_jobs(model, model_seqs, jobs, spec, flip_perm, flip_average, batch_size,
                          device)
     out = []
@@ -345,10 +364,14 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
                        in_strides: Sequence[int], joints: JointInfo, protocol: str = "auto",
                        flip_average: bool = True, model_fps: float | None = None,
                        batch_size: int = 512, device: str | torch.device = "cpu",
-                       annot3: str = "annot3") -> dict[str, Any]:
+                       annot3: str = "annot3", *,
+                       on_predictions: Callable[[int, list[np.ndarray]], None] | None = None
+                       ) -> dict[str, Any]:
     """The test protocol for each s_in in `in_strides` (see the module docstring). 3dhp
     defaults to ``model_fps`` 25 Hz; the others use the clips' rate. annot3: which 3DHP
-    array the corpus's 3D came from (its manifest's ``config.annot3``), for the report."""
+    array the corpus's 3D came from (its manifest's ``config.annot3``), for the report.
+    on_predictions: called with each s_in and its full-rate predictions (one (T, J, 3)
+    array per clip), e.g. by ``uplift.experiments``."""
     protocol = detect_protocol(seqs) if protocol == "auto" else protocol
     if protocol not in PROTOCOLS[1:]:
         raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
@@ -359,6 +382,8 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
         preds = full_rate_predictions(model, seqs, spec, int(s_in), joints.flip_perm,
                                       flip_average, model_fps, batch_size, device)
         results.append(score_predictions(seqs, preds, int(s_in), joints, protocol))
+        if on_predictions is not None:
+            on_predictions(int(s_in), preds)
     report = {"protocol": protocol, "frames": spec.frames, "out_stride": spec.out_stride,
               "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
               "units": "mm (PCK / AUC: percent), root-relative poses", "results": results}

@@ -35,6 +35,7 @@ from mocap_pipeline.loader import WindowSpec
 from mocap_pipeline.shards import synthetic_notice
 from mocap_pipeline.sources.h36m import read_npz_object
 
+from .adaptive import AdaptiveSetting, adaptive_predictions, schedule_summary
 from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
 from .model import UpliftUpsample
 from .prediction_preview import chosen_sequence, preview_prediction
@@ -162,10 +163,14 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                  flip_average: bool = True, width: float | None = None,
                  height: float | None = None, batch_size: int = 512,
                  device: str | torch.device = "cpu", *, preview: str | Path | None = None,
-                 preview_sequence: str | None = None) -> dict[str, Any]:
+                 preview_sequence: str | None = None,
+                 adaptive: AdaptiveSetting | None = None) -> dict[str, Any]:
     """Predict every sequence of a keypoint file or corpus folder `source`; write
     `output` (.npz); returns a summary (sequences, frames, and ``preview``: the path of
-    the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``)."""
+    the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``).
+    With `adaptive` the key-frames follow the adaptive input stride (``uplift.adaptive``;
+    `s_in` unused): the metadata's ``adaptive`` holds the setting, the share of 2D poses
+    read and each sequence's stride timeline."""
     source = Path(source)
     if source.is_dir():
         seqs, _ = corpus_sequences(source, split)
@@ -177,15 +182,25 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     flat = [s for acts in grouped.values() for views in acts.values() for s in views]
     shown = None if preview is None else chosen_sequence(flat, preview, preview_sequence,
                                                          str(source))
-    preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
-                                  None, batch_size, device)
+    extra: dict[str, Any] = {}
+    if adaptive is None:
+        preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
+                                      None, batch_size, device)
+    else:
+        got = adaptive_predictions(model, flat, spec, adaptive, joints,
+                                   flip_average=flip_average, batch_size=batch_size,
+                                   device=device)
+        preds, s_in = got.predictions, adaptive.long_stride
+        extra["adaptive"] = {**adaptive.to_dict(), "share_read_pct": 100 * got.share_read,
+                             "sequences": schedule_summary([s.name for s in flat],
+                                                           got.schedules)}
     it = iter(root_relative(p, joints.root) for p in preds)
     positions = {subject: {action: [next(it) for _ in views]
                            for action, views in acts.items()}
                  for subject, acts in grouped.items()}
     meta = {"s_in": int(s_in), "out_stride": spec.out_stride, "frames": spec.frames,
             "joint_names": list(joints.names), "units": "metres, root-relative, camera frame",
-            "source": str(source), "clip_ids": [s.name for s in flat]}
+            "source": str(source), "clip_ids": [s.name for s in flat], **extra}
     notice = synthetic_notice(source) if source.is_dir() else None
     if notice:
         meta["notice"] = notice
@@ -199,6 +214,9 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     write_atomic(output, write)
     summary = {"sequences": len(flat), "frames": int(sum(len(s) for s in flat)),
                "output": str(output)}
+    if adaptive is not None:
+        summary["adaptive"] = adaptive.label
+        summary["share_read_pct"] = round(extra["adaptive"]["share_read_pct"], 2)
     if shown is not None:
         summary["preview_sequence"] = flat[shown].name
         summary["preview"] = str(preview_prediction(flat[shown], preds[shown], preview,

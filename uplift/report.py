@@ -10,6 +10,7 @@ from typing import Any
 from mocap_pipeline.files import write_atomic
 
 from .eval_tables import action_stride_lines
+from .experiment_tables import experiment_lines
 
 _POSE_METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm")
 #: the 15 Human3.6M actions in the paper's column order
@@ -31,7 +32,8 @@ def _triple(block: dict, prefix: str = "") -> str:
 def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
     """The paper's tables: Human3.6M per action (Table 1: MPJPE and P-MPJPE over the 15
     actions and their average) for each s_in and key-frames vs all frames (Table 3);
-    MPI-INF-3DHP PCK / AUC / MPJPE (Table 2) and per sequence; other corpora frame-wise."""
+    MPI-INF-3DHP PCK / AUC / MPJPE (Table 2) and per sequence; other corpora frame-wise;
+    then the experiment entries the report holds (``uplift.experiment_tables``)."""
     lines = [f"# {title}", ""]
     meta = {k: report.get(k) for k in ("checkpoint", "corpus", "split", "protocol", "frames",
                                        "out_stride", "flip_average", "model_fps", "clips")}
@@ -56,7 +58,7 @@ def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
                              f"{_fmt(v['mpjpe_mm'])} |")
         lines += ["", "PCK / AUC joints: " + ", ".join(report["results"][0]["pck_joints"])
                   if report["results"] else ""]
-        return "\n".join(lines) + "\n"
+        return "\n".join(lines + experiment_lines(report)) + "\n"
     aw = "aw_" if protocol == "h36m" else ""
     label = "action-wise (AW)" if aw else "frame-wise"
     lines += [f"MPJPE / N-MPJPE / P-MPJPE (mm), {label}:", "",
@@ -81,7 +83,7 @@ def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
                 if other:
                     lines.append(f"\nnot Human3.6M action names (in Avg): {', '.join(other)}")
         lines += action_stride_lines(report)
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + experiment_lines(report)) + "\n"
 
 
 def write_report(report: dict[str, Any], out: str | Path, title: str = "Evaluation"

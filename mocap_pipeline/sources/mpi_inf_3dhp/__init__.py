@@ -9,6 +9,7 @@ from .test_set import (
     SEQUENCES,
     clips_of_test_sequence,
     clips_of_test_set,
+    read_test_activities,
     read_test_sequence,
     sequence_camera,
     sequences_of_test_set,
@@ -32,7 +33,8 @@ __all__ = [
     "SEQUENCE_INFO", "TRAINING_CAMERAS", "TRAIN_FPS", "Y_UP_TO_Z_UP", "clips_of_test_sequence",
     "clips_of_test_set",
     "find_sequences", "parse_cameras", "read_3dhp_calibration", "read_annot_mat",
-    "read_test_sequence", "require_scipy", "resampled_runs", "sequence_camera",
+    "read_test_activities", "read_test_sequence", "require_scipy", "resampled_runs",
+    "sequence_camera",
     "sequences_of_test_set", "training_rig",
     "training_sequence_clips", "valid_runs",
 ]

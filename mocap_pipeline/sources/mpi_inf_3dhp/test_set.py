@@ -75,6 +75,22 @@ def read_test_sequence(path: str | Path, annot3: str = "annot3") -> dict[str, np
     return {"joints_3d_camera_m": j3d, "joints_2d_px": j2d, "valid": valid}
 
 
+def read_test_activities(path: str | Path) -> np.ndarray:
+    """(T,) int64 ``activity_annotation`` of a test sequence's ``annot_data.mat``: each
+    frame's activity, 1-7 (the dataset's evaluation scripts name them; their activity-wise
+    tables use them); BadInput when the file or the key is missing."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            if "activity_annotation" not in f:
+                raise BadInput(f"{path}: no activity_annotation (not an annot_data.mat of "
+                               "the MPI-INF-3DHP test set, or an edited copy)")
+            labels = np.asarray(f["activity_annotation"][()], dtype=np.float64).reshape(-1)
+    except OSError as exc:
+        raise BadInput(f"{path}: not a MATLAB v7.3 / HDF5 file ({exc})") from None
+    return np.rint(labels).astype(np.int64)
+
+
 def sequence_camera(sequence: str) -> Camera:
     """The published camera of a test sequence, in its own frame (R = I, t = 0)."""
     rig = load_rig("mpi_inf_3dhp")

@@ -15,8 +15,8 @@ import torch
 
 from mocap_pipeline.loader import WindowSpec
 from tests.test_uplift_eval import MPI_NAMES, Stub, hand_errors, make_seq
-from uplift.adaptive import AdaptiveSetting, switch_modes
-from uplift.evaluate import JointInfo
+from uplift.adaptive import AdaptiveSetting, long_stride_velocities, switch_modes
+from uplift.evaluate import JointInfo, sequence_jobs
 from uplift.experiments import Experiments, evaluate_with_experiments
 from uplift.speed import pose_velocity
 
@@ -140,11 +140,12 @@ def test_adaptive_evaluation_equals_a_hand_written_loop():
     read counted frame by frame."""
     rng = np.random.default_rng(1)
     spec = WindowSpec(17, 2, (2, 4, 8))
+    # clip starts off the strides: key-frames follow the global frame index
     seqs = [make_seq(rng, 41, 4, "Walking", subset="AMASS"),
             make_seq(rng, 36, 4, "Running", frame_start=6, subset="AMASS"),
-            make_seq(rng, 30, 4, "Jumping", frame_start=4, subset="AMASS")]
+            make_seq(rng, 30, 4, "Jumping", frame_start=2, subset="AMASS")]
     model = Stub(spec.tokens, 4)
-    long_, short = 8, 2
+    long_, short = 8, 4
     velocities, fixed = [], []
     for seq in seqs:
         fixed.append(grid_predictions(model, seq, spec, fixed_key(seq, long_), PERM4))
@@ -152,7 +153,7 @@ def test_adaptive_evaluation_equals_a_hand_written_loop():
     # a threshold inside the range of the estimates' velocities, so the clips switch
     threshold = float(np.nanquantile(np.concatenate(velocities), 0.6))
     setting = AdaptiveSetting(threshold, 3, long_, short)
-    report = evaluate_with_experiments(model, seqs, spec, [2, 8], JOINTS4,
+    report = evaluate_with_experiments(model, seqs, spec, [4, 8], JOINTS4,
                                        Experiments(adaptive=(setting,)), batch_size=5)
     errors, read, switches = [], 0, 0
     for seq, v in zip(seqs, velocities, strict=True):
@@ -172,8 +173,8 @@ def test_adaptive_evaluation_equals_a_hand_written_loop():
         100 * read / sum(len(s) for s in seqs))
     counts = {r["s_in"]: r["frames_read"] for r in report["adaptive"]["fixed"]}
     assert counts == {s: sum(sum((f + q.frame_start) % s == 0 for f in range(len(q)))
-                             for q in seqs) for s in (2, 8)}
-    assert counts[8] < read < counts[2]
+                             for q in seqs) for s in (4, 8)}
+    assert counts[8] < read < counts[4]
     timeline = report["adaptive"]["timelines"][0]
     assert sum(b - a for a, b, s in timeline["runs"] if s == short) > 0
     assert len(report["adaptive"]["timelines"]) == 3
@@ -187,18 +188,18 @@ def test_interpolation_baseline_and_speed_bins_equal_hand_written_loops():
     the velocity of the ground truth per frame, equal intervals, MPJPE per interval of
     every series, the CDF."""
     rng = np.random.default_rng(2)
-    spec = WindowSpec(9, 2, (2, 4))
-    seqs = [make_seq(rng, 23, 4, "Walking 1"), make_seq(rng, 18, 4, "Eating", frame_start=4),
-            make_seq(rng, 1, 4, "Posing", frame_start=1)]      # no key-frame at all
+    spec = WindowSpec(9, 2, (4, 8))
+    seqs = [make_seq(rng, 23, 4, "Walking 1"), make_seq(rng, 18, 4, "Eating", frame_start=2),
+            make_seq(rng, 5, 4, "Posing", frame_start=2)]      # no key-frame at s_in 8
     for seq in seqs:   # smooth ground truth: velocities spread over a few intervals
         steps = rng.normal(0, 0.004, seq.pose_3d.shape) * rng.uniform(0.2, 2, (len(seq), 1, 1))
         seq.pose_3d = (seq.pose_3d[:1] + np.cumsum(steps, axis=0)).astype(np.float32)
     model = Stub(spec.tokens, 4)
-    report = evaluate_with_experiments(model, seqs, spec, [2, 4], JOINTS4,
+    report = evaluate_with_experiments(model, seqs, spec, [4, 8], JOINTS4,
                                        Experiments(interpolate=True, speed_bin_width_m_s=0.05),
                                        batch_size=4)
     series = {}
-    for r, s_in in zip(report["interpolate"]["results"], (2, 4), strict=True):
+    for r, s_in in zip(report["interpolate"]["results"], (4, 8), strict=True):
         err, key, act, own = [], [], [], []
         for seq in seqs:
             keys = [t for t in range(len(seq)) if (t + seq.frame_start) % s_in == 0] or [0]
@@ -220,7 +221,7 @@ def test_interpolation_baseline_and_speed_bins_equal_hand_written_loops():
         assert r["key_frames"]["mpjpe_mm"] == pytest.approx(mine["key_frames"]["mpjpe_mm"])
         series[f"s_in {s_in}"], series[f"s_in {s_in}, interpolated"] = own, err
     assert report["interpolate"]["results"][1]["all_frames"]["mpjpe_mm"] != pytest.approx(
-        next(x for x in report["results"] if x["s_in"] == 4)["all_frames"]["mpjpe_mm"])
+        next(x for x in report["results"] if x["s_in"] == 8)["all_frames"]["mpjpe_mm"])
     velocity = [v for seq in seqs for v in velocity_by_hand(seq.pose_3d.astype(np.float64),
                                                             0, seq.fps)]
     speed = report["speed"]
@@ -258,6 +259,13 @@ def test_velocity_of_a_known_motion():
     assert math.isnan(v[0]) and v[1:] == pytest.approx([0.125] * 4)
     walked = poses + np.arange(5)[:, None, None] * [0.3, 0.0, 0.1]
     assert pose_velocity(walked, 0, 50.0)[1:] == pytest.approx([0.125] * 4)
+    # the switch sees the estimates on the model's clock: 50 Hz clips at 25 Hz, same speed
+    seq = make_seq(np.random.default_rng(9), 10, 4, "TS5", frame_start=1, fps=50.0)
+    model_seqs, _, times = sequence_jobs([seq], WindowSpec(9, 2, (2, 4)), 4, 25.0)
+    full = np.zeros((10, 4, 3))
+    full[:, 2, 0] = 0.01 * np.arange(10)
+    v = long_stride_velocities([full], times, model_seqs, 0)[0]
+    assert times[0].tolist() == [1, 3, 5, 7, 9] and v[1:] == pytest.approx([0.125] * 4)
 
 
 # ------------------------------------------------------------------ MPI-INF-3DHP breakdown

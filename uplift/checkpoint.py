@@ -318,7 +318,8 @@ class RunState:
 
 def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
                      model, ema, opt, scaler, run: RunState, stream: WindowStream, *,
-                     rank_rng: list[dict[str, Any]] | None = None) -> Path:
+                     rank_rng: list[dict[str, Any]] | None = None,
+                     extra: dict[str, Any] | None = None) -> Path:
     """Write ``out/checkpoint.pt`` (atomically): everything ``restore`` needs to continue
     the run, and the evaluated weights for ``load_checkpoint``; returns its path.
 
@@ -330,6 +331,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
     opt : the torch optimiser; scaler : torch.amp.GradScaler or None
     run : RunState after the last step; stream : the run's WindowStream (data order)
     rank_rng : the RNG state of every rank of a data-parallel run (rank 0's is ``rng``)
+    extra : further top-level entries (a refinement run's ``uplift.refine.refine_entries``)
     """
     state = {
         "format": CHECKPOINT_FORMAT,
@@ -350,6 +352,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
             "rank_rng": rank_rng,
         },
     }
+    state.update(extra or {})
     path = out / "checkpoint.pt"
     write_atomic(path, lambda tmp: torch.save(state, tmp))
     return path

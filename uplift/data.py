@@ -117,11 +117,13 @@ class StreamBatches(Dataset):
     """Map-style dataset whose item k is the whole batch of step k (for a DataLoader with
     ``batch_size=None``; workers then build whole batches). Items hold ``pose_2d``
     (B, M, J, 2), ``keyframe_mask`` (B, M), ``pose_3d`` (B, M, J, 3) root-relative metres,
-    and per row ``index`` (window), ``clip``, ``frame`` (centre), ``mirrored``, ``pass``;
-    with fresh views also ``view_unplaced`` and ``view_root_depth_m``. A mirrored row
-    mirrors the image of its window (stored views, in_view), or with the authors' rule
-    (``PoseWindows.mirrors_world``) is the world window mirrored, projected through the
-    camera of its pass (an in-batch mirror: the camera of the window it follows).
+    ``root_3d`` (B, M, 3) metres (mirrored with its row), ``camera`` (B, 6) px (the view's,
+    also for a mirrored row), and per row ``index`` (window), ``clip``, ``frame``
+    (centre), ``mirrored``, ``pass``; with fresh views also ``view_unplaced`` and
+    ``view_root_depth_m``. A mirrored row mirrors the image of its window (stored
+    views, in_view), or with the authors' rule (``PoseWindows.mirrors_world``) is the
+    world window mirrored, projected through the camera of its pass (an in-batch mirror:
+    the camera of the window it follows).
 
     phase_draw: "uniform" (the windows' own draws, seeded by seed, pass and window) or
     "authors" (``lockstep_draws``: the draws the authors' generators give the window at
@@ -154,15 +156,17 @@ class StreamBatches(Dataset):
             sel = batch["mirrored"].to(batch["pose_2d"].device)
             batch["pose_2d"][sel], batch["pose_3d"][sel] = mirror(
                 batch["pose_2d"][sel], batch["pose_3d"][sel], self.perm.to(sel.device))
+            batch["root_3d"][sel] = mirror_points(batch["root_3d"][sel])
         if self.in_batch_flip:
             perm = self.perm.to(batch["pose_2d"].device)
             f2, f3 = mirror(batch["pose_2d"], batch["pose_3d"], perm)
             batch = {"pose_2d": torch.cat([batch["pose_2d"], f2]),
                      "pose_3d": torch.cat([batch["pose_3d"], f3]),
+                     "root_3d": torch.cat([batch["root_3d"], mirror_points(batch["root_3d"])]),
                      "mirrored": torch.cat([batch["mirrored"], ~batch["mirrored"]]),
                      **{k: torch.cat([batch[k], batch[k]]) for k in
-                        ("keyframe_mask", "clip", "frame", "index", "pass", *_VIEW_KEYS)
-                        if k in batch}}
+                        ("keyframe_mask", "camera", "clip", "frame", "index", "pass",
+                         *_VIEW_KEYS) if k in batch}}
         return batch
 
     def _world_mirrors(self, index: np.ndarray, mirrored: np.ndarray, passes: np.ndarray,
@@ -187,7 +191,8 @@ class StreamBatches(Dataset):
 #: per-row fields of fresh views (``loader.views``): the in_view fallback flag and the
 #: centre frame's root depth (m)
 _VIEW_KEYS = ("view_unplaced", "view_root_depth_m")
-_ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "clip", "frame", *_VIEW_KEYS)
+_ROW_KEYS = ("pose_2d", "keyframe_mask", "pose_3d", "root_3d", "camera", "clip", "frame",
+             *_VIEW_KEYS)
 
 
 def _stack_rows(dataset: PoseWindows, index: np.ndarray, epochs: np.ndarray,

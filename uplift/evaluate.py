@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -81,7 +81,8 @@ class EvalSequence:
     ``pose_3d`` (T, J, 3) camera-frame metres; ``frame_start``: index of its first frame
     in the recording (key-frames align to it); ``fps`` its frame rate (Hz);
     ``image_size_px`` (width, height) of the image the 2D was normalised with, when
-    known (previews draw the 2D in pixels)."""
+    known (previews draw the 2D in pixels); ``camera`` (6,) its view's fx, fy, cx, cy,
+    width, height (px), when known (``uplift.refine`` reads them)."""
 
     pose_2d: np.ndarray
     pose_3d: np.ndarray
@@ -92,6 +93,7 @@ class EvalSequence:
     frame_start: int = 0
     fps: float = 50.0
     image_size_px: tuple[float, float] | None = None
+    camera: np.ndarray | None = None
 
     @property
     def action(self) -> str:
@@ -143,7 +145,8 @@ def corpus_sequences(folder: str | Path, split: str | Sequence[str] | None
                 name=str(meta["clip_id"][clip]), subject=str(meta["subject"][clip]),
                 sequence=str(meta["sequence"][clip]), subset=str(meta["subset"][clip]),
                 frame_start=int(meta["placement_frame_start"][clip]),
-                fps=float(meta["fps"][clip]), image_size_px=(float(w), float(h))))
+                fps=float(meta["fps"][clip]), image_size_px=(float(w), float(h)),
+                camera=np.asarray(arrays["camera"][clip], np.float64)))
     return seqs, JointInfo.of_corpus(corpus)
 
 
@@ -201,6 +204,10 @@ def predict_centre(model: UpliftUpsample, pose_2d: torch.Tensor, mask: torch.Ten
     return (centre + mirror_points(mirrored, perm)) / 2
 
 
+#: a hook on one job's centre predictions: (its clip, the job, (K, J, 3)) -> (K, J, 3)
+Post = Callable[[EvalSequence, "_Job", np.ndarray], np.ndarray]
+
+
 @dataclass
 class _Job:
     seq: int                 # index into the sequence list
@@ -231,9 +238,11 @@ def _batches(seqs: Sequence[EvalSequence], jobs: Sequence[_Job], spec: WindowSpe
 def predict_jobs(model: UpliftUpsample, seqs: Sequence[EvalSequence], jobs: Sequence[_Job],
                  spec: WindowSpec, flip_perm: Sequence[int], flip_average: bool = True,
                  batch_size: int = 512, device: str | torch.device = "cpu",
-                 on_batch: Callable[[int], None] | None = None) -> list[np.ndarray]:
+                 on_batch: Callable[[int], None] | None = None, post: Post | None = None
+                 ) -> list[np.ndarray]:
     """Centre predictions (K, J, 3) float64 of every job's windows; `on_batch` is called
-    with the number of windows of each batch done."""
+    with the number of windows of each batch done; ``post(seq, job, pred)`` (e.g.
+    ``uplift.refine.job_refinement``) replaces each job's predictions."""
     model.eval()
     perm = torch.as_tensor(list(flip_perm), dtype=torch.long, device=device)
     out = []
@@ -245,7 +254,10 @@ def predict_jobs(model: UpliftUpsample, seqs: Sequence[EvalSequence], jobs: Sequ
             on_batch(len(p2))
     flat = np.concatenate(out) if out else np.zeros((0, 0, 3))
     ends = np.cumsum([len(j.centres) for j in jobs])
-    return np.split(flat, ends[:-1]) if len(jobs) else []
+    preds = np.split(flat, ends[:-1]) if len(jobs) else []
+    if post is None:
+        return preds
+    return [post(seqs[j.seq], j, p) for j, p in zip(jobs, preds, strict=True)]
 
 
 def interpolate_frames(known: np.ndarray, values: np.ndarray, num_frames: int) -> np.ndarray:
@@ -275,10 +287,9 @@ def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
         factor = 1 if model_fps is None else max(1, round(seq.fps / model_fps))
         if factor > 1:  # frames on the model's clock: global index a multiple of factor
             keep = np.nonzero((np.arange(len(seq)) + seq.frame_start) % factor == 0)[0]
-            sub = EvalSequence(seq.pose_2d[keep], seq.pose_3d[keep], seq.name, seq.subject,
-                               seq.sequence, seq.subset,
-                               (seq.frame_start + int(keep[0])) // factor if len(keep) else 0,
-                               seq.fps / factor)
+            sub = replace(seq, pose_2d=seq.pose_2d[keep], pose_3d=seq.pose_3d[keep],
+                          frame_start=(seq.frame_start + int(keep[0])) // factor
+                          if len(keep) else 0, fps=seq.fps / factor, image_size_px=None)
         else:
             keep, sub = np.arange(len(seq)), seq
         centres = np.arange(0, len(sub), spec.out_stride)
@@ -291,14 +302,14 @@ def sequence_jobs(seqs: Sequence[EvalSequence], spec: WindowSpec, s_in: int,
 def full_rate_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence],
                           spec: WindowSpec, s_in: int, flip_perm: Sequence[int],
                           flip_average: bool = True, model_fps: float | None = None,
-                          batch_size: int = 512, device: str | torch.device = "cpu"
-                          ) -> list[np.ndarray]:
+                          batch_size: int = 512, device: str | torch.device = "cpu",
+                          post: Post | None = None) -> list[np.ndarray]:
     """(T, J, 3) prediction of every frame of every clip (metres, camera frame; the
-    root where the model puts it: near zero, not exactly)."""
+    root where the model puts it: near zero, not exactly); `post`: see ``predict_jobs``."""
     model_seqs, jobs, times = sequence_jobs(seqs, spec, s_in, model_fps)
     jobs = [_Job(k, j.centres, j.in_strides, j.align) for k, j in enumerate(jobs)]
     preds = predict_jobs(model, model_seqs, jobs, spec, flip_perm, flip_average, batch_size,
-                         device)
+                         device, post=post)
     out = []
     for seq, sub, job, pred, keep in zip(seqs, model_seqs, jobs, preds, times, strict=True):
         dense = interpolate_frames(job.centres, pred, len(sub))   # model-rate frames
@@ -345,10 +356,11 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
                        in_strides: Sequence[int], joints: JointInfo, protocol: str = "auto",
                        flip_average: bool = True, model_fps: float | None = None,
                        batch_size: int = 512, device: str | torch.device = "cpu",
-                       annot3: str = "annot3") -> dict[str, Any]:
+                       annot3: str = "annot3", post: Post | None = None) -> dict[str, Any]:
     """The test protocol for each s_in in `in_strides` (see the module docstring). 3dhp
     defaults to ``model_fps`` 25 Hz; the others use the clips' rate. annot3: which 3DHP
-    array the corpus's 3D came from (its manifest's ``config.annot3``), for the report."""
+    array the corpus's 3D came from (its manifest's ``config.annot3``), for the report.
+    post: a hook on the centre predictions (``predict_jobs``; the refinement)."""
     protocol = detect_protocol(seqs) if protocol == "auto" else protocol
     if protocol not in PROTOCOLS[1:]:
         raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
@@ -357,7 +369,7 @@ def evaluate_sequences(model: UpliftUpsample, seqs: Sequence[EvalSequence], spec
     results = []
     for s_in in in_strides:
         preds = full_rate_predictions(model, seqs, spec, int(s_in), joints.flip_perm,
-                                      flip_average, model_fps, batch_size, device)
+                                      flip_average, model_fps, batch_size, device, post)
         results.append(score_predictions(seqs, preds, int(s_in), joints, protocol))
     report = {"protocol": protocol, "frames": spec.frames, "out_stride": spec.out_stride,
               "flip_average": flip_average, "model_fps": model_fps, "clips": len(seqs),
@@ -397,11 +409,11 @@ class ValidationSet:
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
               device: str | torch.device = "cpu",
               on_batch: Callable[[int], None] | None = None,
-              ranks: Ranks = SINGLE) -> dict[str, float]:
+              ranks: Ranks = SINGLE, post: Post | None = None) -> dict[str, float]:
         """The scores (mm); a data-parallel run's ranks each predict every world-th window
         (``Ranks.rows``) and gather the predictions in their order, so every rank gets
-        the scores one process would."""
-        preds = self._predict(model, flip_average, batch_size, device, on_batch, ranks)
+        the scores one process would; `post`: see ``predict_jobs``."""
+        preds = self._predict(model, flip_average, batch_size, device, on_batch, ranks, post)
         errs = [pose_errors(p, self.seqs[j.seq].pose_3d[j.centres], self.joints.root)
                 for p, j in zip(preds, self.jobs, strict=True)]
         cat = {k: np.concatenate([e[k] for e in errs]) for k in _POSE_METRICS}
@@ -414,19 +426,19 @@ class ValidationSet:
 
     def _predict(self, model: UpliftUpsample, flip_average: bool, batch_size: int,
                  device: str | torch.device, on_batch: Callable[[int], None] | None,
-                 ranks: Ranks) -> list[np.ndarray]:
+                 ranks: Ranks, post: Post | None = None) -> list[np.ndarray]:
         """Centre predictions of every job's windows, this rank's share predicted here."""
         if not ranks.parallel:
             return predict_jobs(model, self.seqs, self.jobs, self.spec,
                                 self.joints.flip_perm, flip_average, batch_size, device,
-                                on_batch)
+                                on_batch, post)
         ends = np.cumsum([len(j.centres) for j in self.jobs])
         mine = np.zeros(int(ends[-1]) if len(ends) else 0, dtype=bool)
         mine[ranks.rows(len(mine))] = True
         jobs = [_Job(j.seq, j.centres[sel], j.in_strides[sel], j.align)
                 for j, sel in zip(self.jobs, np.split(mine, ends[:-1]), strict=True)]
         part = predict_jobs(model, self.seqs, jobs, self.spec, self.joints.flip_perm,
-                            flip_average, batch_size, device, on_batch)
+                            flip_average, batch_size, device, on_batch, post)
         flat = np.concatenate(part) if part else np.zeros((0, len(self.joints.names), 3))
         return np.split(ranks.join_rows(flat, len(mine)), ends[:-1])
 

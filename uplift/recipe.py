@@ -44,6 +44,10 @@ this module reproduces:
   "shards" streams a few shards at a time through the loader's ``ShardMixSampler`` for
   corpora beyond memory, with less diverse batches (``uplift.data.batch_diversity``;
   figures in ``benchmarks/bench_train.py``).
+- ``refine``: train the 3D pose refinement (``uplift.refine``, the paper's (*) rows) of
+  the trained model a run starts from, the model frozen: ``refine_fc_size`` and
+  ``refine_drop_rate`` (the authors' REFINE_FC_SIZE 1024, REFINE_DROP_RATE 0.5),
+  ``refine_root_depth`` (gt: the ground-truth root depth, as Li et al.; fit: none).
 """
 
 from __future__ import annotations
@@ -77,6 +81,8 @@ PHASE_DRAWS = ("uniform", "authors")
 PRECISIONS = ("fp32", "bf16", "fp16")
 EVAL_WEIGHTS = ("best", "last")
 VIEWS = ("stored", "fresh")
+#: where the refinement's back-projection takes the root depth from (``uplift.refine``)
+REFINE_ROOT_DEPTHS = ("gt", "fit")
 METRICS = ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "aw_mpjpe_mm", "aw_n_mpjpe_mm",
            "aw_p_mpjpe_mm")
 
@@ -126,6 +132,10 @@ class TrainConfig:
     device: str = "auto"                       # auto, cpu, cuda, cuda:N
     train_split: str = "train"
     val_split: str = "val"
+    refine: bool = False                       # train the refinement of a trained model
+    refine_fc_size: int = 1024                 # its hidden FC width (REFINE_FC_SIZE)
+    refine_drop_rate: float = 0.5              # its dropout (REFINE_DROP_RATE)
+    refine_root_depth: str = "gt"              # root depth it reads: gt, or fit (no GT)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def spec(self) -> WindowSpec:
@@ -160,9 +170,11 @@ class TrainConfig:
         if not 0 <= self.ema < 1:
             raise bad("ema", f"must be in [0, 1), got {self.ema}")
         self._check_views(bad)
+        self._check_refine(bad)
         for key, allowed in (("shuffle", SHUFFLES), ("loss_root", LOSS_ROOTS),
                              ("optimizer", OPTIMIZERS), ("phase_draw", PHASE_DRAWS),
-                             ("precision", PRECISIONS), ("eval_weights", EVAL_WEIGHTS)):
+                             ("precision", PRECISIONS), ("eval_weights", EVAL_WEIGHTS),
+                             ("refine_root_depth", REFINE_ROOT_DEPTHS)):
             if getattr(self, key) not in allowed:
                 raise bad(key, f"one of {', '.join(allowed)}, got {getattr(self, key)!r}")
         if self.best_metric not in ("auto",) + METRICS:
@@ -181,6 +193,18 @@ class TrainConfig:
             raise bad("phase_draw", f"'authors' needs every input stride above out_stride "
                       f"{self.out_stride} (got in_strides {list(self.in_strides)}): their "
                       "generators then fall out of step; use phase_draw: uniform")
+
+    def _check_refine(self, bad: Any) -> None:
+        """The refinement keys (``uplift.refine``)."""
+        if self.refine_fc_size < 1:
+            raise bad("refine_fc_size", f"must be at least 1, got {self.refine_fc_size}")
+        if not 0 <= self.refine_drop_rate < 1:
+            raise bad("refine_drop_rate", f"must be in [0, 1), got {self.refine_drop_rate}")
+        if self.refine and self.ema:
+            raise bad("ema", f"{self.ema}: a refinement run keeps no EMA; set ema: 0")
+        if self.refine and self.views != "stored":
+            raise bad("views", "the refinement trains on stored views (the cameras of a "
+                      "view corpus); set views: stored")
 
     def _check_views(self, bad: Any) -> None:
         """The fresh-view keys (``loader.views``)."""

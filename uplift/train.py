@@ -78,6 +78,7 @@ from .recipe import (
     lr_at,
     weight_decay_at,
 )
+from .refine import job_refinement, refine_entries, refine_loss
 from .training import Training, resolve_device, setup, start_lines, step_loader
 
 __all__ = ["Training", "TrainConfig", "TrainingInterrupted", "end_epoch", "evaluate",
@@ -121,15 +122,10 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
     cfg : TrainConfig (``alpha``: sequence and centre loss weights; ``loss_root``)
     root : int, the root joint; amp_dtype : autocast dtype or None (float32)
     """
-    device = next(model.parameters()).device
-    p2 = batch["pose_2d"].to(device, non_blocking=True)
-    mask = batch["keyframe_mask"].to(device, non_blocking=True)
-    target = batch["pose_3d"].to(device, non_blocking=True)
-    with torch.autocast(device.type, dtype=amp_dtype) if amp_dtype else \
-            contextlib.nullcontext():
-        seq, cen = model(p2, mask)
-    loss = uplift_loss(seq.float(), cen.float(), target, target.shape[1] // 2, cfg.alpha,
-                       root, loss_root=cfg.loss_root)
+    if cfg.refine:  # model: a RefinedUplift (or its wrapper); only the refiner learns
+        loss = refine_loss(model, batch, root=root, amp_dtype=amp_dtype)
+    else:
+        loss = _uplift_batch_loss(model, batch, cfg, root, amp_dtype)
     opt.zero_grad(set_to_none=True)
     if scaler is not None:
         scaler.scale(loss).backward()
@@ -139,6 +135,21 @@ def train_step(model: torch.nn.Module, opt: torch.optim.Optimizer,
         loss.backward()
         opt.step()
     return loss.detach()
+
+
+def _uplift_batch_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor],
+                       cfg: TrainConfig, root: int, amp_dtype: torch.dtype | None
+                       ) -> torch.Tensor:
+    """The forward pass and ``uplift_loss`` of ``train_step``."""
+    device = next(model.parameters()).device
+    p2 = batch["pose_2d"].to(device, non_blocking=True)
+    mask = batch["keyframe_mask"].to(device, non_blocking=True)
+    target = batch["pose_3d"].to(device, non_blocking=True)
+    with torch.autocast(device.type, dtype=amp_dtype) if amp_dtype else \
+            contextlib.nullcontext():
+        seq, cen = model(p2, mask)
+    return uplift_loss(seq.float(), cen.float(), target, target.shape[1] // 2, cfg.alpha,
+                       root, loss_root=cfg.loss_root)
 
 
 def count_views(run: RunState, batch: dict[str, torch.Tensor], ranks: Ranks = SINGLE
@@ -200,7 +211,7 @@ def run_steps(t: Training, batches: Iterable[dict[str, torch.Tensor]], *,
         epoch end); in a data-parallel run True on any rank stops every rank there
     """
     cfg, run, total = t.cfg, t.run, t.cfg.total_steps
-    module = module or t.model
+    module = module or t.refined or t.model
     bar = progress if isinstance(progress, Progress) else Progress(bar=bool(progress))
     try:
         with StopRequest() as stop:
@@ -298,8 +309,9 @@ def _validate(t: Training, model: torch.nn.Module, epoch: int,
     progress = progress or Progress(bar=False)
     progress.start(f"validation after epoch {epoch}", len(t.val), "window")
     try:
+        post = job_refinement(t.refined.refiner, t.val.spec) if t.refined else None
         return t.val.score(model, t.cfg.val_flip, t.cfg.batch_size, t.device,
-                           on_batch=progress.update, ranks=t.ranks)
+                           on_batch=progress.update, ranks=t.ranks, post=post)
     finally:
         progress.close()
 
@@ -323,7 +335,8 @@ def _save(t: Training) -> Path:
     path = t.out / "checkpoint.pt"
     if t.ranks.main:
         save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
-                        t.scaler, t.run, t.batches.stream, rank_rng=rank_rng)
+                        t.scaler, t.run, t.batches.stream, rank_rng=rank_rng,
+                        extra=refine_entries(t.refined))
     return path
 
 
@@ -332,7 +345,8 @@ def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
         return
     state = {"model": model.state_dict(), "model_config": asdict(t.model.cfg),
              "joints": asdict(t.joints), "train_config": config_to_mapping(t.cfg),
-             "step": t.run.step, "best": t.run.best, "scores": scores}
+             "step": t.run.step, "best": t.run.best, "scores": scores,
+             **refine_entries(t.refined)}
     write_atomic(t.out / "best.pt", lambda tmp: torch.save(state, tmp))
 
 
@@ -404,7 +418,7 @@ def train(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig | None =
         write_atomic(t.out / "config.yaml", lambda tmp: tmp.write_text(config_text))
     writer = _tensorboard(t.out) if tensorboard else None
     try:
-        run_steps(t, step_loader(t), module=ranks.wrap(t.model, t.device),
+        run_steps(t, step_loader(t), module=ranks.wrap(t.refined or t.model, t.device),
                   progress=progress, log=log, writer=writer, on_step=on_step)
     except TrainingInterrupted:
         if ranks.main:

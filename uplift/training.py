@@ -36,6 +36,7 @@ from .fresh_validation import FreshValidationSet
 from .model import UpliftUpsample, num_parameters
 from .optim import KerasAdamW
 from .recipe import TrainConfig
+from .refine import RefinedUplift, num_params, refine_stage, restore_refiner
 
 
 def resolve_device(name: str) -> torch.device:
@@ -69,6 +70,8 @@ class Training:
     split). best_metric: the score ``best.pt`` is selected by (on ``cfg.val_split``). run:
     step, history, best, the epoch's sums. ranks: the processes of a data-parallel run
     (``SINGLE`` in one process); ``batches`` then builds this rank's share of a step.
+    refined: with ``cfg.refine``, the frozen model and the refiner the steps train
+    (``uplift.refine``; ``opt`` then holds the refiner's parameters), else None.
     """
 
     cfg: TrainConfig
@@ -85,6 +88,7 @@ class Training:
     best_metric: str
     run: RunState = field(default_factory=RunState)
     ranks: Ranks = SINGLE
+    refined: RefinedUplift | None = None
 
 
 def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
@@ -121,16 +125,20 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
         tell(f"validating on split {cfg.val_split!r}: best.pt is selected by {best_metric} "
              f"on it; checkpoint.pt holds the last weights")
     model = build_model(cfg, spec, len(joints.names), init).to(device)
+    refined = refine_stage(model, cfg, joints.root, init, saved is not None) \
+        if cfg.refine else None
     ema = copy.deepcopy(model) if cfg.ema > 0 else None
     if ema is not None:
         ema.requires_grad_(False)
-    opt = build_optimizer(model, cfg)
+    opt = build_optimizer(refined.refiner if refined else model, cfg)
     amp_dtype = _autocast_dtype(device, cfg)
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
-                 best_metric, ranks=ranks)
+                 best_metric, ranks=ranks, refined=refined)
     if saved is not None:
         t.run = restore(saved, model, ema, opt, scaler, str(out / "checkpoint.pt"))
+        if refined is not None:
+            restore_refiner(refined, saved, str(out / "checkpoint.pt"))
         tell(f"resuming after step {t.run.step}")
     if ranks.parallel:
         _rank_rng(t, saved, tell)
@@ -169,6 +177,9 @@ def start_lines(t: Training, corpus_dir: str | Path) -> list[str]:
         f"{cfg.optimizer}, loss_root {cfg.loss_root}, ema {cfg.ema:g}"
         + (f"; resuming after step {t.run.step:,}" if t.run.step else ""),
     ]
+    if t.refined is not None:
+        lines.append(f"refinement: {num_params(t.refined.refiner):,} parameters trained, "
+                     f"the model frozen; {t.refined.refiner.describe()}")
     if t.val is not None:
         lines.append(f"validation: {len(t.val):,} windows of split {cfg.val_split!r} every "
                      f"{cfg.val_interval} epoch(s) and at the end")

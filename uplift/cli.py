@@ -4,6 +4,8 @@
     uplift train --out runs/pt --corpus amass_corpus --resume        # after Ctrl-C / a crash
     uplift finetune --checkpoint runs/pt/best.pt --corpus h36m_corpus --out runs/ft  # AMASS val
     uplift evaluate --checkpoint runs/ft --corpus h36m_corpus --split test
+    uplift refine --checkpoint runs/ft --corpus h36m_corpus --out runs/ref   # (*) rows
+    uplift evaluate --checkpoint runs/ref --corpus h36m_corpus --no-refine   # without it
     uplift predict --checkpoint runs/ft --input data_2d_h36m_cpn_ft_h36m_dbb.npz \\
         --output poses_3d.npz
 
@@ -90,6 +92,15 @@ def _parser() -> argparse.ArgumentParser:
     _training_args(f, "h36m_351_pt")
     f.add_argument("--checkpoint", required=True, help="pre-trained weights (.pt): "
                    "checkpoint.pt (last) or best.pt (best validation on its val_split)")
+    rf = sub.add_parser("refine", help="train the 3D pose refinement (Cai et al.; the "
+                        "paper's (*) rows) of a trained model, the model frozen",
+                        description="= uplift finetune --set refine=true: the refinement "
+                        "reads the camera intrinsics and (refine_root_depth gt, the "
+                        "default, as Li et al.) the ground-truth root depth; evaluate "
+                        "says so beside its scores")
+    _training_args(rf, "h36m_351_pt")
+    rf.add_argument("--checkpoint", required=True, help="the trained model: a weights file "
+                    "or a run folder (" + _WEIGHTS_HELP.split("(", 1)[1])
     e = sub.add_parser("evaluate", help="the paper's evaluation protocol")
     e.add_argument("--checkpoint", required=True, help=_WEIGHTS_HELP)
     e.add_argument("--corpus", required=True, help="corpus folder to score (a view corpus: "
@@ -104,6 +115,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="frame rate the model runs at (3dhp default 25; clips at a higher "
                         "rate are sampled down and the predictions upsampled)")
     e.add_argument("--no-flip", action="store_true", help="no flip averaging")
+    e.add_argument("--no-refine", action="store_true", help="score a refined checkpoint "
+                   "(uplift refine) without its refinement (report: eval_<split>_unrefined)")
     e.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
     e.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
                    "cuda:N")
@@ -121,6 +134,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--width", type=float, default=None, help="image width, pixels")
     r.add_argument("--height", type=float, default=None, help="image height, pixels")
     r.add_argument("--no-flip", action="store_true", help="no flip averaging")
+    r.add_argument("--no-refine", action="store_true", help="a refined checkpoint's model "
+                   "without its refinement (applied to corpus input only: it reads the "
+                   "cameras and root depths; a keypoint file has neither)")
     r.add_argument("--preview", default=None, metavar="FILE", help="also draw one "
                    "sequence's 2D input beside its 3D prediction (and the ground truth for a "
                    "corpus): .gif, .mp4 (ffmpeg) or .png; needs matplotlib (the viz extra)")
@@ -143,7 +159,7 @@ def _config(args: argparse.Namespace, default: str):
         if saved is not None:
             data = config_to_mapping(saved)
             return config_from_mapping(apply_overrides(data, overrides), str(resumed))
-    if args.command == "finetune" and args.config is None:
+    if args.command in ("finetune", "refine") and args.config is None:
         return _finetune_config(args, default, overrides)
     return load_recipe(args.config or default, overrides)
 
@@ -170,10 +186,12 @@ def _finetune_config(args: argparse.Namespace, default: str, overrides: list[str
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    """The ``key=value`` overrides of --set and the shortcut flags, in that order."""
+    """The ``key=value`` overrides of --set and the shortcut flags, in that order
+    (``uplift refine``: then ``refine=true``)."""
     return list(args.overrides) + [f"{key}={getattr(args, flag)}"
                                    for flag, key in _SHORTCUTS.items()
-                                   if getattr(args, flag) is not None]
+                                   if getattr(args, flag) is not None] + \
+        (["refine=true"] if args.command == "refine" else [])
 
 
 def _say(text: str) -> None:
@@ -192,7 +210,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _default_recipe(args: argparse.Namespace) -> str:
-    return "h36m_351_pt" if args.command == "finetune" else "amass_351"
+    return "h36m_351_pt" if args.command in ("finetune", "refine") else "amass_351"
 
 
 def _train_ranks(args: argparse.Namespace, cfg, ranks) -> int:
@@ -203,7 +221,7 @@ def _train_ranks(args: argparse.Namespace, cfg, ranks) -> int:
     from .train import train
 
     default = _default_recipe(args)
-    init = weights_file(args.checkpoint) if args.command == "finetune" else args.init
+    init = weights_file(args.checkpoint) if args.command != "train" else args.init
     if init is not None and not args.resume:
         checked_checkpoint(init)   # a damaged file is refused before the corpus is read
     if ranks.main:
@@ -258,20 +276,42 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise PipelineError(f"{weights.path}: trained on joints {trained.names}; the corpus "
                             f"has {joints.names}")
     annot3 = _corpus_config(args.corpus).get("annot3", "annot3")
+    post, refinement = _refinement(weights.path, model.cfg.num_joints, spec, args.no_refine,
+                                   device)
     report = evaluate_sequences(model, seqs, spec, strides, joints, args.protocol,
                                 not args.no_flip, args.model_fps, args.batch_size, device,
-                                annot3=annot3)
+                                annot3=annot3, post=post)
     report.update(checkpoint=str(weights.path), weights=weights.describe(),
                   corpus=str(args.corpus), split=args.split)
+    if refinement:
+        report["refinement"] = refinement
     notice = _note_synthetic(args.corpus)
     if notice:
         report["notice"] = notice
-    out = _report_stem(args.out, weights.path.parent, args.split)
-    js, md = write_report(report, out, f"{weights.path.name} on {args.split}")
+    unrefined = "_unrefined" if refinement and post is None else ""
+    out = _report_stem(args.out, weights.path.parent, args.split + unrefined)
+    title = f"{weights.path.name} on {args.split}" + (", refined" if post else unrefined
+                                                       .replace("_", ", "))
+    js, md = write_report(report, out, title)
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)
-    _evaluation_pictures(report, Path(md), f"{weights.path.name} on {args.split}")
+    _evaluation_pictures(report, Path(md), title)
     return 0
+
+
+def _refinement(path: Path, num_joints: int, spec, no_refine: bool, device):
+    """(evaluate's hook applying the checkpoint's refinement, or None; what the report
+    says of it: None for a checkpoint without one)."""
+    from .refine import job_refinement, load_refiner
+
+    refiner = load_refiner(path, num_joints, device)
+    if refiner is None:
+        return None, None
+    if no_refine:
+        _say("--no-refine: the checkpoint's refinement is not applied")
+        return None, f"not applied (--no-refine): {refiner.describe()}"
+    _say(f"with {refiner.describe()}; --no-refine: without it")
+    return job_refinement(refiner, spec), refiner.describe()
 
 
 def _evaluation_pictures(report: dict, md: Path, title: str) -> None:
@@ -324,6 +364,7 @@ def _spec(model, cfg, strides):
 def _predict(args: argparse.Namespace) -> int:
     from .checkpoint import checkpoint_config, checkpoint_joints, load_checkpoint, weights_file
     from .predict import predict_file
+    from .refine import load_refiner
     from .training import resolve_device
 
     device = resolve_device(args.device)
@@ -333,10 +374,18 @@ def _predict(args: argparse.Namespace) -> int:
     s_in = args.in_stride or (cfg.eval_stride if cfg and cfg.eval_stride else None) or \
         (min(cfg.in_strides) if cfg else None)
     spec, _ = _spec(model, cfg, [s_in])
+    post, refinement = None, None
+    if Path(args.input).is_dir() or args.no_refine:
+        post, refinement = _refinement(path, model.cfg.num_joints, spec, args.no_refine,
+                                       device)
+    elif load_refiner(path, model.cfg.num_joints) is not None:
+        _say("the checkpoint's refinement is not applied: it reads camera intrinsics and "
+             "root depths, which a keypoint file lacks (predict a corpus for it)")
     summary = predict_file(model, args.input, args.output, spec, s_in,
                            checkpoint_joints(path), args.split, not args.no_flip,
                            args.width, args.height, args.batch_size, device,
-                           preview=args.preview, preview_sequence=args.preview_sequence)
+                           preview=args.preview, preview_sequence=args.preview_sequence,
+                           post=post, refinement=refinement)
     print(json.dumps(summary))
     _note_synthetic(args.input)
     return 0
@@ -361,7 +410,7 @@ def _command(args: argparse.Namespace) -> int:
     from .train import TrainingInterrupted
 
     try:
-        if args.command in ("train", "finetune"):
+        if args.command in ("train", "finetune", "refine"):
             return _train(args)
         if args.command == "evaluate":
             return _evaluate(args)

@@ -35,7 +35,7 @@ from mocap_pipeline.loader import WindowSpec
 from mocap_pipeline.shards import synthetic_notice
 from mocap_pipeline.sources.h36m import read_npz_object
 
-from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
+from .evaluate import EvalSequence, JointInfo, Post, corpus_sequences, full_rate_predictions
 from .model import UpliftUpsample
 from .prediction_preview import chosen_sequence, preview_prediction
 
@@ -162,10 +162,13 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                  flip_average: bool = True, width: float | None = None,
                  height: float | None = None, batch_size: int = 512,
                  device: str | torch.device = "cpu", *, preview: str | Path | None = None,
-                 preview_sequence: str | None = None) -> dict[str, Any]:
+                 preview_sequence: str | None = None, post: Post | None = None,
+                 refinement: str | None = None) -> dict[str, Any]:
     """Predict every sequence of a keypoint file or corpus folder `source`; write
     `output` (.npz); returns a summary (sequences, frames, and ``preview``: the path of
-    the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``)."""
+    the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``).
+    post: a hook on the centre predictions (``uplift.refine.job_refinement``), described
+    by `refinement` in the file's metadata."""
     source = Path(source)
     if source.is_dir():
         seqs, _ = corpus_sequences(source, split)
@@ -178,7 +181,7 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     shown = None if preview is None else chosen_sequence(flat, preview, preview_sequence,
                                                          str(source))
     preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
-                                  None, batch_size, device)
+                                  None, batch_size, device, post)
     it = iter(root_relative(p, joints.root) for p in preds)
     positions = {subject: {action: [next(it) for _ in views]
                            for action, views in acts.items()}
@@ -186,6 +189,8 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     meta = {"s_in": int(s_in), "out_stride": spec.out_stride, "frames": spec.frames,
             "joint_names": list(joints.names), "units": "metres, root-relative, camera frame",
             "source": str(source), "clip_ids": [s.name for s in flat]}
+    if refinement:
+        meta["refinement"] = refinement
     notice = synthetic_notice(source) if source.is_dir() else None
     if notice:
         meta["notice"] = notice

@@ -229,9 +229,10 @@ class Refiner(nn.Module):
         depth = ("the ground-truth root depth of each centre frame (as Li et al.)"
                  if self.cfg.root_depth == "gt" else
                  "no ground truth (the root depth fitted to the 2D, weak perspective)")
-        return (f"refined (Cai et al. ICCV'19 as Li et al. TMM'22: FC {self.cfg.fc_size}, "
-                f"dropout {self.cfg.drop_rate:g}, {num_params(self):,} parameters): reads "
-                f"the camera intrinsics fx, fy, cx, cy (no lens distortion) and {depth}")
+        return (f"the 3D pose refinement of Cai et al. ICCV'19 as Li et al. TMM'22 train it "
+                f"(FC {self.cfg.fc_size}, dropout {self.cfg.drop_rate:g}, "
+                f"{num_params(self):,} parameters); it reads the camera intrinsics fx, fy, "
+                f"cx, cy (no lens distortion) and {depth}")
 
 
 def num_params(module: nn.Module) -> int:

@@ -38,6 +38,8 @@ def markdown_report(report: dict[str, Any], title: str = "Evaluation") -> str:
     lines += [", ".join(f"{k}: {v}" for k, v in meta.items() if v is not None), ""]
     if report.get("notice"):
         lines += [f"**Note: {report['notice']}**", ""]
+    if report.get("refinement"):
+        lines += [f"Refinement: {report['refinement']}", ""]
     protocol = report["protocol"]
     if protocol == "3dhp":
         lines += ["| s_in | PCK (150 mm) ↑ | AUC 0:5:150 mm ↑ | AUC 5:5:150 mm ↑ | MPJPE (mm) ↓ |",

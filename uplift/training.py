@@ -36,7 +36,7 @@ from .fresh_validation import FreshValidationSet
 from .model import UpliftUpsample, num_parameters
 from .optim import KerasAdamW
 from .recipe import TrainConfig
-from .refine import RefinedUplift, num_params, refine_stage, restore_refiner
+from .refine import RefinedUplift, refine_stage, restore_refiner
 
 
 def resolve_device(name: str) -> torch.device:
@@ -178,8 +178,8 @@ def start_lines(t: Training, corpus_dir: str | Path) -> list[str]:
         + (f"; resuming after step {t.run.step:,}" if t.run.step else ""),
     ]
     if t.refined is not None:
-        lines.append(f"refinement: {num_params(t.refined.refiner):,} parameters trained, "
-                     f"the model frozen; {t.refined.refiner.describe()}")
+        lines.append(f"refinement: trained with the model frozen: "
+                     f"{t.refined.refiner.describe()}")
     if t.val is not None:
         lines.append(f"validation: {len(t.val):,} windows of split {cfg.val_split!r} every "
                      f"{cfg.val_interval} epoch(s) and at the end")

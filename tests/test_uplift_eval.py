@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -304,44 +303,13 @@ def test_report_files_have_the_papers_tables(tmp_path):
 # ------------------------------------------------------------------ the tool on a corpus
 
 
-@pytest.fixture(scope="module")
-def h36m_corpus(tmp_path_factory):
-    """A small Human3.6M corpus from prepared files (S1 train; S9, S11 test)."""
-    from mocap_pipeline.cameras import load_rig
-    from mocap_pipeline.cli import main
-    from mocap_pipeline.sources.h36m import KEPT_JOINTS
-
-    root = tmp_path_factory.mktemp("h36m_eval")
-    rng = np.random.default_rng(5)
-    pos = {}
-    for s in ("S1", "S9", "S11"):
-        pos[s] = {}
-        for a, n in (("Walking 1", 33), ("Eating", 28), ("Directions", 25)):
-            body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
-            body[:, 2] = np.linspace(0.1, 1.7, 32)
-            sway = 0.1 * np.sin(np.arange(n) / 10.0)[:, None, None] * [1.0, 0.0, 0.0]
-            pos[s][a] = (body[None] + sway).astype(np.float32)
-    np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))
-    rig = load_rig("h36m")
-    det = {s: {a: [c.project_world(p[:, KEPT_JOINTS].astype(np.float64))
-                   for c in rig.cameras if c.name.startswith(s + "/")]
-               for a, p in acts.items()} for s, acts in pos.items()}
-    np.savez(root / "data_2d.npz", positions_2d=np.array(det, dtype=object),
-             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
-    out = root / "corpus"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        assert main(["h36m", "--data-3d", str(root / "data_3d_h36m.npz"), "--data-2d",
-                     str(root / "data_2d.npz"), "--output", str(out)]) == 0
-    return root, out
-
-
-def test_evaluate_and_predict_commands_on_a_human36m_corpus(h36m_corpus, tmp_path, capsys):
+def test_evaluate_and_predict_commands_on_a_human36m_corpus(h36m_prepared, tmp_path,
+                                                              capsys):
     from uplift.cli import main
     from uplift.recipe import TrainConfig
     from uplift.train import train
 
-    root, corpus = h36m_corpus
+    root, corpus = h36m_prepared
     cfg = TrainConfig(frames=9, out_stride=2, in_strides=(2, 4), batch_size=16,
                       steps_per_epoch=2, epochs=1, lr=1e-3, val_split="test",
                       val_centre_stride=8, device="cpu",

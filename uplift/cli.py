@@ -94,10 +94,14 @@ def _parser() -> argparse.ArgumentParser:
                    "checkpoint.pt (last) or best.pt (best validation on its val_split)")
     rf = sub.add_parser("refine", help="train the 3D pose refinement (Cai et al.; the "
                         "paper's (*) rows) of a trained model, the model frozen",
-                        description="= uplift finetune --set refine=true: the refinement "
-                        "reads the camera intrinsics and (refine_root_depth gt, the "
-                        "default, as Li et al.) the ground-truth root depth; evaluate "
-                        "says so beside its scores")
+                        description="Train the 3D pose refinement of Cai et al. (ICCV'19; "
+                        "the paper's (*) rows) on a trained model, which stays frozen: "
+                        "uplift finetune --set refine=true. Without --config: the "
+                        "fine-tuning recipe h36m_351_pt with the checkpoint's model and "
+                        "windows. The refinement reads the camera intrinsics of each view "
+                        "and, with refine_root_depth gt (the default, as Li et al.), the "
+                        "ground-truth root depth of the centre frame (fit: none). evaluate "
+                        "and predict apply it and say so; --no-refine: without it.")
     _training_args(rf, "h36m_351_pt")
     rf.add_argument("--checkpoint", required=True, help="the trained model: a weights file "
                     "or a run folder (" + _WEIGHTS_HELP.split("(", 1)[1])

@@ -23,8 +23,8 @@ evaluate report and ``Refiner.describe`` say it):
   corpus's ``camera_k`` / ``camera_p``, is not undone, as in Li et al.);
 - the absolute depth of the root joint at the centre frame: with ``root_depth: gt`` (Li
   et al.'s choice: their back-projection takes the ground-truth root) the ground truth;
-  with ``fit`` none: a weak-perspective least-squares fit of the predicted pose to the
-  2D (``fit_root_depth``).
+  with ``fit`` none: the root position that best fits the predicted pose to the 2D
+  through the intrinsics, by linear least squares (``fit_root_depth``).
 
 Training (``TrainConfig.refine``; ``uplift refine``): the uplifting model is frozen (its
 weights, eval mode) and only the refiner learns, on the model's plain centre output of
@@ -151,23 +151,30 @@ def lift_centre(pose_rel: torch.Tensor, pixels_px: torch.Tensor, root_depth_m: t
     return xyz - xyz[:, root:root + 1]
 
 
-def fit_root_depth(pose_rel: torch.Tensor, pixels_px: torch.Tensor, focal_px: torch.Tensor
-                   ) -> torch.Tensor:
-    """(B,) m: the root depth that best fits the predicted pose to the 2D under weak
-    perspective, ``u_j - mean(u) = fx (X_j - mean(X)) / Z``: the least-squares 1 / Z over
-    both axes, Z the depth of the joints' mean, less the mean predicted depth. No ground
-    truth is read.
+def fit_root_depth(pose_rel: torch.Tensor, pixels_px: torch.Tensor, focal_px: torch.Tensor,
+                   principal_px: torch.Tensor) -> torch.Tensor:
+    """(B,) m: the depth of the root position T that best fits the predicted pose to the
+    2D: the linear least squares of the pinhole equations ``x_j (z_j + T_z) = X_j + T_x``,
+    ``y_j (z_j + T_z) = Y_j + T_y`` (x_j = (u_j - cx) / fx, y_j = (v_j - cy) / fy) over
+    all joints; exact for an exact pose. No ground truth is read.
 
     Parameters
     ----------
     pose_rel : tensor (B, J, 3), m, the root-relative prediction
     pixels_px : tensor (B, J, 2), px, the centre's 2D
-    focal_px : tensor (B, 2), px, (fx, fy)
+    focal_px, principal_px : tensors (B, 2), px, (fx, fy) and (cx, cy)
     """
-    du = pixels_px - pixels_px.mean(-2, keepdim=True)
-    a = focal_px[:, None] * (pose_rel[..., :2] - pose_rel[..., :2].mean(-2, keepdim=True))
-    inverse = (du * a).sum((-1, -2)) / (a * a).sum((-1, -2)).clamp_min(1e-12)
-    return 1.0 / inverse.clamp_min(1e-3) - pose_rel[..., 2].mean(-1)
+    b, j, _ = pose_rel.shape
+    p = pose_rel.double()
+    ray = (pixels_px.double() - principal_px.double()[:, None]) / focal_px.double()[:, None]
+    a = torch.zeros(b, j, 2, 3, dtype=torch.float64, device=p.device)
+    a[..., 0, 0] = a[..., 1, 1] = 1.0
+    a[..., 2] = -ray
+    rhs = ray * p[..., 2:] - p[..., :2]                        # (B, J, 2)
+    a, rhs = a.reshape(b, 2 * j, 3), rhs.reshape(b, 2 * j, 1)
+    at = a.transpose(1, 2)
+    t = torch.linalg.solve(at @ a, at @ rhs)[:, :, 0]
+    return t[:, 2].to(pose_rel.dtype)
 
 
 # ------------------------------------------------------------------ the module
@@ -213,22 +220,21 @@ class Refiner(nn.Module):
         rel = centre - centre[:, self.cfg.root:self.cfg.root + 1]
         w, h = camera[:, 4:5], camera[:, 5:6]
         pixels = denormalize_pixels(centre_2d(pose_2d, keyframe_mask).to(centre.dtype), w, h)
-        focal = camera[:, 0:2]
+        focal, principal = camera[:, 0:2], principal_points(camera, mirrored)
         if self.cfg.root_depth == "fit":
-            depth = fit_root_depth(rel, pixels, focal)
+            depth = fit_root_depth(rel, pixels, focal, principal)
         elif root_depth_m is None:
             raise ValueError("root_depth gt: the refinement needs the ground-truth root depth")
         else:
             depth = root_depth_m.to(centre.dtype)
-        lifted = lift_centre(rel, pixels, depth, focal, principal_points(camera, mirrored),
-                             self.cfg.root)
+        lifted = lift_centre(rel, pixels, depth, focal, principal, self.cfg.root)
         return self(rel, lifted)
 
     def describe(self) -> str:
         """What the refined scores used, for reports."""
         depth = ("the ground-truth root depth of each centre frame (as Li et al.)"
                  if self.cfg.root_depth == "gt" else
-                 "no ground truth (the root depth fitted to the 2D, weak perspective)")
+                 "no ground truth (the root depth fitted to the 2D and the prediction)")
         return (f"the 3D pose refinement of Cai et al. ICCV'19 as Li et al. TMM'22 train it "
                 f"(FC {self.cfg.fc_size}, dropout {self.cfg.drop_rate:g}, "
                 f"{num_params(self):,} parameters); it reads the camera intrinsics fx, fy, "

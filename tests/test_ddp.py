@@ -206,6 +206,37 @@ def test_a_stop_on_one_rank_stops_both_and_the_resume_is_exact(tmp_path, parquet
             assert torch.equal(value, b[key][name]), (key, name)
 
 
+def test_a_refinement_on_two_ranks_reaches_the_refiner_of_one_process(tmp_path,
+                                                                     parquet_corpus):
+    """``refine: true`` under two ranks: the frozen model unchanged, the refiner's
+    weights those one process reaches (no dropout: each rank would draw its own masks),
+    the same validation scores of the refined predictions."""
+    from uplift.train import train
+    from uplift.training import build_model
+
+    corpus = parquet_corpus[0]
+    cfg = tiny_config()
+    model = build_model(cfg, cfg.spec(), 17)       # untrained: a model to refine
+    init = tmp_path / "base.pt"
+    torch.save({"model": model.state_dict(), "model_config": dataclasses.asdict(model.cfg),
+                "train_config": config_to_mapping(cfg)}, init)
+    cfg = tiny_config(epochs=1, steps_per_epoch=3, lr=LR, refine=True, refine_fc_size=32,
+                      refine_drop_rate=0.0)
+    single = train(corpus, tmp_path / "one", cfg, init=init)
+    ranks = launch(2, _cli, ["train", "--config", _recipe(tmp_path, cfg), "--corpus",
+                             str(corpus), "--out", str(tmp_path / "two"), "--init", str(init),
+                             "--no-progress"])
+    assert [r[0] for r in ranks] == [0, 0]
+    row = json.loads(ranks[0][1].splitlines()[-1])
+    for key in ("train_loss_m", "mpjpe_mm"):
+        assert row[key] == pytest.approx(single[0][key], rel=1e-6), key
+    one, two = _load(tmp_path / "one" / "checkpoint.pt"), _load(tmp_path / "two" /
+                                                                "checkpoint.pt")
+    base = _load(init)["model"]
+    assert all(torch.equal(v, base[k]) for k, v in two["model"].items())
+    assert_same_weights(one["refine"], two["refine"], 3)
+
+
 @pytest.mark.parametrize("in_batch_flip", [True, False])
 def test_the_ranks_shares_of_a_step_are_disjoint_and_make_up_the_step(parquet_corpus,
                                                                      in_batch_flip):
@@ -237,7 +268,8 @@ def test_the_ranks_shares_of_a_step_are_disjoint_and_make_up_the_step(parquet_co
         rows = [np.r_[r * share:(r + 1) * share] for r in range(world)]
         if in_batch_flip:   # the window rows, then their mirrors, on every rank
             rows = [np.r_[r, r + loaded] for r in rows]
-        for key in ("pose_2d", "pose_3d", "keyframe_mask", "index", "mirrored"):
+        for key in ("pose_2d", "pose_3d", "root_3d", "camera", "keyframe_mask", "index",
+                    "mirrored"):
             assert torch.equal(torch.cat([s[key] for s in shares]),
                                whole[key][np.concatenate(rows)]), key
 

@@ -176,6 +176,9 @@ def test_in_batch_flips_use_every_window_once_per_pass(train_windows):
         assert torch.equal(b["keyframe_mask"][:half], b["keyframe_mask"][half:])
         f2, f3 = mirror(b["pose_2d"][:half], b["pose_3d"][:half], perm)
         assert torch.equal(f2, b["pose_2d"][half:]) and torch.equal(f3, b["pose_3d"][half:])
+        assert torch.equal(b["camera"][:half], b["camera"][half:])
+        assert torch.equal(b["root_3d"][:half] * torch.tensor([-1.0, 1.0, 1.0]),
+                           b["root_3d"][half:])
         seen += list(zip(b["index"][:half].tolist(), b["pass"][:half].tolist(), strict=True))
     first_pass = [i for i, p in seen if p == 0]
     assert sorted(first_pass) == list(range(n))            # every window, once
@@ -201,11 +204,13 @@ def test_stream_batches_equal_the_windows_one_by_one(train_windows, separate_fli
         for r, (i, m, p) in enumerate(zip(index, mirrored, passes, strict=True)):
             ds.set_epoch(2 * int(p) + int(m))
             w = ds[int(i)]
-            p2, p3 = w["pose_2d"], w["pose_3d"]
+            p2, p3, root = w["pose_2d"], w["pose_3d"], w["root_3d"]
             if m:
                 f2, f3 = mirror(p2[None], p3[None], perm)
-                p2, p3 = f2[0], f3[0]
+                p2, p3, root = f2[0], f3[0], root * torch.tensor([-1.0, 1.0, 1.0])
             assert torch.equal(b["pose_2d"][r], p2) and torch.equal(b["pose_3d"][r], p3)
+            assert torch.equal(b["root_3d"][r], root)  # mirrored with its row
+            assert torch.equal(b["camera"][r], w["camera"])  # the view's, mirrored or not
             assert torch.equal(b["keyframe_mask"][r], w["keyframe_mask"])
             assert int(b["clip"][r]) == int(w["clip"]) and int(b["frame"][r]) == int(w["frame"])
 

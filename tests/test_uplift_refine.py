@@ -215,7 +215,7 @@ def test_refine_trains_with_the_model_frozen_and_evaluate_scores_with_and_withou
     from uplift.checkpoint import load_checkpoint
     from uplift.cli import main
     from uplift.evaluate import corpus_sequences, evaluate_sequences
-    from uplift.refine import load_refiner
+    from uplift.refine import job_refinement, load_refiner
 
     root, corpus = h36m_prepared
     ref = tmp_path / "ref"
@@ -244,6 +244,14 @@ def test_refine_trains_with_the_model_frozen_and_evaluate_scores_with_and_withou
     assert alone["results"] == reports["plain"]["results"]
     for r, p in zip(reports["refined"]["results"], reports["plain"]["results"], strict=True):
         assert r["all_frames"]["mpjpe_mm"] < 0.9 * p["all_frames"]["mpjpe_mm"]
+    # and it learnt: an untrained refiner's blend of prediction and lift scores worse
+    torch.manual_seed(0)
+    fresh = Refiner(load_refiner(ref / "checkpoint.pt", 17).cfg).eval()
+    untrained = evaluate_sequences(load_checkpoint(ref / "checkpoint.pt"), seqs,
+                                   model_spec(ref), [2, 4], joints,
+                                   post=job_refinement(fresh, model_spec(ref)))
+    for r, u in zip(reports["refined"]["results"], untrained["results"], strict=True):
+        assert r["all_frames"]["mpjpe_mm"] < 0.85 * u["all_frames"]["mpjpe_mm"]
 
     assert main(["predict", "--checkpoint", str(ref), "--input", str(corpus), "--output",
                  str(tmp_path / "p.npz"), "--device", "cpu", "--in-stride", "4"]) == 0

@@ -128,6 +128,11 @@ def test_the_refinement_equals_a_hand_written_loop():
     for r in range(b):
         want = hand_refine(refiner, pred[r], pose_2d[r], MASKS[r], cam[r], gt[r, ROOT, 2])
         np.testing.assert_allclose(out[r].double().numpy(), want, atol=1e-5)
+    # a window without key-frames (no 2D to lift) keeps the prediction, root-relative
+    kept = refiner.refine(torch.tensor(pred[:1], dtype=torch.float32),
+                          torch.zeros(1, 5, j, 2), torch.zeros(1, 5, dtype=torch.bool),
+                          torch.tensor(cam[:1], dtype=torch.float32), torch.tensor([4.0]))
+    np.testing.assert_allclose(kept[0].numpy(), pred[0] - pred[0, ROOT], atol=1e-6)
     # a gate shut (w = 0): x, y are the lifted pose's; with the true depths the true pose
     with torch.no_grad():
         refiner.fc[3].weight.zero_()

@@ -292,10 +292,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     notice = _note_synthetic(args.corpus)
     if notice:
         report["notice"] = notice
-    unrefined = "_unrefined" if refinement and post is None else ""
-    out = _report_stem(args.out, weights.path.parent, args.split + unrefined)
-    title = f"{weights.path.name} on {args.split}" + (", refined" if post else unrefined
-                                                       .replace("_", ", "))
+    skipped = refinement is not None and post is None    # --no-refine on a refined file
+    out = _report_stem(args.out, weights.path.parent,
+                       args.split + ("_unrefined" if skipped else ""))
+    title = f"{weights.path.name} on {args.split}" + \
+        (", refined" if post else ", unrefined" if skipped else "")
     js, md = write_report(report, out, title)
     print(Path(md).read_text())
     print(f"wrote {js} and {md}", file=sys.stderr)

@@ -151,7 +151,8 @@ def cost_rows(model: UpliftUpsample, spec: WindowSpec, strides: Sequence[int], *
     spec : WindowSpec, frames N and s_out
     strides : key-frame strides s_in
     fps : float, Hz, the video's frame rate
-    device, batch, seconds : where and how the speed is measured (None: not measured)
+    device, batch, seconds : where and how the speed is measured (None: not measured);
+        the model is left on the CPU
     """
     full = forward_flops(model.cpu())
     per_frame = spatial_flops(model)

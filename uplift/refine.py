@@ -58,8 +58,9 @@ from mocap_pipeline.loader import WindowSpec
 
 from .checkpoint import read_checkpoint
 from .evaluate import EvalSequence, window_inputs
-from .model import UpliftUpsample
+from .model import UpliftUpsample, num_parameters
 from .recipe import REFINE_ROOT_DEPTHS as ROOT_DEPTHS
+from .recipe import TrainConfig
 
 #: the fewest metres a back-projection depth may be (a fitted depth can be nonsense)
 _MIN_DEPTH_M = 1e-3
@@ -101,15 +102,16 @@ def centre_2d(pose_2d: torch.Tensor, keyframe_mask: torch.Tensor) -> torch.Tenso
     Parameters
     ----------
     pose_2d : tensor (B, M, J, 2), normalised 2D, zero at non-key-frames
-    keyframe_mask : bool tensor (B, M), True at key-frames (at least one per window)
+    keyframe_mask : bool tensor (B, M), True at key-frames (a window without any gets
+        its centre token's 2D, zero)
     """
     b, m = keyframe_mask.shape
     c = m // 2
     idx = torch.arange(m, device=keyframe_mask.device)
     left = torch.where(keyframe_mask & (idx <= c), idx, -1).amax(1)
     right = torch.where(keyframe_mask & (idx >= c), idx, m).amin(1)
-    if bool(((left < 0) & (right >= m)).any()):
-        raise ValueError("a window without key-frames: no 2D to refine with")
+    none = (left < 0) & (right >= m)
+    left, right = torch.where(none, c, left), torch.where(none, c, right)
     left, right = torch.where(left < 0, right, left), torch.where(right >= m, left, right)
     span = (right - left).clamp_min(1).to(pose_2d.dtype)
     w = ((c - left).to(pose_2d.dtype) / span)[:, None, None]
@@ -173,7 +175,8 @@ def fit_root_depth(pose_rel: torch.Tensor, pixels_px: torch.Tensor, focal_px: to
     rhs = ray * p[..., 2:] - p[..., :2]                        # (B, J, 2)
     a, rhs = a.reshape(b, 2 * j, 3), rhs.reshape(b, 2 * j, 1)
     at = a.transpose(1, 2)
-    t = torch.linalg.solve(at @ a, at @ rhs)[:, :, 0]
+    ridge = 1e-12 * torch.eye(3, dtype=torch.float64, device=p.device)  # all 2D in one point
+    t = torch.linalg.solve(at @ a + ridge, at @ rhs)[:, :, 0]
     return t[:, 2].to(pose_rel.dtype)
 
 
@@ -205,7 +208,8 @@ class Refiner(nn.Module):
                keyframe_mask: torch.Tensor, camera: torch.Tensor,
                root_depth_m: torch.Tensor | None = None,
                mirrored: torch.Tensor | None = None) -> torch.Tensor:
-        """The refined centre pose (B, J, 3), root-relative m.
+        """The refined centre pose (B, J, 3), root-relative m; a window without key-frames
+        (no 2D to lift) keeps the prediction.
 
         Parameters
         ----------
@@ -228,7 +232,7 @@ class Refiner(nn.Module):
         else:
             depth = root_depth_m.to(centre.dtype)
         lifted = lift_centre(rel, pixels, depth, focal, principal, self.cfg.root)
-        return self(rel, lifted)
+        return torch.where(keyframe_mask.any(1)[:, None, None], self(rel, lifted), rel)
 
     def describe(self) -> str:
         """What the refined scores used, for reports."""
@@ -237,12 +241,8 @@ class Refiner(nn.Module):
                  "no ground truth (the root depth fitted to the 2D and the prediction)")
         return (f"the 3D pose refinement of Cai et al. ICCV'19 as Li et al. TMM'22 train it "
                 f"(FC {self.cfg.fc_size}, dropout {self.cfg.drop_rate:g}, "
-                f"{num_params(self):,} parameters); it reads the camera intrinsics fx, fy, "
+                f"{num_parameters(self):,} parameters); it reads the camera intrinsics fx, fy, "
                 f"cx, cy (no lens distortion) and {depth}")
-
-
-def num_params(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
 
 
 class RefinedUplift(nn.Module):
@@ -297,7 +297,7 @@ def refine_loss(module: nn.Module, batch: dict[str, torch.Tensor], *, root: int,
 # ------------------------------------------------------------------ runs and checkpoints
 
 
-def refine_stage(model: UpliftUpsample, cfg: Any, root: int, init: str | Path | None,
+def refine_stage(model: UpliftUpsample, cfg: TrainConfig, root: int, init: str | Path | None,
                  resuming: bool) -> RefinedUplift:
     """The module a refinement run trains: `model` (the ``init`` checkpoint's weights)
     frozen, and a new refiner of the recipe's ``refine_*`` keys. ConfigError when there
@@ -328,9 +328,17 @@ def refine_entries(refined: RefinedUplift | None) -> dict[str, Any]:
 
 def refiner_of(content: dict[str, Any], where: str, num_joints: int,
                device: str | torch.device = "cpu") -> Refiner | None:
-    """The refiner a checkpoint's content holds (None when it holds none); ConfigError
-    naming `where` and the key when ``refine_config`` or ``refine`` is damaged or does not
-    fit the model's `num_joints`."""
+    """The refiner a checkpoint's content holds, in eval mode (None when it holds none);
+    ConfigError naming `where` and the key when ``refine_config`` or ``refine`` is damaged
+    or does not fit the model.
+
+    Parameters
+    ----------
+    content : dict, a checkpoint file's content (``read_checkpoint``)
+    where : str, the file, for messages
+    num_joints : int, the joints of the checkpoint's model
+    device : where the refiner goes
+    """
     data = content.get("refine_config")
     if data is None and content.get("refine") is None:
         return None
@@ -372,7 +380,8 @@ def restore_refiner(refined: RefinedUplift, saved: dict[str, Any], where: str) -
 
 def load_refiner(path: str | Path, num_joints: int, device: str | torch.device = "cpu"
                  ) -> Refiner | None:
-    """The refiner saved in a checkpoint file (None: it holds none), in eval mode."""
+    """The refiner saved in checkpoint file `path` (None: it holds none), in eval mode on
+    `device`; `num_joints`: those of the file's model (``refiner_of``)."""
     return refiner_of(read_checkpoint(path), str(path), num_joints, device)
 
 
@@ -388,7 +397,14 @@ def job_refinement(refiner: Refiner, spec: WindowSpec
     """``post(seq, job, pred)`` for ``uplift.evaluate.predict_jobs``: the centre
     predictions (K, J, 3) of one job's windows refined, float64, root-relative m. The
     refiner reads the job's window inputs, the clip's camera (``EvalSequence.camera``)
-    and, with ``root_depth: gt``, the clip's ground-truth root depth at each centre."""
+    and, with ``root_depth: gt``, the clip's ground-truth root depth at each centre
+    (``EvalSequence.pose_3d``, camera frame); ConfigError when the clip lacks them.
+
+    Parameters
+    ----------
+    refiner : Refiner, in eval mode, on the device it runs on
+    spec : WindowSpec of the model's windows
+    """
     device = next(refiner.parameters()).device
     root = refiner.cfg.root
 

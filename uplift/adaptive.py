@@ -49,7 +49,7 @@ import torch
 
 from mocap_pipeline.errors import ConfigError
 
-from .evaluate import EvalSequence, JointInfo, full_rate_predictions, sequence_jobs
+from .evaluate import EvalSequence, JointInfo, Post, full_rate_predictions, sequence_jobs
 from .model import UpliftUpsample
 from .speed import pose_velocity
 
@@ -197,7 +197,8 @@ def adaptive_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence], sp
                          setting: AdaptiveSetting, joints: JointInfo, *,
                          flip_average: bool = True, model_fps: float | None = None,
                          batch_size: int = 512, device: str | torch.device = "cpu",
-                         velocities: Sequence[np.ndarray] | None = None) -> AdaptiveRun:
+                         velocities: Sequence[np.ndarray] | None = None,
+                         post: Post | None = None) -> AdaptiveRun:
     """The adaptive estimates of every clip (the module docstring, steps 1-5).
 
     Parameters
@@ -208,7 +209,10 @@ def adaptive_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence], sp
     flip_average, model_fps, batch_size, device : as ``uplift.evaluate.evaluate_sequences``
     velocities : per clip (T_model,) m/s of its long-stride estimates when already known
         (``long_stride_velocities`` of the evaluation's fixed-stride pass), else the
-        long-stride estimates are predicted here
+        long-stride estimates are predicted here (without `post`: the switch reads the
+        model's estimates)
+    post : a hook on the centre predictions of the adaptive pass (``predict_jobs``; the
+        refinement)
     """
     model_seqs, _, times = sequence_jobs(seqs, spec, setting.long_stride, model_fps)
     if velocities is None:
@@ -219,7 +223,7 @@ def adaptive_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence], sp
     schedules = plan_schedules(model_seqs, velocities, setting)
     preds = full_rate_predictions(model, seqs, spec, setting.long_stride, joints.flip_perm,
                                   flip_average, model_fps, batch_size, device,
-                                  keyframes=schedules)
+                                  keyframes=schedules, post=post)
     return AdaptiveRun(setting, preds, schedules, list(velocities))
 
 

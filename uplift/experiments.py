@@ -41,6 +41,7 @@ from .adaptive import (
 from .evaluate import (
     EvalSequence,
     JointInfo,
+    Post,
     detect_protocol,
     evaluate_sequences,
     full_rate_predictions,
@@ -82,12 +83,13 @@ class _Run:
     model_fps: float | None
     batch_size: int
     device: str | torch.device
+    post: Post | None = None   # the refinement, applied to every pass
 
     def predict(self, model: UpliftUpsample, seqs: Sequence[EvalSequence], s_in: int,
                 **kw: Any) -> list[np.ndarray]:
         return full_rate_predictions(model, seqs, self.spec, s_in, self.joints.flip_perm,
                                      self.flip_average, self.model_fps, self.batch_size,
-                                     self.device, **kw)
+                                     self.device, post=self.post, **kw)
 
 
 class _Collector:
@@ -126,7 +128,8 @@ def evaluate_with_experiments(model: UpliftUpsample, seqs: Sequence[EvalSequence
                               experiments: Experiments, *, protocol: str = "auto",
                               flip_average: bool = True, model_fps: float | None = None,
                               batch_size: int = 512, device: str | torch.device = "cpu",
-                              annot3: str = "annot3") -> dict[str, Any]:
+                              annot3: str = "annot3", post: Post | None = None
+                              ) -> dict[str, Any]:
     """``evaluate_sequences``'s report with the entries of `experiments` added
     (``interpolate``, ``adaptive``, ``speed``, ``mpi_breakdown``; the module docstring).
 
@@ -134,7 +137,8 @@ def evaluate_with_experiments(model: UpliftUpsample, seqs: Sequence[EvalSequence
     ----------
     model, seqs, spec, in_strides, joints : as ``uplift.evaluate.evaluate_sequences``
     experiments : Experiments, what to add
-    protocol, flip_average, model_fps, batch_size, device, annot3 : as there
+    protocol, flip_average, model_fps, batch_size, device, annot3, post : as there (post
+        applies to the experiments' passes too)
     """
     protocol = detect_protocol(seqs) if protocol == "auto" else protocol
     if experiments.mpi_root is not None and protocol != "3dhp":
@@ -142,10 +146,10 @@ def evaluate_with_experiments(model: UpliftUpsample, seqs: Sequence[EvalSequence
                           f"for the MPI-INF-3DHP test set (protocol 3dhp), not {protocol}")
     if protocol == "3dhp" and model_fps is None:
         model_fps = 25.0
-    run = _Run(spec, joints, protocol, flip_average, model_fps, batch_size, device)
+    run = _Run(spec, joints, protocol, flip_average, model_fps, batch_size, device, post)
     collector = _Collector(seqs, run, {a.long_stride for a in experiments.adaptive})
     report = evaluate_sequences(model, seqs, spec, in_strides, joints, protocol, flip_average,
-                                model_fps, batch_size, device, annot3,
+                                model_fps, batch_size, device, annot3, post,
                                 on_predictions=collector)
     series = {f"s_in {s}": e for s, e in collector.mpjpe.items()}
     if experiments.interpolate:

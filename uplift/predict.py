@@ -36,7 +36,7 @@ from mocap_pipeline.shards import synthetic_notice
 from mocap_pipeline.sources.h36m import read_npz_object
 
 from .adaptive import AdaptiveSetting, adaptive_predictions, schedule_summary
-from .evaluate import EvalSequence, JointInfo, corpus_sequences, full_rate_predictions
+from .evaluate import EvalSequence, JointInfo, Post, corpus_sequences, full_rate_predictions
 from .model import UpliftUpsample
 from .prediction_preview import chosen_sequence, preview_prediction
 
@@ -164,13 +164,15 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
                  height: float | None = None, batch_size: int = 512,
                  device: str | torch.device = "cpu", *, preview: str | Path | None = None,
                  preview_sequence: str | None = None,
-                 adaptive: AdaptiveSetting | None = None) -> dict[str, Any]:
+                 adaptive: AdaptiveSetting | None = None, post: Post | None = None,
+                 refinement: str | None = None) -> dict[str, Any]:
     """Predict every sequence of a keypoint file or corpus folder `source`; write
     `output` (.npz); returns a summary (sequences, frames, and ``preview``: the path of
     the `preview` of sequence `preview_sequence` when asked, ``uplift.prediction_preview``).
     With `adaptive` the key-frames follow the adaptive input stride (``uplift.adaptive``;
     `s_in` unused): the metadata's ``adaptive`` holds the setting, the share of 2D poses
-    read and each sequence's stride timeline."""
+    read and each sequence's stride timeline. post: a hook on the centre predictions
+    (``uplift.refine.job_refinement``), described by `refinement` in the file's metadata."""
     source = Path(source)
     if source.is_dir():
         seqs, _ = corpus_sequences(source, split)
@@ -185,11 +187,11 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     extra: dict[str, Any] = {}
     if adaptive is None:
         preds = full_rate_predictions(model, flat, spec, s_in, joints.flip_perm, flip_average,
-                                      None, batch_size, device)
+                                      None, batch_size, device, post=post)
     else:
         got = adaptive_predictions(model, flat, spec, adaptive, joints,
                                    flip_average=flip_average, batch_size=batch_size,
-                                   device=device)
+                                   device=device, post=post)
         preds, s_in = got.predictions, adaptive.long_stride
         extra["adaptive"] = {**adaptive.to_dict(), "share_read_pct": 100 * got.share_read,
                              "sequences": schedule_summary([s.name for s in flat],
@@ -201,6 +203,8 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     meta = {"s_in": int(s_in), "out_stride": spec.out_stride, "frames": spec.frames,
             "joint_names": list(joints.names), "units": "metres, root-relative, camera frame",
             "source": str(source), "clip_ids": [s.name for s in flat], **extra}
+    if refinement:
+        meta["refinement"] = refinement
     notice = synthetic_notice(source) if source.is_dir() else None
     if notice:
         meta["notice"] = notice

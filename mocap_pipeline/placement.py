@@ -43,7 +43,19 @@ import numpy as np
 
 from .cameras import Camera, Rig
 from .config import PlacementConfig
-from .view_offsets import ViewBounds, depth_feasible, half_planes, polygon, sample
+from .view_offsets import (
+    CLEAR_M,
+    FITS,
+    UNDECIDED,
+    CameraTables,
+    ViewBounds,
+    camera_tables,
+    depth_feasible,
+    half_planes,
+    inradius_bounds,
+    polygon,
+    sample,
+)
 
 #: Failure causes counted per attempt (see PlacementResult.failures).
 FAIL_REGION = "trajectory larger than the region at this yaw"
@@ -207,6 +219,10 @@ class _Search:
     root_joint: int
     candidates: int
 
+    def tables(self, cameras: Sequence[Camera]) -> CameraTables:
+        """The fit test's ``CameraTables`` of these cameras (fit-test margin)."""
+        return camera_tables(cameras, _bounds(self.settings, _FIT_SLACK_PX))
+
 
 def _skip_reason(rig: Rig, min_len: int, max_retries: int, failures: Counter[str]) -> str:
     causes = ", ".join(f"{cause}: {count}" for cause, count in failures.most_common())
@@ -338,6 +354,8 @@ def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
 _GRID_YAWS, _FIT_YAWS = 24, 12
 #: frames (evenly spread, ends included) the fit test looks at; the placement uses all
 _FIT_FRAMES = 48
+#: fit frames whose b screens out the cameras a clip clearly does not fit
+_SCREEN_FRAMES = 8
 #: extra pixels the fit test keeps from the border, for the motion between its frames
 _FIT_SLACK_PX = 2.0
 #: room (m) a clip must leave around its offset to pass the fit test: a clip that only
@@ -422,8 +440,17 @@ def _grid_yaws(root_xy: np.ndarray, camera: Camera, phase: float,
     """(2 + count,) yaws (rad, in [-pi, pi)): first the two that turn the root path's
     main direction (root_xy (T, 2)) onto the camera's floor viewing direction, then an
     even grid of count starting at phase."""
+    return _yaws_along(_main_direction(root_xy), camera, phase, count)
+
+
+def _main_direction(root_xy: np.ndarray) -> np.ndarray:
+    """Unit (2,) direction of the largest spread of a root path (T, 2)."""
     centred = root_xy - root_xy.mean(0)
-    main = np.linalg.eigh(centred.T @ centred)[1][:, -1]        # largest spread
+    return np.linalg.eigh(centred.T @ centred)[1][:, -1]
+
+
+def _yaws_along(main: np.ndarray, camera: Camera, phase: float, count: int) -> np.ndarray:
+    """``_grid_yaws`` from the path's main direction (2,)."""
     view = camera.axis_world[:2]
     along = math.atan2(view[1], view[0]) - math.atan2(main[1], main[0])
     yaws = np.concatenate([[along, along + math.pi],
@@ -436,14 +463,14 @@ def _turns(yaws: np.ndarray) -> np.ndarray:
     return np.stack([yaw_matrix(float(y)) for y in yaws])
 
 
-def _fitting_yaws(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
-                  first_only: bool = False, room_m: float = 0.0) -> list[int]:
+def _fitting_yaws_reference(points: np.ndarray, camera: Camera, yaws: np.ndarray,
+                            search: _Search, first_only: bool = False,
+                            room_m: float = 0.0) -> list[int]:
     """Indices of the yaws (Y,) for which some floor offset keeps points (T, J, 3) in
     view of camera (fit-test margin), with every offset within room_m of it fine too;
-    with first_only, stop at the first."""
-    normals, b = half_planes(points, _turns(yaws), search.root_joint, camera,
-                             _bounds(search.settings, _FIT_SLACK_PX))
-    b = b - room_m * np.linalg.norm(normals, axis=1)  # the polygon shrunk by room_m
+    with first_only, stop at the first. The obvious one polygon per yaw; ``_fitting``
+    gives the same answers for many cameras at once."""
+    normals, b = _room_half_planes(points, camera, yaws, search, room_m)
     found = []
     for i in np.flatnonzero(depth_feasible(b)):
         if len(polygon(normals, b[i])) >= 3:
@@ -453,12 +480,73 @@ def _fitting_yaws(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: 
     return found
 
 
+def _room_half_planes(points: np.ndarray, camera: Camera, yaws: np.ndarray,
+                      search: _Search, room_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``half_planes`` of the fit test (fit-test margin), the polygon shrunk by room_m."""
+    normals, b = half_planes(points, _turns(yaws), search.root_joint, camera,
+                             _bounds(search.settings, _FIT_SLACK_PX))
+    return normals, b - room_m * np.linalg.norm(normals, axis=1)
+
+
+def _fitting(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
+             room_m: float = 0.0) -> np.ndarray:
+    """Bool (Y,): the yaws (Y,) that fit points (T, J, 3) in view of camera, as
+    ``_fitting_yaws_reference`` decides them (``InradiusBounds``; the reference asked only
+    where the bounds leave it undecided)."""
+    tables = search.tables([camera])
+    b = tables.b(points, yaws[None], search.root_joint)[0]
+    return _decide(points, camera, yaws, search, room_m, tables.normals[0], b)
+
+
+def _decide(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
+            room_m: float, normals: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Bool (Y,) fit decisions of one camera's yaws (Y,) from its normals (7, 2) and b
+    (Y, 7) of any rounding, before shrinking by room_m; the undecided by the reference."""
+    b = b - room_m * np.linalg.norm(normals, axis=1)
+    decided = inradius_bounds(normals).decisions(b)
+    undecided = np.flatnonzero(decided == UNDECIDED)
+    if len(undecided):
+        ref_normals, ref_b = _room_half_planes(points, camera, yaws, search, room_m)
+        for i in undecided:
+            decided[i] = bool(depth_feasible(ref_b[i])) and \
+                len(polygon(ref_normals, ref_b[i])) >= 3
+    return decided == FITS
+
+
 def _fits(joints: np.ndarray, start: int, stop: int, rig: Rig, search: _Search) -> bool:
-    """Whether frames [start, stop) fit some camera of the rig at some grid yaw."""
+    """Whether frames [start, stop) fit some camera of the rig at some grid yaw.
+
+    First every camera's b from a few of the fit frames: b of fewer points is larger,
+    so where even that polygon is clearly empty, the full one is too. Then the cameras
+    left, most promising first, on all the fit frames until one fits."""
+    frames = _fit_frames(start, stop)
+    points = joints[frames]
+    main = _main_direction(joints[start:stop, search.root_joint, :2])
+    yaws = np.stack([_yaws_along(main, camera, 0.0, _FIT_YAWS) for camera in rig.cameras])
+    tables = search.tables(rig.cameras)
+    few = points[np.unique(np.linspace(0, len(frames) - 1, _SCREEN_FRAMES).round()
+                           .astype(int))]
+    room = _FIT_ROOM_M * np.linalg.norm(tables.normals, axis=-1)[:, None]   # (C, 1, 7)
+    upper = tables.upper_m(tables.b(few, yaws, search.root_joint) - room)   # (C, Y)
+    alive = upper >= -CLEAR_M
+    for c in np.argsort(-np.where(alive, upper, -np.inf).max(axis=1), kind="stable"):
+        if not alive[c].any():
+            break
+        b = tables.b(points, yaws[c][None], search.root_joint, [c])[0]
+        if _decide(points, rig.cameras[c], yaws[c], search, _FIT_ROOM_M, tables.normals[c],
+                   b).any():
+            return True
+    return False
+
+
+def _fits_reference(joints: np.ndarray, start: int, stop: int, rig: Rig,
+                    search: _Search) -> bool:
+    """``_fits`` camera by camera, one polygon per yaw (the obvious form)."""
     points = joints[_fit_frames(start, stop)]
     root_xy = joints[start:stop, search.root_joint, :2]
-    return any(_fitting_yaws(points, camera, _grid_yaws(root_xy, camera, 0.0, _FIT_YAWS),
-                             search, True, _FIT_ROOM_M) for camera in rig.cameras)
+    return any(_fitting_yaws_reference(points, camera,
+                                       _grid_yaws(root_xy, camera, 0.0, _FIT_YAWS), search,
+                                       True, _FIT_ROOM_M) for camera in rig.cameras)
 
 
 def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera],
@@ -474,7 +562,7 @@ def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequenc
         camera = pool[int(rng.integers(len(pool)))]
         yaws = _grid_yaws(clip[:, search.root_joint, :2], camera,
                           float(rng.uniform(-math.pi, math.pi)))
-        fitting = _fitting_yaws(points, camera, yaws, search)
+        fitting = np.flatnonzero(_fitting(points, camera, yaws, search)).tolist()
         if not fitting:
             failures[FAIL_VIEW] += 1
             continue

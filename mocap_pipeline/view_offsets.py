@@ -14,10 +14,17 @@ The offsets that keep every point of every frame in the pinhole image and in the
 range are therefore the intersection of seven half-planes: a convex polygon with at most
 seven sides, found by clipping a large square. Lens distortion is not linear: callers
 check the placed clip exactly (``Camera.visible``) afterwards.
+
+Whether a clip fits is asked thousands of times per sequence, so ``InradiusBounds``
+answers it for many yaws at once, with the answer of ``polygon`` (the reference, which
+also gives the vertices an offset is drawn from) wherever it is clear by a micrometre,
+and "undecided" elsewhere (the caller then asks ``polygon``).
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,14 +55,7 @@ def half_planes(points_m: np.ndarray, turns: np.ndarray, root_joint: int, camera
     b (Y, 7) metres. Rows: near plane, root depth min, root depth max, image left, right,
     top, bottom.
     """
-    kx = ((bounds.margin_px - camera.cx) / camera.fx,
-          (camera.width - bounds.margin_px - camera.cx) / camera.fx)
-    ky = ((bounds.margin_px - camera.cy) / camera.fy,
-          (camera.height - bounds.margin_px - camera.cy) / camera.fy)
-    # row k reads alpha_k . X_cam + beta_k >= 0 (a linear bound in the camera frame)
-    alpha = np.array([[0, 0, 1], [0, 0, 1], [0, 0, -1], [1, 0, -kx[0]], [-1, 0, kx[1]],
-                      [0, 1, -ky[0]], [0, -1, ky[1]]], dtype=np.float64)
-    beta = np.array([-bounds.near_m, -bounds.min_root_m, bounds.max_root_m, 0, 0, 0, 0])
+    alpha, beta = _camera_rows(camera, bounds)
     # X_cam = R turn P + t + G o, G = R[:, :2]: alpha . X_cam = (turn^T R^T alpha) . P + ...
     weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
     const = alpha @ camera.t + beta                                         # (7,)
@@ -66,6 +66,91 @@ def half_planes(points_m: np.ndarray, turns: np.ndarray, root_joint: int, camera
                         every.min(0)[:, 3:]], axis=1) + const
     normals = -(alpha @ camera.R[:, :2])                                   # (7, 2)
     return normals, b
+
+
+def _camera_rows(camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:
+    """The seven bounds as ``alpha_k . X_cam + beta_k >= 0``: alpha (7, 3), beta (7,)."""
+    kx = ((bounds.margin_px - camera.cx) / camera.fx,
+          (camera.width - bounds.margin_px - camera.cx) / camera.fx)
+    ky = ((bounds.margin_px - camera.cy) / camera.fy,
+          (camera.height - bounds.margin_px - camera.cy) / camera.fy)
+    alpha = np.array([[0, 0, 1], [0, 0, 1], [0, 0, -1], [1, 0, -kx[0]], [-1, 0, kx[1]],
+                      [0, 1, -ky[0]], [0, -1, ky[1]]], dtype=np.float64)
+    beta = np.array([-bounds.near_m, -bounds.min_root_m, bounds.max_root_m, 0, 0, 0, 0])
+    return alpha, beta
+
+
+class CameraTables:
+    """The fit test's view of several cameras under one ViewBounds, computed once: b of
+    many yaws per camera in one pass (to rounding, not bit for bit ``half_planes``), and
+    the ``InradiusBounds`` of every camera stacked for upper bounds on all at once.
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    bounds : ViewBounds, the margin, near plane and root depth range
+    """
+
+    def __init__(self, cameras: Sequence[Camera], bounds: ViewBounds) -> None:
+        self.cameras = list(cameras)
+        rows = [_camera_rows(camera, bounds) for camera in self.cameras]
+        self._ra = np.stack([alpha @ cam.R for (alpha, _), cam in zip(rows, self.cameras,
+                                                                      strict=True)])
+        self._const = np.stack([alpha @ cam.t + beta for (alpha, beta), cam
+                                in zip(rows, self.cameras, strict=True)])   # (C, 7)
+        #: (C, 7, 2), as ``half_planes`` computes them (bit for bit)
+        self.normals = np.stack([-(alpha @ cam.R[:, :2]) for (alpha, _), cam
+                                 in zip(rows, self.cameras, strict=True)])
+        self.bounds = [inradius_bounds(n) for n in self.normals]
+        self._usable = np.array([ib.usable for ib in self.bounds])
+        width = max(ib.dual.shape[1] for ib in self.bounds)
+        # pad with copies of a column: the minimum over columns is unchanged
+        self._dual = np.stack([np.pad(ib.dual, ((0, 0), (0, width - ib.dual.shape[1])),
+                                      mode="edge") for ib in self.bounds])   # (C, 10, P)
+        self._dual_slack = np.stack([np.pad(ib.dual_slack, (0, width - len(ib.dual_slack)),
+                                            mode="edge") for ib in self.bounds])  # (C, P)
+
+    def b(self, points_m: np.ndarray, yaws_rad: np.ndarray, root_joint: int,
+          which: np.ndarray | None = None) -> np.ndarray:
+        """b (C', Y, 7) metres of ``half_planes`` for cameras ``which`` (C',) (default all)
+        and their yaws (C', Y) rad; points_m (T, J, 3) world metres, the clip unturned."""
+        which = np.arange(len(self.cameras)) if which is None else np.asarray(which)
+        cos, sin = np.cos(yaws_rad), np.sin(yaws_rad)
+        turns = np.zeros((*yaws_rad.shape, 3, 3))
+        turns[..., 0, 0], turns[..., 0, 1], turns[..., 1, 0] = cos, -sin, sin
+        turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
+        # weights[c, y, k] = turn^T R^T alpha_k: the functional on the unturned points
+        weights = self._ra[which][:, None] @ turns                          # (C', Y, 7, 3)
+        every = (points_m.reshape(-1, 3) @ weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3).T)
+        root = points_m[:, root_joint] @ weights[:, :, 1:3].reshape(-1, 3).T
+        shape = weights.shape[:2]
+        every, root = every.min(0).reshape(*shape, -1), root.min(0).reshape(*shape, 2)
+        return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
+            + self._const[which][:, None]
+
+    def upper_m(self, b: np.ndarray) -> np.ndarray:
+        """(C, Y) upper bounds on the inradius (m) for b (C, Y, 7) of every camera
+        (+inf where a camera's normals are unusable: nothing is ruled out there)."""
+        scale = np.stack([ib.scale for ib in self.bounds])                  # (C, 6)
+        b_hat = _b_hat(b, scale[:, None])
+        upper = (b_hat @ self._dual + self._dual_slack[:, None]).min(axis=-1)
+        return np.where(self._usable[:, None], upper, np.inf)
+
+
+def camera_tables(cameras: Sequence[Camera], bounds: ViewBounds) -> CameraTables:
+    """``CameraTables`` of cameras under bounds, built once per distinct cameras and
+    bounds in this process (keyed by their numbers, not their identity)."""
+    key = (bounds, tuple((c.name, c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.R.tobytes(),
+                          c.t.tobytes()) for c in cameras))
+    tables = _TABLES.get(key)
+    if tables is None:
+        if len(_TABLES) >= 64:
+            _TABLES.clear()
+        tables = _TABLES[key] = CameraTables(cameras, bounds)
+    return tables
+
+
+_TABLES: dict = {}
 
 
 def depth_feasible(b: np.ndarray) -> np.ndarray:
@@ -101,6 +186,147 @@ def _clip(poly: np.ndarray, a: np.ndarray, limit: float) -> np.ndarray:
             w = side[i] / (side[i] - side[j])
             out.append(poly[i] + w * (poly[j] - poly[i]))
     return np.array(out).reshape(-1, 2)
+
+
+#: rows of ``half_planes`` that bound every joint (the others bound the root only)
+_ALL_POINT_ROWS = [0, 3, 4, 5, 6]
+#: how clear (m) a fit decision must be for ``InradiusBounds.decisions`` to take it
+#: without the reference: far above the rounding of either (about 1e-11 m on the square)
+CLEAR_M = 1.0e-6
+#: ``InradiusBounds.decisions`` values
+FITS, DOES_NOT_FIT, UNDECIDED = 1, 0, -1
+#: farthest (m) from the origin a point of the clipped square can be, with room to spare
+_REACH_M = 1.5 * _FAR_M
+#: the square's sides as unit normals: o_x <= _FAR_M, -o_x <= _FAR_M, ...
+_SQUARE = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+class InradiusBounds:
+    """Bounds on the inradius of ``{o in the square : normals @ o <= b}`` (the polygon of
+    ``polygon``), for one set of normals (one camera and margin) and many b at once.
+
+    The inradius r* = max over o of min_k (b_k - a_k . o) / |a_k| (negative: how far the
+    half-planes must move out to meet) is a 3-variable linear programme. Every
+    non-negative combination lambda (sum 1) of the unit normals bounds it from above:
+    r* <= lambda . b_hat + |sum lambda_k a_hat_k| _REACH_M (weak duality); every point o
+    bounds it from below by its own slack. The candidates are the programme's vertices:
+    the pairs and triples of constraints whose unit normals can cancel, and the points
+    equidistant from three constraint lines. Both bounds are evaluated, not assumed,
+    so a badly conditioned triple only loosens them.
+
+    Parameters
+    ----------
+    normals : (7, 2) float, the rows of ``half_planes``; rows 0 and 1 are equal (both
+        bound a depth from below) and are merged
+    """
+
+    def __init__(self, normals: np.ndarray) -> None:
+        lengths = np.linalg.norm(normals, axis=1)
+        #: a row whose normal is (nearly) zero is a constant test: left to the reference
+        self.usable = bool(lengths.min() > 1e-6) and bool(np.all(normals[0] == normals[1]))
+        lengths = np.maximum(lengths, 1e-6)
+        self.scale = 1.0 / lengths[1:]                           # rows 1..6, row 0 merged
+        self.unit = np.concatenate([normals[1:] / lengths[1:, None], _SQUARE])   # (10, 2)
+        self.dual, self.dual_slack = _dual_candidates(self.unit)
+        self._triples, self._solve = _primal_candidates(self.unit)
+
+    def upper_m(self, b: np.ndarray) -> np.ndarray:
+        """(N,) upper bounds on the inradius (m) for b (N, 7) metres."""
+        return (_b_hat(b, self.scale) @ self.dual + self.dual_slack).min(axis=1)
+
+    def lower_m(self, b: np.ndarray) -> np.ndarray:
+        """(N,) lower bounds on the inradius (m): the best candidate point's least slack."""
+        b_hat = _b_hat(b, self.scale)
+        solved = np.einsum("ntj,tij->nti", b_hat[:, self._triples], self._solve)  # (N, T, 3)
+        slack = b_hat[:, None, :] - solved[..., :2] @ self.unit.T               # (N, T, 10)
+        return slack.min(axis=2).max(axis=1, initial=-np.inf)
+
+    def decisions(self, b: np.ndarray) -> np.ndarray:
+        """int8 (N,) for b (N, 7): FITS where the inradius is surely above CLEAR_M,
+        DOES_NOT_FIT where surely below -CLEAR_M, UNDECIDED otherwise (and for unusable
+        normals or non-finite b).
+
+        Why these answers are the reference's (``len(polygon(normals, b)) >= 3 and
+        depth_feasible(b)``): the reference clips in float, its vertices within about
+        1e-11 m of the exact polygon's, so a polygon holding a disc of CLEAR_M gets at
+        least three vertices and a depth strip wider than zero, and a polygon that
+        stays empty when every side moves out by CLEAR_M gets none.
+        """
+        out = np.full(len(b), UNDECIDED, dtype=np.int8)
+        if not self.usable:
+            return out
+        finite = np.isfinite(b).all(axis=1)
+        out[finite & (self.upper_m(b) < -CLEAR_M)] = DOES_NOT_FIT
+        ask = np.flatnonzero(finite & (out == UNDECIDED))
+        if len(ask):
+            out[ask[self.lower_m(b[ask]) > CLEAR_M]] = FITS
+        return out
+
+
+def _b_hat(b: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(..., 10) distances (m) from b (..., 7): the merged depth row (rows 0 and 1 share
+    their normal), rows 2..6, each over its normal's length (scale (..., 6)), then the
+    square's four sides."""
+    rows = np.concatenate([np.minimum(b[..., :1], b[..., 1:2]), b[..., 2:]], axis=-1)
+    return np.concatenate([rows * scale, np.full((*b.shape[:-1], 4), _FAR_M)], axis=-1)
+
+
+@functools.lru_cache(maxsize=512)
+def _cached_bounds(normals_bytes: bytes) -> InradiusBounds:
+    return InradiusBounds(np.frombuffer(normals_bytes).reshape(7, 2))
+
+
+def inradius_bounds(normals: np.ndarray) -> InradiusBounds:
+    """``InradiusBounds`` of normals (7, 2), built once per distinct normals (a camera
+    and margin) in this process."""
+    return _cached_bounds(np.ascontiguousarray(normals, dtype=np.float64).tobytes())
+
+
+def _dual_candidates(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Combinations lambda (K, P) of the unit normals (K, 2) (non-negative, sum 1) that
+    (nearly) cancel, and the slack term (P,) each adds to its upper bound."""
+    columns = []
+    k = len(unit)
+    for i in range(k):
+        for j in range(i + 1, k):
+            if unit[i] @ unit[j] < 0:  # a strip between (nearly) opposite sides
+                columns.append({i: 0.5, j: 0.5})
+            for m in range(j + 1, k):
+                weights = np.array([_cross(unit[j], unit[m]), _cross(unit[m], unit[i]),
+                                    _cross(unit[i], unit[j])])
+                total = weights.sum()
+                if abs(total) > 1e-12 and np.all(weights / total >= 0):
+                    columns.append(dict(zip((i, j, m), weights / total, strict=True)))
+    lam = np.zeros((k, len(columns)))
+    for p, column in enumerate(columns):
+        for row, weight in column.items():
+            lam[row, p] = weight
+    return lam, np.linalg.norm(unit.T @ lam, axis=0) * _REACH_M
+
+
+def _primal_candidates(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triples (T, 3) of constraint rows whose normals can cancel, and per triple the
+    inverse (T, 3, 3) of [a_hat_i, 1] rows: (o, r) = inverse @ b_hat[triple] is the point
+    at distance r from all three lines."""
+    triples, inverses = [], []
+    k = len(unit)
+    for i in range(k):
+        for j in range(i + 1, k):
+            for m in range(j + 1, k):
+                rows = np.concatenate([unit[[i, j, m]], np.ones((3, 1))], axis=1)
+                weights = np.array([_cross(unit[j], unit[m]), _cross(unit[m], unit[i]),
+                                    _cross(unit[i], unit[j])])
+                total = weights.sum()
+                if abs(np.linalg.det(rows)) > 1e-9 and abs(total) > 1e-12 \
+                        and np.all(weights / total >= 0):
+                    triples.append((i, j, m))
+                    inverses.append(np.linalg.inv(rows))
+    return np.array(triples, dtype=np.int64).reshape(-1, 3), \
+        np.array(inverses).reshape(-1, 3, 3)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> float:
+    return float(u[0] * v[1] - u[1] * v[0])
 
 
 def area(poly: np.ndarray) -> float:

@@ -26,8 +26,7 @@ from .config import PipelineConfig
 from .errors import BadInput, PipelineError, input_reason
 from .files import sha256_file
 from .kinds import VIEWS, WORLD, ArchiveConverter, corpus_kind
-from .placement import Placement, apply_placement, place_sequence
-from .projection import project_view
+from .placement import Placement, Projection, apply_placement, place_sequence
 from .records import Clip, InputRecord, Motion, WorldClip
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
@@ -210,19 +209,20 @@ class ViewConverter(ArchiveStages):
             if result.skipped_reason:
                 reasons.append(result.skipped_reason)
             views: Counter[tuple[int, int]] = Counter()  # view number within each clip
-            for p in result.placements:
+            for p, projected in zip(result.placements, result.projections, strict=True):
                 span = (p.frame_start + c0, p.frame_stop + c0)
-                out.append(self._clip(motion, joints[c0:c1], p, span, views[span]))
+                out.append(self._clip(motion, joints[c0:c1], p, span, views[span],
+                                      projected))
                 views[span] += 1
         if not out:
             return [], reasons[0] if reasons else "no clip could be placed"
         return out, None
 
     def _clip(self, motion: Motion, joints: np.ndarray, p: Placement, span: tuple[int, int],
-              view: int) -> Clip:
-        """One view: project the placed joints (T, J, 3) of a chunk; `span` is the clip's
+              view: int, projected: Projection) -> Clip:
+        """One view of the joints (T, J, 3) of a chunk, as placement projected it (bit for
+        bit ``project_view(joints, p)``, which is not run again); `span` is the clip's
         frame range in the whole resampled sequence."""
-        j3d, j2d = project_view(joints, p)
         placement = dict(p.to_dict(), frame_start=span[0], frame_stop=span[1])
         world = apply_placement(joints, p).astype(np.float32) if self.cfg.keep_world else None
         return Clip(
@@ -230,8 +230,8 @@ class ViewConverter(ArchiveStages):
             subset=motion.subset, subject=motion.subject, sequence=motion.sequence,
             split=motion.split, gender=motion.gender, model_type=motion.model_type,
             fps=motion.fps, joint_set=self.joint_set.name, camera=p.camera.to_dict(),
-            placement=placement, joints_3d_camera=j3d.astype(np.float32),
-            joints_2d=j2d.astype(np.float32), joints_3d_world=world)
+            placement=placement, joints_3d_camera=projected.joints_3d_camera,
+            joints_2d=projected.joints_2d, joints_3d_world=world)
 
 
 @dataclass

@@ -109,16 +109,28 @@ class Placement:
 
 
 @dataclass
+class Projection:
+    """One placed view as the exact check computed it, in the corpus's float32:
+    joints_3d_camera (n, J, 3) metres and joints_2d (n, J, 2) pixels with distortion,
+    bit for bit ``projection.project_view`` of its placement, cast to float32."""
+
+    joints_3d_camera: np.ndarray
+    joints_2d: np.ndarray
+
+
+@dataclass
 class PlacementResult:
     """All views of one sequence.
 
-    placements: ordered by frame_start, then view. skipped_reason: None when at least one
-    view was placed, else a one-line reason. clips: the frame ranges that got views.
-    dropped_frames: frames in no placed clip. failed_views: views (after a clip's first)
-    that found no placement. failures: attempt failures counted by cause.
+    placements: ordered by frame_start, then view. projections: the projection of each
+    placement (same order). skipped_reason: None when at least one view was placed, else
+    a one-line reason. clips: the frame ranges that got views. dropped_frames: frames in
+    no placed clip. failed_views: views (after a clip's first) that found no placement.
+    failures: attempt failures counted by cause.
     """
 
     placements: list[Placement]
+    projections: list[Projection] = field(default_factory=list)
     skipped_reason: str | None = None
     clips: list[tuple[int, int]] = field(default_factory=list)
     dropped_frames: int = 0
@@ -152,6 +164,17 @@ def joints_visible(joints_world_m: np.ndarray, camera: Camera, margin_px: float,
                    near_m: float) -> bool:
     """True when every point (..., 3) (world metres) is visible (see ``Camera.visible``)."""
     return bool(camera.visible(camera.world_to_camera(joints_world_m), margin_px, near_m).all())
+
+
+def _checked_projection(placed_m: np.ndarray, camera: Camera, margin_px: float,
+                        near_m: float) -> Projection | None:
+    """``joints_visible`` of placed joints (n, J, 3) world metres, keeping what it
+    computes: their Projection when every joint is visible, else None."""
+    joints_camera = camera.world_to_camera(placed_m)
+    ok, pixels = camera.visible_pixels(joints_camera, margin_px, near_m)
+    if not ok.all():
+        return None
+    return Projection(joints_camera.astype(np.float32), pixels.astype(np.float32))
 
 
 def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator,
@@ -197,7 +220,7 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
         views = _place_views(joints, start, stop, rig, rng, views_per_sequence, search,
                              failures)
         if views:
-            result.placements.extend(views)
+            _extend(result, views)
             result.clips.append((start, stop))
             result.failed_views += views_per_sequence - len(views)
         elif stop - start >= 2 * min_len:
@@ -260,29 +283,38 @@ def _spatial_clips(root_xy: np.ndarray, extent_m: float, min_len: int) -> list[t
     return cuts
 
 
+#: an accepted view: its placement and what the exact check projected
+_Placed = tuple[Placement, Projection]
+
+
+def _extend(result: PlacementResult, views: list[_Placed]) -> None:
+    result.placements.extend(placement for placement, _ in views)
+    result.projections.extend(projection for _, projection in views)
+
+
 def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
                  rng: np.random.Generator, views: int, search: _Search,
-                 failures: Counter[str], place: Any = None) -> list[Placement]:
+                 failures: Counter[str], place: Any = None) -> list[_Placed]:
     """Up to ``views`` placements of frames [start, stop), on distinct cameras while any
     are left; empty when the first view fails (the caller then splits the clip).
     place: the one-view search (default ``_place_clip``, the region rule)."""
     place = place or _place_clip
-    placed: list[Placement] = []
+    placed: list[_Placed] = []
     for _ in range(views):
-        used = {p.camera_name for p in placed}
+        used = {p.camera_name for p, _ in placed}
         pool = [c for c in rig.cameras if c.name not in used] or list(rig.cameras)
-        placement = place(joints, start, stop, pool, rig, rng, search, failures)
-        if placement is None:
+        view = place(joints, start, stop, pool, rig, rng, search, failures)
+        if view is None:
             if not placed:
                 return []
             continue
-        placed.append(placement)
+        placed.append(view)
     return placed
 
 
 def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera], rig: Rig,
                 rng: np.random.Generator, search: _Search,
-                failures: Counter[str]) -> Placement | None:
+                failures: Counter[str]) -> _Placed | None:
     """One placement of frames [start, stop) on a camera of ``pool``, or None."""
     clip = joints[start:stop]
     settings = search.settings
@@ -306,9 +338,10 @@ def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera
         offset = np.append(target - turn[:2, :2] @ pivot, 0.0)
         placement = Placement(camera, yaw, offset, start, stop, attempt)
         # Check what apply_placement will reproduce, not the coarse stand-in.
-        if joints_visible(apply_placement(joints, placement), camera, settings.margin_px,
-                          settings.near_m):
-            return placement
+        projection = _checked_projection(apply_placement(joints, placement), camera,
+                                         settings.margin_px, settings.near_m)
+        if projection is not None:
+            return placement, projection
         failures[FAIL_FULL] += 1
     return None
 
@@ -383,7 +416,7 @@ def _place_in_view(joints: np.ndarray, rig: Rig, rng: np.random.Generator, views
             # the fit test looked at some frames only: try a little shorter
             stop = max(start + min_len, start + (stop - start) * 4 // 5)
         if placed:
-            result.placements.extend(placed)
+            _extend(result, placed)
             result.clips.append((start, stop))
             result.failed_views += views - len(placed)
             covered[start:stop] = True
@@ -494,15 +527,19 @@ def _fitting(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Sear
     ``_fitting_yaws_reference`` decides them (``InradiusBounds``; the reference asked only
     where the bounds leave it undecided)."""
     tables = search.tables([camera])
-    b = tables.b(points, yaws[None], search.root_joint)[0]
+    b = tables.b(points, yaws[None], search.root_joint)[0] - _room(tables, room_m)[0]
     return _decide(points, camera, yaws, search, room_m, tables.normals[0], b)
+
+
+def _room(tables: CameraTables, room_m: float) -> np.ndarray:
+    """(C, 1, 7) metres each b row moves in to shrink the polygons by room_m."""
+    return room_m * np.linalg.norm(tables.normals, axis=-1)[:, None]
 
 
 def _decide(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
             room_m: float, normals: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Bool (Y,) fit decisions of one camera's yaws (Y,) from its normals (7, 2) and b
-    (Y, 7) of any rounding, before shrinking by room_m; the undecided by the reference."""
-    b = b - room_m * np.linalg.norm(normals, axis=1)
+    (Y, 7) (shrunk by room_m, to rounding); the undecided ones by the reference."""
     decided = inradius_bounds(normals).decisions(b)
     undecided = np.flatnonzero(decided == UNDECIDED)
     if len(undecided):
@@ -516,27 +553,43 @@ def _decide(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Searc
 def _fits(joints: np.ndarray, start: int, stop: int, rig: Rig, search: _Search) -> bool:
     """Whether frames [start, stop) fit some camera of the rig at some grid yaw.
 
-    First every camera's b from a few of the fit frames: b of fewer points is larger,
-    so where even that polygon is clearly empty, the full one is too. Then the cameras
-    left, most promising first, on all the fit frames until one fits."""
-    frames = _fit_frames(start, stop)
-    points = joints[frames]
+    The rig's first camera first (it is the one that fits, most often); then b of every
+    other camera from the first and last fit frames only: b of fewer points is larger,
+    so where even that polygon is clearly empty, the full one is too; then the cameras
+    left, most promising first, on all the fit frames until one fits. The answer is the
+    reference's (``_fits_reference``): whether any pair fits does not depend on order."""
+    points = joints[_fit_frames(start, stop)]
     main = _main_direction(joints[start:stop, search.root_joint, :2])
-    yaws = np.stack([_yaws_along(main, camera, 0.0, _FIT_YAWS) for camera in rig.cameras])
-    tables = search.tables(rig.cameras)
-    few = points[np.unique(np.linspace(0, len(frames) - 1, _SCREEN_FRAMES).round()
-                           .astype(int))]
-    room = _FIT_ROOM_M * np.linalg.norm(tables.normals, axis=-1)[:, None]   # (C, 1, 7)
-    upper = tables.upper_m(tables.b(few, yaws, search.root_joint) - room)   # (C, Y)
-    alive = upper >= -CLEAR_M
-    for c in np.argsort(-np.where(alive, upper, -np.inf).max(axis=1), kind="stable"):
-        if not alive[c].any():
-            break
-        b = tables.b(points, yaws[c][None], search.root_joint, [c])[0]
-        if _decide(points, rig.cameras[c], yaws[c], search, _FIT_ROOM_M, tables.normals[c],
-                   b).any():
+    cameras = rig.cameras
+    if _fitting(points, cameras[0], _yaws_along(main, cameras[0], 0.0, _FIT_YAWS), search,
+                _FIT_ROOM_M).any():
+        return True
+    tables = search.tables(cameras)
+    yaws = _yaws_along_many(main, tables.axes_xy, _FIT_YAWS)             # (C, Y)
+    room = _room(tables, _FIT_ROOM_M)
+    ends = tables.b(points[[0, -1]], yaws, search.root_joint) - room
+    alive = (tables.upper_m(ends) >= -CLEAR_M).any(axis=1)
+    alive[0] = False
+    which = np.flatnonzero(alive)
+    if not len(which):
+        return False
+    b = tables.b(points, yaws[which], search.root_joint, which) - room[which]
+    order = np.argsort(-tables.upper_m(b, which).max(axis=1), kind="stable")
+    for k in order:
+        c = which[k]
+        if _decide(points, cameras[c], _yaws_along(main, cameras[c], 0.0, _FIT_YAWS),
+                   search, _FIT_ROOM_M, tables.normals[c], b[k]).any():
             return True
     return False
+
+
+def _yaws_along_many(main: np.ndarray, axes_xy: np.ndarray, count: int) -> np.ndarray:
+    """``_yaws_along`` (phase 0) of many cameras at once, to rounding: main (2,), the
+    cameras' optical axes on the floor (C, 2) -> yaws (C, 2 + count) rad."""
+    along = np.arctan2(axes_xy[:, 1], axes_xy[:, 0]) - math.atan2(main[1], main[0])
+    grid = np.broadcast_to(2 * math.pi * np.arange(count) / count, (len(axes_xy), count))
+    yaws = np.concatenate([along[:, None], along[:, None] + math.pi, grid], axis=1)
+    return (yaws + math.pi) % (2 * math.pi) - math.pi
 
 
 def _fits_reference(joints: np.ndarray, start: int, stop: int, rig: Rig,
@@ -551,7 +604,7 @@ def _fits_reference(joints: np.ndarray, start: int, stop: int, rig: Rig,
 
 def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera],
                         rig: Rig, rng: np.random.Generator, search: _Search,
-                        failures: Counter[str]) -> Placement | None:
+                        failures: Counter[str]) -> _Placed | None:
     """One placement of frames [start, stop) under the view rule, or None: per attempt a
     camera of pool, a yaw among the fitting ones of a grid at a random phase, an offset
     drawn uniformly from the polygon of all frames, then the exact check."""
@@ -578,9 +631,11 @@ def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequenc
         placement = Placement(camera, yaw, offset, start, stop, attempt)
         placed = apply_placement(joints, placement)
         depth = camera.world_to_camera(placed[:, search.root_joint])[:, 2]
-        if (joints_visible(placed, camera, settings.margin_px, settings.near_m)
-                and depth.min() >= settings.min_root_depth_m
-                and depth.max() <= settings.max_root_depth_m):
-            return placement
+        if depth.min() >= settings.min_root_depth_m and \
+                depth.max() <= settings.max_root_depth_m:
+            projection = _checked_projection(placed, camera, settings.margin_px,
+                                             settings.near_m)
+            if projection is not None:
+                return placement, projection
         failures[FAIL_FULL] += 1
     return None

@@ -60,12 +60,24 @@ def half_planes(points_m: np.ndarray, turns: np.ndarray, root_joint: int, camera
     weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
     const = alpha @ camera.t + beta                                         # (7,)
     flat = points_m.reshape(-1, 3)
-    every = (flat @ weights.reshape(-1, 3).T).reshape(len(flat), *weights.shape[:2])
-    root = points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T
-    b = np.concatenate([every.min(0)[:, :1], root.min(0).reshape(-1, 2),
-                        every.min(0)[:, 3:]], axis=1) + const
+    every = column_min(flat @ weights.reshape(-1, 3).T).reshape(weights.shape[:2])
+    root = column_min(points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T)
+    b = np.concatenate([every[:, :1], root.reshape(-1, 2), every[:, 3:]], axis=1) + const
     normals = -(alpha @ camera.R[:, :2])                                   # (7, 2)
     return normals, b
+
+
+def column_min(values: np.ndarray) -> np.ndarray:
+    """``values.min(axis=0)`` of a (N, M) array (N >= 1), by halving: the minimum is
+    exact in any order, and NumPy's own reduction over the first axis of a narrow array
+    runs row by row, several times slower."""
+    while len(values) > 1:
+        half = len(values) // 2
+        folded = np.minimum(values[:half], values[half:2 * half])
+        if len(values) % 2:
+            folded[0] = np.minimum(folded[0], values[-1])
+        values = folded
+    return values[0]
 
 
 def _camera_rows(camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +113,10 @@ class CameraTables:
         #: (C, 7, 2), as ``half_planes`` computes them (bit for bit)
         self.normals = np.stack([-(alpha @ cam.R[:, :2]) for (alpha, _), cam
                                  in zip(rows, self.cameras, strict=True)])
+        #: (C, 2) the optical axes on the floor (x, y of the camera's +z in the world)
+        self.axes_xy = np.stack([cam.axis_world[:2] for cam in self.cameras])
         self.bounds = [inradius_bounds(n) for n in self.normals]
+        self._scale = np.stack([ib.scale for ib in self.bounds])             # (C, 6)
         self._usable = np.array([ib.usable for ib in self.bounds])
         width = max(ib.dual.shape[1] for ib in self.bounds)
         # pad with copies of a column: the minimum over columns is unchanged
@@ -121,20 +136,21 @@ class CameraTables:
         turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
         # weights[c, y, k] = turn^T R^T alpha_k: the functional on the unturned points
         weights = self._ra[which][:, None] @ turns                          # (C', Y, 7, 3)
-        every = (points_m.reshape(-1, 3) @ weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3).T)
-        root = points_m[:, root_joint] @ weights[:, :, 1:3].reshape(-1, 3).T
+        every = column_min(points_m.reshape(-1, 3)
+                           @ weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3).T)
+        root = column_min(points_m[:, root_joint] @ weights[:, :, 1:3].reshape(-1, 3).T)
         shape = weights.shape[:2]
-        every, root = every.min(0).reshape(*shape, -1), root.min(0).reshape(*shape, 2)
+        every, root = every.reshape(*shape, -1), root.reshape(*shape, 2)
         return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
             + self._const[which][:, None]
 
-    def upper_m(self, b: np.ndarray) -> np.ndarray:
-        """(C, Y) upper bounds on the inradius (m) for b (C, Y, 7) of every camera
-        (+inf where a camera's normals are unusable: nothing is ruled out there)."""
-        scale = np.stack([ib.scale for ib in self.bounds])                  # (C, 6)
-        b_hat = _b_hat(b, scale[:, None])
-        upper = (b_hat @ self._dual + self._dual_slack[:, None]).min(axis=-1)
-        return np.where(self._usable[:, None], upper, np.inf)
+    def upper_m(self, b: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """(C', Y) upper bounds on the inradius (m) for b (C', Y, 7) of cameras ``which``
+        (default all; +inf where a camera's normals are unusable: nothing ruled out)."""
+        which = np.arange(len(self.cameras)) if which is None else np.asarray(which)
+        b_hat = _b_hat(b, self._scale[which][:, None])
+        upper = (b_hat @ self._dual[which] + self._dual_slack[which][:, None]).min(axis=-1)
+        return np.where(self._usable[which][:, None], upper, np.inf)
 
 
 def camera_tables(cameras: Sequence[Camera], bounds: ViewBounds) -> CameraTables:

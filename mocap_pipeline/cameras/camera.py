@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .image import denormalize_pixels, normalize_pixels
-from .lens import DISTORTION_MODELS, pixels
+from .lens import DISTORTION_MODELS, distort, pixels
 
 if TYPE_CHECKING:
     import torch
@@ -164,9 +164,37 @@ class Camera:
         return ok & self._inside(self.project(safe), margin_px)
 
     def _inside(self, pixels: np.ndarray, margin_px: float) -> np.ndarray:
-        u, v = pixels[..., 0], pixels[..., 1]
+        return self._inside_uv(pixels[..., 0], pixels[..., 1], margin_px)
+
+    def _inside_uv(self, u: np.ndarray, v: np.ndarray, margin_px: float) -> np.ndarray:
         return ((u >= margin_px) & (u <= self.width - margin_px)
                 & (v >= margin_px) & (v <= self.height - margin_px))
+
+    def visible_pixels(self, points_camera_m: np.ndarray, margin_px: float = 0.0,
+                       near_m: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+        """``visible`` and ``project`` in one pass, each bit for bit what they give.
+
+        Parameters
+        ----------
+        points_camera_m : (..., 3) float, camera frame, metres
+        margin_px : float, pixels kept from the image border
+        near_m : float, least depth (m)
+
+        Returns ok, bool (...,) as ``visible``, and pixels (..., 2) with distortion: of
+        the points where every point is in front of the near plane (then equal to
+        ``project``), else of the optical axis where a point is not.
+        """
+        points = np.asarray(points_camera_m, dtype=np.float64)
+        front = points[..., 2] > near_m
+        safe = points if front.all() else np.where(front[..., None], points,
+                                                   np.array([0.0, 0.0, 1.0]))
+        z = safe[..., 2]
+        x, y = safe[..., 0] / z, safe[..., 1] / z        # as ``lens.pixels`` divides
+        ok = front & self._inside_uv(self.fx * x + self.cx, self.fy * y + self.cy, margin_px)
+        ok &= self.lens_monotonic(safe)
+        xd, yd = distort(x, y, self.k, self.p, self.opencv_model)
+        u, v = self.fx * xd + self.cx, self.fy * yd + self.cy
+        return ok & self._inside_uv(u, v, margin_px), np.stack([u, v], axis=-1)
 
     # ----- 2D normalisation
 

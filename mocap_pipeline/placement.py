@@ -33,6 +33,7 @@ Frames of clips that cannot be placed are dropped and counted.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from collections.abc import Sequence
@@ -122,20 +123,20 @@ class Projection:
 class PlacementResult:
     """All views of one sequence.
 
-    placements: ordered by frame_start, then view. projections: the projection of each
-    placement (same order). skipped_reason: None when at least one view was placed, else
-    a one-line reason. clips: the frame ranges that got views. dropped_frames: frames in
-    no placed clip. failed_views: views (after a clip's first) that found no placement.
-    failures: attempt failures counted by cause.
+    placements: ordered by frame_start, then view. skipped_reason: None when at least one
+    view was placed, else a one-line reason. clips: the frame ranges that got views.
+    dropped_frames: frames in no placed clip. failed_views: views (after a clip's first)
+    that found no placement. failures: attempt failures counted by cause. projections:
+    each placement's Projection (same order).
     """
 
     placements: list[Placement]
-    projections: list[Projection] = field(default_factory=list)
     skipped_reason: str | None = None
     clips: list[tuple[int, int]] = field(default_factory=list)
     dropped_frames: int = 0
     failed_views: int = 0
     failures: dict[str, int] = field(default_factory=dict)
+    projections: list[Projection] = field(default_factory=list)
 
 
 def yaw_matrix(yaw_rad: float) -> np.ndarray:
@@ -241,10 +242,15 @@ class _Search:
     settings: PlacementConfig
     root_joint: int
     candidates: int
+    _tables: dict = field(default_factory=dict, compare=False, repr=False)
 
     def tables(self, cameras: Sequence[Camera]) -> CameraTables:
-        """The fit test's ``CameraTables`` of these cameras (fit-test margin)."""
-        return camera_tables(cameras, _bounds(self.settings, _FIT_SLACK_PX))
+        """The fit test's ``CameraTables`` of these cameras (fit-test margin), looked up
+        once per sequence (the cameras live as long as this search)."""
+        key = tuple(id(camera) for camera in cameras)
+        if key not in self._tables:
+            self._tables[key] = camera_tables(cameras, _bounds(self.settings, _FIT_SLACK_PX))
+        return self._tables[key]
 
 
 def _skip_reason(rig: Rig, min_len: int, max_retries: int, failures: Counter[str]) -> str:
@@ -464,8 +470,14 @@ def _view_clips(joints: np.ndarray, rig: Rig, search: _Search,
 
 def _fit_frames(start: int, stop: int) -> np.ndarray:
     """Up to _FIT_FRAMES evenly spread frame indices of [start, stop), ends included."""
-    return start + np.unique(np.linspace(0, stop - start - 1,
-                                         min(stop - start, _FIT_FRAMES)).round().astype(int))
+    return start + _spread(stop - start)
+
+
+@functools.lru_cache(maxsize=4096)
+def _spread(count: int) -> np.ndarray:
+    spread = np.unique(np.linspace(0, count - 1, min(count, _FIT_FRAMES)).round().astype(int))
+    spread.flags.writeable = False  # shared by every caller
+    return spread
 
 
 def _grid_yaws(root_xy: np.ndarray, camera: Camera, phase: float,

@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import BadInput
 from .records import Motion
-from .rotations import axis_angle_to_quat, quat_slerp, quat_to_axis_angle
+from .rotations import _EPS, axis_angle_to_quat, quat_slerp, quat_to_axis_angle
 
 DEFAULT_FPS = 50.0
 #: rates within this relative tolerance count as equal (AMASS stores 120.00004577636719)
@@ -55,13 +55,76 @@ def lerp_frames(x: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return (1.0 - w) * x[i0] + w * x[i1]
 
 
-def slerp_axis_angle(poses: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of (T, 3K) axis-angle poses at positions (T_out,) -> (T_out, 3K)."""
+def slerp_axis_angle_reference(poses: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of (T, 3K) axis-angle poses at positions (T_out,) -> (T_out, 3K):
+    the obvious composition of ``rotations``' functions (``slerp_axis_angle`` gives the same
+    bits, faster)."""
     t = poses.shape[0]
     q = axis_angle_to_quat(poses.reshape(t, -1, 3))
     i0, i1, w = _split_positions(pos, t)
     out = quat_slerp(q[i0], q[i1], w[:, None, None])
     return quat_to_axis_angle(out).reshape(len(pos), -1)
+
+
+def slerp_axis_angle(poses: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of (T, 3K) axis-angle poses at positions (T_out,) -> (T_out, 3K).
+
+    Bit for bit ``slerp_axis_angle_reference``: the same operations on the same numbers,
+    on one contiguous (frames, joints) array per quaternion component instead of (..., 4)
+    rows (NumPy's sums over a row of 3 or 4 add left to right, as written here), and only
+    for the source frames some output frame reads.
+    """
+    t = poses.shape[0]
+    aa = np.asarray(poses, dtype=np.float64).reshape(t, -1, 3)
+    i0, i1, w = _split_positions(pos, t)
+    used, where = np.unique(np.concatenate([i0, i1]), return_inverse=True)
+    q = _quat_parts(*(np.ascontiguousarray(aa[used, :, c]) for c in range(3)))
+    j0, j1 = where[:len(i0)], where[len(i0):]
+    out = _slerp_parts([c[j0] for c in q], [c[j1] for c in q], w[:, None])
+    return np.stack(_axis_angle_parts(out), axis=-1).reshape(len(pos), -1)
+
+
+def _quat_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
+    """``rotations.axis_angle_to_quat`` on components: x, y, z (...) -> [w, x, y, z]."""
+    angle = np.sqrt(x * x + y * y + z * z)
+    half = 0.5 * angle
+    small = angle < 1e-6
+    safe = np.where(small, 1.0, angle)
+    k = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / safe)
+    return [np.cos(half), x * k, y * k, z * k]
+
+
+def _slerp_parts(q0: list[np.ndarray], q1: list[np.ndarray], w: np.ndarray
+                 ) -> list[np.ndarray]:
+    """``rotations.quat_slerp`` on components [w, x, y, z] (...), weights w broadcasting."""
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    flip = dot < 0
+    q1 = [np.where(flip, -c, c) for c in q1]
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin_t = np.sin(theta)
+    near = sin_t < 1e-9
+    safe = np.where(near, 1.0, sin_t)
+    a = np.where(near, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
+    b = np.where(near, w, np.sin(w * theta) / safe)
+    out = [a * c0 + b * c1 for c0, c1 in zip(q0, q1, strict=True)]
+    return _normalised(out)
+
+
+def _normalised(q: list[np.ndarray]) -> list[np.ndarray]:
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return [c / norm for c in q]
+
+
+def _axis_angle_parts(q: list[np.ndarray]) -> list[np.ndarray]:
+    """``rotations.quat_to_axis_angle`` on components [w, x, y, z] -> [x, y, z]."""
+    q = _normalised(q)
+    flip = q[0] < 0
+    w, *v = (np.where(flip, -c, c) for c in q)
+    s = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.maximum(w, _EPS), angle / np.where(small, 1.0, s))
+    return [c * scale for c in v]
 
 
 def resample(motion: Motion, fps: float = DEFAULT_FPS, allow_upsample: bool = False,

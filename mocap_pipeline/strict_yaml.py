@@ -6,6 +6,8 @@ Every message names the file (and the key) so a user can fix it. Files are parse
 
 from __future__ import annotations
 
+import copy
+import functools
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -42,7 +44,7 @@ class _StrictLoader(yaml.SafeLoader):
 def parse_mapping(text: str, where: str, empty_ok: bool = False) -> dict:
     """The top-level mapping of YAML `text`; errors name `where` (a file path)."""
     try:
-        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+        data = copy.deepcopy(_parsed(text))  # a copy: callers may change what they get
     except yaml.YAMLError as exc:
         raise ConfigError(f"{where}: invalid YAML ({exc})") from None
     if data is None and empty_ok:
@@ -50,6 +52,14 @@ def parse_mapping(text: str, where: str, empty_ok: bool = False) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of keys at the top level")
     return data
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str) -> Any:
+    """YAML text parsed once per distinct text in this process: a run reads the same rig,
+    topology table and split table in several places, and the pure-Python parser takes
+    tens of milliseconds for a rig (a failure is not kept: it raises again)."""
+    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
 
 
 def read_mapping(path: str | Path, empty_ok: bool = False) -> dict:

@@ -136,9 +136,10 @@ class CameraTables:
         turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
         # weights[c, y, k] = turn^T R^T alpha_k: the functional on the unturned points
         weights = self._ra[which][:, None] @ turns                          # (C', Y, 7, 3)
-        every = column_min(points_m.reshape(-1, 3)
-                           @ weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3).T)
-        root = column_min(points_m[:, root_joint] @ weights[:, :, 1:3].reshape(-1, 3).T)
+        # functionals by points, each row contiguous: NumPy reduces those fast
+        every = (weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3)
+                 @ points_m.reshape(-1, 3).T).min(axis=1)
+        root = (weights[:, :, 1:3].reshape(-1, 3) @ points_m[:, root_joint].T).min(axis=1)
         shape = weights.shape[:2]
         every, root = every.reshape(*shape, -1), root.reshape(*shape, 2)
         return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
@@ -191,7 +192,29 @@ def polygon(normals: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _clip(poly: np.ndarray, a: np.ndarray, limit: float) -> np.ndarray:
-    """The part of a convex polygon (V, 2) where a . o <= limit."""
+    """The part of a convex polygon (V, 2) where a . o <= limit.
+
+    Bit for bit ``_clip_reference``: the same side values (one NumPy product), then the
+    same float operations on Python floats instead of NumPy scalars (both IEEE doubles).
+    """
+    side = (poly @ a - limit).tolist()                     # <= 0: inside
+    xy = poly.tolist()
+    count = len(xy)
+    out = []
+    for i in range(count):
+        j = (i + 1) % count
+        s_i, s_j = side[i], side[j]
+        if s_i <= 0:
+            out.append(xy[i])
+        if (s_i < 0 < s_j) or (s_j < 0 < s_i):
+            w = s_i / (s_i - s_j)
+            (x_i, y_i), (x_j, y_j) = xy[i], xy[j]
+            out.append([x_i + w * (x_j - x_i), y_i + w * (y_j - y_i)])
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+
+def _clip_reference(poly: np.ndarray, a: np.ndarray, limit: float) -> np.ndarray:
+    """``_clip`` on NumPy rows (the form it had first)."""
     side = poly @ a - limit                                # <= 0: inside
     out = []
     for i in range(len(poly)):
@@ -244,7 +267,7 @@ class InradiusBounds:
         self.scale = 1.0 / lengths[1:]                           # rows 1..6, row 0 merged
         self.unit = np.concatenate([normals[1:] / lengths[1:, None], _SQUARE])   # (10, 2)
         self.dual, self.dual_slack = _dual_candidates(self.unit)
-        self._triples, self._solve = _primal_candidates(self.unit)
+        self._slack = _primal_slacks(self.unit)
 
     def upper_m(self, b: np.ndarray) -> np.ndarray:
         """(N,) upper bounds on the inradius (m) for b (N, 7) metres."""
@@ -252,9 +275,7 @@ class InradiusBounds:
 
     def lower_m(self, b: np.ndarray) -> np.ndarray:
         """(N,) lower bounds on the inradius (m): the best candidate point's least slack."""
-        b_hat = _b_hat(b, self.scale)
-        solved = np.einsum("ntj,tij->nti", b_hat[:, self._triples], self._solve)  # (N, T, 3)
-        slack = b_hat[:, None, :] - solved[..., :2] @ self.unit.T               # (N, T, 10)
+        slack = (_b_hat(b, self.scale) @ self._slack).reshape(len(b), -1, len(self.unit))
         return slack.min(axis=2).max(axis=1, initial=-np.inf)
 
     def decisions(self, b: np.ndarray) -> np.ndarray:
@@ -318,6 +339,20 @@ def _dual_candidates(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         for row, weight in column.items():
             lam[row, p] = weight
     return lam, np.linalg.norm(unit.T @ lam, axis=0) * _REACH_M
+
+
+def _primal_slacks(unit: np.ndarray) -> np.ndarray:
+    """The linear map (K, T K) from b_hat (K,) to the slacks b_hat_k - a_hat_k . o_t of
+    every constraint k at every candidate point o_t: the point at equal distance from
+    the lines of a triple of constraints whose normals can cancel, o_t = the first two
+    rows of inverse([a_hat_i, 1] rows) @ b_hat[triple]."""
+    triples, inverses = _primal_candidates(unit)
+    k = len(unit)
+    to_point = np.zeros((len(triples), k, 2))                   # o_t = b_hat @ to_point[t]
+    for t, (rows, inverse) in enumerate(zip(triples, inverses, strict=True)):
+        to_point[t, rows] = inverse[:2].T
+    slack = np.eye(k)[None] - to_point @ unit.T                  # (T, K, K): b_hat -> slack
+    return slack.transpose(1, 0, 2).reshape(k, -1)
 
 
 def _primal_candidates(unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -379,11 +379,14 @@ def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
     settings = search.settings
     targets = rng.uniform(box[0], box[1], size=(search.candidates, 2))
     moved = coarse_turned[None] + np.pad(targets, ((0, 0), (0, 1)))[:, None]
-    ok = camera.visible(camera.world_to_camera(moved), settings.margin_px,
-                        settings.near_m).all(axis=1)
-    if not ok.any():
-        return None
-    return targets[int(np.argmax(ok))]
+    points = camera.world_to_camera(moved)
+    # the first candidate whose every joint is visible (``Camera.visible``), the cheap
+    # pinhole half of the test first for all, the lens only for those that pass it
+    for c in np.flatnonzero(camera.pinhole_visible(points, settings.margin_px,
+                                                   settings.near_m).all(axis=1)):
+        if camera.visible_pixels(points[c], settings.margin_px, settings.near_m)[0].all():
+            return targets[c]
+    return None
 
 
 # ------------------------------------------------------------------ the view rule

@@ -149,6 +149,48 @@ class Camera:
         # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)]
         return 1 + 3 * k1 * r2 + 5 * k2 * r2**2 + 7 * k3 * r2**3 > 0
 
+    def pinhole_visible(self, points_camera_m: np.ndarray, margin_px: float = 0.0,
+                        near_m: float = 1e-3) -> np.ndarray:
+        """Bool (...,): the pinhole half of ``visible`` (in front of the near plane, the
+        linear projection inside the image with the margin), as ``visible`` computes
+        it: where this is False, so is ``visible``.
+
+        Parameters
+        ----------
+        points_camera_m : (..., 3) float, camera frame, metres
+        margin_px : float, pixels kept from the image border
+        near_m : float, least depth (m)
+        """
+        points = np.asarray(points_camera_m, dtype=np.float64)
+        front = points[..., 2] > near_m
+        safe = points if front.all() else np.where(front[..., None], points,
+                                                   np.array([0.0, 0.0, 1.0]))
+        z = safe[..., 2]
+        x, y = safe[..., 0] / z, safe[..., 1] / z
+        return front & self._inside_uv(self.fx * x + self.cx, self.fy * y + self.cy,
+                                       margin_px)
+
+    def monotonic_in_image(self, margin_px: float) -> bool:
+        """True when ``lens_monotonic`` holds, with room to spare, at every point whose
+        pinhole projection is inside the image with margin_px (then ``visible``'s
+        monotonic test cannot change its answer and ``visible_pixels`` skips it).
+
+        The radial derivative 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 (s = r^2) is bounded
+        below on [0, s_max], s_max the largest r^2 of the pinhole image rectangle (a
+        hair more, for rounding), by its values at the ends and where it turns."""
+        key = (margin_px, self.width, self.height, self.fx, self.fy, self.cx, self.cy,
+               *self.k.tolist())
+        if key not in _MONOTONIC:
+            _MONOTONIC[key] = _monotonic_to(self._r2_max(margin_px), *self.k.tolist())
+        return _MONOTONIC[key]
+
+    def _r2_max(self, margin_px: float) -> float:
+        """Largest x^2 + y^2 (x = X/Z, y = Y/Z) of a pinhole pixel inside the image."""
+        low = min(margin_px, 0.0)  # a negative margin widens the image
+        xs = ((low - self.cx) / self.fx, (self.width - low - self.cx) / self.fx)
+        ys = ((low - self.cy) / self.fy, (self.height - low - self.cy) / self.fy)
+        return max(x * x for x in xs) + max(y * y for y in ys)
+
     def visible(self, points_camera_m: np.ndarray, margin_px: float = 0.0,
                 near_m: float = 1e-3) -> np.ndarray:
         """Bool (...,): in front of the near plane and inside the image with the margin.
@@ -191,7 +233,8 @@ class Camera:
         z = safe[..., 2]
         x, y = safe[..., 0] / z, safe[..., 1] / z        # as ``lens.pixels`` divides
         ok = front & self._inside_uv(self.fx * x + self.cx, self.fy * y + self.cy, margin_px)
-        ok &= self.lens_monotonic(safe)
+        if not self.monotonic_in_image(margin_px):
+            ok &= self.lens_monotonic(safe)
         xd, yd = distort(x, y, self.k, self.p, self.opencv_model)
         u, v = self.fx * xd + self.cx, self.fy * yd + self.cy
         return ok & self._inside_uv(u, v, margin_px), np.stack([u, v], axis=-1)
@@ -226,6 +269,22 @@ class Camera:
                              f"allowed: {', '.join(_CAMERA_FIELDS)}")
         values = {"k": np.zeros(3), "p": np.zeros(2), **data}
         return cls(**values)
+
+
+#: ``Camera.monotonic_in_image`` answers, by lens, image and margin
+_MONOTONIC: dict[tuple, bool] = {}
+
+
+def _monotonic_to(r2_max: float, k1: float, k2: float, k3: float) -> bool:
+    """Whether 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 > 1e-6 (far above its rounding) for every
+    s in [0, r2_max (1 + 1e-9) + 1e-12]."""
+    top = r2_max * (1.0 + 1e-9) + 1e-12
+    turns = np.roots([21.0 * k3, 10.0 * k2, 3.0 * k1]) if (k2 or k3) else np.zeros(0)
+    turns = [float(t.real) for t in np.atleast_1d(turns)
+             if abs(t.imag) < 1e-12 and 0.0 < t.real < top]
+    values = [1 + 3 * k1 * s + 5 * k2 * s**2 + 7 * k3 * s**3 for s in (0.0, top, *turns)]
+    scale = 1 + 3 * abs(k1) * top + 5 * abs(k2) * top**2 + 7 * abs(k3) * top**3
+    return min(values) > 1e-6 + 1e-12 * scale
 
 
 def _vector(value: Any, n: int, field: str, name: str) -> np.ndarray:

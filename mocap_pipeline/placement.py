@@ -243,6 +243,15 @@ class _Search:
     root_joint: int
     candidates: int
     _tables: dict = field(default_factory=dict, compare=False, repr=False)
+    _mains: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def main_direction(self, joints: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """``_main_direction`` of the root path of frames [start, stop) of joints
+        (T, J, 3), computed once per range in this search (its sequence's)."""
+        key = (start, stop)
+        if key not in self._mains:
+            self._mains[key] = _main_direction(joints[start:stop, self.root_joint, :2])
+        return self._mains[key]
 
     def tables(self, cameras: Sequence[Camera]) -> CameraTables:
         """The fit test's ``CameraTables`` of these cameras (fit-test margin), looked up
@@ -442,29 +451,108 @@ def _view_clips(joints: np.ndarray, rig: Rig, search: _Search,
     """Frame ranges under the view rule: from each start the longest clip that fits some
     camera (lengths doubled from min_len until one fails, then bisected to 2 %); a start
     where even min_len frames do not fit is skipped by a quarter of min_len; a tail under
-    min_len becomes the last min_len frames, overlapping the clip before it."""
+    min_len becomes the last min_len frames, overlapping the clip before it.
+
+    The search of ``_view_clips_reference``, step for step; the fit tests it will (or
+    may) ask next are answered together beforehand (``_FitAnswers``), which is cheaper
+    than one at a time."""
+    total = len(joints)
+    fits = _FitAnswers(joints, rig, search)
+    clips: list[tuple[int, int]] = []
+    start = 0
+    while start < total:
+        if total - start < min_len:  # only after a clip
+            tail = (total - min_len, total)
+            if fits(*tail):
+                clips.append(tail)
+            break
+        fits.ask(start, _doublings(start, min_len, total))
+        if not fits(start, start + min_len):
+            start += max(1, min_len // 4)
+            continue
+        good, bad = start + min_len, None
+        while bad is None and good < total:
+            longer = min(total, start + 2 * (good - start))
+            if fits(start, longer):
+                good = longer
+            else:
+                bad = longer
+        while bad is not None and bad - good > max(1, (good - start) // 50):
+            middle = (good + bad) // 2
+            # this step's test and both tests the next step may make
+            fits.ask(start, [middle, (middle + bad) // 2, (good + middle) // 2])
+            good, bad = (middle, bad) if fits(start, middle) else (good, middle)
+        clips.append((start, good))
+        start = good
+    return clips
+
+
+def _doublings(start: int, min_len: int, total: int) -> list[int]:
+    """The stops the doubling from start tries: start + min_len, then twice as long, ...
+    up to total."""
+    stops = [start + min_len]
+    while stops[-1] < total:
+        stops.append(min(total, start + 2 * (stops[-1] - start)))
+    return stops
+
+
+class _FitAnswers:
+    """``_fits`` of one sequence, memoised, with ``ask`` to start several at once: the
+    rig's first camera for all of them in one pass, the other cameras only for a test
+    that is called and that the first camera does not pass (see ``_fits_many``)."""
+
+    def __init__(self, joints: np.ndarray, rig: Rig, search: _Search) -> None:
+        self.joints, self.rig, self.search = joints, rig, search
+        self.known: dict[tuple[int, int], bool] = {}
+        self.pending: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def ask(self, start: int, stops: Sequence[int]) -> None:
+        """Try the first camera for the tests of [start, stop) not tried yet."""
+        todo = sorted({stop for stop in stops if (start, stop) not in self.known
+                       and (start, stop) not in self.pending})
+        if not todo:
+            return
+        for stop, (fits, points, main) in zip(todo, _first_camera_fits(
+                self.joints, start, todo, self.rig, self.search), strict=True):
+            if fits:
+                self.known[(start, stop)] = True
+            else:
+                self.pending[(start, stop)] = (points, main)
+
+    def __call__(self, start: int, stop: int) -> bool:
+        self.ask(start, [stop])
+        if (start, stop) in self.pending:
+            points, main = self.pending.pop((start, stop))
+            self.known[(start, stop)] = _fits_other_cameras(points, main, self.rig,
+                                                            self.search)
+        return self.known[(start, stop)]
+
+
+def _view_clips_reference(joints: np.ndarray, rig: Rig, search: _Search,
+                          min_len: int) -> list[tuple[int, int]]:
+    """``_view_clips`` one ``_fits_reference`` at a time (the obvious form)."""
     total = len(joints)
     clips: list[tuple[int, int]] = []
     start = 0
     while start < total:
         if total - start < min_len:  # only after a clip
             tail = (total - min_len, total)
-            if _fits(joints, *tail, rig, search):
+            if _fits_reference(joints, *tail, rig, search):
                 clips.append(tail)
             break
-        if not _fits(joints, start, start + min_len, rig, search):
+        if not _fits_reference(joints, start, start + min_len, rig, search):
             start += max(1, min_len // 4)
             continue
         good, bad = start + min_len, None
         while bad is None and good < total:
             longer = min(total, start + 2 * (good - start))
-            if _fits(joints, start, longer, rig, search):
+            if _fits_reference(joints, start, longer, rig, search):
                 good = longer
             else:
                 bad = longer
         while bad is not None and bad - good > max(1, (good - start) // 50):
             middle = (good + bad) // 2
-            good, bad = (middle, bad) if _fits(joints, start, middle, rig, search) \
+            good, bad = (middle, bad) if _fits_reference(joints, start, middle, rig, search) \
                 else (good, middle)
         clips.append((start, good))
         start = good
@@ -566,19 +654,45 @@ def _decide(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Searc
 
 
 def _fits(joints: np.ndarray, start: int, stop: int, rig: Rig, search: _Search) -> bool:
-    """Whether frames [start, stop) fit some camera of the rig at some grid yaw.
+    """Whether frames [start, stop) fit some camera of the rig at some grid yaw: the
+    answer of ``_fits_reference`` (whether any (camera, yaw) fits does not depend on the
+    order they are tried in). The rig's first camera first (``_first_camera_fits``: it
+    is the one that fits, most often), then the others (``_fits_other_cameras``)."""
+    fits, points, main = _first_camera_fits(joints, start, [stop], rig, search)[0]
+    return fits or _fits_other_cameras(points, main, rig, search)
 
-    The rig's first camera first (it is the one that fits, most often); then b of every
-    other camera from the first and last fit frames only: b of fewer points is larger,
-    so where even that polygon is clearly empty, the full one is too; then the cameras
-    left, most promising first, on all the fit frames until one fits. The answer is the
-    reference's (``_fits_reference``): whether any pair fits does not depend on order."""
-    points = joints[_fit_frames(start, stop)]
-    main = _main_direction(joints[start:stop, search.root_joint, :2])
+
+def _first_camera_fits(joints: np.ndarray, start: int, stops: Sequence[int], rig: Rig,
+                       search: _Search) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+    """Per stop, whether frames [start, stop) fit the rig's first camera at a grid yaw,
+    all stops in one pass, with the clip's fit points (T, J, 3) and main direction (2,)
+    for ``_fits_other_cameras``."""
+    points = [joints[_fit_frames(start, stop)] for stop in stops]
+    mains = [search.main_direction(joints, start, stop) for stop in stops]
+    first = rig.cameras[0]
+    yaws = np.stack([_yaws_along(main, first, 0.0, _FIT_YAWS) for main in mains])
+    tables = search.tables([first])
+    # equal frame counts for one pass: repeating a frame leaves every minimum as it is
+    most = max(len(p) for p in points)
+    stacked = np.stack([np.concatenate([p, p[-1:].repeat(most - len(p), axis=0)])
+                        for p in points])
+    b = tables.b_stacked(stacked, yaws, search.root_joint) - _room(tables, _FIT_ROOM_M)
+    decided = tables.bounds[0].decisions(b.reshape(-1, 7)).reshape(yaws.shape)
+    fits = (decided == FITS).any(axis=1)
+    for k in np.flatnonzero(~fits & (decided == UNDECIDED).any(axis=1)):
+        fits[k] = _decide(points[k], first, yaws[k], search, _FIT_ROOM_M,
+                          tables.normals[0], b[k]).any()
+    return [(bool(fits[k]), points[k], mains[k]) for k in range(len(stops))]
+
+
+def _fits_other_cameras(points: np.ndarray, main: np.ndarray, rig: Rig,
+                        search: _Search) -> bool:
+    """Whether the fit points (T, J, 3) of a clip whose root path runs along main (2,)
+    fit a camera of the rig other than the first: b of every other camera from the
+    first and last fit frames only (b of fewer points is larger, so where even that
+    polygon is clearly empty, the full one is too), then the cameras left, most
+    promising first, on all the fit frames until one fits."""
     cameras = rig.cameras
-    if _fitting(points, cameras[0], _yaws_along(main, cameras[0], 0.0, _FIT_YAWS), search,
-                _FIT_ROOM_M).any():
-        return True
     tables = search.tables(cameras)
     yaws = _yaws_along_many(main, tables.axes_xy, _FIT_YAWS)             # (C, Y)
     room = _room(tables, _FIT_ROOM_M)
@@ -628,8 +742,8 @@ def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequenc
     points = joints[_fit_frames(start, stop)]
     for attempt in range(1, settings.max_retries + 1):
         camera = pool[int(rng.integers(len(pool)))]
-        yaws = _grid_yaws(clip[:, search.root_joint, :2], camera,
-                          float(rng.uniform(-math.pi, math.pi)))
+        yaws = _yaws_along(search.main_direction(joints, start, stop), camera,
+                           float(rng.uniform(-math.pi, math.pi)), _GRID_YAWS)
         fitting = np.flatnonzero(_fitting(points, camera, yaws, search)).tolist()
         if not fitting:
             failures[FAIL_VIEW] += 1

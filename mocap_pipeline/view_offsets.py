@@ -145,6 +145,24 @@ class CameraTables:
         return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
             + self._const[which][:, None]
 
+    def b_stacked(self, points_m: np.ndarray, yaws_rad: np.ndarray,
+                  root_joint: int) -> np.ndarray:
+        """``b`` of the first camera for L clips at once: points_m (L, T, J, 3), their
+        yaws (L, Y) rad -> b (L, Y, 7) metres."""
+        cos, sin = np.cos(yaws_rad), np.sin(yaws_rad)
+        turns = np.zeros((*yaws_rad.shape, 3, 3))
+        turns[..., 0, 0], turns[..., 0, 1], turns[..., 1, 0] = cos, -sin, sin
+        turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
+        weights = self._ra[0] @ turns                                      # (L, Y, 7, 3)
+        count = len(points_m)
+        flat = points_m.reshape(count, -1, 3).transpose(0, 2, 1)           # (L, 3, T J)
+        every = (weights[:, :, _ALL_POINT_ROWS].reshape(count, -1, 3) @ flat).min(axis=2)
+        root = (weights[:, :, 1:3].reshape(count, -1, 3)
+                @ points_m[:, :, root_joint].transpose(0, 2, 1)).min(axis=2)
+        shape = weights.shape[:2]
+        every, root = every.reshape(*shape, -1), root.reshape(*shape, 2)
+        return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) + self._const[0]
+
     def upper_m(self, b: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """(C', Y) upper bounds on the inradius (m) for b (C', Y, 7) of cameras ``which``
         (default all; +inf where a camera's normals are unusable: nothing ruled out)."""

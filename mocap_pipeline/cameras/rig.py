@@ -115,7 +115,24 @@ def derive_region(cameras: Sequence[Camera], pole_height_m: float = 1.8,
        The set of floor points whose pole is visible is convex, so checking the four
        corners is enough; the aspect ratio is searched over 15 values, the size by bisection.
     Cameras that cannot see a pole at the centre are left out of step 2.
+    The search runs once per distinct cameras and settings in a process (a run loads its
+    rig in several places); each call gets its own Region.
     """
+    key = (pole_height_m, max_half_extent_m,
+           tuple((c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.R.tobytes(), c.t.tobytes())
+                 for c in cameras))
+    if key not in _REGIONS:
+        _REGIONS[key] = _derive_region(cameras, pole_height_m, max_half_extent_m)
+    found = _REGIONS[key]
+    return Region(x_m=found.x_m.copy(), y_m=found.y_m.copy())
+
+
+#: ``derive_region`` results by cameras and settings
+_REGIONS: dict[tuple, Region] = {}
+
+
+def _derive_region(cameras: Sequence[Camera], pole_height_m: float,
+                   max_half_extent_m: float) -> Region:
     centre = _axes_meeting_point(cameras)
     seeing = [c for c in cameras
               if _poles_visible(stack_cameras([c]), centre[None], pole_height_m)]

@@ -33,6 +33,7 @@ Frames of clips that cannot be placed are dropped and counted.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from collections.abc import Sequence
@@ -43,7 +44,19 @@ import numpy as np
 
 from .cameras import Camera, Rig
 from .config import PlacementConfig
-from .view_offsets import ViewBounds, depth_feasible, half_planes, polygon, sample
+from .view_offsets import (
+    CLEAR_M,
+    FITS,
+    UNDECIDED,
+    CameraTables,
+    ViewBounds,
+    camera_tables,
+    depth_feasible,
+    half_planes,
+    inradius_bounds,
+    polygon,
+    sample,
+)
 
 #: Failure causes counted per attempt (see PlacementResult.failures).
 FAIL_REGION = "trajectory larger than the region at this yaw"
@@ -97,13 +110,24 @@ class Placement:
 
 
 @dataclass
+class Projection:
+    """One placed view as the exact check computed it, in the corpus's float32:
+    joints_3d_camera (n, J, 3) metres and joints_2d (n, J, 2) pixels with distortion,
+    bit for bit ``projection.project_view`` of its placement, cast to float32."""
+
+    joints_3d_camera: np.ndarray
+    joints_2d: np.ndarray
+
+
+@dataclass
 class PlacementResult:
     """All views of one sequence.
 
     placements: ordered by frame_start, then view. skipped_reason: None when at least one
     view was placed, else a one-line reason. clips: the frame ranges that got views.
     dropped_frames: frames in no placed clip. failed_views: views (after a clip's first)
-    that found no placement. failures: attempt failures counted by cause.
+    that found no placement. failures: attempt failures counted by cause. projections:
+    each placement's Projection (same order).
     """
 
     placements: list[Placement]
@@ -112,6 +136,7 @@ class PlacementResult:
     dropped_frames: int = 0
     failed_views: int = 0
     failures: dict[str, int] = field(default_factory=dict)
+    projections: list[Projection] = field(default_factory=list)
 
 
 def yaw_matrix(yaw_rad: float) -> np.ndarray:
@@ -140,6 +165,17 @@ def joints_visible(joints_world_m: np.ndarray, camera: Camera, margin_px: float,
                    near_m: float) -> bool:
     """True when every point (..., 3) (world metres) is visible (see ``Camera.visible``)."""
     return bool(camera.visible(camera.world_to_camera(joints_world_m), margin_px, near_m).all())
+
+
+def _checked_projection(placed_m: np.ndarray, camera: Camera, margin_px: float,
+                        near_m: float) -> Projection | None:
+    """``joints_visible`` of placed joints (n, J, 3) world metres, keeping what it
+    computes: their Projection when every joint is visible, else None."""
+    joints_camera = camera.world_to_camera(placed_m)
+    ok, pixels = camera.visible_pixels(joints_camera, margin_px, near_m)
+    if not ok.all():
+        return None
+    return Projection(joints_camera.astype(np.float32), pixels.astype(np.float32))
 
 
 def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generator,
@@ -185,7 +221,7 @@ def place_sequence(joints_world_m: np.ndarray, rig: Rig, rng: np.random.Generato
         views = _place_views(joints, start, stop, rig, rng, views_per_sequence, search,
                              failures)
         if views:
-            result.placements.extend(views)
+            _extend(result, views)
             result.clips.append((start, stop))
             result.failed_views += views_per_sequence - len(views)
         elif stop - start >= 2 * min_len:
@@ -206,6 +242,24 @@ class _Search:
     settings: PlacementConfig
     root_joint: int
     candidates: int
+    _tables: dict = field(default_factory=dict, compare=False, repr=False)
+    _mains: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def main_direction(self, joints: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """``_main_direction`` of the root path of frames [start, stop) of joints
+        (T, J, 3), computed once per range in this search (its sequence's)."""
+        key = (start, stop)
+        if key not in self._mains:
+            self._mains[key] = _main_direction(joints[start:stop, self.root_joint, :2])
+        return self._mains[key]
+
+    def tables(self, cameras: Sequence[Camera]) -> CameraTables:
+        """The fit test's ``CameraTables`` of these cameras (fit-test margin), looked up
+        once per sequence (the cameras live as long as this search)."""
+        key = tuple(id(camera) for camera in cameras)
+        if key not in self._tables:
+            self._tables[key] = camera_tables(cameras, _bounds(self.settings, _FIT_SLACK_PX))
+        return self._tables[key]
 
 
 def _skip_reason(rig: Rig, min_len: int, max_retries: int, failures: Counter[str]) -> str:
@@ -244,29 +298,38 @@ def _spatial_clips(root_xy: np.ndarray, extent_m: float, min_len: int) -> list[t
     return cuts
 
 
+#: an accepted view: its placement and what the exact check projected
+_Placed = tuple[Placement, Projection]
+
+
+def _extend(result: PlacementResult, views: list[_Placed]) -> None:
+    result.placements.extend(placement for placement, _ in views)
+    result.projections.extend(projection for _, projection in views)
+
+
 def _place_views(joints: np.ndarray, start: int, stop: int, rig: Rig,
                  rng: np.random.Generator, views: int, search: _Search,
-                 failures: Counter[str], place: Any = None) -> list[Placement]:
+                 failures: Counter[str], place: Any = None) -> list[_Placed]:
     """Up to ``views`` placements of frames [start, stop), on distinct cameras while any
     are left; empty when the first view fails (the caller then splits the clip).
     place: the one-view search (default ``_place_clip``, the region rule)."""
     place = place or _place_clip
-    placed: list[Placement] = []
+    placed: list[_Placed] = []
     for _ in range(views):
-        used = {p.camera_name for p in placed}
+        used = {p.camera_name for p, _ in placed}
         pool = [c for c in rig.cameras if c.name not in used] or list(rig.cameras)
-        placement = place(joints, start, stop, pool, rig, rng, search, failures)
-        if placement is None:
+        view = place(joints, start, stop, pool, rig, rng, search, failures)
+        if view is None:
             if not placed:
                 return []
             continue
-        placed.append(placement)
+        placed.append(view)
     return placed
 
 
 def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera], rig: Rig,
                 rng: np.random.Generator, search: _Search,
-                failures: Counter[str]) -> Placement | None:
+                failures: Counter[str]) -> _Placed | None:
     """One placement of frames [start, stop) on a camera of ``pool``, or None."""
     clip = joints[start:stop]
     settings = search.settings
@@ -290,9 +353,10 @@ def _place_clip(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera
         offset = np.append(target - turn[:2, :2] @ pivot, 0.0)
         placement = Placement(camera, yaw, offset, start, stop, attempt)
         # Check what apply_placement will reproduce, not the coarse stand-in.
-        if joints_visible(apply_placement(joints, placement), camera, settings.margin_px,
-                          settings.near_m):
-            return placement
+        projection = _checked_projection(apply_placement(joints, placement), camera,
+                                         settings.margin_px, settings.near_m)
+        if projection is not None:
+            return placement, projection
         failures[FAIL_FULL] += 1
     return None
 
@@ -324,11 +388,14 @@ def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
     settings = search.settings
     targets = rng.uniform(box[0], box[1], size=(search.candidates, 2))
     moved = coarse_turned[None] + np.pad(targets, ((0, 0), (0, 1)))[:, None]
-    ok = camera.visible(camera.world_to_camera(moved), settings.margin_px,
-                        settings.near_m).all(axis=1)
-    if not ok.any():
-        return None
-    return targets[int(np.argmax(ok))]
+    points = camera.world_to_camera(moved)
+    # the first candidate whose every joint is visible (``Camera.visible``), the cheap
+    # pinhole half of the test first for all, the lens only for those that pass it
+    for c in np.flatnonzero(camera.pinhole_visible(points, settings.margin_px,
+                                                   settings.near_m).all(axis=1)):
+        if camera.visible_pixels(points[c], settings.margin_px, settings.near_m)[0].all():
+            return targets[c]
+    return None
 
 
 # ------------------------------------------------------------------ the view rule
@@ -338,6 +405,8 @@ def _pick_target(coarse_turned: np.ndarray, box: tuple[np.ndarray, np.ndarray],
 _GRID_YAWS, _FIT_YAWS = 24, 12
 #: frames (evenly spread, ends included) the fit test looks at; the placement uses all
 _FIT_FRAMES = 48
+#: fit frames whose b screens out the cameras a clip clearly does not fit
+_SCREEN_FRAMES = 8
 #: extra pixels the fit test keeps from the border, for the motion between its frames
 _FIT_SLACK_PX = 2.0
 #: room (m) a clip must leave around its offset to pass the fit test: a clip that only
@@ -365,7 +434,7 @@ def _place_in_view(joints: np.ndarray, rig: Rig, rng: np.random.Generator, views
             # the fit test looked at some frames only: try a little shorter
             stop = max(start + min_len, start + (stop - start) * 4 // 5)
         if placed:
-            result.placements.extend(placed)
+            _extend(result, placed)
             result.clips.append((start, stop))
             result.failed_views += views - len(placed)
             covered[start:stop] = True
@@ -382,29 +451,108 @@ def _view_clips(joints: np.ndarray, rig: Rig, search: _Search,
     """Frame ranges under the view rule: from each start the longest clip that fits some
     camera (lengths doubled from min_len until one fails, then bisected to 2 %); a start
     where even min_len frames do not fit is skipped by a quarter of min_len; a tail under
-    min_len becomes the last min_len frames, overlapping the clip before it."""
+    min_len becomes the last min_len frames, overlapping the clip before it.
+
+    The search of ``_view_clips_reference``, step for step; the fit tests it will (or
+    may) ask next are answered together beforehand (``_FitAnswers``), which is cheaper
+    than one at a time."""
+    total = len(joints)
+    fits = _FitAnswers(joints, rig, search)
+    clips: list[tuple[int, int]] = []
+    start = 0
+    while start < total:
+        if total - start < min_len:  # only after a clip
+            tail = (total - min_len, total)
+            if fits(*tail):
+                clips.append(tail)
+            break
+        fits.ask(start, _doublings(start, min_len, total))
+        if not fits(start, start + min_len):
+            start += max(1, min_len // 4)
+            continue
+        good, bad = start + min_len, None
+        while bad is None and good < total:
+            longer = min(total, start + 2 * (good - start))
+            if fits(start, longer):
+                good = longer
+            else:
+                bad = longer
+        while bad is not None and bad - good > max(1, (good - start) // 50):
+            middle = (good + bad) // 2
+            # this step's test and both tests the next step may make
+            fits.ask(start, [middle, (middle + bad) // 2, (good + middle) // 2])
+            good, bad = (middle, bad) if fits(start, middle) else (good, middle)
+        clips.append((start, good))
+        start = good
+    return clips
+
+
+def _doublings(start: int, min_len: int, total: int) -> list[int]:
+    """The stops the doubling from start tries: start + min_len, then twice as long, ...
+    up to total."""
+    stops = [start + min_len]
+    while stops[-1] < total:
+        stops.append(min(total, start + 2 * (stops[-1] - start)))
+    return stops
+
+
+class _FitAnswers:
+    """``_fits`` of one sequence, memoised, with ``ask`` to start several at once: the
+    rig's first camera for all of them in one pass, the other cameras only for a test
+    that is called and that the first camera does not pass (see ``_fits_many``)."""
+
+    def __init__(self, joints: np.ndarray, rig: Rig, search: _Search) -> None:
+        self.joints, self.rig, self.search = joints, rig, search
+        self.known: dict[tuple[int, int], bool] = {}
+        self.pending: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def ask(self, start: int, stops: Sequence[int]) -> None:
+        """Try the first camera for the tests of [start, stop) not tried yet."""
+        todo = sorted({stop for stop in stops if (start, stop) not in self.known
+                       and (start, stop) not in self.pending})
+        if not todo:
+            return
+        for stop, (fits, points, main) in zip(todo, _first_camera_fits(
+                self.joints, start, todo, self.rig, self.search), strict=True):
+            if fits:
+                self.known[(start, stop)] = True
+            else:
+                self.pending[(start, stop)] = (points, main)
+
+    def __call__(self, start: int, stop: int) -> bool:
+        self.ask(start, [stop])
+        if (start, stop) in self.pending:
+            points, main = self.pending.pop((start, stop))
+            self.known[(start, stop)] = _fits_other_cameras(points, main, self.rig,
+                                                            self.search)
+        return self.known[(start, stop)]
+
+
+def _view_clips_reference(joints: np.ndarray, rig: Rig, search: _Search,
+                          min_len: int) -> list[tuple[int, int]]:
+    """``_view_clips`` one ``_fits_reference`` at a time (the obvious form)."""
     total = len(joints)
     clips: list[tuple[int, int]] = []
     start = 0
     while start < total:
         if total - start < min_len:  # only after a clip
             tail = (total - min_len, total)
-            if _fits(joints, *tail, rig, search):
+            if _fits_reference(joints, *tail, rig, search):
                 clips.append(tail)
             break
-        if not _fits(joints, start, start + min_len, rig, search):
+        if not _fits_reference(joints, start, start + min_len, rig, search):
             start += max(1, min_len // 4)
             continue
         good, bad = start + min_len, None
         while bad is None and good < total:
             longer = min(total, start + 2 * (good - start))
-            if _fits(joints, start, longer, rig, search):
+            if _fits_reference(joints, start, longer, rig, search):
                 good = longer
             else:
                 bad = longer
         while bad is not None and bad - good > max(1, (good - start) // 50):
             middle = (good + bad) // 2
-            good, bad = (middle, bad) if _fits(joints, start, middle, rig, search) \
+            good, bad = (middle, bad) if _fits_reference(joints, start, middle, rig, search) \
                 else (good, middle)
         clips.append((start, good))
         start = good
@@ -413,8 +561,14 @@ def _view_clips(joints: np.ndarray, rig: Rig, search: _Search,
 
 def _fit_frames(start: int, stop: int) -> np.ndarray:
     """Up to _FIT_FRAMES evenly spread frame indices of [start, stop), ends included."""
-    return start + np.unique(np.linspace(0, stop - start - 1,
-                                         min(stop - start, _FIT_FRAMES)).round().astype(int))
+    return start + _spread(stop - start)
+
+
+@functools.lru_cache(maxsize=4096)
+def _spread(count: int) -> np.ndarray:
+    spread = np.unique(np.linspace(0, count - 1, min(count, _FIT_FRAMES)).round().astype(int))
+    spread.flags.writeable = False  # shared by every caller
+    return spread
 
 
 def _grid_yaws(root_xy: np.ndarray, camera: Camera, phase: float,
@@ -422,8 +576,17 @@ def _grid_yaws(root_xy: np.ndarray, camera: Camera, phase: float,
     """(2 + count,) yaws (rad, in [-pi, pi)): first the two that turn the root path's
     main direction (root_xy (T, 2)) onto the camera's floor viewing direction, then an
     even grid of count starting at phase."""
+    return _yaws_along(_main_direction(root_xy), camera, phase, count)
+
+
+def _main_direction(root_xy: np.ndarray) -> np.ndarray:
+    """Unit (2,) direction of the largest spread of a root path (T, 2)."""
     centred = root_xy - root_xy.mean(0)
-    main = np.linalg.eigh(centred.T @ centred)[1][:, -1]        # largest spread
+    return np.linalg.eigh(centred.T @ centred)[1][:, -1]
+
+
+def _yaws_along(main: np.ndarray, camera: Camera, phase: float, count: int) -> np.ndarray:
+    """``_grid_yaws`` from the path's main direction (2,)."""
     view = camera.axis_world[:2]
     along = math.atan2(view[1], view[0]) - math.atan2(main[1], main[0])
     yaws = np.concatenate([[along, along + math.pi],
@@ -436,14 +599,14 @@ def _turns(yaws: np.ndarray) -> np.ndarray:
     return np.stack([yaw_matrix(float(y)) for y in yaws])
 
 
-def _fitting_yaws(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
-                  first_only: bool = False, room_m: float = 0.0) -> list[int]:
+def _fitting_yaws_reference(points: np.ndarray, camera: Camera, yaws: np.ndarray,
+                            search: _Search, first_only: bool = False,
+                            room_m: float = 0.0) -> list[int]:
     """Indices of the yaws (Y,) for which some floor offset keeps points (T, J, 3) in
     view of camera (fit-test margin), with every offset within room_m of it fine too;
-    with first_only, stop at the first."""
-    normals, b = half_planes(points, _turns(yaws), search.root_joint, camera,
-                             _bounds(search.settings, _FIT_SLACK_PX))
-    b = b - room_m * np.linalg.norm(normals, axis=1)  # the polygon shrunk by room_m
+    with first_only, stop at the first. The obvious one polygon per yaw; ``_fitting``
+    gives the same answers for many cameras at once."""
+    normals, b = _room_half_planes(points, camera, yaws, search, room_m)
     found = []
     for i in np.flatnonzero(depth_feasible(b)):
         if len(polygon(normals, b[i])) >= 3:
@@ -453,17 +616,124 @@ def _fitting_yaws(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: 
     return found
 
 
+def _room_half_planes(points: np.ndarray, camera: Camera, yaws: np.ndarray,
+                      search: _Search, room_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``half_planes`` of the fit test (fit-test margin), the polygon shrunk by room_m."""
+    normals, b = half_planes(points, _turns(yaws), search.root_joint, camera,
+                             _bounds(search.settings, _FIT_SLACK_PX))
+    return normals, b - room_m * np.linalg.norm(normals, axis=1)
+
+
+def _fitting(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
+             room_m: float = 0.0) -> np.ndarray:
+    """Bool (Y,): the yaws (Y,) that fit points (T, J, 3) in view of camera, as
+    ``_fitting_yaws_reference`` decides them (``InradiusBounds``; the reference asked only
+    where the bounds leave it undecided)."""
+    tables = search.tables([camera])
+    b = tables.b(points, yaws[None], search.root_joint)[0] - _room(tables, room_m)[0]
+    return _decide(points, camera, yaws, search, room_m, tables.normals[0], b)
+
+
+def _room(tables: CameraTables, room_m: float) -> np.ndarray:
+    """(C, 1, 7) metres each b row moves in to shrink the polygons by room_m."""
+    return room_m * np.linalg.norm(tables.normals, axis=-1)[:, None]
+
+
+def _decide(points: np.ndarray, camera: Camera, yaws: np.ndarray, search: _Search,
+            room_m: float, normals: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Bool (Y,) fit decisions of one camera's yaws (Y,) from its normals (7, 2) and b
+    (Y, 7) (shrunk by room_m, to rounding); the undecided ones by the reference."""
+    decided = inradius_bounds(normals).decisions(b)
+    undecided = np.flatnonzero(decided == UNDECIDED)
+    if len(undecided):
+        ref_normals, ref_b = _room_half_planes(points, camera, yaws, search, room_m)
+        for i in undecided:
+            decided[i] = bool(depth_feasible(ref_b[i])) and \
+                len(polygon(ref_normals, ref_b[i])) >= 3
+    return decided == FITS
+
+
 def _fits(joints: np.ndarray, start: int, stop: int, rig: Rig, search: _Search) -> bool:
-    """Whether frames [start, stop) fit some camera of the rig at some grid yaw."""
+    """Whether frames [start, stop) fit some camera of the rig at some grid yaw: the
+    answer of ``_fits_reference`` (whether any (camera, yaw) fits does not depend on the
+    order they are tried in). The rig's first camera first (``_first_camera_fits``: it
+    is the one that fits, most often), then the others (``_fits_other_cameras``)."""
+    fits, points, main = _first_camera_fits(joints, start, [stop], rig, search)[0]
+    return fits or _fits_other_cameras(points, main, rig, search)
+
+
+def _first_camera_fits(joints: np.ndarray, start: int, stops: Sequence[int], rig: Rig,
+                       search: _Search) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+    """Per stop, whether frames [start, stop) fit the rig's first camera at a grid yaw,
+    all stops in one pass, with the clip's fit points (T, J, 3) and main direction (2,)
+    for ``_fits_other_cameras``."""
+    points = [joints[_fit_frames(start, stop)] for stop in stops]
+    mains = [search.main_direction(joints, start, stop) for stop in stops]
+    first = rig.cameras[0]
+    yaws = np.stack([_yaws_along(main, first, 0.0, _FIT_YAWS) for main in mains])
+    tables = search.tables([first])
+    # equal frame counts for one pass: repeating a frame leaves every minimum as it is
+    most = max(len(p) for p in points)
+    stacked = np.stack([np.concatenate([p, p[-1:].repeat(most - len(p), axis=0)])
+                        for p in points])
+    b = tables.b_stacked(stacked, yaws, search.root_joint) - _room(tables, _FIT_ROOM_M)
+    decided = tables.bounds[0].decisions(b.reshape(-1, 7)).reshape(yaws.shape)
+    fits = (decided == FITS).any(axis=1)
+    for k in np.flatnonzero(~fits & (decided == UNDECIDED).any(axis=1)):
+        fits[k] = _decide(points[k], first, yaws[k], search, _FIT_ROOM_M,
+                          tables.normals[0], b[k]).any()
+    return [(bool(fits[k]), points[k], mains[k]) for k in range(len(stops))]
+
+
+def _fits_other_cameras(points: np.ndarray, main: np.ndarray, rig: Rig,
+                        search: _Search) -> bool:
+    """Whether the fit points (T, J, 3) of a clip whose root path runs along main (2,)
+    fit a camera of the rig other than the first: b of every other camera from the
+    first and last fit frames only (b of fewer points is larger, so where even that
+    polygon is clearly empty, the full one is too), then the cameras left, most
+    promising first, on all the fit frames until one fits."""
+    cameras = rig.cameras
+    tables = search.tables(cameras)
+    yaws = _yaws_along_many(main, tables.axes_xy, _FIT_YAWS)             # (C, Y)
+    room = _room(tables, _FIT_ROOM_M)
+    ends = tables.b(points[[0, -1]], yaws, search.root_joint) - room
+    alive = (tables.upper_m(ends) >= -CLEAR_M).any(axis=1)
+    alive[0] = False
+    which = np.flatnonzero(alive)
+    if not len(which):
+        return False
+    b = tables.b(points, yaws[which], search.root_joint, which) - room[which]
+    order = np.argsort(-tables.upper_m(b, which).max(axis=1), kind="stable")
+    for k in order:
+        c = which[k]
+        if _decide(points, cameras[c], _yaws_along(main, cameras[c], 0.0, _FIT_YAWS),
+                   search, _FIT_ROOM_M, tables.normals[c], b[k]).any():
+            return True
+    return False
+
+
+def _yaws_along_many(main: np.ndarray, axes_xy: np.ndarray, count: int) -> np.ndarray:
+    """``_yaws_along`` (phase 0) of many cameras at once, to rounding: main (2,), the
+    cameras' optical axes on the floor (C, 2) -> yaws (C, 2 + count) rad."""
+    along = np.arctan2(axes_xy[:, 1], axes_xy[:, 0]) - math.atan2(main[1], main[0])
+    grid = np.broadcast_to(2 * math.pi * np.arange(count) / count, (len(axes_xy), count))
+    yaws = np.concatenate([along[:, None], along[:, None] + math.pi, grid], axis=1)
+    return (yaws + math.pi) % (2 * math.pi) - math.pi
+
+
+def _fits_reference(joints: np.ndarray, start: int, stop: int, rig: Rig,
+                    search: _Search) -> bool:
+    """``_fits`` camera by camera, one polygon per yaw (the obvious form)."""
     points = joints[_fit_frames(start, stop)]
     root_xy = joints[start:stop, search.root_joint, :2]
-    return any(_fitting_yaws(points, camera, _grid_yaws(root_xy, camera, 0.0, _FIT_YAWS),
-                             search, True, _FIT_ROOM_M) for camera in rig.cameras)
+    return any(_fitting_yaws_reference(points, camera,
+                                       _grid_yaws(root_xy, camera, 0.0, _FIT_YAWS), search,
+                                       True, _FIT_ROOM_M) for camera in rig.cameras)
 
 
 def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequence[Camera],
                         rig: Rig, rng: np.random.Generator, search: _Search,
-                        failures: Counter[str]) -> Placement | None:
+                        failures: Counter[str]) -> _Placed | None:
     """One placement of frames [start, stop) under the view rule, or None: per attempt a
     camera of pool, a yaw among the fitting ones of a grid at a random phase, an offset
     drawn uniformly from the polygon of all frames, then the exact check."""
@@ -472,9 +742,9 @@ def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequenc
     points = joints[_fit_frames(start, stop)]
     for attempt in range(1, settings.max_retries + 1):
         camera = pool[int(rng.integers(len(pool)))]
-        yaws = _grid_yaws(clip[:, search.root_joint, :2], camera,
-                          float(rng.uniform(-math.pi, math.pi)))
-        fitting = _fitting_yaws(points, camera, yaws, search)
+        yaws = _yaws_along(search.main_direction(joints, start, stop), camera,
+                           float(rng.uniform(-math.pi, math.pi)), _GRID_YAWS)
+        fitting = np.flatnonzero(_fitting(points, camera, yaws, search)).tolist()
         if not fitting:
             failures[FAIL_VIEW] += 1
             continue
@@ -490,9 +760,11 @@ def _place_clip_in_view(joints: np.ndarray, start: int, stop: int, pool: Sequenc
         placement = Placement(camera, yaw, offset, start, stop, attempt)
         placed = apply_placement(joints, placement)
         depth = camera.world_to_camera(placed[:, search.root_joint])[:, 2]
-        if (joints_visible(placed, camera, settings.margin_px, settings.near_m)
-                and depth.min() >= settings.min_root_depth_m
-                and depth.max() <= settings.max_root_depth_m):
-            return placement
+        if depth.min() >= settings.min_root_depth_m and \
+                depth.max() <= settings.max_root_depth_m:
+            projection = _checked_projection(placed, camera, settings.margin_px,
+                                             settings.near_m)
+            if projection is not None:
+                return placement, projection
         failures[FAIL_FULL] += 1
     return None

@@ -15,6 +15,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import torch
@@ -24,14 +25,13 @@ from .body.joints import JointRegressor
 from .cameras import Rig, load_rig
 from .config import PipelineConfig
 from .errors import BadInput, PipelineError, input_reason
-from .files import sha256_file
 from .kinds import VIEWS, WORLD, ArchiveConverter, corpus_kind
 from .placement import Placement, apply_placement, place_sequence
 from .projection import project_view
 from .records import Clip, InputRecord, Motion, WorldClip
 from .regressors import JointSet, load_joint_set, load_regressor
 from .resample import apply_fps_override, resample
-from .sources.amass import ReadLimits, read_motion
+from .sources.amass import InputChanged, ReadLimits, open_input, read_motion
 from .sources.mpi_inf_3dhp import training_rig
 from .sources.splits import SKIP, assign_split, load_split_table, skip_reason
 
@@ -119,14 +119,16 @@ class ArchiveStages:
 
     # ------------------------------------------------------------------ stages
 
-    def read(self, root: Path, relpath: str) -> Motion:
-        """Read one file, assign its split, apply the fps override (raises BadInput)."""
+    def read(self, root: Path, relpath: str, stream: BinaryIO | None = None) -> Motion:
+        """Read one file (through `stream` when it is open already), assign its split,
+        apply the fps override (raises BadInput)."""
         cfg = self.cfg
         subset = relpath.split("/", 1)[0] if "/" in relpath else ""
         split = assign_split(subset, self.split_table)
         if split == SKIP:  # before reading: the file is accounted for, not converted
             raise BadInput(skip_reason(subset, self.split_table))
-        m = read_motion(root / relpath, root=root, split=split, limits=self.limits)
+        m = read_motion(root / relpath, root=root, split=split, limits=self.limits,
+                        stream=stream)
         if cfg.model_type and m.model_type != cfg.model_type:
             raise BadInput(f"{relpath}: a {m.model_type} motion; this pipeline takes only "
                            f"{cfg.model_type} (config key 'model_type')")
@@ -151,16 +153,22 @@ class ArchiveStages:
     def convert(self, root: str | Path, relpath: str, sha256: str | None = None
                 ) -> tuple[list, InputRecord]:
         """Clips of one input file and its manifest record. Never raises for bad input.
-        sha256: the file's hash when the caller has it already."""
+        sha256: the file's hash when the run listed it: bytes that no longer hash to it
+        (or vanish, or change while read) are a skipped input (``sources.amass.MID_RUN``)
+        recorded like any unreadable one (0 bytes, no hash)."""
         root = Path(root)
-        path = root / relpath
-        rec = InputRecord(relpath, path.stat().st_size, sha256 or sha256_file(path))
+        rec = InputRecord(relpath, 0, "")
         try:
-            source = self.read(root, relpath)
+            with open_input(root / relpath, relpath, sha256) as opened:
+                rec.bytes, rec.sha256 = opened.bytes, opened.sha256  # the bytes read
+                source = self.read(root, relpath, opened.stream)
             rec.model_type, rec.split = source.model_type, source.split
             rec.source_frames, rec.source_fps = source.num_frames, source.fps
             clips, reason = self.clips(self.resample(source))
             rec.synthetic_model = self._synthetic[(source.model_type, source.gender)]
+        except InputChanged as exc:  # not the listed bytes: recorded as unreadable
+            rec.bytes, rec.sha256 = 0, ""
+            clips, reason = [], input_reason(str(exc), relpath)
         except PipelineError as exc:  # BadInput, missing model file, bad regressor...
             clips, reason = [], input_reason(str(exc), relpath)
         except Exception as exc:  # a bug on one file must not lose a whole shard

@@ -8,15 +8,17 @@ never half of either.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
 import os
 import secrets
+import stat
 import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, BinaryIO, TypeVar
 
 import numpy as np
 
@@ -30,11 +32,54 @@ _UNIX = 3
 
 def sha256_file(path: str | os.PathLike) -> str:
     """Hex sha256 of a file's bytes, read in 1 MiB blocks."""
-    h = hashlib.sha256()
     with open(path, "rb") as stream:
-        while block := stream.read(_BLOCK):
-            h.update(block)
-    return h.hexdigest()
+        return sha256_stream(stream)[0]
+
+
+def sha256_stream(stream: BinaryIO) -> tuple[str, int]:
+    """(hex sha256, byte count) of what `stream` holds from where it stands to its end,
+    read in 1 MiB blocks: a size and a hash of the same bytes."""
+    h, count = hashlib.sha256(), 0
+    while block := stream.read(_BLOCK):
+        h.update(block)
+        count += len(block)
+    return h.hexdigest(), count
+
+
+class NotRegularFile(OSError):
+    """What was opened is not a regular file (a FIFO, socket, device or folder); ``kind``
+    says which (``file_kind``)."""
+
+    def __init__(self, path: str | os.PathLike, kind: str) -> None:
+        super().__init__(errno.EINVAL, f"not a regular file ({kind})", os.fspath(path))
+        self.kind = kind
+
+
+def file_kind(mode: int) -> str:
+    """What a non-regular ``st_mode`` is, in words ("a FIFO", "a folder", ...)."""
+    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+    return next((name for test, name in kinds if test(mode)), "not a file")
+
+
+def open_regular(path: str | os.PathLike) -> BinaryIO:
+    """`path` opened for reading (binary) when it is a regular file, else NotRegularFile.
+
+    Opened without blocking (``O_NONBLOCK``, which changes nothing for regular files) and
+    judged by what was opened (``fstat``), not by a look at the name before: a FIFO put
+    in a file's place after any check is refused at once, never waited on.
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | \
+        getattr(os, "O_BINARY", 0)
+    descriptor = os.open(path, flags)
+    try:
+        mode = os.fstat(descriptor).st_mode
+        if not stat.S_ISREG(mode):
+            raise NotRegularFile(path, file_kind(mode))
+        return os.fdopen(descriptor, "rb")
+    except BaseException:
+        os.close(descriptor)
+        raise
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[Path], T]) -> T:

@@ -18,12 +18,18 @@ from pathlib import Path
 
 from . import __version__
 from .config import DATA_DIR, PipelineConfig
-from .files import sha256_file
+from .files import NotRegularFile, open_regular, sha256_file, sha256_stream
 from .parts import MalformedPart, PartManifest, ShardEntry, read_part
 from .records import InputRecord
 from .regressors import REGRESSOR_DIR
 from .shards import SCHEMA_VERSION
-from .sources.amass import display_relpath, entry_problem
+from .sources.amass import (
+    MID_RUN,
+    VANISHED_WHEN_LISTED,
+    display_relpath,
+    entry_problem,
+    not_regular,
+)
 
 
 class Verdict(Enum):
@@ -54,8 +60,9 @@ class ResumeCheck:
 
 
 def input_entry(root: Path, rel: str, follow_symlinks_outside: bool) -> InputRecord:
-    """An input's record before conversion: its size and sha256, or skipped with the reason
-    it cannot be read (the record then has size 0 and no hash).
+    """An input's record before conversion: its size and sha256 (of the same read, never
+    blocking on what is not a regular file), or skipped with the reason it cannot be read
+    (the record then has size 0 and no hash).
 
     Parameters
     ----------
@@ -69,7 +76,13 @@ def input_entry(root: Path, rel: str, follow_symlinks_outside: bool) -> InputRec
     problem = entry_problem(root, rel, follow_symlinks_outside)
     if problem is None:
         try:
-            return InputRecord(rel, (root / rel).stat().st_size, sha256_file(root / rel))
+            with open_regular(root / rel) as stream:
+                digest, size = sha256_stream(stream)
+            return InputRecord(rel, size, digest)
+        except NotRegularFile as error:  # put in the file's place since it was looked at
+            problem = not_regular(error.kind)
+        except FileNotFoundError:
+            problem = VANISHED_WHEN_LISTED
         except OSError as error:
             problem = f"cannot read the file ({error.strerror})"
     return InputRecord(display_relpath(rel), 0, "", status="skipped", reason=problem)
@@ -157,6 +170,8 @@ def part_problem(part: PartManifest, key: str, cfg_sha: str, entries: Sequence[I
     if [i.relpath for i in part.inputs] != [e.relpath for e in entries]:
         return "its part-manifest lists other inputs than the plan gives this task"
     for old, now in zip(part.inputs, entries, strict=True):
+        if old.status == "skipped" and (old.reason or "").startswith(MID_RUN):
+            return f"input {now.relpath!r} changed or vanished while the last run read it"
         if (old.bytes, old.sha256) != (now.bytes, now.sha256):
             return (f"input {now.relpath!r} is not what its part-manifest records "
                     f"({old.bytes} bytes, sha256 {old.sha256[:12]}...; "

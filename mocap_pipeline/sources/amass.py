@@ -8,10 +8,16 @@ Both releases are understood:
   ``surface_model_type``.
 Shape-only files (``shape.npz``, ``*_stagei.npz``) are not motions and are skipped. Files
 are opened with ``allow_pickle=False``: nothing in an input can run code.
+
+An input is opened once (``open_input``): hashed, checked and read through that one
+descriptor, so its recorded size and sha256 are those of the bytes converted; one that
+vanishes, changes or stops being a regular file during the run is a skipped input
+(``MID_RUN``), never a hang or a traceback.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import stat
@@ -20,10 +26,12 @@ import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import BinaryIO
 
 import numpy as np
 
 from ..errors import BadInput, input_reason
+from ..files import NotRegularFile, file_kind, open_regular, sha256_stream
 from ..records import Motion, Skipped
 from ..skeleton import NUM_JOINTS
 from .splits import SKIP, assign_split, skip_reason
@@ -70,19 +78,25 @@ def is_shape_only_name(name: str) -> bool:
 
 
 def read_motion(path: str | Path, root: str | Path | None = None,
-                split: str = "train", limits: ReadLimits = ReadLimits()) -> Motion:
+                split: str = "train", limits: ReadLimits = ReadLimits(), *,
+                stream: BinaryIO | None = None) -> Motion:
     """Read one AMASS sequence file.
 
     path: the ``.npz`` file; root: archive root used for the ids and ``relpath`` (default:
     three levels up, i.e. ``<ROOT>/<SUBSET>/<SUBJECT>/<file>``).
     Raises BadInput (one line naming the file, the key and the fix) for unusable files and
     NotAMotion for shape-only files. limits: sizes and ranges refused before reading.
+    stream: the file already open (``open_input``), read instead of opening `path`.
     """
     path = Path(path)
     relpath = _relpath(path, root)
     if is_shape_only_name(path.name):
         raise NotAMotion(f"{relpath}: shape-only file (betas, no poses); not a motion")
-    data = _load_npz(path, relpath, limits)
+    if stream is None:
+        with _opened(path, relpath) as own:
+            data = _load_npz(own, relpath, limits)
+    else:
+        data = _load_npz(stream, relpath, limits)
     if "poses" not in data and "root_orient" not in data:
         if "betas" in data:
             raise NotAMotion(f"{relpath}: holds betas but no poses; not a motion")
@@ -134,20 +148,42 @@ def _relpath(path: Path, root: str | Path | None) -> str:
     return Path(rel).as_posix() if not rel.startswith("..") else path.as_posix()
 
 
-def _load_npz(path: Path, relpath: str, limits: ReadLimits) -> dict[str, np.ndarray]:
-    with open(path, "rb") as fh:
-        magic = fh.read(4)
+@contextlib.contextmanager
+def _opened(path: Path, relpath: str) -> Iterator[BinaryIO]:
+    """`path` open for reading (``files.open_regular``); BadInput when it cannot be."""
+    try:
+        stream = open_regular(path)
+    except NotRegularFile as exc:
+        raise BadInput(f"{relpath}: {not_regular(exc.kind)}") from None
+    except OSError as exc:
+        raise BadInput(f"{relpath}: cannot open the file ({exc.strerror})") from None
+    with stream:
+        yield stream
+
+
+def not_regular(kind: str) -> str:
+    """The reason of an entry that is not a regular file (`kind`: ``files.file_kind``)."""
+    return f"not a regular file ({kind}); only regular .npz files are read"
+
+
+def _load_npz(stream: BinaryIO, relpath: str, limits: ReadLimits) -> dict[str, np.ndarray]:
+    """The motion keys' arrays of the open npz `stream`, after its directory and headers
+    pass `limits` (every read starts from the stream's beginning)."""
+    stream.seek(0)
+    magic = stream.read(4)
     if magic != b"PK\x03\x04":  # np.load would try to unpickle anything that is not a zip
         what = "empty file" if not magic else "not a zip archive"
         raise BadInput(f"{relpath}: not a readable .npz file ({what}); "
                        "re-download or re-extract it")
     try:
-        _check_headers(path, relpath, limits)
+        stream.seek(0)
+        _check_headers(stream, relpath, limits)
     except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
         raise BadInput(f"{relpath}: unreadable .npz directory or array header ({exc}); "
                        "re-download or re-extract it") from None
     try:
-        with np.load(path, allow_pickle=False) as npz:
+        stream.seek(0)
+        with np.load(stream, allow_pickle=False) as npz:
             if not isinstance(npz, np.lib.npyio.NpzFile):
                 raise BadInput(f"{relpath}: a bare .npy array, not an .npz archive of keys")
             return {k: npz[k] for k in npz.files if k in MOTION_KEYS}
@@ -166,23 +202,42 @@ def _load_npz(path: Path, relpath: str, limits: ReadLimits) -> dict[str, np.ndar
                        "re-download or re-extract it") from None
 
 
-def _check_headers(path: Path, relpath: str, limits: ReadLimits) -> None:
+def member_key(name: str) -> str:
+    """The key np.load gives a zip member: its name without ``.npy`` (any other name as it
+    is: np.load reads a member named ``poses`` as the key ``poses`` too)."""
+    return name[:-4] if name.endswith(".npy") else name
+
+
+def _member_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[tuple, np.dtype]:
+    """(shape, dtype) from the .npy header of one zip member (ValueError if it has none)."""
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+            np.lib.format.read_array_header_2_0
+        shape, _, dtype = read(fh)
+    return shape, dtype
+
+
+def _check_headers(stream: BinaryIO, relpath: str, limits: ReadLimits) -> None:
     """Refuse, from the zip directory and the .npy headers alone, arrays too large to
-    decompress, too many frames, and pose-like arrays that are not real floats."""
-    with zipfile.ZipFile(path) as zf:
+    decompress, too many frames, and pose-like arrays that are not real floats: every
+    member np.load would read as a motion key, whatever its name (``member_key``)."""
+    with zipfile.ZipFile(stream) as zf:
+        members: dict[str, str] = {}
         for info in zf.infolist():
-            key = info.filename[:-4]
-            if not info.filename.endswith(".npy") or key not in MOTION_KEYS:
+            key = member_key(info.filename)
+            if key not in MOTION_KEYS:
                 continue
+            if key in members:  # which one np.load reads depends on its version
+                raise BadInput(f"{relpath}: key '{key}' is stored twice (members "
+                               f"{members[key]!r} and {info.filename!r}); re-save the file "
+                               "with numpy.savez")
+            members[key] = info.filename
             if info.file_size > limits.max_array_bytes:
                 raise BadInput(f"{relpath}: array '{key}' is {info.file_size / 2**20:,.0f} MiB "
                                f"decompressed, more than {limits.max_array_bytes / 2**20:,.0f} "
                                "MiB (max_array_mb); refused before reading it")
-            with zf.open(info) as fh:
-                version = np.lib.format.read_magic(fh)
-                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
-                    np.lib.format.read_array_header_2_0
-                shape, _, dtype = read(fh)
+            shape, dtype = _member_header(zf, info)
             if key in _FRAME_KEYS and shape and shape[0] > limits.max_frames:
                 raise BadInput(f"{relpath}: key '{key}' declares {shape[0]:,} frames, more "
                                f"than max_frames = {limits.max_frames:,}; refused before "
@@ -191,6 +246,20 @@ def _check_headers(path: Path, relpath: str, limits: ReadLimits) -> None:
                 what = "is not numeric" if dtype.kind in "USV" else "is not real floats"
                 raise BadInput(f"{relpath}: key '{key}' {what} (dtype {dtype}); expected "
                                "real floating-point numbers (not text, integers or complex)")
+            _check_declared_bytes(relpath, key, shape, dtype, info.file_size)
+
+
+def _check_declared_bytes(relpath: str, key: str, shape: tuple, dtype: np.dtype,
+                          member_bytes: int) -> None:
+    """Refuse a header that declares more data than its member holds: np.load allocates
+    the declared array before it finds the data missing."""
+    if dtype.kind == "O":  # pickled: refused when read
+        return
+    declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if declared > member_bytes:
+        raise BadInput(f"{relpath}: key '{key}' declares {declared:,} bytes of data (shape "
+                       f"{shape}) but its member holds {member_bytes:,}; the file is cut "
+                       "short or forged: re-download or re-extract it")
 
 
 def _array(data: Mapping, key: str, relpath: str, shape: tuple) -> np.ndarray:
@@ -291,24 +360,104 @@ def _fps(data: Mapping, relpath: str) -> float:
     return fps
 
 
+# ---------------------------------------------------------------- one input, opened once
+
+#: how the reasons of inputs that vanished or changed during a run begin: a task that
+#: recorded one is redone by the next run (``resume.part_problem``)
+VANISHED = "file vanished during the run"
+CHANGED = "file changed during the run"
+MID_RUN = (VANISHED, CHANGED)
+
+
+class InputChanged(BadInput):
+    """An input vanished, changed or stopped being a regular file during the run: what
+    was read (if anything) is not the bytes the run listed."""
+
+
+@dataclass(frozen=True)
+class OpenedInput:
+    """An input open for reading, with the size and sha256 of the bytes it holds.
+
+    Parameters
+    ----------
+    stream : BinaryIO, the open regular file (read it from offset 0)
+    bytes : int, its size, counted while hashing
+    sha256 : str, hex sha256 of those bytes
+    """
+
+    stream: BinaryIO
+    bytes: int
+    sha256: str
+
+
+def _state(stream: BinaryIO) -> tuple[int, int]:
+    """(size, modification time in ns) of an open file: what a writer changes."""
+    info = os.fstat(stream.fileno())
+    return info.st_size, info.st_mtime_ns
+
+
+@contextlib.contextmanager
+def open_input(path: str | Path, relpath: str, sha256: str | None = None
+               ) -> Iterator[OpenedInput]:
+    """An input opened once, never blocking (``files.open_regular``), and hashed through
+    the descriptor it is then read through; InputChanged (its message after the path
+    begins with ``VANISHED`` or ``CHANGED``) when it is gone, no longer a regular file, no
+    longer the bytes that hash to `sha256` (its hash when the run listed it), or written
+    to while open (a BadInput inside the block is reported as that change when there was
+    one); BadInput when it cannot be opened.
+
+    Parameters
+    ----------
+    path : str or Path, the file
+    relpath : str, its path in the archive (the messages begin with it)
+    sha256 : str or None, the hash the run recorded for it before (None: none to match)
+    """
+    try:
+        stream = open_regular(path)
+    except FileNotFoundError:
+        raise InputChanged(f"{relpath}: {VANISHED} (deleted or moved after it was listed); "
+                       "rerun once the archive is complete") from None
+    except NotRegularFile as exc:
+        raise InputChanged(f"{relpath}: {CHANGED}: now {not_regular(exc.kind)}") from None
+    except OSError as exc:
+        raise BadInput(f"{relpath}: cannot open the file ({exc.strerror})") from None
+    with stream:
+        before = _state(stream)
+        digest, size = sha256_stream(stream)
+        if sha256 is not None and digest != sha256:
+            raise InputChanged(f"{relpath}: {CHANGED} (sha256 {sha256[:12]}... when listed, "
+                           f"{digest[:12]}... and {size:,} bytes when read); rerun once it is "
+                           "complete")
+        failure = None
+        try:
+            yield OpenedInput(stream, size, digest)
+        except BadInput as exc:
+            failure = exc
+        if size != before[0] or _state(stream) != before:
+            raise InputChanged(f"{relpath}: {CHANGED} (written to while being read: "
+                           f"{before[0]:,} bytes when opened, {_state(stream)[0]:,} after "
+                           "reading); rerun once it is complete") from None
+        if failure is not None:
+            raise failure
+
+
 # ---------------------------------------------------------------- headers only
 
 
 def header_frames(path: str | Path) -> tuple[int, float | None]:
     """(frames, stored frame rate or None) of an AMASS file from its npz headers only:
-    no pose data is read or decompressed. Raises BadInput when the headers are unreadable."""
+    no pose data is read or decompressed. Raises BadInput when the headers are unreadable
+    (or the file is not a regular one: never waited on)."""
     try:
-        with zipfile.ZipFile(path) as zf:
+        with open_regular(path) as stream, zipfile.ZipFile(stream) as zf:
             names = set(zf.namelist())
             key = "poses.npy" if "poses.npy" in names else "root_orient.npy"
-            with zf.open(key) as fh:
-                major, _ = np.lib.format.read_magic(fh)
-                read_header = np.lib.format.read_array_header_1_0 if major == 1 else \
-                    np.lib.format.read_array_header_2_0
-                shape = read_header(fh)[0]
+            shape = _member_header(zf, zf.getinfo(key))[0]
             fps = None
             for fk in (f"{k}.npy" for k in _FPS_KEYS):
                 if fk in names:
+                    if np.prod(_member_header(zf, zf.getinfo(fk))[0]) > 1:
+                        raise ValueError(f"{fk} holds more than one value")  # never read
                     with zf.open(fk) as fh:
                         fps = float(np.lib.format.read_array(fh, allow_pickle=False))
         return int(shape[0]), fps
@@ -362,6 +511,10 @@ def _inside(path: str, folder: str) -> bool:
     return os.path.commonpath([path, folder]) == folder
 
 
+#: the reason of an entry gone between the listing and the look at it
+VANISHED_WHEN_LISTED = "file vanished while the archive was listed"
+
+
 def display_relpath(relpath: str) -> str:
     """`relpath` as valid text: bytes of a non-UTF-8 name shown as ``\\xNN`` escapes."""
     return relpath.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
@@ -385,7 +538,7 @@ def entry_problem(root: str | Path, relpath: str,
         info = os.stat(path)
     except FileNotFoundError:
         return "dangling symlink: its target does not exist" if os.path.islink(path) else \
-            "file vanished while the archive was listed"
+            VANISHED_WHEN_LISTED
     except OSError as error:
         if error.errno == errno.ELOOP:
             return "symlink loop: the link leads back to itself"
@@ -395,17 +548,10 @@ def entry_problem(root: str | Path, relpath: str,
         return (f"symlink leads outside the archive root (to {target}); set "
                 "follow_symlinks_outside: true to read it")
     if not stat.S_ISREG(info.st_mode):
-        return (f"not a regular file ({_kind(info.st_mode)}); only regular .npz files "
-                "are read")
+        return not_regular(file_kind(info.st_mode))
     if not os.access(path, os.R_OK):
         return "unreadable file (permission denied); fix its permissions"
     return None
-
-
-def _kind(mode: int) -> str:
-    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
-             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
-    return next((name for test, name in kinds if test(mode)), "not a file")
 
 
 def iter_archive(root: str | Path, splits: Mapping | None = None,

@@ -14,7 +14,9 @@
   the run's ``RunOptions``; the converter is the one of the config's corpus kind
   (``convert.converter_for``).
 - Failures: a killed worker process or a full disk is a RunFailure (exit 1) naming the
-  file and the fix; finished shards and part-manifests stay, so a rerun resumes.
+  file and the fix; finished shards and part-manifests stay, so a rerun resumes. An
+  output folder removed or replaced during the run stops it (exit 1) before the next
+  shard or part-manifest and before the manifest (``storage.check_folder``).
 - Manifest: ``manifest.json`` is written last, from the part-manifests in task order.
 Every worker runs torch and BLAS on one thread, so float results do not depend on how
 many workers share the machine.
@@ -59,9 +61,17 @@ from .resume import (
     task_key,
 )
 from .shards import FORMATS, build_manifest
-from .sources.amass import header_frames, list_archive
-from .sources.splits import NOT_IN_TABLE, assign_split, load_split_table, split_problems
+from .sources.amass import entry_problem, header_frames, is_shape_only_name, list_archive
+from .sources.splits import (
+    NOT_IN_TABLE,
+    load_split_table,
+    split_of_input,
+    split_overlap,
+    split_problems,
+)
 from .storage import (
+    FolderIdentity,
+    check_folder,
     clean_temporaries,
     exclusive,
     is_remote,
@@ -167,7 +177,19 @@ def mixed_order(relpaths: Sequence[str], seed: int, splits: dict | None = None
 def _split_of(relpath: str, splits: dict | None) -> str:
     """The split of an input, from its subset (first path component), as ``convert``
     assigns it."""
-    return assign_split(relpath.split("/", 1)[0] if "/" in relpath else "", splits)
+    return split_of_input(relpath, splits)
+
+
+def check_split_overlap(cfg: PipelineConfig, root: Path, relpaths: Sequence[str],
+                        table: dict) -> None:
+    """ConfigError (exit 2) when one file is an input of two splits (``split_overlap``):
+    among the entries that will be read as motions (not shape-only files, not entries the
+    reader refuses by their kind or place)."""
+    readable = [rel for rel in relpaths if not is_shape_only_name(rel.rsplit("/", 1)[-1])
+                and entry_problem(root, rel, cfg.follow_symlinks_outside) is None]
+    overlap = split_overlap(root, readable, table)
+    if overlap:
+        raise ConfigError(overlap)
 
 
 def preflight(cfg: PipelineConfig) -> dict:
@@ -225,16 +247,18 @@ class TaskJob:
     out: str
     force: bool = False
     models_sha: str = ""
+    folder: FolderIdentity | None = None
 
     def __call__(self, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
         converter = converter_for(self.cfg)
         for t in tasks:
             yield run_task(converter, t, self.root, self.out, force=self.force,
-                           models_sha=self.models_sha)
+                           models_sha=self.models_sha, folder=self.folder)
 
 
 def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
-             force: bool = False, models_sha: str = "") -> TaskOutcome:
+             force: bool = False, models_sha: str = "",
+             folder: FolderIdentity | None = None) -> TaskOutcome:
     """Convert one task's inputs into one shard, unless its part-manifest stands for it.
 
     Parameters
@@ -250,6 +274,9 @@ def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
     models_sha : str
         The body models' and resources' digests (``resume.models_digest`` and
         ``resources_digest``), part of the task key.
+    folder : FolderIdentity or None
+        The locked output folder's identity (``storage.exclusive``): nothing is written
+        once `out` is another folder or none (RunFailure). None: not checked.
     """
     cfg = converter.cfg
     root_p, out_p = Path(root), Path(out)
@@ -265,6 +292,8 @@ def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
         redone_because = check.reason
     t0 = time.perf_counter()
     clips, inputs = _convert_all(converter, root_p, task.relpaths, entries)
+    if folder is not None:  # a write would recreate a removed folder
+        check_folder(out_p, folder)
     shard_path = out_p / f"{task.name}{FORMATS[cfg.format][0]}"
     shard = None
     if clips:
@@ -276,6 +305,8 @@ def run_task(converter: ArchiveConverter, task: Task, root: str, out: str, *,
     part = PartManifest(task.name, task.index, key, tuple(inputs), cfg_sha, shard,
                         sum(r.source_frames for r in inputs),
                         round(time.perf_counter() - t0, 3))
+    if folder is not None:
+        check_folder(out_p, folder)
     write_part(out_p, part)
     return TaskOutcome(part, resumed=False, redone_because=redone_because)
 
@@ -359,19 +390,20 @@ def run(cfg: PipelineConfig, options: RunOptions | None = None, **settings: Any
         raise ConfigError(f"input root {root} is not a folder; set 'input' in "
                           f"{cfg.source or 'the config'} or pass --input")
     make_output_folder(out)
-    with exclusive(out):
+    with exclusive(out) as folder:
         other = other_corpus(out, cfg.sha256())
         if other and not options.overwrite:
             raise ConfigError(f"{other}; pass --overwrite to replace it, or choose another "
                               "--output")
         if other:  # its manifest must not describe the half-new shards of this run
             (out / "manifest.json").unlink()
-        return _run_locked(cfg, root, out, remote, options)
+        return _run_locked(cfg, root, out, remote, options, folder)
 
 
 def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
-                options: RunOptions) -> RunResult:
-    """The run, once the output folder is locked: plan, tasks, manifest (and upload)."""
+                options: RunOptions, folder: FolderIdentity) -> RunResult:
+    """The run, once the output folder is locked (`folder`: its identity): plan, tasks,
+    manifest (and upload)."""
     clean_temporaries(out)
     regressor = preflight(cfg)
     t0 = time.perf_counter()
@@ -379,19 +411,22 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
     if not tasks:
         raise ConfigError(f"{root}: no .npz files found under the input root")
     relpaths = [rel for t in tasks for rel in t.relpaths]
-    warnings = split_problems(root, relpaths, load_split_table(cfg.splits, cfg.source))
+    table = load_split_table(cfg.splits, cfg.source)
+    warnings = split_problems(root, relpaths, table)
     for line in warnings:
         log.warning("warning: %s", line)
     if warnings and options.strict:
         raise ConfigError(f"--strict: {warnings[0]}")
+    check_split_overlap(cfg, root, relpaths, table)
     mark_in_progress(out, len(relpaths))
     remove_stale(out, {t.name for t in tasks}, FORMATS[cfg.format][0])
     bar = _progress(tasks, options.progress)
     outcomes: list[TaskOutcome] = []
     job = TaskJob(cfg, str(root), str(out), options.force,
-                  models_digest(cfg.body_models) + resources_digest(cfg))
+                  models_digest(cfg.body_models) + resources_digest(cfg), folder)
     try:
         for outcome in executor(options, str(out), f"mocap-{cfg.sha256()[:12]}").map(job, tasks):
+            check_folder(out, folder)  # stop at once: what is written is gone
             outcomes.append(outcome)
             _report_part(outcome, bar)
             if outcome.redone_because:
@@ -406,6 +441,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
     parts = sorted((o.part for o in outcomes), key=lambda p: p.index)
     manifest = build_manifest(cfg, [p.to_dict() for p in parts], load_joint_set(cfg.joint_set),
                               regressor, world_block(cfg))
+    check_folder(out, folder)
     path = publish_manifest(out, manifest)
     if remote:  # shards and parts first, the manifest last
         names = [s["path"] for s in manifest["shards"]] + \

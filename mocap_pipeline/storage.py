@@ -7,7 +7,9 @@ temporary name and moved to its final name (a plain upload where the store has n
 manifest last, so the remote corpus never shows a half-written shard.
 
 The output folder itself: one run at a time holds its lock (``exclusive``); what a killed
-run left (temporary files, shards of an older plan) is cleaned before a run.
+run left (temporary files, shards of an older plan) is cleaned before a run; a folder
+removed or replaced during the run stops it (``check_folder``) before anything would
+recreate it or a manifest list shards that are not there.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import hashlib
 import json
 import os
 import re
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -140,13 +143,19 @@ def writing(path: Path) -> Iterator[None]:
 LOCK_FILE = ".mocap-pipeline.lock"
 
 
+#: (device, inode) of an output folder, as ``exclusive`` found it
+FolderIdentity = tuple[int, int]
+
+
 @contextlib.contextmanager
-def exclusive(out: Path) -> Iterator[None]:
+def exclusive(out: Path) -> Iterator[FolderIdentity]:
     """Hold an exclusive lock on the output folder for a whole run: a second run on the
-    same folder would delete the first's temporary files and mix two corpora."""
+    same folder would delete the first's temporary files and mix two corpora. Yields the
+    folder's identity for ``check_folder``; the folder stays open meanwhile, so no folder
+    made in its place can be given its inode number."""
     import fcntl
 
-    with open(out / LOCK_FILE, "a+") as lock:
+    with _open_lock(out) as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -158,10 +167,50 @@ def exclusive(out: Path) -> Iterator[None]:
         lock.truncate()
         lock.write(f"{os.getpid()}\n")
         lock.flush()
+        folder = os.open(out, os.O_RDONLY)
         try:
-            yield
+            info = os.fstat(folder)
+            yield info.st_dev, info.st_ino
         finally:
+            os.close(folder)
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _open_lock(out: Path):
+    """The lock file of `out`, open for appending; ConfigError (exit 2) naming the folder
+    and the fix when it cannot be (a read-only folder, a folder in the lock's place)."""
+    path = out / LOCK_FILE
+    try:
+        return open(path, "a+")
+    except OSError as exc:
+        reason = exc.strerror or str(exc).splitlines()[0]
+        if exc.errno in _DENIED:
+            raise ConfigError(f"{out}: cannot write in the output folder ({reason}); make "
+                              "it writable or choose another --output") from None
+        raise ConfigError(f"{path}: cannot open the output folder's lock file ({reason}); "
+                          "remove it or choose another --output") from None
+
+
+def check_folder(out: Path, identity: FolderIdentity) -> None:
+    """RunFailure (exit 1) when `out` is no longer the folder the run locked (its
+    ``exclusive`` identity): removed, or moved away and another put in its place. What
+    the run wrote went with it, so nothing more may be written (a write would recreate
+    the folder) and no manifest may list those shards.
+
+    Parameters
+    ----------
+    out : Path, the output folder
+    identity : FolderIdentity, what ``exclusive(out)`` yielded
+    """
+    try:
+        info = os.stat(out)
+        same = stat.S_ISDIR(info.st_mode) and (info.st_dev, info.st_ino) == identity
+    except OSError:
+        same = False
+    if not same:
+        raise RunFailure(f"{out}: the output folder was removed or replaced during the run "
+                         "(with the shards written there); stopped before writing more: "
+                         "rerun the same command to make the corpus again")
 
 
 #: the names this tool writes: shards, part-manifests and its temporary files (files.py)
@@ -187,7 +236,8 @@ def clean_temporaries(out: Path) -> None:
     marker, ``.<name>.tmp-<pid>-<8 hex>``); nothing else is touched."""
     for folder in (out, out / "parts"):
         for p in _own_files(folder, _TEMPORARY):
-            p.unlink(missing_ok=True)
+            with writing(p):
+                p.unlink(missing_ok=True)
 
 
 def remove_stale(out: Path, keep: set[str], suffix: str) -> None:
@@ -198,7 +248,8 @@ def remove_stale(out: Path, keep: set[str], suffix: str) -> None:
     for p in _own_files(out, _SHARD) + _own_files(out / "parts", _PART):
         name = p.name.split(".")[0]
         if name not in keep or (p.parent == out and p.suffix != suffix):
-            p.unlink(missing_ok=True)
+            with writing(p):
+                p.unlink(missing_ok=True)
 
 
 def other_corpus(out: Path, config_sha256: str) -> str | None:

@@ -1,13 +1,17 @@
-"""Split tables: which AMASS subsets are train, val and test (both releases' names), and
-whether an archive's folders look like the subsets the table knows."""
+"""Split tables: which AMASS subsets are train, val and test (both releases' names),
+whether an archive's folders look like the subsets the table knows, and whether one file
+is an input of two splits (``split_overlap``: a run refuses that)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import os
+import stat
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..files import open_regular, sha256_stream
 from ..strict_yaml import check_keys, read_mapping
 
 #: the shipped tables (``amass``, ``uplift_paper``, ``uplift_paper_all``)
@@ -61,6 +65,12 @@ def assign_split(subset: str, splits: Mapping | None) -> str:
     return str(splits.get("default", "train"))
 
 
+def split_of_input(relpath: str, splits: Mapping | None) -> str:
+    """The split of an input from its subset (the first component of its path relative to
+    the archive root; none for a file at the root)."""
+    return assign_split(relpath.split("/", 1)[0] if "/" in relpath else "", splits)
+
+
 def skip_reason(subset: str, splits: Mapping) -> str:
     """The manifest reason of a file whose subset a ``default: skip`` table leaves out."""
     return (f"{NOT_IN_TABLE} {splits.get('name', '')!s}: subset {subset or '(none)'!r} is "
@@ -109,3 +119,67 @@ def split_problems(root: str | Path, relpaths: list[str], splits: Mapping | None
                             f"table names for it ({', '.join(named[:6])}"
                             f"{', ...' if len(named) > 6 else ''}) is in the archive")
     return problems
+
+
+def split_overlap(root: str | Path, relpaths: Sequence[str], splits: Mapping | None
+                  ) -> str | None:
+    """One line naming a file that is an input of two splits (under subsets of different
+    splits: a symlink or hard link to one file, or a copy of its bytes), both splits and
+    the fix; None when there is none. One motion in train and val would make the
+    validation score a training score.
+
+    Files are compared by identity (device and inode: links share them) and, among files
+    of one size in different splits, by sha256 (copies). What cannot be looked at is left
+    to the reader, which accounts for it.
+
+    Parameters
+    ----------
+    root : str or Path, the archive root
+    relpaths : sequence of str, the inputs that will be read (POSIX paths under `root`)
+    splits : mapping or None, the split table (``load_split_table``)
+    """
+    root = Path(root)
+    owner: dict[tuple[int, int], tuple[str, str]] = {}
+    by_size: dict[int, list[tuple[str, str]]] = {}
+    for rel in sorted(relpaths):
+        split = split_of_input(rel, splits)
+        if split == SKIP:
+            continue
+        try:
+            info = os.stat(root / rel)
+        except OSError:
+            continue
+        if not stat.S_ISREG(info.st_mode):
+            continue
+        first = owner.setdefault((info.st_dev, info.st_ino), (rel, split))
+        if first[1] != split:
+            return _overlap_line(root, first, (rel, split), "the same file", splits)
+        by_size.setdefault(info.st_size, []).append((rel, split))
+    for _, group in sorted(by_size.items()):
+        if len({split for _, split in group}) < 2:
+            continue
+        by_hash: dict[str, tuple[str, str]] = {}
+        for rel, split in group:
+            digest = _sha256_or_none(root / rel)
+            first = by_hash.setdefault(digest, (rel, split)) if digest else (rel, split)
+            if first[1] != split:
+                return _overlap_line(root, first, (rel, split), "copies of the same bytes",
+                                     splits)
+    return None
+
+
+def _sha256_or_none(path: Path) -> str | None:
+    """sha256 of a regular file (never blocking on another kind), None if unreadable."""
+    try:
+        with open_regular(path) as stream:
+            return sha256_stream(stream)[0]
+    except OSError:
+        return None
+
+
+def _overlap_line(root: Path, first: tuple[str, str], second: tuple[str, str], how: str,
+                  splits: Mapping | None) -> str:
+    table = (splits or {}).get("name", "")
+    return (f"{root}: {first[0]} ({first[1]}) and {second[0]} ({second[1]}) are {how}: one "
+            f"motion would be in both splits; remove one of them, or give both subsets one "
+            f"split in the split table {table} (key 'splits')")

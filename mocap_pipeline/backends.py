@@ -4,12 +4,15 @@
 runs a job (a picklable callable that turns a batch of tasks into an iterator of results)
 over consecutive batches of the tasks and yields the results as batches finish, in any
 order; the results never depend on the executor (the plan fixes every task's output).
-A worker process that dies is a RunFailure naming the folder and the fix.
+A worker process that dies is a RunFailure naming the folder and the fix; so is a Dask
+cluster left without any worker for ``no_worker_timeout_s``.
 """
 
 from __future__ import annotations
 
+import math
 import re
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
@@ -34,7 +37,8 @@ def executor(options: RunOptions, out: str, key: str) -> Executor:
     Parameters
     ----------
     options : RunOptions
-        ``backend``, ``workers``, ``scheduler`` and ``connect_timeout_s`` are used.
+        ``backend``, ``workers``, ``scheduler``, ``connect_timeout_s`` and
+        ``no_worker_timeout_s`` are used.
     out : str
         The folder being written (named in a killed worker's message).
     key : str
@@ -42,7 +46,7 @@ def executor(options: RunOptions, out: str, key: str) -> Executor:
     """
     if options.backend == "dask":
         return DaskCluster(options.scheduler, options.connect_timeout_s, options.workers,
-                           out, key)
+                           out, key, options.no_worker_timeout_s)
     if options.backend != "joblib":
         raise ConfigError(f"unknown backend {options.backend!r}; use joblib or dask")
     if options.workers <= 1:
@@ -103,13 +107,15 @@ class JoblibWorkers:
 @dataclass(frozen=True)
 class DaskCluster:
     """The workers of a Dask cluster (the ``cluster`` extra); `workers` is used only when
-    the scheduler reports none."""
+    the scheduler reports none. With no worker connected for `no_worker_timeout_s`
+    seconds (and no task finishing), the run stops: RunFailure."""
 
     scheduler: str | None
     connect_timeout_s: float
     workers: int
     out: str
     key: str
+    no_worker_timeout_s: float = 600.0
 
     def __post_init__(self) -> None:
         try:
@@ -119,9 +125,15 @@ class DaskCluster:
                               "pip install 'mocap-pipeline[cluster]'") from None
         if not self.scheduler:
             raise ConfigError("--backend dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
+        for option, value in (("--connect-timeout", self.connect_timeout_s),
+                              ("--no-worker-timeout", self.no_worker_timeout_s)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{option} {value!r}: expected a finite number of seconds "
+                                  "above 0")
 
     def map(self, job: Job, tasks: list[Any]) -> Iterator[Any]:
-        from distributed import Client, KilledWorker, as_completed
+        from distributed import Client, KilledWorker
 
         try:
             client = Client(self.scheduler, timeout=self.connect_timeout_s)
@@ -136,10 +148,41 @@ class DaskCluster:
                                      key=f"{self.key}-{batch[0].name}")
                        for batch in batches(tasks, workers)]
             try:
-                for fut in as_completed(futures):
-                    yield from fut.result()
+                yield from self._results(client, futures)
             except KilledWorker as exc:
                 raise RunFailure(killed_message(self.out, f"Dask: {exc}")) from None
+
+    def _results(self, client, futures: list) -> Iterator[Any]:
+        """The futures' results as they finish; RunFailure once no worker has been
+        connected for ``no_worker_timeout_s`` while none finished (the scheduler would
+        keep the tasks waiting forever)."""
+        from distributed import wait
+
+        pending, seen_s = set(futures), time.monotonic()
+        poll_s = min(1.0, self.no_worker_timeout_s / 4)
+        while pending:
+            try:
+                done = wait(list(pending), timeout=poll_s, return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                pending.discard(fut)
+                yield from fut.result()
+            if done or client.nthreads():
+                seen_s = time.monotonic()
+            elif time.monotonic() - seen_s >= self.no_worker_timeout_s:
+                raise RunFailure(no_worker_message(self.scheduler, self.no_worker_timeout_s,
+                                                   self.out, len(futures) - len(pending),
+                                                   len(futures)))
+
+
+def no_worker_message(scheduler: str | None, timeout_s: float, out: str, finished: int,
+                      total: int) -> str:
+    """The one-line error of a Dask run left without any worker."""
+    return (f"no Dask worker has been connected to the scheduler at {scheduler} for "
+            f"{timeout_s:g} s (--no-worker-timeout); {finished} of {total} batches of tasks "
+            f"had finished, their shards are kept in {out}: start workers (dask worker "
+            f"{scheduler}) and rerun the same command to resume")
 
 
 def killed_message(out: str, how: str) -> str:

@@ -31,6 +31,9 @@ class RunOptions:
         (``sources.splits.split_problems``) is a ConfigError instead of a warning.
     connect_timeout_s : float
         Seconds to wait for the Dask scheduler.
+    no_worker_timeout_s : float
+        Seconds a Dask run waits with no worker connected (and no task finishing) before
+        it stops (RunFailure, exit 1; the finished shards are kept, a rerun resumes).
     overwrite : bool
         Replace a corpus of another config in the output folder (refused otherwise).
     """
@@ -42,4 +45,5 @@ class RunOptions:
     progress: bool | None = None
     strict: bool = False
     connect_timeout_s: float = 10.0
+    no_worker_timeout_s: float = 600.0
     overwrite: bool = False

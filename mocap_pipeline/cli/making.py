@@ -21,7 +21,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     return _run_and_report(cfg, RunOptions(
         workers=args.workers, backend=args.backend, scheduler=args.scheduler,
         force=args.force, progress=args.progress, strict=args.strict,
-        connect_timeout_s=args.connect_timeout, overwrite=args.overwrite))
+        connect_timeout_s=args.connect_timeout, overwrite=args.overwrite,
+        no_worker_timeout_s=args.no_worker_timeout))
 
 
 def _run_and_report(cfg, options: RunOptions) -> int:

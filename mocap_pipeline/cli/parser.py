@@ -192,3 +192,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="tqdm bar (default: when stderr is a terminal)")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
                    help="how long to wait for the Dask scheduler (default 10)")
+    p.add_argument("--no-worker-timeout", type=float, default=600.0, metavar="SECONDS",
+                   help="with --backend dask: how long to wait with no worker connected "
+                   "before stopping (exit 1; finished shards are kept and a rerun resumes; "
+                   "default 600)")

@@ -404,6 +404,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
                 options: RunOptions, folder: FolderIdentity) -> RunResult:
     """The run, once the output folder is locked (`folder`: its identity): plan, tasks,
     manifest (and upload)."""
+    pool = executor(options, str(out), f"mocap-{cfg.sha256()[:12]}")  # its options first
     clean_temporaries(out)
     regressor = preflight(cfg)
     t0 = time.perf_counter()
@@ -425,8 +426,7 @@ def _run_locked(cfg: PipelineConfig, root: Path, out: Path, remote,
     job = TaskJob(cfg, str(root), str(out), options.force,
                   models_digest(cfg.body_models) + resources_digest(cfg), folder)
     try:
-        for outcome in executor(options, str(out), f"mocap-{cfg.sha256()[:12]}").map(job, tasks):
-            check_folder(out, folder)  # stop at once: what is written is gone
+        for outcome in pool.map(job, tasks):
             outcomes.append(outcome)
             _report_part(outcome, bar)
             if outcome.redone_because:

@@ -258,8 +258,8 @@ def _check_declared_bytes(relpath: str, key: str, shape: tuple, dtype: np.dtype,
     declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
     if declared > member_bytes:
         raise BadInput(f"{relpath}: key '{key}' declares {declared:,} bytes of data (shape "
-                       f"{shape}) but its member holds {member_bytes:,}; the file is cut "
-                       "short or forged: re-download or re-extract it")
+                       f"{shape}) but its member holds {member_bytes:,} bytes; the file is "
+                       "cut short or forged: re-download or re-extract it")
 
 
 def _array(data: Mapping, key: str, relpath: str, shape: tuple) -> np.ndarray:

@@ -491,6 +491,18 @@ def _while_converting(patch, out, change):
     patch.setattr(runner, "_convert_all", hook)
 
 
+def _after_its_shard(patch, out, change):
+    (out / "parts" / "shard-00000.json").unlink()  # task 0 (a shard) is converted again
+    write_shard_file = runner.write_shard_file
+
+    def hook(*args):
+        entry = write_shard_file(*args)
+        change(out)  # between the shard and its part-manifest
+        return entry
+
+    patch.setattr(runner, "write_shard_file", hook)
+
+
 def _before_the_manifest(patch, out, change):
     build = runner.build_manifest
 
@@ -519,6 +531,7 @@ FOLDER = [
     ("removed after a task", _after_first_task, _remove, 1, REMOVED, "nothing"),
     ("replaced after a task", _after_first_task, _replace, 1, REMOVED, "an empty folder"),
     ("removed while a task converts", _while_converting, _remove, 1, REMOVED, "nothing"),
+    ("removed after a shard is written", _after_its_shard, _remove, 1, REMOVED, "nothing"),
     ("removed before the manifest", _before_the_manifest, _remove, 1, REMOVED, "nothing"),
     ("read-only", _read_only, None, 2, "cannot write in the output folder (Read-only file "
      "system); make it writable or choose another --output", "the corpus"),

@@ -412,33 +412,43 @@ def open_input(path: str | Path, relpath: str, sha256: str | None = None
     relpath : str, its path in the archive (the messages begin with it)
     sha256 : str or None, the hash the run recorded for it before (None: none to match)
     """
-    try:
-        stream = open_regular(path)
-    except FileNotFoundError:
-        raise InputChanged(f"{relpath}: {VANISHED} (deleted or moved after it was listed); "
-                       "rerun once the archive is complete") from None
-    except NotRegularFile as exc:
-        raise InputChanged(f"{relpath}: {CHANGED}: now {not_regular(exc.kind)}") from None
-    except OSError as exc:
-        raise BadInput(f"{relpath}: cannot open the file ({exc.strerror})") from None
+    stream = _open_listed(path, relpath)
     with stream:
         before = _state(stream)
         digest, size = sha256_stream(stream)
         if sha256 is not None and digest != sha256:
-            raise InputChanged(f"{relpath}: {CHANGED} (sha256 {sha256[:12]}... when listed, "
-                           f"{digest[:12]}... and {size:,} bytes when read); rerun once it is "
-                           "complete")
+            raise InputChanged(_changed(relpath, f"sha256 {sha256[:12]}... when listed, "
+                                                 f"{digest[:12]}... and {size:,} bytes when read"))
         failure = None
         try:
             yield OpenedInput(stream, size, digest)
-        except BadInput as exc:
+        except BadInput as exc:  # reported as the change below when there was one
             failure = exc
-        if size != before[0] or _state(stream) != before:
-            raise InputChanged(f"{relpath}: {CHANGED} (written to while being read: "
-                           f"{before[0]:,} bytes when opened, {_state(stream)[0]:,} after "
-                           "reading); rerun once it is complete") from None
+        after = _state(stream)
+        if size != before[0] or after != before:
+            raise InputChanged(_changed(relpath, f"written to while being read: "
+                                                 f"{before[0]:,} bytes when opened, "
+                                                 f"{after[0]:,} after"))
         if failure is not None:
             raise failure
+
+
+def _open_listed(path: str | Path, relpath: str) -> BinaryIO:
+    """A listed input opened (``files.open_regular``): InputChanged when it is gone or no
+    longer a regular file, BadInput when it cannot be opened."""
+    try:
+        return open_regular(path)
+    except FileNotFoundError:
+        raise InputChanged(f"{relpath}: {VANISHED} (deleted or moved after it was listed); "
+                           "rerun once the archive is complete") from None
+    except NotRegularFile as exc:
+        raise InputChanged(f"{relpath}: {CHANGED}: now {not_regular(exc.kind)}") from None
+    except OSError as exc:
+        raise BadInput(f"{relpath}: cannot open the file ({exc.strerror})") from None
+
+
+def _changed(relpath: str, how: str) -> str:
+    return f"{relpath}: {CHANGED} ({how}); rerun once it is complete"
 
 
 # ---------------------------------------------------------------- headers only

@@ -134,3 +134,33 @@ def tiny_config(**kw):
                 device="cpu", model=ModelConfig(**TINY))
     base.update(kw)
     return TrainConfig(**base)
+
+
+
+#: a person standing upright facing the camera, camera frame (x right, y down, z forward),
+#: metres from the pelvis, by joint name (of the shipped h36m17 and mpi_inf_3dhp17 sets);
+#: the subject's right side is the image's left. Thighs and shanks 0.42 m, upper arms
+#: 0.28 m, forearms 0.24 m: a body of human proportions.
+STANDING_M = {
+    "pelvis": (0.0, 0.0, 0.0), "spine": (0.0, -0.25, 0.0), "thorax": (0.0, -0.50, 0.0),
+    "neck": (0.0, -0.55, 0.0), "neck_nose": (0.0, -0.62, -0.08), "head": (0.0, -0.70, 0.0),
+    "head_top": (0.0, -0.82, 0.0),
+    **{f"{side}_{joint}": (sign * x, y, 0.0)
+       for side, sign in (("right", -1.0), ("left", 1.0))
+       for joint, x, y in (("shoulder", 0.18, -0.52), ("elbow", 0.20, -0.24),
+                           ("wrist", 0.22, 0.0), ("hip", 0.10, 0.02), ("knee", 0.11, 0.44),
+                           ("ankle", 0.12, 0.86))},
+}
+
+
+def standing_body_mm(rng: np.random.Generator, frames: int,
+                     names: str = "mpi_inf_3dhp17") -> np.ndarray:
+    """(frames, J, 3) millimetres, camera frame: ``STANDING_M`` in the order of the joint
+    set `names`, drifting slowly (a 2 mm random step per frame) with 3 mm of noise on each
+    joint: random, yet a body that validate's plausibility checks accept (bones of human
+    length, constant, a walking pace)."""
+    from mocap_pipeline.regressors import load_joint_set
+
+    pose = np.array([STANDING_M[n] for n in load_joint_set(names).names]) * 1000
+    drift = np.cumsum(rng.normal(0.0, 2.0, (frames, 1, 3)), axis=0)
+    return pose + drift + rng.normal(0.0, 3.0, (frames, len(pose), 3))

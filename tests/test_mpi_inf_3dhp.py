@@ -11,12 +11,13 @@ from mocap_pipeline.errors import BadInput
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.shards import validate_corpus
 from mocap_pipeline.sources.mpi_inf_3dhp import clips_of_test_set, read_test_sequence, valid_runs
+from tests.helpers import standing_body_mm
 
 
 def write_sequence(path, frames=40, matlab_order=True, invalid=(10, 13), seed=0):
     """annot_data.mat as MATLAB v7.3 writes it: (T, 1, 17, 3) stored transposed."""
     rng = np.random.default_rng(seed)
-    j3d = rng.normal(0, 300, (frames, 1, 17, 3)) + [0, 0, 4000]   # mm, in front
+    j3d = standing_body_mm(rng, frames)[:, None] + [0, 0, 4000]   # mm, in front
     j2d = rng.uniform(100, 900, (frames, 1, 17, 2))
     valid = np.ones((frames, 1))
     valid[slice(*invalid)] = 0

@@ -25,6 +25,7 @@ from mocap_pipeline.sources.mpi_inf_3dhp import (
     resampled_runs,
     training_rig,
 )
+from tests.helpers import standing_body_mm
 from tests.test_mpi_inf_3dhp import write_sequence
 
 # The 28 joints of annot.mat as the dataset's util/mpii_get_joint_set.m lists them ('all').
@@ -64,6 +65,9 @@ def camera_data(rows, camera, seed):
     """(rows, 28, 3) camera-frame mm in front of camera `camera`, and its pinhole 2D."""
     rng = np.random.default_rng(seed * 100 + camera)
     j3d = rng.normal(0, 300, (rows, 28, 3)) + [0, 0, 4000]
+    # the 17 joints a corpus keeps: a body (validate checks that bones have human lengths)
+    j3d[:, [PUBLISHED_28.index(name) for name in NAMES_17]] = \
+        standing_body_mm(rng, rows) + [0, 0, 4000]
     j2d = j3d[..., :2] / j3d[..., 2:] * focal(camera) + 1024
     return j3d, j2d
 

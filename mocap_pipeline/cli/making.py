@@ -43,6 +43,7 @@ def _run_and_report(cfg, options: RunOptions) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from ..convert import load_pipeline_rig
     from ..shards import validate_corpus
     from ..synthetic import write_all, write_demo_archive, write_long_archive
 
@@ -65,7 +66,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     # the demo's corpus folder is its own: another --format simply replaces it
     options = RunOptions(workers=args.workers, force=args.force, overwrite=True)
     code = _run_and_report(cfg, options)
-    problems = validate_corpus(cfg.output)
+    problems = validate_corpus(cfg.output, rig_loader=load_pipeline_rig)
     for p in problems:
         print(p)
     print(f"validate {cfg.output}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
@@ -189,13 +190,14 @@ def cmd_3dhp_train(args: argparse.Namespace) -> int:
 
 
 def _report_target(m: dict, output: str | Path) -> int:
+    from ..convert import load_pipeline_rig
     from ..shards import validate_corpus
 
     t = m["totals"]
     splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
     print(f"{output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "
           f"({splits})")
-    problems = validate_corpus(output)
+    problems = validate_corpus(output, rig_loader=load_pipeline_rig)
     for p in problems:
         print(p)
     return EXIT_OK if not problems else EXIT_FAILED

@@ -42,7 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="2D margin to enforce (default: the one the corpus was made with)")
     val.add_argument("--schema-only", action="store_true",
                      help="only the manifest and each shard's size, schema and metadata (no "
-                     "frame data is read: seconds on a corpus of any size)")
+                     "frame data is read: seconds on a corpus of any size; no plausibility "
+                     "check)")
+    val.add_argument("--bounds", metavar="FILE",
+                     help="YAML file of physical plausibility bounds replacing the defaults "
+                     "key by key (stature_m [1.4, 2.1], limb_slack 0.3, bone_m [0.01, 0.75], "
+                     "bone_spread 0.25, bone_asymmetry_m 0.08, root_speed_m_s 15, "
+                     "depth_slack_m 2, root_depth_m [0.5, 30], world_root_height_m [-1, 4], "
+                     "world_radius_m 100; their sources: mocap_pipeline/shards/bounds.py)")
     val.add_argument("--json", action="store_true",
                      help="print a machine-readable report (problems with file, check and "
                      "message; totals)")

@@ -12,16 +12,20 @@ from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, is_corpus, note_synthetic,
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from ..convert import load_pipeline_rig
     from ..shards import validate_corpus
+    from ..shards.bounds import DEFAULT_BOUNDS, load_bounds
 
     if not Path(args.folder).is_dir():  # a usage error (exit 2), not a failed check
         print(f"error: {args.folder}: no such folder (give a corpus folder: the --output "
               "of mocap-pipeline run)", file=sys.stderr)
         return EXIT_USAGE
+    bounds = DEFAULT_BOUNDS if args.bounds is None else load_bounds(args.bounds)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     problems = validate_corpus(args.folder, margin_px=args.margin_px,
                                schema_only=args.schema_only, progress=progress and not args.json,
-                               inputs_root=args.inputs)
+                               inputs_root=args.inputs, bounds=bounds,
+                               rig_loader=load_pipeline_rig)
     what = "schema-only" if args.schema_only else "full"
     note_synthetic(args.folder)
     if args.json:

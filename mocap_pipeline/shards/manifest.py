@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import Counter
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -22,14 +23,18 @@ import jsonschema
 import numpy as np
 
 from .. import __version__
+from ..cameras import Rig, load_rig
 from ..config import PipelineConfig, config_digest
 from ..errors import BadInput, ConfigError
 from ..files import sha256_file
 from ..kinds import VIEWS, WORLD, manifest_kind
 from ..regressors import JointSet, joint_set_from_dict, load_joint_set, shipped_joint_sets
 from ..storage import shard_files
+from .bounds import DEFAULT_BOUNDS, PlausibilityBounds
 from .files import one_line
 from .io import check_shard_schema, read_shard_data
+from .plausible import CHECK as PLAUSIBLE
+from .plausible import Plausibility, corpus_plausibility
 from .schema import KIND_KEY, LAYOUTS
 from .validate import validate_shard
 
@@ -159,7 +164,9 @@ def unfinished_run(folder: str | Path) -> str | None:
 
 def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
                     schema_only: bool = False, progress: bool = False,
-                    inputs_root: str | Path | None = None) -> list[str]:
+                    inputs_root: str | Path | None = None,
+                    bounds: PlausibilityBounds | None = DEFAULT_BOUNDS,
+                    rig_loader: Callable[[str], Rig] = load_rig) -> list[str]:
     """Every problem of a corpus folder, one line ``<file>: <check>: <detail>`` each.
 
     Checks: no run is in progress; manifest.json parses and matches the JSON Schema; the
@@ -176,7 +183,13 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     schema_only: only the manifest, the shards' sizes, schemas and metadata (no frame data
     is read: seconds for a corpus of any size). progress: a tqdm bar over the shards.
     inputs_root: the archive the corpus was made from: every ok input's size and sha256
-    are checked against its file there. Empty list: all checks hold.
+    are checked against its file there.
+    bounds: the physical plausibility bounds every shard that passes its own checks is
+    held to (``plausible.py``: bone lengths, root speed, root depth or height); None: not
+    checked (``schema_only`` never checks them). rig_loader: rig spec -> Rig, for the
+    rig's depth range (``cameras.load_rig`` reads the shipped rigs and rig YAML files; the
+    command line passes ``convert.load_pipeline_rig``, which reads 3DHP calibrations too).
+    Empty list: all checks hold.
     """
     folder = Path(folder)
     path = folder / "manifest.json"
@@ -200,6 +213,10 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
     if margin_px is None:  # the file under test may not loosen the check below 0
         margin_px = max(0.0, float(manifest["config"].get("placement", {})
                                    .get("margin_px", 0.0)))
+    plausibility = None
+    if bounds is not None and not schema_only:
+        plausibility, lines = _plausibility(manifest, bounds, rig_loader)
+        problems += [f"{path}: {line}" for line in lines]
     listed = set()
     clips_by_input: Counter[str] = Counter()
     shards = manifest["shards"]
@@ -213,7 +230,8 @@ def validate_corpus(folder: str | Path, margin_px: float | None = None, *,
         if schema_only:
             problems += _check_shard_schema(p, shard, manifest)
         else:
-            problems += _check_shard(p, shard, manifest, margin_px, clips_by_input)
+            problems += _check_shard(p, shard, manifest, margin_px, clips_by_input,
+                                     plausibility)
     for p in shard_files(folder):  # other files (notes, folders) are the user's business
         if p.name not in listed:
             problems.append(f"{p}: unlisted: shard file not listed in the manifest")
@@ -361,8 +379,20 @@ def _count_clips(p: Path, clips_by_input: Counter) -> None:
     clips_by_input.update(str(r) for r in relpaths)
 
 
+def _plausibility(manifest: dict, bounds: PlausibilityBounds,
+                  rig_loader: Callable[[str], Rig]) -> tuple[Plausibility | None, list[str]]:
+    """The plausibility checks' context of a corpus (None when its joint set is unsound:
+    ``_manifest_facts`` says so) and a line when its rig does not load."""
+    try:
+        joint_set = joint_set_from_dict(dict(manifest["joint_set"]), "joint_set")
+    except ConfigError:
+        return None, []
+    return corpus_plausibility(manifest, joint_set, bounds, rig_loader,
+                               world=manifest_kind(manifest) == WORLD)
+
+
 def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
-                 clips_by_input: Counter) -> list[str]:
+                 clips_by_input: Counter, plausibility: Plausibility | None) -> list[str]:
     if not p.is_file():
         return [f"{p}: open: listed in the manifest but missing"]
     problems = []
@@ -371,9 +401,9 @@ def _check_shard(p: Path, shard: dict, manifest: dict, margin_px: float,
         problems.append(f"{p}: size: {size} bytes, manifest says {shard['bytes']}")
     if sha256_file(p) != shard["sha256"]:
         problems.append(f"{p}: sha256: differs from the manifest (file changed or corrupt)")
-    found = validate_shard(p, margin_px=margin_px)
+    found = validate_shard(p, margin_px=margin_px, plausibility=plausibility)
     problems += found
-    if found:
+    if any(not line.startswith(f"{p}: {PLAUSIBLE}: ") for line in found):
         _count_clips(p, clips_by_input)
         return problems
     # validate_shard has checked the frames; the counts need only two small columns

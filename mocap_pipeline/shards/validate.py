@@ -24,6 +24,10 @@ Every line reads ``<file>: <check>: <detail>``; checks, in order:
 A world shard (``corpus_kind: world``) has no camera, placement or 2D: its checks stop
 after ``finite`` (metadata, checksum, joint set, offsets, num_frames, finite values).
 
+Given a corpus's ``plausible.Plausibility`` (``validate_corpus`` does), a shard whose own
+checks all hold is then checked for physical plausibility (bone lengths, root speed, root
+depth or height: ``plausible.py``), one ``plausible`` line per clip and broken bound.
+
 Per-frame checks give one line per check and array, naming the first failing clip and
 frame and counting the rest. The shard is read whole into memory.
 """
@@ -41,6 +45,7 @@ from ..errors import BadInput
 from ..files import sha256_file
 from .files import one_line
 from .io import read_shard_data
+from .plausible import Plausibility, plausibility_lines
 from .schema import (
     WORLD_LAYOUT,
     ShardData,
@@ -57,10 +62,12 @@ __all__ = ["REPROJECTION_TOL_PX", "check_data", "sha256_file", "validate_shard"]
 
 
 def validate_shard(path: str | os.PathLike, margin_px: float = 0.0, *,
-                   expected_sha256: str | None = None) -> list[str]:
+                   expected_sha256: str | None = None,
+                   plausibility: Plausibility | None = None) -> list[str]:
     """Problems of the shard at ``path``, one line each (empty list: the shard is OK).
 
     Never raises for a damaged file: an unreadable one gives an ``open`` line.
+    plausibility: the corpus's bounds, bones and depth range; None: no plausibility check.
     """
     if not Path(path).is_file():
         return [f"{path}: open: no such file"]
@@ -74,7 +81,10 @@ def validate_shard(path: str | os.PathLike, margin_px: float = 0.0, *,
     except Exception as error:  # any library error on a damaged file is a finding
         return problems + [f"{path}: open: cannot read the file "
                            f"({type(error).__name__}: {one_line(error)})"]
-    return problems + [f"{path}: {line}" for line in check_data(data, margin_px)]
+    lines = check_data(data, margin_px)
+    if not lines and plausibility is not None:  # sound values only: no NaN, no bad offsets
+        lines = plausibility_lines(data, plausibility)
+    return problems + [f"{path}: {line}" for line in lines]
 
 
 def check_data(data: ShardData, margin_px: float = 0.0) -> list[str]:

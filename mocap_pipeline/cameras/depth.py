@@ -43,10 +43,30 @@ def depth_against(depth_m: np.ndarray, bounds: Sequence[float]) -> dict[str, Any
     depth_m : (N,) float, m, root depths (camera z)
     bounds : (lo, hi) m
     """
-    depth = np.asarray(depth_m, dtype=np.float64)
-    lo, hi = float(bounds[0]), float(bounds[1])
-    count = max(len(depth), 1)
-    below, above = int((depth < lo).sum()), int((depth > hi).sum())
-    return {"range_m": [round(lo, 4), round(hi, 4)], "below": share(below, count),
-            "inside": share(len(depth) - below - above, count),
-            "above": share(above, count)}
+    counts = DepthCounts(bounds)
+    counts.add(depth_m)
+    return counts.shares()
+
+
+class DepthCounts:
+    """Root depths counted below, inside and above (lo, hi) metres, a batch at a time (the
+    report streams a corpus's shards through one)."""
+
+    def __init__(self, bounds: Sequence[float]) -> None:
+        self.lo, self.hi = float(bounds[0]), float(bounds[1])
+        self.count = self.below = self.above = 0
+
+    def add(self, depth_m: np.ndarray) -> None:
+        """Count a batch of root depths (N,) float, metres."""
+        depth = np.asarray(depth_m, dtype=np.float64)
+        self.count += len(depth)
+        self.below += int((depth < self.lo).sum())
+        self.above += int((depth > self.hi).sum())
+
+    def shares(self) -> dict[str, Any]:
+        """{"range_m", "below", "inside", "above"}: the shares of the depths counted."""
+        count = max(self.count, 1)
+        return {"range_m": [round(self.lo, 4), round(self.hi, 4)],
+                "below": share(self.below, count),
+                "inside": share(self.count - self.below - self.above, count),
+                "above": share(self.above, count)}

@@ -91,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="world corpora: training windows (N = 351) a view is drawn for by "
                      "each rule, to show unplaced windows, root depths and off-image joints "
                      "(default 2000; 0: skip)")
+    rep.add_argument("--sample-frames", type=int, default=None, metavar="N",
+                     help="frames whose per-frame values (root depth or height, image "
+                     "position, 2D box) are kept for the percentiles and histograms, drawn "
+                     "uniformly; a corpus of at most N frames is kept whole, every number "
+                     "exact (default 200,000: memory does not grow with the corpus)")
 
     pre = sub.add_parser("preview", help="2D and 3D skeletons of one clip as PNG, GIF or MP4")
     pre.add_argument("folder", help="corpus folder (manifest.json + shards)")

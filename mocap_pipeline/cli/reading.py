@@ -132,17 +132,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from ..report import collect, corpus_statistics
+    from ..report.sampling import SAMPLE_FRAMES
 
     folder = Path(args.folder)
     if not is_corpus(folder):
         return EXIT_USAGE
     warn_unfinished(folder)
     note_synthetic(folder)
-    sample = collect(folder)
+    sample_frames = SAMPLE_FRAMES if args.sample_frames is None else args.sample_frames
+    if sample_frames < 1:
+        print(f"error: --sample-frames {sample_frames}: keep at least 1 frame",
+              file=sys.stderr)
+        return EXIT_USAGE
+    sample = collect(folder, sample_frames=sample_frames)
     stats = corpus_statistics(folder, sample, fresh_windows=max(0, args.fresh_windows))
     print(json.dumps(stats, indent=1))
     if not sample.num_clips:
         print(f"{folder}: empty corpus (no clips)", file=sys.stderr)
+    for line in stats.get("warnings", []):
+        print(f"warning: {folder}: {line}", file=sys.stderr)
     if args.plot and sample.num_clips:
         from ..report.figures import plot_report
 
@@ -152,7 +160,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.out:
         from ..report.page import write_html_report
 
-        page = write_html_report(folder, args.out, max(0, args.previews), stats=stats)
+        page = write_html_report(folder, args.out, max(0, args.previews), stats=stats,
+                                 sample=sample)
         print(f"report: {page}")
     return EXIT_OK
 

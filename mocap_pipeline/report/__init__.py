@@ -3,7 +3,9 @@ clip previews.
 
 - ``tables``: totals, per split, per subset and skip reasons from ``manifest.json`` (what
   ``mocap-pipeline inspect`` prints);
-- ``stats``: numbers read from the shards (``collect``, ``corpus_statistics``);
+- ``stats``: numbers read from the shards (``collect``, ``corpus_statistics``), streamed
+  shard by shard into fixed-size summaries (``sampling``: memory does not grow with the
+  corpus's frames), with warnings for statistics no real capture gives;
 - ``figures``: matplotlib figures of those numbers (``plot_report``, ``write_figures``);
 - ``preview``: one clip's 2D and 3D skeletons as PNG, GIF or MP4 (``write_preview``);
 - ``page``: the HTML page of ``mocap-pipeline report --out`` (``write_html_report``).

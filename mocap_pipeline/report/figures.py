@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .stats import JOINT_RANGE, CorpusSample, collect, yaw_histogram
+from .stats import JOINT_RANGE, ROOT_BINS, CorpusSample, collect, yaw_histogram
 from .summaries import frames_by
 from .viz import new_figure, panel_splits
 
@@ -46,11 +46,13 @@ def _image_axes(ax: Axes) -> None:
 
 def panel_root_image(fig: Figure, ax: Axes, d: CorpusSample) -> None:
     """2D histogram of the root joint's image position (frames per bin, colour bar)."""
-    *_, mesh = ax.hist2d(d.root_uv[:, 0], d.root_uv[:, 1], bins=44, range=[JOINT_RANGE] * 2,
-                         cmin=1, cmap="viridis")
+    lo, hi = JOINT_RANGE
+    edges = np.linspace(lo, hi, ROOT_BINS + 1)
+    counts = np.ma.masked_less(d.root_hist.T, 1)            # rows: v, columns: u; 0: blank
+    mesh = ax.pcolormesh(edges, edges, counts, cmap="viridis")
     fig.colorbar(mesh, ax=ax, label="frames per bin", shrink=0.85)
     _image_axes(ax)
-    ax.set_title(f"root joint in the image ({len(d.depth_m):,} frames)")
+    ax.set_title(f"root joint in the image ({d.num_frames:,} frames)")
 
 
 def panel_joints_image(fig: Figure, ax: Axes, d: CorpusSample) -> None:
@@ -67,24 +69,34 @@ def panel_joints_image(fig: Figure, ax: Axes, d: CorpusSample) -> None:
     ax.set_title(f"all joints in the image ({int(d.joints_hist.sum()):,} joints)")
 
 
+def _sampled_note(d: CorpusSample) -> str:
+    """``; bars: S sampled`` when the histograms are of S sampled frames, else nothing."""
+    kept = len(d.frame_values)
+    return "" if kept == d.num_frames else f"; bars: {kept:,} sampled"
+
+
 def panel_depth(ax: Axes, d: CorpusSample) -> None:
-    """Histogram of the root joint's depth in metres, median marked."""
-    ax.hist(d.depth_m, bins=40, color="#4c72b0")
+    """Histogram of the root joint's depth in metres, median marked (of the sampled
+    frames, each counting for ``frame_weight`` frames)."""
+    ax.hist(d.depth_m, bins=40, range=d.extremes("depth_m"), color="#4c72b0",
+            weights=np.full(len(d.depth_m), d.frame_weight))
     median = float(np.median(d.depth_m))
     ax.axvline(median, color="black", linestyle="--", label=f"median {median:.2f} m")
     ax.legend(loc="upper right")
-    ax.set(title=f"root depth ({len(d.depth_m):,} frames)",
+    ax.set(title=f"root depth ({d.num_frames:,} frames{_sampled_note(d)})",
            xlabel="root joint depth z, camera frame (m)", ylabel="frames")
 
 
 def panel_box(ax: Axes, d: CorpusSample) -> None:
-    """Histogram of the 2D pose box height as a fraction of the image height."""
+    """Histogram of the 2D pose box height as a fraction of the image height (of the
+    sampled frames, each counting for ``frame_weight`` frames)."""
     height = d.box_wh[:, 1]
-    ax.hist(height, bins=40, range=(0.0, max(1.0, float(height.max()))), color="#55a868")
+    ax.hist(height, bins=40, range=(0.0, max(1.0, d.extremes("box_h")[1])), color="#55a868",
+            weights=np.full(len(height), d.frame_weight))
     median = float(np.median(height))
     ax.axvline(median, color="black", linestyle="--", label=f"median {median:.2f}")
     ax.legend(loc="upper right")
-    ax.set(title=f"2D pose height ({len(height):,} frames)",
+    ax.set(title=f"2D pose height ({d.num_frames:,} frames{_sampled_note(d)})",
            xlabel="2D pose box height / image height", ylabel="frames")
 
 

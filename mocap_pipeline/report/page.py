@@ -16,6 +16,7 @@ import html
 import re
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 from ..shards import SYNTHETIC_NOTICE
@@ -23,6 +24,9 @@ from .figures import write_figures
 from .preview import load_clips, sample_clip_ids, write_preview
 from .stats import CorpusSample, collect, corpus_statistics
 from .tables import corpus_tables, read_manifest, skip_reasons
+
+if TYPE_CHECKING:
+    from .world import WorldSample
 
 #: clips previewed on the page unless told otherwise
 PREVIEW_CLIPS = 4
@@ -33,6 +37,7 @@ _CSS = """
 body { font-family: sans-serif; margin: 1.5em auto; max-width: 1150px; color: #222; }
 h1 { font-size: 1.5em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
 .notice { background: #fff3cd; border: 1px solid #e0b400; padding: 0.5em 0.8em; }
+.warning { background: #fde2e1; border: 1px solid #c0392b; padding: 0.5em 0.8em; }
 table { border-collapse: collapse; margin: 0.5em 0 1em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }
 td.num, th.num { text-align: right; font-variant-numeric: tabular-nums; }
@@ -89,23 +94,28 @@ def preview_name(index: int, clip_id: str) -> str:
 
 
 def write_html_report(folder: str | Path, out_dir: str | Path,
-                      previews: int = PREVIEW_CLIPS, *, stats: dict | None = None) -> Path:
+                      previews: int = PREVIEW_CLIPS, *, stats: dict | None = None,
+                      sample: CorpusSample | WorldSample | None = None) -> Path:
     """Write ``out_dir/index.html`` and its PNGs for the corpus in ``folder``; returns the
     page's path. previews: how many sampled clips get a preview. An empty corpus (no
     clips) gets a page that says so, with the tables and skip reasons but no figures.
-    stats: the folder's ``corpus_statistics``, when the caller has them already.
+    stats: the folder's ``corpus_statistics``, when the caller has them already; sample:
+    its ``collect``, likewise (the shards are then not read again).
     Raises VizMissing without matplotlib (unless the corpus is empty)."""
     folder, out_dir = Path(folder), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest = read_manifest(folder)
     tables = corpus_tables(folder, manifest)
-    sample = collect(folder)
+    sample = collect(folder) if sample is None else sample
     world = not isinstance(sample, CorpusSample)
     parts = [f"<h1>Corpus report: {_e(folder)}</h1>"]
     if manifest.get("synthetic_body_models") is True:  # where people look, before any figure
         parts.append(f'<p class="notice" id="synthetic"><strong>This corpus was '
                      f"{_e(SYNTHETIC_NOTICE)}.</strong></p>")
     parts.append(_summary(tables))
+    if sample.num_clips:
+        stats = corpus_statistics(folder, sample) if stats is None else stats
+        parts.append(_warnings(stats))
     if world:
         rig = tables["rig"]
         parts.append('<p id="world">A world corpus: every resampled sequence stored once, '
@@ -124,7 +134,6 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
             src = quote(path.relative_to(out_dir).as_posix())
             parts.append(f'<figure id="figure-{key}"><img src="{src}" alt="{_e(key)}">'
                          f"<figcaption>{_e(_FIGURES[key])}</figcaption></figure>")
-        stats = corpus_statistics(folder, sample) if stats is None else stats
         parts += [_world_percentiles(stats) if world else _percentiles(stats), _padding(stats)]
         if world and "fresh_views" in stats:
             parts.append(_fresh_views(stats["fresh_views"]))
@@ -136,6 +145,17 @@ def write_html_report(folder: str | Path, out_dir: str | Path,
                     f"<style>{_CSS}</style></head>\n<body>\n" + "\n".join(parts)
                     + "\n</body></html>\n", encoding="utf-8")
     return page
+
+
+def _warnings(stats: dict) -> str:
+    """The statistics' warnings (``stats["warnings"]``), where people look first; nothing
+    when there are none."""
+    lines = stats.get("warnings") or []
+    if not lines:
+        return ""
+    items = "".join(f"<li>{_e(line)}</li>" for line in lines)
+    return (f'<div class="warning" id="warnings"><strong>Implausible statistics:</strong>'
+            f"<ul>{items}</ul></div>")
 
 
 def _summary(t: dict) -> str:

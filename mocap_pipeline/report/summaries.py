@@ -29,6 +29,16 @@ def frames_by(keys: list[str], frames: np.ndarray) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
-def percentiles(x: np.ndarray) -> dict[str, float]:
-    """{"p0": .., "p5": .., ..., "p100": ..} of values x (N,), rounded to 4 decimals."""
-    return {f"p{p}": round(float(np.percentile(x, p)), 4) for p in PERCENTILES}
+def percentiles(x: np.ndarray, extremes: tuple[float, float] | None = None
+                ) -> dict[str, float]:
+    """{"p0": .., "p5": .., ..., "p100": ..} of values x (N,), rounded to 4 decimals.
+
+    Parameters
+    ----------
+    x : (N,) float, the values (or a uniform sample of them)
+    extremes : (min, max) of all the values x samples, for p0 and p100; None: x's own
+    """
+    out = {f"p{p}": round(float(np.percentile(x, p)), 4) for p in PERCENTILES}
+    if extremes is not None:
+        out["p0"], out["p100"] = round(float(extremes[0]), 4), round(float(extremes[1]), 4)
+    return out

@@ -19,7 +19,9 @@ import numpy as np
 
 from ..loader.view_sample import sample_fresh_views
 from ..shards import read_shard_data
+from ..shards.bounds import DEFAULT_BOUNDS, PlausibilityBounds
 from .padding import REPORT_WINDOWS, window_padding
+from .sampling import SAMPLE_FRAMES, FrameSample, ItemSample
 from .summaries import frames_by, percentiles, sequence_frames
 from .tables import corpus_hours, read_manifest
 
@@ -30,21 +32,28 @@ if TYPE_CHECKING:
 _COLUMNS = ("clip_id", "split", "fps", "relpath", "joints_3d_world")
 #: root path points kept per sequence for the top-view figure (evenly spread)
 PATH_POINTS = 400
+#: sequences whose root paths the top view draws at most (a uniform sample of them)
+PATH_SEQUENCES = 200
 
 
 @dataclass
 class WorldSample:
     """What the report shows of a world corpus, per frame (N frames) and per sequence (n).
 
-    root_height_m: (N,) float64 root joint height (world z), metres.
+    root_height_m: (S,) float64 root joint height (world z), metres, of a uniform sample
+    of S <= sample_frames frames (every frame when N <= sample_frames, in corpus order);
+    root_height_extremes_m: (min, max) over all N frames.
     clip_id, split, relpath: (n,) str; frames: (n,) int64 frames per sequence; fps: (n,)
     float64 Hz; travel_m: (n,) float64 length of the root's path on the floor (x-y),
     metres; extent_m: (n,) float64 diagonal of the root path's x-y bounding box, metres;
-    paths: n (P, 2) float64 root x-y points (at most PATH_POINTS each), metres, for the
-    top view; sequence_frames: (n,) int64 each sequence's length by its manifest record.
+    paths: the root x-y points (P, 2) float64 (at most PATH_POINTS each), metres, of at
+    most PATH_SEQUENCES sequences drawn uniformly (all of them when there are no more),
+    for the top view; sequence_frames: (n,) int64 each sequence's length by its manifest
+    record.
     """
 
     root_height_m: np.ndarray
+    root_height_extremes_m: tuple[float, float]
     clip_id: list[str]
     split: list[str]
     relpath: list[str]
@@ -64,39 +73,61 @@ class WorldSample:
         return int(self.frames.sum())
 
     @property
+    def frame_weight(self) -> float:
+        """Frames each sampled frame stands for (N / S; 1 when every frame is kept)."""
+        return self.num_frames / max(len(self.root_height_m), 1)
+
+    @property
     def seconds(self) -> np.ndarray:
         """(n,) float64 duration of each sequence, seconds: (frames - 1) / fps."""
         return (self.frames - 1) / self.fps
 
 
-def collect_world(folder: str | Path, manifest: dict | None = None) -> WorldSample:
-    """Read every shard of a world corpus (ids and the root joint) into a WorldSample."""
+def _path_points(path: np.ndarray) -> np.ndarray:
+    """At most PATH_POINTS x-y points (P, 2) evenly spread over a root path (T, 3)."""
+    keep = np.unique(np.linspace(0, len(path) - 1, min(len(path), PATH_POINTS))
+                     .round().astype(np.int64))
+    return path[keep, :2].copy()
+
+
+def collect_world(folder: str | Path, manifest: dict | None = None, *,
+                  sample_frames: int = SAMPLE_FRAMES, seed: int = 0) -> WorldSample:
+    """Stream every shard of a world corpus (ids and the root joint, one shard at a time)
+    into a WorldSample.
+
+    Parameters
+    ----------
+    folder : str or Path, the corpus folder
+    manifest : dict or None, its parsed manifest (None: read it)
+    sample_frames : int, root heights kept at most (see ``WorldSample``)
+    seed : int, the samples' seed
+    """
     folder = Path(folder)
     manifest = read_manifest(folder) if manifest is None else manifest
     root = manifest["joint_set"]["root"]
-    height, clip_id, split, relpath, frames, fps = [], [], [], [], [], []
-    travel, extent, paths = [], [], []
+    heights = FrameSample(1, sample_frames, seed)
+    paths = ItemSample(PATH_SEQUENCES, seed)
+    clip_id, split, relpath, frames, fps = [], [], [], [], []
+    travel, extent = [], []
     for shard in manifest["shards"]:
         data = read_shard_data(folder / shard["path"], only=_COLUMNS)
         c, off = data.columns, data.offsets["joints_3d_world"]
-        joints = data.frames["joints_3d_world"]
+        roots = data.frames["joints_3d_world"][:, root].astype(np.float64)   # (N, 3)
+        heights.add(roots[:, 2:])
         for i in range(data.num_clips):
-            path = joints[off[i]:off[i + 1], root].astype(np.float64)        # (T, 3)
-            height.append(path[:, 2])
+            path = roots[off[i]:off[i + 1]]                                   # (T, 3)
             travel.append(float(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1).sum()))
             extent.append(float(np.linalg.norm(path[:, :2].max(0) - path[:, :2].min(0))))
-            keep = np.unique(np.linspace(0, len(path) - 1, min(len(path), PATH_POINTS))
-                             .round().astype(np.int64))
-            paths.append(path[keep, :2])
+            paths.add(_path_points(path))
         clip_id += [str(x) for x in c["clip_id"]]
         split += [str(x) for x in c["split"]]
         relpath += [str(x) for x in c["relpath"]]
         frames += np.diff(off).tolist()
         fps += [float(x) for x in c["fps"]]
-    return WorldSample(np.concatenate(height) if height else np.zeros(0), clip_id, split,
-                       relpath, np.asarray(frames, dtype=np.int64),
+    return WorldSample(heights.values[:, 0], (float(heights.lo[0]), float(heights.hi[0])),
+                       clip_id, split, relpath, np.asarray(frames, dtype=np.int64),
                        np.asarray(fps, dtype=np.float64), np.asarray(travel),
-                       np.asarray(extent), paths, sequence_frames(manifest, relpath))
+                       np.asarray(extent), paths.items, sequence_frames(manifest, relpath))
 
 
 def world_statistics(folder: str | Path, sample: WorldSample | None = None, *,
@@ -104,30 +135,45 @@ def world_statistics(folder: str | Path, sample: WorldSample | None = None, *,
     """Summary numbers of a world corpus (JSON-friendly).
 
     kind "world"; sequences (= clips), frames, hours; percentiles of sequence_seconds,
-    root_height_m (per frame), root_travel_m and root_extent_m (per sequence);
-    frames_per_split; window_padding: per window length N (81, 351) the shares of window
-    frames padded beyond the sequences' ends and beyond clip cuts (none: every sequence
-    is whole); fresh_views: the views training draws (``loader.view_sample``, up to
-    `fresh_windows` windows of N = 351 by each rule: unplaced share, root depths against
-    the rig's own range, joints off the image; left out when `fresh_windows` is 0). An
-    empty corpus gives ``{"kind": "world", "clips": 0}``.
+    root_height_m (per frame: p0 and p100 exact, the others of the sampled frames, exact
+    for a corpus of at most ``collect``'s ``sample_frames``), root_travel_m and
+    root_extent_m (per sequence); frames_per_split; window_padding: per window length N
+    (81, 351) the shares of window frames padded beyond the sequences' ends and beyond
+    clip cuts (none: every sequence is whole); fresh_views: the views training draws
+    (``loader.view_sample``, up to `fresh_windows` windows of N = 351 by each rule:
+    unplaced share, root depths against the rig's own range, joints off the image; left
+    out when `fresh_windows` is 0); warnings: statistics no real capture gives
+    (``height_warnings``). An empty corpus gives ``{"kind": "world", "clips": 0}``.
     """
     d = collect_world(folder) if sample is None else sample
     if not d.num_clips:
         return {"kind": "world", "clips": 0}
     pct = percentiles
     zeros = np.zeros(d.num_clips, dtype=np.int64)
+    height = pct(d.root_height_m, d.root_height_extremes_m)
     return {
         "kind": "world", "clips": d.num_clips, "sequences": d.num_clips,
         "frames": d.num_frames, "hours": round(corpus_hours(read_manifest(folder)), 6),
-        "sequence_seconds": pct(d.seconds), "root_height_m": pct(d.root_height_m),
+        "sequence_seconds": pct(d.seconds), "root_height_m": height,
         "root_travel_m": pct(d.travel_m), "root_extent_m": pct(d.extent_m),
         "frames_per_split": frames_by(d.split, d.frames),
         "window_padding": {str(n): window_padding(zeros, d.frames, d.sequence_frames, n)
                            for n in REPORT_WINDOWS},
         **({"fresh_views": sample_fresh_views(folder, max_windows=fresh_windows)}
            if fresh_windows > 0 else {}),
+        "warnings": height_warnings(height["p50"]),
     }
+
+
+def height_warnings(median_m: float,
+                    bounds: PlausibilityBounds = DEFAULT_BOUNDS) -> list[str]:
+    """A line when the median root height `median_m` (world z, metres) is outside the
+    plausibility bounds' ``world_root_height_m`` (the floor is near z = 0)."""
+    lo, hi = bounds.world_root_height_m
+    if lo <= median_m <= hi:
+        return []
+    return [f"median root height {median_m:,.1f} m is outside {lo:g}-{hi:g} m (the floor "
+            "is near z = 0): run `mocap-pipeline validate` on the corpus"]
 
 
 # ----------------------------------------------------------------------------- figures
@@ -149,11 +195,14 @@ def panel_lengths(ax: Axes, d: WorldSample) -> None:
 
 def panel_height(ax: Axes, d: WorldSample) -> None:
     """Histogram of the root joint's height (world z, metres), one count per frame."""
-    ax.hist(d.root_height_m, bins=40, color="#55a868")
+    ax.hist(d.root_height_m, bins=40, range=d.root_height_extremes_m, color="#55a868",
+            weights=np.full(len(d.root_height_m), d.frame_weight))
     median = float(np.median(d.root_height_m))
     ax.axvline(median, color="black", linestyle="--", label=f"median {median:.2f} m")
     ax.legend(loc="upper right")
-    ax.set(title=f"root height ({len(d.root_height_m):,} frames)",
+    kept = len(d.root_height_m)
+    sampled = "" if kept == d.num_frames else f"; bars: {kept:,} sampled"
+    ax.set(title=f"root height ({d.num_frames:,} frames{sampled})",
            xlabel="root joint height z, world (m)", ylabel="frames")
 
 
@@ -171,7 +220,9 @@ def panel_paths(ax: Axes, d: WorldSample) -> None:
         line = ax.plot(path[:, 0], path[:, 1], linewidth=1)[0]
         ax.plot(path[0, 0], path[0, 1], "o", markersize=3, color=line.get_color())
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set(title="root paths seen from above (dots: starts)", xlabel="x (m)",
+    drawn = "" if len(d.paths) == d.num_clips else \
+        f", {len(d.paths)} of {d.num_clips} sequences drawn uniformly"
+    ax.set(title=f"root paths seen from above (dots: starts{drawn})", xlabel="x (m)",
            ylabel="y (m)")
 
 

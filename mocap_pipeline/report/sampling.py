@@ -25,6 +25,10 @@ class FrameSample:
     """At most `size` rows of per-frame values (C columns) drawn uniformly from every row
     added, and every column's exact minimum and maximum over all rows.
 
+    The rows whose keys may still be among the `size` smallest wait in a buffer of at
+    most twice that; a full buffer is cut back to the `size` smallest, whose largest key
+    then bars every later row above it (each row is copied a bounded number of times).
+
     Parameters
     ----------
     columns : int, C values per frame
@@ -35,8 +39,9 @@ class FrameSample:
     def __init__(self, columns: int, size: int, seed: int = 0) -> None:
         if size < 1:
             raise ValueError(f"a frame sample keeps at least 1 frame, not {size}")
-        self.size, self.count = int(size), 0
+        self.size, self.count, self._used = int(size), 0, 0
         self._rng = np.random.default_rng(seed)
+        self._bar = np.inf                    # keys at or above it can no longer enter
         self._keys = np.zeros(0)
         self._order = np.zeros(0, dtype=np.int64)
         self._rows = np.zeros((0, columns))
@@ -53,21 +58,45 @@ class FrameSample:
         keys = self._rng.random(len(rows))
         order = np.arange(self.count, self.count + len(rows))
         self.count += len(rows)
-        if len(self._keys) == self.size:   # only keys below the largest kept can enter
-            take = keys < self._keys.max()
-            keys, order, rows = keys[take], order[take], rows[take]
-        keys = np.concatenate([self._keys, keys])
-        order = np.concatenate([self._order, order])
-        rows = np.concatenate([self._rows, rows])
-        if len(keys) > self.size:
-            keep = np.argpartition(keys, self.size - 1)[:self.size]
-            keys, order, rows = keys[keep], order[keep], rows[keep]
-        self._keys, self._order, self._rows = keys, order, rows
+        take = keys < self._bar
+        keys, order, rows = keys[take], order[take], rows[take]
+        start = 0
+        while start < len(keys):
+            if self._used == len(self._keys):
+                self._make_room()
+            n = min(len(keys) - start, len(self._keys) - self._used)
+            end = self._used + n
+            self._keys[self._used:end] = keys[start:start + n]
+            self._order[self._used:end] = order[start:start + n]
+            self._rows[self._used:end] = rows[start:start + n]
+            self._used, start = end, start + n
+
+    def _make_room(self) -> None:
+        """Room for more rows in a full buffer: grow it (doubling, to twice `size` at
+        most), or cut it back to the `size` smallest keys and raise the bar to the
+        largest of them."""
+        room = len(self._keys)
+        if room < 2 * self.size:
+            grown = min(2 * self.size, max(1024, 2 * room))
+            self._keys = np.resize(self._keys, grown)
+            self._order = np.resize(self._order, grown)
+            self._rows = np.resize(self._rows, (grown, self._rows.shape[1]))
+            return
+        keep = np.argpartition(self._keys, self.size - 1)[:self.size]
+        self._keys[:self.size] = self._keys[keep]
+        self._order[:self.size] = self._order[keep]
+        self._rows[:self.size] = self._rows[keep]
+        self._used = self.size
+        self._bar = float(self._keys[:self.size].max())
 
     @property
     def values(self) -> np.ndarray:
         """(S, C) float64 the sampled rows in the order they were added (S <= size)."""
-        return self._rows[np.argsort(self._order, kind="stable")]
+        keys, order = self._keys[:self._used], self._order[:self._used]
+        keep = np.arange(self._used)
+        if self._used > self.size:
+            keep = np.argpartition(keys, self.size - 1)[:self.size]
+        return self._rows[keep[np.argsort(order[keep], kind="stable")]]
 
 
 class ItemSample:

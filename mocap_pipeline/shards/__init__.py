@@ -5,6 +5,8 @@
   ``schema.ShardData``, each format's layout and checks;
 - ``io``: ``write_shard`` (atomic, format from the suffix), ``read_shard``, ``convert``;
 - ``validate``: ``validate_shard(path) -> list of problem lines``;
+- ``bounds`` / ``plausible``: the physical plausibility bounds (defaults, sources, the
+  ``--bounds`` YAML file) and the checks of a shard's content against them;
 - ``manifest``: ``manifest.json`` (build, JSON Schema, ``validate_corpus`` of a folder).
 """
 

@@ -42,7 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="2D margin to enforce (default: the one the corpus was made with)")
     val.add_argument("--schema-only", action="store_true",
                      help="only the manifest and each shard's size, schema and metadata (no "
-                     "frame data is read: seconds on a corpus of any size)")
+                     "frame data is read: seconds on a corpus of any size; no plausibility "
+                     "check)")
+    val.add_argument("--bounds", metavar="FILE",
+                     help="YAML file of physical plausibility bounds replacing the defaults "
+                     "key by key (stature_m [1.4, 2.1], limb_slack 0.3, bone_m [0.01, 0.75], "
+                     "bone_spread 0.25, bone_asymmetry_m 0.08, root_speed_m_s 15, "
+                     "depth_slack_m 2, root_depth_m [0.5, 30], world_root_height_m [-1, 4], "
+                     "world_radius_m 100; their sources: mocap_pipeline/shards/bounds.py)")
     val.add_argument("--json", action="store_true",
                      help="print a machine-readable report (problems with file, check and "
                      "message; totals)")
@@ -84,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="world corpora: training windows (N = 351) a view is drawn for by "
                      "each rule, to show unplaced windows, root depths and off-image joints "
                      "(default 2000; 0: skip)")
+    rep.add_argument("--sample-frames", type=int, default=None, metavar="N",
+                     help="frames whose per-frame values (root depth or height, image "
+                     "position, 2D box) are kept for the percentiles and histograms, drawn "
+                     "uniformly; a corpus of at most N frames is kept whole, every number "
+                     "exact (default 200,000: memory does not grow with the corpus)")
 
     pre = sub.add_parser("preview", help="2D and 3D skeletons of one clip as PNG, GIF or MP4")
     pre.add_argument("folder", help="corpus folder (manifest.json + shards)")

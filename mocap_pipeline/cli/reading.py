@@ -12,16 +12,20 @@ from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, is_corpus, note_synthetic,
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from ..convert import load_pipeline_rig
     from ..shards import validate_corpus
+    from ..shards.bounds import DEFAULT_BOUNDS, load_bounds
 
     if not Path(args.folder).is_dir():  # a usage error (exit 2), not a failed check
         print(f"error: {args.folder}: no such folder (give a corpus folder: the --output "
               "of mocap-pipeline run)", file=sys.stderr)
         return EXIT_USAGE
+    bounds = DEFAULT_BOUNDS if args.bounds is None else load_bounds(args.bounds)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     problems = validate_corpus(args.folder, margin_px=args.margin_px,
                                schema_only=args.schema_only, progress=progress and not args.json,
-                               inputs_root=args.inputs)
+                               inputs_root=args.inputs, bounds=bounds,
+                               rig_loader=load_pipeline_rig)
     what = "schema-only" if args.schema_only else "full"
     note_synthetic(args.folder)
     if args.json:
@@ -128,17 +132,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from ..report import collect, corpus_statistics
+    from ..report.sampling import SAMPLE_FRAMES
 
     folder = Path(args.folder)
     if not is_corpus(folder):
         return EXIT_USAGE
     warn_unfinished(folder)
     note_synthetic(folder)
-    sample = collect(folder)
+    sample_frames = SAMPLE_FRAMES if args.sample_frames is None else args.sample_frames
+    if sample_frames < 1:
+        print(f"error: --sample-frames {sample_frames}: keep at least 1 frame",
+              file=sys.stderr)
+        return EXIT_USAGE
+    sample = collect(folder, sample_frames=sample_frames)
     stats = corpus_statistics(folder, sample, fresh_windows=max(0, args.fresh_windows))
     print(json.dumps(stats, indent=1))
     if not sample.num_clips:
         print(f"{folder}: empty corpus (no clips)", file=sys.stderr)
+    for line in stats.get("warnings", []):
+        print(f"warning: {folder}: {line}", file=sys.stderr)
     if args.plot and sample.num_clips:
         from ..report.figures import plot_report
 
@@ -148,7 +160,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.out:
         from ..report.page import write_html_report
 
-        page = write_html_report(folder, args.out, max(0, args.previews), stats=stats)
+        page = write_html_report(folder, args.out, max(0, args.previews), stats=stats,
+                                 sample=sample)
         print(f"report: {page}")
     return EXIT_OK
 

@@ -22,6 +22,7 @@ from .kinds import DatasetConverter
 from .records import Clip, InputRecord
 from .regressors import JointSet, load_joint_set
 from .shards import FORMATS, build_manifest
+from .sources.amass import ReadLimits
 from .sources.h36m import (
     array_digest,
     h36m_sequence_clips,
@@ -37,11 +38,12 @@ class H36mSequences:
     ``<3D file name>#<subject>/<action>`` (relative to the file's folder); its record has
     the sha256 of its 3D array. 2D from `data_2d` (detections) or else projected."""
 
-    def __init__(self, data_3d: str | Path, data_2d: str | Path | None = None) -> None:
+    def __init__(self, data_3d: str | Path, data_2d: str | Path | None = None,
+                 limits: ReadLimits = ReadLimits()) -> None:
         from .cameras import load_rig
 
-        self.positions_3d = load_positions_3d(data_3d)
-        self.positions_2d = load_positions_2d(data_2d) if data_2d is not None else None
+        self.positions_3d = load_positions_3d(data_3d, limits)
+        self.positions_2d = load_positions_2d(data_2d, limits) if data_2d is not None else None
         self.name = Path(data_3d).name
         self.rig = load_rig("h36m")
         self.joint_set = load_joint_set("h36m17")
@@ -119,7 +121,8 @@ class MpiInf3dhpTrainingSequences:
 
 
 def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path | None = None,
-                      fmt: str = "parquet", clips_per_shard: int = 64) -> dict:
+                      fmt: str = "parquet", clips_per_shard: int = 64, *,
+                      limits: ReadLimits = ReadLimits()) -> dict:
     """Convert the prepared Human3.6M files into a corpus folder; returns the manifest.
 
     Every (subject, action) is one input record (sha256 of its 3D array), split by subject
@@ -139,8 +142,11 @@ def write_h36m_corpus(data_3d: str | Path, out: str | Path, data_2d: str | Path 
         Shard format, ``"parquet"`` or ``"hdf5"``.
     clips_per_shard : int
         About this many clips per shard (a sequence's clips stay in one shard).
+    limits : ReadLimits
+        Decompressed bytes per file member and frames per sequence, refused before
+        reading (``max_array_bytes``, ``max_frames``).
     """
-    converter = H36mSequences(data_3d, data_2d)
+    converter = H36mSequences(data_3d, data_2d, limits)
     extra = {"source": "h36m", "joints_2d": "detected" if data_2d is not None else "projected"}
     config = {"source": "h36m", "data_3d": converter.name,
               "data_2d": None if data_2d is None else Path(data_2d).name, "format": fmt,

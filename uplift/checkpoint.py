@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import pickle
 import signal
 import sys
 import threading
+import warnings
 import zipfile
 from dataclasses import asdict
 from pathlib import Path
@@ -24,8 +26,9 @@ import torch
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.files import write_atomic
-from mocap_pipeline.loader import ViewTally
+from mocap_pipeline.loader import Corpus, ViewTally
 from mocap_pipeline.regressors import load_joint_set
+from mocap_pipeline.shards.manifest import corpus_digest
 
 from .data import WindowStream
 from .evaluate import JointInfo
@@ -48,18 +51,96 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint file")
     try:
-        content = torch.load(path, map_location=device, weights_only=True)
+        with warnings.catch_warnings():  # a damaged pickle may make torch warn, then fail
+            warnings.simplefilter("ignore", UserWarning)
+            content = torch.load(path, map_location=device, weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
-            zipfile.BadZipFile) as error:  # not a torch file, cut short, or a code payload
-        reason = str(error).strip().split(". ")[0].splitlines()[0] if str(error).strip() \
-            else type(error).__name__
+            zipfile.BadZipFile, KeyError, IndexError, TypeError, AttributeError) as error:
+        # not a torch file, cut short, a code payload, or a flipped bit in its structure
+        # (torch's unpickler then fails on whatever the damaged opcodes build)
+        text = str(error).strip().split(". ")[0].splitlines()[0] if str(error).strip() \
+            else ""
+        reason = f"{type(error).__name__}: {text}" if text else type(error).__name__
         raise ConfigError(f"{path}: not a checkpoint of uplift train, or damaged ({reason}); "
                           "give a checkpoint.pt / best.pt it wrote") from None
     if not isinstance(content, dict) or "model" not in content:
         raise ConfigError(f"{path}: holds a {type(content).__name__}, not a checkpoint of "
                           "uplift train (a dict with 'model' and 'model_config'); give a "
                           "checkpoint.pt / best.pt it wrote")
+    check_sealed(content, path)
     return content
+
+
+#: the key of a checkpoint's checksum (``content_sha256`` of the rest); files written
+#: before it was recorded have none and are read unchecked
+DIGEST_KEY = "sha256"
+#: every top-level key a checkpoint of uplift holds: another is damage (a flipped bit in
+#: the name of the checksum's key would otherwise make the file pass as an unchecked one)
+CHECKPOINT_KEYS = frozenset({"format", "model", "raw_model", "model_config", "train_config",
+                             "joints", "epoch", "step", "train_state", "best", "scores",
+                             "corpus", DIGEST_KEY})
+
+
+def content_sha256(content: dict[str, Any]) -> str:
+    """Hex sha256 of a checkpoint's content besides its checksum: every tensor's dtype,
+    shape and bytes and every other value's type and ``repr``, nested containers in their
+    order. One flipped bit in anything ``torch.load`` returns changes it.
+
+    Parameters
+    ----------
+    content : dict, a checkpoint as ``torch.save`` is given it or ``torch.load`` returns it
+    """
+    h = hashlib.sha256()
+    _hash_into(h, {k: v for k, v in content.items() if k != DIGEST_KEY})
+    return h.hexdigest()
+
+
+def _hash_into(h: Any, value: Any) -> None:
+    if isinstance(value, torch.Tensor):
+        flat = value.detach().cpu().contiguous().reshape(-1)
+        h.update(f"tensor {flat.dtype} {tuple(value.shape)}:".encode())
+        h.update(flat.view(torch.uint8).numpy())
+    elif isinstance(value, dict):  # OrderedDict (state dicts) and dict alike
+        h.update(f"{{{len(value)}".encode())
+        for k, v in value.items():
+            _hash_into(h, k)
+            _hash_into(h, v)
+        h.update(b"}")
+    elif isinstance(value, list | tuple):
+        h.update(f"[{len(value)}".encode())
+        for v in value:
+            _hash_into(h, v)
+        h.update(b"]")
+    else:
+        h.update(f"{type(value).__name__} {value!r};".encode())
+
+
+def check_sealed(content: dict[str, Any], path: str | Path) -> None:
+    """ConfigError naming `path` when the checkpoint holds a key no checkpoint of uplift
+    has, or its content does not hash to its recorded checksum (``content_sha256``); a
+    file without a checksum (written before one was recorded) passes."""
+    unknown = sorted(map(str, set(content) - CHECKPOINT_KEYS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {unknown}: not a checkpoint of uplift "
+                          "train, or damaged or edited; use another copy or train again")
+    saved = content.get(DIGEST_KEY)
+    if saved is None:
+        return
+    try:
+        actual = content_sha256(content)
+    except (RuntimeError, TypeError):  # a tensor no checkpoint holds (its dtype damaged)
+        actual = None
+    if saved != actual:
+        raise ConfigError(f"{path}: damaged: its content does not hash to the sha256 "
+                          "recorded when it was saved (a flipped bit, or an edited file); "
+                          "use another copy (best.pt, a backup) or train again")
+
+
+def write_checkpoint(path: Path, content: dict[str, Any]) -> Path:
+    """Write `content` with its checksum (``DIGEST_KEY``) to `path`, atomically."""
+    sealed = {**content, DIGEST_KEY: content_sha256(content)}
+    write_atomic(path, lambda tmp: torch.save(sealed, tmp))
+    return path
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> UpliftUpsample:
@@ -97,8 +178,7 @@ def check_weights(state: Any, cfg: ModelConfig, where: str, key: str = "model") 
     cfg : ModelConfig, the checkpoint's ``model_config``
     where : the file, for the message; key : the checkpoint's key holding `state`
     """
-    with torch.device("meta"):
-        shapes = {k: tuple(v.shape) for k, v in UpliftUpsample(cfg).state_dict().items()}
+    shapes = cfg.parameter_shapes()
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor)
                                               for v in state.values()):
         raise ConfigError(f"{where}: key {key}: not a dict of tensors; the file is damaged "
@@ -293,6 +373,49 @@ def config_differences(saved: TrainConfig, now: TrainConfig) -> list[str]:
     return [k for k in a if k not in RESUMABLE_CHANGES and a[k] != b.get(k)]
 
 
+@dataclasses.dataclass(frozen=True)
+class CorpusIdentity:
+    """The corpus a run trains on: its folder as named and ``corpus_digest`` of its
+    manifest (shards, joint set, world block), recorded in every checkpoint."""
+
+    folder: str
+    digest: str
+
+    @classmethod
+    def of(cls, corpus: Corpus) -> CorpusIdentity:
+        return cls(str(corpus.folder), corpus_digest(corpus.manifest))
+
+
+def check_same_corpus(saved: dict[str, Any], corpus: CorpusIdentity, path: Path) -> None:
+    """ConfigError naming the checkpoint, both corpora and the fix when a run would be
+    resumed on another corpus than the one it trained on (its ``corpus`` entry; files
+    written before it was recorded pass). Fine-tuning on another corpus (``--init``,
+    ``uplift finetune``) is not resuming and is not checked.
+
+    Parameters
+    ----------
+    saved : dict, the checkpoint (``read_resumable``)
+    corpus : CorpusIdentity of the corpus the resumed run was given
+    path : the checkpoint file, for the message
+    """
+    before = saved.get("corpus")
+    if before is None:
+        return
+    if not (isinstance(before, dict) and isinstance(before.get("digest"), str)
+            and isinstance(before.get("folder"), str)):
+        raise ConfigError(f"{path}: key corpus: damaged (not a folder and a digest); the "
+                          f"run cannot be continued: start a new one with --init {path}")
+    if before["digest"] == corpus.digest:
+        return
+    moved = Path(before["folder"]).resolve() == Path(corpus.folder).resolve()
+    now = "has changed since" if moved else "is another corpus"
+    raise ConfigError(f"{path}: key corpus: the run trained on {before['folder']} (corpus "
+                      f"digest {before['digest'][:12]}), and --corpus {corpus.folder} {now} "
+                      f"(digest {corpus.digest[:12]}): resume with the original corpus, or "
+                      f"train from scratch in a new --out (--init {path} starts from its "
+                      "weights)")
+
+
 @dataclasses.dataclass
 class RunState:
     """Where a run stands: `step` steps done, the per-epoch `history` rows, the `best`
@@ -312,7 +435,8 @@ class RunState:
 
 
 def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: JointInfo,
-                     model, ema, opt, scaler, run: RunState, stream: WindowStream) -> Path:
+                    model, ema, opt, scaler, run: RunState, stream: WindowStream,
+                    corpus: CorpusIdentity | None = None) -> Path:
     """Write ``out/checkpoint.pt`` (atomically): everything ``restore`` needs to continue
     the run, and the evaluated weights for ``load_checkpoint``; returns its path.
 
@@ -323,6 +447,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
     model : the trained module (raw weights); ema : its EMA module or None
     opt : the torch optimiser; scaler : torch.amp.GradScaler or None
     run : RunState after the last step; stream : the run's WindowStream (data order)
+    corpus : the corpus trained on (``check_same_corpus`` on resume), or None
     """
     state = {
         "format": CHECKPOINT_FORMAT,
@@ -330,6 +455,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
         "raw_model": model.state_dict() if ema is not None else None,
         "model_config": asdict(mcfg), "train_config": config_to_mapping(cfg),
         "joints": asdict(joints), "epoch": run.step // cfg.steps_per_epoch, "step": run.step,
+        "corpus": asdict(corpus) if corpus is not None else None,
         "train_state": {
             "optimizer": opt.state_dict(),
             "scaler": scaler.state_dict() if scaler is not None else None,
@@ -342,9 +468,7 @@ def save_checkpoint(out: Path, cfg: TrainConfig, mcfg: ModelConfig, joints: Join
                        "shuffle": stream.shuffle},
         },
     }
-    path = out / "checkpoint.pt"
-    write_atomic(path, lambda tmp: torch.save(state, tmp))
-    return path
+    return write_checkpoint(out / "checkpoint.pt", state)
 
 
 def read_resumable(path: Path, cfg: TrainConfig) -> dict[str, Any]:

@@ -31,8 +31,10 @@ import sys
 import warnings
 from pathlib import Path
 
+from mocap_pipeline.cli.common import input_limit_options, read_limits
 from mocap_pipeline.errors import PipelineError, SyntheticDataWarning
 
+from .predict import MISSING
 from .recipe import RECIPES, apply_overrides, config_from_mapping, config_to_mapping, load_recipe
 
 #: shortcut flag -> config key
@@ -129,6 +131,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
     r.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
                    "cuda:N")
+    r.add_argument("--missing", choices=MISSING, default="fill", help="NaN / infinite 2D "
+                   "(missed detections): fill (default: interpolated in time per joint, "
+                   "said on stderr and listed in the output's metadata['filled_frames']) or "
+                   "error (refused, naming the frames)")
+    input_limit_options(r)
     return ap
 
 
@@ -318,7 +325,9 @@ def _predict(args: argparse.Namespace) -> int:
     summary = predict_file(model, args.input, args.output, spec, s_in,
                            checkpoint_joints(path), args.split, not args.no_flip,
                            args.width, args.height, args.batch_size, device,
-                           preview=args.preview, preview_sequence=args.preview_sequence)
+                           preview=args.preview, preview_sequence=args.preview_sequence,
+                           missing=args.missing, limits=read_limits(args),
+                           warn=lambda line: _say(f"warning: {line}"))
     print(json.dumps(summary))
     _note_synthetic(args.input)
     return 0

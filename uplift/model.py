@@ -46,6 +46,8 @@ from torch import nn
 
 from mocap_pipeline.errors import ConfigError
 
+from .ranges import Range, check_numbers
+
 Pad = tuple[int, int]
 
 #: the published stride schedules: tokens -> (strides, (left, right) zero paddings)
@@ -118,10 +120,18 @@ class ModelConfig:
 
     def check(self, where: str = "config") -> None:
         """ConfigError naming `where` and the ``model.*`` key when this architecture cannot
-        be built: widths the heads do not divide, a strided schedule that does not end at
-        one token (``schedule``)."""
-        if self.heads < 1:
-            raise ConfigError(f"{where}: model.heads must be at least 1, got {self.heads}")
+        be built: a value outside its range (``MODEL_RANGES``), widths the heads do not
+        divide, a strided schedule that does not end at one token (``schedule``), a
+        padding that puts a kernel centre outside its input (built on the meta device:
+        nothing is allocated)."""
+        check_numbers(self, MODEL_RANGES, where, "model.")
+        if self.kernel % 2 == 0:  # the residual keeps the tokens under the kernel centres
+            raise ConfigError(f"{where}: model.kernel = {self.kernel} is even; give an odd "
+                              "kernel (the authors': 3)")
+        if int(min(self.d_joint, self.d_temp) * self.mlp_ratio) < 1:
+            raise ConfigError(f"{where}: model.mlp_ratio = {self.mlp_ratio:g} leaves no MLP "
+                              f"unit in a block of width {min(self.d_joint, self.d_temp)}; "
+                              "give at least 1 / width (the authors': 2)")
         for key in ("d_joint", "d_temp"):
             if getattr(self, key) % self.heads:
                 raise ConfigError(f"{where}: model.{key} = {getattr(self, key)} is not "
@@ -131,6 +141,47 @@ class ModelConfig:
             self.schedule()
         except ConfigError as error:
             raise ConfigError(f"{where}: {error}") from None
+        try:
+            self.parameter_shapes()
+        except (ValueError, RuntimeError) as error:  # a block the schedule leaves no input
+            raise ConfigError(f"{where}: model.strides {self.strides} / model.paddings "
+                              f"{self.paddings}: {str(error).splitlines()[0]}") from None
+
+    def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
+        """{state-dict key: shape} of the model of this config, built on the meta device
+        (nothing is allocated); remembered for the last few configs."""
+        key = repr(self)
+        if key not in _SHAPES:
+            with torch.device("meta"):
+                shapes = {k: tuple(v.shape) for k, v in UpliftUpsample(self).state_dict().items()}
+            if len(_SHAPES) >= 16:
+                _SHAPES.clear()
+            _SHAPES[key] = shapes
+        return _SHAPES[key]
+
+
+#: ``ModelConfig.parameter_shapes`` by the config's repr
+_SHAPES: dict[str, dict[str, tuple[int, ...]]] = {}
+
+
+#: the allowed values of every numeric ModelConfig key (``uplift.ranges``): wide enough for
+#: any model a GPU holds (the authors': d_joint 32, d_temp 384, 4 + 4 + 3 blocks, 8 heads)
+MODEL_RANGES = {
+    "num_joints": Range(1, 1000, "joints of the corpus's joint set"),
+    "tokens": Range(1, 10_001, "frames on a window's output grid"),
+    "d_joint": Range(1, 1024, "width of a joint's features"),
+    "d_temp": Range(1, 4096, "width of a pose token"),
+    "spatial_blocks": Range(0, 64, "blocks of the spatial stack"),
+    "temporal_blocks": Range(0, 64, "blocks of the temporal stack"),
+    "strided_blocks": Range(0, 64, "blocks of the strided stack"),
+    "heads": Range(1, 256, "attention heads"),
+    "mlp_ratio": Range(0, 64, "MLP width / block width", lo_open=True),
+    "kernel": Range(1, 63, "frames under the strided convolution"),
+    "drop_path": Range(0, 1, "stochastic depth rate per stack", hi_open=True),
+    "duta_blocks": Range(0, 64, "temporal blocks with key-frame-only attention"),
+    "strides": Range(1, 10_001, "strides of the strided blocks"),
+    "paddings": Range(0, 10_001, "(left, right) zero padding of each strided block"),
+}
 
 
 def strided_lengths(tokens: int, strides: tuple[int, ...], pads: tuple[Pad, ...],
@@ -149,6 +200,10 @@ def _generic_schedule(tokens: int, blocks: int, kernel: int
     token counts the authors never trained (small test models)."""
     strides, pads, length = [], [], tokens
     for left in range(blocks, 0, -1):
+        if length < 1:
+            raise ConfigError(f"model.strided_blocks = {blocks} blocks of kernel {kernel} "
+                              f"cannot take {tokens} tokens to 1: give fewer blocks, or "
+                              "model.strides and model.paddings")
         if left == 1:
             pad = 0 if length >= kernel else (kernel - length + 1) // 2
             strides.append(max(1, length))

@@ -65,7 +65,8 @@ from mocap_pipeline.loader import VIEW_RULES, WindowSpec, lockstep_supported
 from mocap_pipeline.strict_yaml import check_keys, read_mapping
 
 from .metrics import LOSS_ROOTS
-from .model import ModelConfig
+from .model import MODEL_RANGES, ModelConfig
+from .ranges import Range, check_numbers
 
 #: recipe names shipped in uplift/configs
 #: the authors' recipes (their configs), then CPU-sized ones for trying the tool
@@ -147,18 +148,13 @@ class TrainConfig:
         def bad(key: str, why: str) -> ConfigError:
             return ConfigError(f"{where}: {key}: {why}")
 
-        for key in ("batch_size", "steps_per_epoch", "epochs", "centre_stride",
-                    "val_centre_stride", "val_interval", "shards_at_once"):
-            if getattr(self, key) < 1:
-                raise bad(key, f"must be at least 1, got {getattr(self, key)}")
+        check_numbers(self, TRAIN_RANGES, where)
+        check_numbers(self.model, MODEL_RANGES, where, "model.")
         if self.flip and self.in_batch_flip and self.batch_size % 2:
             raise bad("batch_size", f"must be even with in_batch_flip, got {self.batch_size}")
-        if self.lr <= 0:
-            raise bad("lr", f"must be positive, got {self.lr}")
-        if self.weight_decay < 0 or not 0 < self.lr_decay <= 1:
-            raise bad("weight_decay / lr_decay", "weight_decay >= 0 and 0 < lr_decay <= 1")
-        if not 0 <= self.ema < 1:
-            raise bad("ema", f"must be in [0, 1), got {self.ema}")
+        if not any(self.alpha):
+            raise bad("alpha", f"{list(self.alpha)}: one of the two loss weights must be "
+                      "positive")
         self._check_views(bad)
         for key, allowed in (("shuffle", SHUFFLES), ("loss_root", LOSS_ROOTS),
                              ("optimizer", OPTIMIZERS), ("phase_draw", PHASE_DRAWS),
@@ -171,8 +167,6 @@ class TrainConfig:
         if self.device != "auto" and self.device != "cpu" and \
                 not self.device.split(":")[0] == "cuda":
             raise bad("device", f"auto, cpu, cuda or cuda:N, got {self.device!r}")
-        if self.max_steps < 0 or self.num_workers < 0:
-            raise bad("max_steps / num_workers", "must not be negative")
         try:
             spec = self.spec()
         except ConfigError as exc:
@@ -198,6 +192,34 @@ class TrainConfig:
         if self.view_device.startswith("cuda") and self.num_workers:
             raise bad("view_device", f"{self.view_device!r}: fresh views on a GPU are drawn "
                       "in the main process; set num_workers: 0 (or view_device: cpu)")
+
+
+#: the allowed values of every numeric TrainConfig key (``uplift.ranges``; the model's:
+#: ``MODEL_RANGES``). Wide: far beyond the authors' recipes, short of what no run can be
+#: (a window of 10,001 frames is 200 s at 50 Hz; theirs span 81 and 351).
+TRAIN_RANGES = {
+    "frames": Range(1, 10_001, "frames a window spans, odd"),
+    "out_stride": Range(1, 1000, "s_out, frames between output-grid frames"),
+    "in_strides": Range(1, 1000, "s_in, frames between key-frames", min_items=1),
+    "eval_stride": Range(0, 1000, "s_in of predict; 0: the first of in_strides"),
+    "batch_size": Range(1, 1 << 20, "windows per step, mirrors included"),
+    "shards_at_once": Range(1, 100_000, "shards per group with shuffle: shards"),
+    "view_root_depth_m": Range(0, 1000, "root depth range of fresh views, metres",
+                               lo_open=True),
+    "steps_per_epoch": Range(1, 10**9, "optimiser steps per epoch"),
+    "epochs": Range(1, 10**6, "epochs of the run"),
+    "lr": Range(0, 1, "learning rate per step", lo_open=True),
+    "weight_decay": Range(0, 1, "fraction of each weight removed per step", hi_open=True),
+    "lr_decay": Range(0, 1, "lr and weight decay factor per epoch", lo_open=True),
+    "alpha": Range(0, 1000, "sequence and centre loss weights"),
+    "ema": Range(0, 1, "EMA decay; 0: no EMA", hi_open=True),
+    "centre_stride": Range(1, 100_000, "every k-th frame a training centre"),
+    "val_centre_stride": Range(1, 100_000, "every k-th frame a validation centre"),
+    "val_interval": Range(1, 10**6, "validate every k epochs"),
+    "max_steps": Range(0, 10**15, "stop after this many steps; 0: no limit"),
+    "seed": Range(0, 2**63 - 1, "random seed"),
+    "num_workers": Range(0, 1024, "DataLoader worker processes"),
+}
 
 
 def _decayed(initial: float, cfg: TrainConfig, step: int) -> float:

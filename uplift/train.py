@@ -60,7 +60,13 @@ from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import ViewTally
 
 from .baselines import corpus_baselines, run_baselines
-from .checkpoint import RunState, StopRequest, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    RunState,
+    StopRequest,
+    load_checkpoint,
+    save_checkpoint,
+    write_checkpoint,
+)
 from .data import mirror
 from .evaluate import evaluate, predict_centre
 from .figures import write_learning_curve
@@ -309,14 +315,15 @@ def _view_fields(run: RunState) -> dict[str, Any]:
 
 def _save(t: Training) -> Path:
     return save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
-                           t.scaler, t.run, t.batches.stream)
+                           t.scaler, t.run, t.batches.stream, t.corpus)
 
 
 def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
     state = {"model": model.state_dict(), "model_config": asdict(t.model.cfg),
              "joints": asdict(t.joints), "train_config": config_to_mapping(t.cfg),
-             "step": t.run.step, "best": t.run.best, "scores": scores}
-    write_atomic(t.out / "best.pt", lambda tmp: torch.save(state, tmp))
+             "step": t.run.step, "best": t.run.best, "scores": scores,
+             "corpus": asdict(t.corpus) if t.corpus is not None else None}
+    write_checkpoint(t.out / "best.pt", state)
 
 
 def _log_line(row: dict) -> str:

@@ -20,7 +20,9 @@ from mocap_pipeline.loader import Corpus, FreshViews, PoseWindows, ViewTally, Wi
 from mocap_pipeline.report.tables import read_manifest
 
 from .checkpoint import (
+    CorpusIdentity,
     RunState,
+    check_same_corpus,
     checkpoint_config,
     ignore_sigint,
     load_checkpoint,
@@ -64,7 +66,8 @@ class Training:
     amp_dtype: the autocast dtype (None: float32). batches: item k is the batch of step
     k. joints: the corpus's joint set. val: the validation windows (None: no validation
     split). best_metric: the score ``best.pt`` is selected by (on ``cfg.val_split``). run:
-    step, history, best, the epoch's sums.
+    step, history, best, the epoch's sums. corpus: what the run trains on (recorded in
+    its checkpoints; a resume on another corpus is refused).
     """
 
     cfg: TrainConfig
@@ -80,6 +83,7 @@ class Training:
     val: ValidationSet | None
     best_metric: str
     run: RunState = field(default_factory=RunState)
+    corpus: CorpusIdentity | None = None
 
 
 def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
@@ -106,6 +110,9 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     torch.manual_seed(cfg.seed)
     spec = cfg.spec()
     corpus = _training_corpus(corpus_dir, cfg)
+    identity = CorpusIdentity.of(corpus)
+    if saved is not None:
+        check_same_corpus(saved, identity, out / "checkpoint.pt")
     batches = step_batches(corpus, cfg, view_device(cfg, device))
     joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
@@ -120,7 +127,7 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     amp_dtype = _autocast_dtype(device, cfg)
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
-                 best_metric)
+                 best_metric, corpus=identity)
     if saved is not None:
         t.run = restore(saved, model, ema, opt, scaler, str(out / "checkpoint.pt"))
         tell(f"resuming after step {t.run.step}")

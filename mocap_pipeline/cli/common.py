@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -58,3 +62,38 @@ def note_synthetic(folder: str | Path, prefix: str = "") -> str | None:
     if notice:
         print(f"{prefix}note: {notice}", file=sys.stderr)
     return notice
+
+
+def _positive(kind: type) -> Callable[[str], Any]:
+    """An argparse type: a finite number of `kind` above 0."""
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{text!r}: give a finite number above 0")
+        return value
+    return parse
+
+
+def input_limit_options(p: argparse.ArgumentParser) -> None:
+    """--max-frames and --max-array-mb: what a prepared ``.npz`` input may hold, checked
+    from its zip directory and array headers before anything is decompressed."""
+    from ..sources.amass import ReadLimits
+
+    p.add_argument("--max-frames", type=_positive(int), default=ReadLimits.max_frames,
+                   metavar="N", help="frames per sequence; longer ones are refused "
+                   f"(default {ReadLimits.max_frames:,})")
+    p.add_argument("--max-array-mb", type=_positive(float),
+                   default=ReadLimits.max_array_bytes / 2**20, metavar="MB",
+                   help="decompressed MiB per member of an input .npz, refused before "
+                   f"decompressing (default {ReadLimits.max_array_bytes / 2**20:g})")
+
+
+def read_limits(args: argparse.Namespace) -> Any:
+    """The ``sources.amass.ReadLimits`` of ``input_limit_options``."""
+    from ..sources.amass import ReadLimits
+
+    return ReadLimits(max_frames=args.max_frames,
+                      max_array_bytes=int(args.max_array_mb * 2**20))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..files import write_bytes
 from ..options import RunOptions
-from .common import EXIT_FAILED, EXIT_OK, make_output, note_synthetic
+from .common import EXIT_FAILED, EXIT_OK, make_output, note_synthetic, read_limits
 from .reading import inspect_text
 
 
@@ -161,7 +161,8 @@ def cmd_h36m(args: argparse.Namespace) -> int:
 
     make_output(args.output)
     return _report_target(write_h36m_corpus(args.data_3d, args.output, args.data_2d,
-                                            args.format), args.output)
+                                            args.format, limits=read_limits(args)),
+                          args.output)
 
 
 def cmd_3dhp(args: argparse.Namespace) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .. import __version__
+from .common import input_limit_options
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     h36m.add_argument("--output", required=True, help="corpus folder to write (created)")
     h36m.add_argument("--format", choices=["parquet", "hdf5"], default="parquet",
                       help="shard format (default parquet)")
+    input_limit_options(h36m)
 
     hp = sub.add_parser("3dhp-test", help="convert the MPI-INF-3DHP test set into a corpus")
     hp.add_argument("--root", required=True, help="folder with TS1..TS6/annot_data.mat")

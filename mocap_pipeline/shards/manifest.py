@@ -105,6 +105,21 @@ def settings_digest(settings: dict) -> str:
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
 
+def corpus_digest(manifest: dict) -> str:
+    """Hex sha256 naming what a corpus holds: its shards (path and sha256, in order), its
+    joint set and, for a world corpus, its ``world`` block (the rig views are drawn from).
+    Equal for the same shards whatever made them or where the folder is; a changed,
+    added or removed shard, or another corpus, gives another.
+
+    Parameters
+    ----------
+    manifest : dict, the parsed ``manifest.json``
+    """
+    named = {"shards": [[s["path"], s["sha256"]] for s in manifest["shards"]],
+             "joint_set": manifest["joint_set"], "world": manifest.get("world")}
+    return hashlib.sha256(json.dumps(named, sort_keys=True).encode()).hexdigest()
+
+
 def manifest_totals(inputs: list[dict], shards: list[dict]) -> dict:
     """The manifest's ``totals``, computed from its input records and shard entries."""
     per_split: dict[str, dict[str, int]] = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import pickletools
 import shutil
 import struct
 import tracemalloc
@@ -92,6 +93,16 @@ def _lr_offset(path: Path) -> int:
     return opcode + 8
 
 
+def _memo_reference(path: Path) -> int:
+    """Offset of the index byte of the first early BINGET (a reference to an object the
+    pickle made before) in data.pkl, which torch stores uncompressed."""
+    with zipfile.ZipFile(path) as zf:
+        pkl = zf.read(next(n for n in zf.namelist() if n.endswith("data.pkl")))
+    pos = next(pos for op, arg, pos in pickletools.genops(pkl)
+               if op.name == "BINGET" and arg < 64)
+    return _member_data(path, "data.pkl") + pos + 1
+
+
 def _write_case(case: str, path: Path, tmp_path: Path) -> None:
     """The damaged checkpoint of row `case` at `path` (sealed with a checksum unless the
     damage is the file's)."""
@@ -116,8 +127,9 @@ def _write_case(case: str, path: Path, tmp_path: Path) -> None:
         where = {"bit in a weight": lambda: _member_data(path, "data/0"),
                  "bit in lr": lambda: _lr_offset(path),
                  "bit in the checksum's key": lambda: path.read_bytes().index(b"sha256"),
+                 "bit in a pickle reference": lambda: _memo_reference(path),
                  "bit in the zip directory": lambda: path.read_bytes().index(b"PK\x01\x02")}
-        flip(path, where[case]())
+        flip(path, where[case](), 7 if case == "bit in a pickle reference" else 0)
     else:
         mcfg = good["model_config"]
         state = dict(good["model"])
@@ -153,6 +165,8 @@ CHECKPOINTS = [
     ("bit in lr", "damaged: its content does not hash to the sha256 recorded"),
     ("bit in the checksum's key", "unknown key(s) ['rha256']"),
     ("bit in the zip directory", "not a checkpoint of uplift train, or damaged"),
+    # a reference to no object: torch's unpickler fails with a KeyError of its own
+    ("bit in a pickle reference", "not a checkpoint of uplift train, or damaged (KeyError: "),
 ]
 
 
@@ -595,6 +609,11 @@ def _h36m_3d(case: str, tmp: Path) -> tuple[Path, list[str]]:
         return _save_3d(tmp / "d3.npz", {"S1": {"Walking": body[:0]}}), []
     if case == "text":
         return _save_3d(tmp / "d3.npz", {"S1": {"Walking": "sixty frames"}}), []
+    if case == "NaN in 2D detections":
+        views = [_poses_2d(62) for _ in range(4)]
+        views[2][5, 3] = np.nan
+        det = _save(tmp / "d2.npz", positions_2d={"S1": {"Walking": views}})
+        return _save_3d(tmp / "d3.npz", {"S1": {"Walking": body}}), ["--data-2d", str(det)]
     big = np.zeros((2**22 // (32 * 3 * 8) + 1, 32, 3))
     np.savez_compressed(tmp / "d3.npz", positions_3d=np.array({"S1": {"Walking": big}},
                                                               dtype=object))
@@ -606,6 +625,8 @@ H36M_3D = [
     ("actions as a list", "key 'positions_3d' ['S1'] is a list"),
     ("0 frames", "positions_3d S1/Walking: 0 frames"),
     ("text", "positions_3d S1/Walking: not an array of numbers"),
+    ("NaN in 2D detections", "positions_2d S1/Walking camera 2: NaN or infinite values in 1 "
+                             "of 62 frames (5)"),
     ("deflate bomb", "more than max_array_mb = 1.0 MiB; refused before reading it"),
 ]
 
@@ -618,7 +639,7 @@ def test_bad_h36m_data_3d_is_one_line_and_exit_2(tmp_path, capsys, case, says):
     source, extra = _h36m_3d(case, tmp_path)
     code = main(["h36m", "--data-3d", str(source), "--output", str(tmp_path / "c"), *extra])
     line = assert_one_line(capsys, code, says, "error: ")
-    assert line.startswith(f"error: {source}: ")
+    assert line.startswith(f"error: {extra[-1] if '--data-2d' in extra else source}: ")
     assert not (tmp_path / "c" / "manifest.json").exists()
 
 
@@ -629,6 +650,7 @@ RECIPES = [
     ("lr=.inf", "lr: inf is not a finite number (allowed: (0, 1], learning rate per step)"),
     ("lr=.nan", "lr: nan is not a finite number (allowed: (0, 1]"),
     ("lr=-1e-4", "lr: -0.0001 is outside the allowed range (0, 1]"),
+    ("lr=0", "lr: 0.0 is outside the allowed range (0, 1]"),
     ("alpha=[.nan, 0.5]", "alpha[0]: nan is not a finite number (allowed: [0, 1,000]"),
     ("alpha=[0, 0]", "alpha: [0.0, 0.0]: one of the two loss weights must be positive"),
     ("model.drop_path=.nan", "model.drop_path[0]: nan is not a finite number (allowed: [0, 1)"),

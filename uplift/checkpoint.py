@@ -5,7 +5,14 @@ at the next step.
 A run's ``checkpoint.pt`` is written by ``save_checkpoint`` and read back in two steps:
 ``read_resumable`` (before the corpus is read: is it a training checkpoint of this
 config?) and ``restore`` (into the freshly built model, EMA, optimiser and AMP scaler;
-returns the run state and sets the RNG)."""
+returns the run state and sets the RNG).
+
+Every file written (``write_checkpoint``: ``checkpoint.pt``, ``best.pt``) holds the sha256
+of the rest of its content (``content_sha256``: tensors' bytes and every other value),
+checked on every read (``read_checkpoint``), so one flipped bit is a one-line error
+instead of other weights; files written before it have none and are read as before. A
+training checkpoint also records the corpus it trained on (``CorpusIdentity``), and a
+resume on another is refused (``check_same_corpus``)."""
 
 from __future__ import annotations
 

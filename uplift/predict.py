@@ -16,7 +16,19 @@ they are read), flip-averaged centre outputs, linear interpolation in between.
 
 Output (``.npz``): ``positions_3d`` = {subject: {action: [per-camera (T, J, 3)]}}
 root-relative camera-frame metres, as pickled dicts (open with ``allow_pickle=True``),
-and ``metadata`` (``s_in``, joint names, source).
+and ``metadata`` (``s_in``, joint names, source, ``filled_frames``).
+
+Hostile or damaged keypoint files: a member larger than ``--max-array-mb`` decompressed
+(read from the zip directory and the ``.npy`` header, before inflating; also an array the
+pickle references many times) or a sequence of more than ``--max-frames`` frames is
+refused, as are 0 frames, no sequences and every other structure than the one above (one
+line naming the file and the key). Missing detections (NaN or infinite 2D) are filled by
+default (``--missing fill``): each joint linearly in time between its nearest finite
+frames (held at the ends), said in one ``uplift: warning:`` line naming the frames and
+listed in ``metadata["filled_frames"]`` ({sequence: [frames]}); ``--missing error``
+refuses them instead. A joint never seen in a sequence cannot be filled and is refused.
+A 3D output that is NaN or infinite (2D far outside any image) is refused and nothing
+is written.
 """
 
 from __future__ import annotations

@@ -34,9 +34,11 @@ import sys
 import warnings
 from pathlib import Path
 
+from mocap_pipeline.cli.common import input_limit_options, read_limits
 from mocap_pipeline.errors import PipelineError, SyntheticDataWarning
 
 from .cli_experiments import adaptive_args, adaptive_settings, experiment_args, experiments_of
+from .predict import MISSING
 from .recipe import RECIPES, apply_overrides, config_from_mapping, config_to_mapping, load_recipe
 
 #: shortcut flag -> config key
@@ -153,6 +155,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default="auto", help="auto (cuda when present), cpu, cuda, "
                    "cuda:N")
     adaptive_args(r, several=False)
+    r.add_argument("--missing", choices=MISSING, default="fill", help="NaN / infinite 2D "
+                   "(missed detections): fill (default: interpolated in time per joint, "
+                   "said on stderr and listed in the output's metadata['filled_frames']) or "
+                   "error (refused, naming the frames)")
+    input_limit_options(r)
     return ap
 
 
@@ -397,7 +404,9 @@ def _predict(args: argparse.Namespace) -> int:
                            checkpoint_joints(path), args.split, not args.no_flip,
                            args.width, args.height, args.batch_size, device,
                            preview=args.preview, preview_sequence=args.preview_sequence,
-                           adaptive=adaptive, post=post, refinement=refinement)
+                           adaptive=adaptive, post=post, refinement=refinement,
+                           missing=args.missing, limits=read_limits(args),
+                           warn=lambda line: _say(f"warning: {line}"))
     print(json.dumps(summary))
     _note_synthetic(args.input)
     return 0

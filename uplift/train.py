@@ -61,7 +61,14 @@ from mocap_pipeline.files import write_atomic, write_json
 from mocap_pipeline.loader import ViewTally
 
 from .baselines import corpus_baselines, run_baselines
-from .checkpoint import RunState, StopRequest, load_checkpoint, rng_state, save_checkpoint
+from .checkpoint import (
+    RunState,
+    StopRequest,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    write_checkpoint,
+)
 from .data import mirror
 from .distributed import SINGLE, Ranks
 from .evaluate import evaluate, predict_centre
@@ -336,7 +343,7 @@ def _save(t: Training) -> Path:
     if t.ranks.main:
         save_checkpoint(t.out, t.cfg, t.model.cfg, t.joints, t.model, t.ema, t.opt,
                         t.scaler, t.run, t.batches.stream, rank_rng=rank_rng,
-                        extra=refine_entries(t.refined))
+                        extra=refine_entries(t.refined), corpus=t.corpus)
     return path
 
 
@@ -346,8 +353,9 @@ def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
     state = {"model": model.state_dict(), "model_config": asdict(t.model.cfg),
              "joints": asdict(t.joints), "train_config": config_to_mapping(t.cfg),
              "step": t.run.step, "best": t.run.best, "scores": scores,
-             **refine_entries(t.refined)}
-    write_atomic(t.out / "best.pt", lambda tmp: torch.save(state, tmp))
+             **refine_entries(t.refined),
+             "corpus": asdict(t.corpus) if t.corpus is not None else None}
+    write_checkpoint(t.out / "best.pt", state)
 
 
 def _log_line(row: dict) -> str:

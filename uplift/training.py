@@ -21,7 +21,9 @@ from mocap_pipeline.loader import Corpus, FreshViews, PoseWindows, ViewTally, Wi
 from mocap_pipeline.report.tables import read_manifest
 
 from .checkpoint import (
+    CorpusIdentity,
     RunState,
+    check_same_corpus,
     checkpoint_config,
     ignore_sigint,
     load_checkpoint,
@@ -72,6 +74,8 @@ class Training:
     (``SINGLE`` in one process); ``batches`` then builds this rank's share of a step.
     refined: with ``cfg.refine``, the frozen model and the refiner the steps train
     (``uplift.refine``; ``opt`` then holds the refiner's parameters), else None.
+    corpus: what the run trains on (recorded in its checkpoints; a resume on another
+    corpus is refused).
     """
 
     cfg: TrainConfig
@@ -89,6 +93,7 @@ class Training:
     run: RunState = field(default_factory=RunState)
     ranks: Ranks = SINGLE
     refined: RefinedUplift | None = None
+    corpus: CorpusIdentity | None = None
 
 
 def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
@@ -118,6 +123,9 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     torch.manual_seed(cfg.seed)
     spec = cfg.spec()
     corpus = _training_corpus(corpus_dir, cfg)
+    identity = CorpusIdentity.of(corpus)
+    if saved is not None:
+        check_same_corpus(saved, identity, out / "checkpoint.pt")
     batches = step_batches(corpus, cfg, view_device(cfg, device), ranks)
     joints = JointInfo.of_corpus(corpus)
     val, best_metric = validation(corpus_dir, cfg, joints, tell)
@@ -134,7 +142,7 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
     amp_dtype = _autocast_dtype(device, cfg)
     scaler = torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None
     t = Training(cfg, out, device, model, ema, opt, scaler, amp_dtype, batches, joints, val,
-                 best_metric, ranks=ranks, refined=refined)
+                 best_metric, ranks=ranks, refined=refined, corpus=identity)
     if saved is not None:
         t.run = restore(saved, model, ema, opt, scaler, str(out / "checkpoint.pt"))
         if refined is not None:

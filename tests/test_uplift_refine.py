@@ -306,7 +306,8 @@ def test_refinement_keys_and_checkpoints_are_checked(h36m_prepared, base_run, tm
     with pytest.raises(ConfigError, match="trains the refinement of a trained model"):
         train(corpus, tmp_path / "x", tiny_config(refine=True, val_split="test"))
     for key, value, says in (("ema", 0.9, "keeps no EMA"),
-                             ("refine_drop_rate", 1.0, "must be in \\[0, 1\\)"),
+                             ("refine_drop_rate", 1.0, "outside the allowed range \\[0, 1\\)"),
+                             ("refine_fc_size", 10**6, "outside the allowed range"),
                              ("refine_root_depth", "guess", "one of gt, fit")):
         with pytest.raises(ConfigError, match=f"{key}: .*{says}"):
             TrainConfig(refine=True, **{key: value}).check()
@@ -316,7 +317,10 @@ def test_refinement_keys_and_checkpoints_are_checked(h36m_prepared, base_run, tm
     for change, says in (({"refine_config": {**asdict_cfg(), "fc_size": 9}}, "key refine:"),
                          ({"refine_config": {**asdict_cfg(), "colour": 1}}, "refine_config"),
                          ({"refine_config": {**asdict_cfg(), "num_joints": 16}},
-                          "16 joints, the model 17")):
+                          "16 joints, the model 17"),
+                         # a declared width is refused before anything is allocated
+                         ({"refine_config": {**asdict_cfg(), "fc_size": 10**9}},
+                          "refine_config.fc_size: 1000000000 is outside")):
         with pytest.raises(ConfigError, match=f"f.pt: .*{says}"):
             refiner_of({**good, **change}, "f.pt", 17)
     nan = {k: v.clone() for k, v in good["refine"].items()}

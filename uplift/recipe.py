@@ -189,11 +189,7 @@ class TrainConfig:
                       "generators then fall out of step; use phase_draw: uniform")
 
     def _check_refine(self, bad: Any) -> None:
-        """The refinement keys (``uplift.refine``)."""
-        if self.refine_fc_size < 1:
-            raise bad("refine_fc_size", f"must be at least 1, got {self.refine_fc_size}")
-        if not 0 <= self.refine_drop_rate < 1:
-            raise bad("refine_drop_rate", f"must be in [0, 1), got {self.refine_drop_rate}")
+        """The refinement keys (``uplift.refine``; their numbers: ``TRAIN_RANGES``)."""
         if self.refine and self.ema:
             raise bad("ema", f"{self.ema}: a refinement run keeps no EMA; set ema: 0")
         if self.refine and self.views != "stored":
@@ -243,6 +239,8 @@ TRAIN_RANGES = {
     "max_steps": Range(0, 10**15, "stop after this many steps; 0: no limit"),
     "seed": Range(0, 2**63 - 1, "random seed"),
     "num_workers": Range(0, 1024, "DataLoader worker processes"),
+    "refine_fc_size": Range(1, 65_536, "hidden width of the refinement's FC layers"),
+    "refine_drop_rate": Range(0, 1, "dropout of the refinement", hi_open=True),
 }
 
 

@@ -58,12 +58,20 @@ from mocap_pipeline.loader import WindowSpec
 
 from .checkpoint import read_checkpoint
 from .evaluate import EvalSequence, window_inputs
-from .model import UpliftUpsample, num_parameters
+from .model import MODEL_RANGES, UpliftUpsample, num_parameters
+from .ranges import Range, check_numbers
 from .recipe import REFINE_ROOT_DEPTHS as ROOT_DEPTHS
-from .recipe import TrainConfig
+from .recipe import TRAIN_RANGES, TrainConfig
 
 #: the fewest metres a back-projection depth may be (a fitted depth can be nonsense)
 _MIN_DEPTH_M = 1e-3
+
+
+#: the allowed numbers of a saved RefineConfig (the recipe's keys where it has them)
+_RANGES = {"num_joints": MODEL_RANGES["num_joints"],
+           "root": Range(0, 999, "index of the root joint"),
+           "fc_size": TRAIN_RANGES["refine_fc_size"],
+           "drop_rate": TRAIN_RANGES["refine_drop_rate"]}
 
 
 @dataclass
@@ -79,14 +87,10 @@ class RefineConfig:
     root_depth: str = "gt"
 
     def check(self, where: str = "config") -> None:
-        if self.num_joints < 1 or not 0 <= self.root < self.num_joints:
+        check_numbers(self, _RANGES, where, "refine_config.")
+        if not self.root < self.num_joints:
             raise ConfigError(f"{where}: refine_config: {self.num_joints} joints with root "
                               f"{self.root}")
-        if self.fc_size < 1:
-            raise ConfigError(f"{where}: refine_fc_size must be at least 1, got {self.fc_size}")
-        if not 0 <= self.drop_rate < 1:
-            raise ConfigError(f"{where}: refine_drop_rate must be in [0, 1), got "
-                              f"{self.drop_rate}")
         if self.root_depth not in ROOT_DEPTHS:
             raise ConfigError(f"{where}: refine_root_depth: one of {', '.join(ROOT_DEPTHS)}, "
                               f"got {self.root_depth!r}")

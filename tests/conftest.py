@@ -127,7 +127,7 @@ def h36m_prepared(tmp_path_factory) -> tuple[Path, Path]:
     from mocap_pipeline.cameras import load_rig
     from mocap_pipeline.cli import main
     from mocap_pipeline.sources.h36m import KEPT_JOINTS
-    from tests.helpers import standing_body_mm
+    from tests.helpers import h36m_world_body
 
     root = tmp_path_factory.mktemp("h36m_eval")
     rng = np.random.default_rng(5)
@@ -135,11 +135,7 @@ def h36m_prepared(tmp_path_factory) -> tuple[Path, Path]:
     for s in ("S1", "S9", "S11"):
         pos[s] = {}
         for a, n in (("Walking 1", 33), ("Eating", 28), ("Directions", 25)):
-            body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
-            body[:, 2] = np.linspace(0.1, 1.7, 32)
-            # the 17 joints a corpus keeps: a body (validate checks bones' lengths)
-            kept = standing_body_mm(rng, 1, "h36m17")[0] / 1000
-            body[KEPT_JOINTS] = kept[:, [0, 2, 1]] * [1.0, 1.0, -1.0] + [0.0, 0.35, 0.95]
+            body = h36m_world_body(rng)
             sway = 0.1 * np.sin(np.arange(n) / 10.0)[:, None, None] * [1.0, 0.0, 0.0]
             pos[s][a] = (body[None] + sway).astype(np.float32)
     np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))

@@ -164,3 +164,18 @@ def standing_body_mm(rng: np.random.Generator, frames: int,
     pose = np.array([STANDING_M[n] for n in load_joint_set(names).names]) * 1000
     drift = np.cumsum(rng.normal(0.0, 2.0, (frames, 1, 3)), axis=0)
     return pose + drift + rng.normal(0.0, 3.0, (frames, len(pose), 3))
+
+
+def h36m_world_body(rng: np.random.Generator) -> np.ndarray:
+    """(32, 3) metres, world frame (z up): the 32 joints of a Human3.6M release pose,
+    random feet-to-head, with the 17 a corpus keeps (``KEPT_JOINTS``) a standing body
+    (``standing_body_mm``; validate checks bones' lengths). The camera frame's
+    (x, y down, z) is the world's (x, -z, y) here."""
+    from mocap_pipeline.sources.h36m import KEPT_JOINTS
+
+    body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
+    body[:, 2] = np.linspace(0.1, 1.7, 32)  # feet to head
+    kept = standing_body_mm(rng, 1, "h36m17")[0] / 1000
+    body[KEPT_JOINTS] = kept[:, [0, 2, 1]] * [1.0, 1.0, -1.0] + [0.0, 0.35, 0.95]
+    return body
+

@@ -186,6 +186,7 @@ def h36m_corpus(tmp_path_factory):
     from mocap_pipeline.cameras import load_rig
     from mocap_pipeline.cli import main
     from mocap_pipeline.sources.h36m import KEPT_JOINTS
+    from tests.helpers import h36m_world_body
 
     root = tmp_path_factory.mktemp("h36m_authors")
     rng = np.random.default_rng(3)
@@ -196,8 +197,7 @@ def h36m_corpus(tmp_path_factory):
     for s, actions in acts.items():
         pos[s] = {}
         for a, n in actions:
-            body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
-            body[:, 2] = np.linspace(0.1, 1.7, 32)
+            body = h36m_world_body(rng)
             drift = 0.002 * np.arange(n)[:, None, None] * [1.0, 0.0, 0.0]
             sway = 0.05 * np.sin(np.arange(n) / 7.0)[:, None, None] * [0.0, 1.0, 0.0]
             pos[s][a] = (body[None] + drift + sway).astype(np.float32)

@@ -386,7 +386,8 @@ def test_region_candidates_are_the_old_choice(camera):
     for seed in range(60):
         rng = np.random.default_rng(seed)
         coarse = (walk(rng.uniform(0, 2), 16) @ yaw_matrix(rng.uniform(-3, 3)).T).reshape(-1, 3)
-        box = (np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+        half_m = (3.0, 8.0)[seed % 2]  # a wide box: some draws place no candidate
+        box = (np.array([-half_m, -half_m]), np.array([half_m, half_m]))
         fast = placement._pick_target(coarse, box, camera, np.random.default_rng(seed), search)
         slow = _old_pick_target(coarse, box, camera, np.random.default_rng(seed), search)
         assert (fast is None) == (slow is None) and (fast is None or np.array_equal(fast, slow))

@@ -17,7 +17,7 @@ from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from mocap_pipeline.shards import read_shard, validate_corpus
 from mocap_pipeline.sources.h36m import KEPT_JOINTS, load_positions_3d, read_npz_object
-from tests.helpers import standing_body_mm
+from tests.helpers import h36m_world_body
 
 # two threads on a shared 2-core machine are several times slower than one
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -31,12 +31,7 @@ def fake_positions(subjects=("S1", "S9"), actions=("Walking", "Eating"), frames=
         out[s] = {}
         for a in actions:
             t = np.arange(frames) / 50.0
-            body = rng.normal(0, 0.12, (32, 3)) + [0.0, 0.35, 0.0]
-            body[:, 2] = np.linspace(0.1, 1.7, 32)  # feet to head, z up
-            # the 17 joints a corpus keeps: a body (validate checks bones' lengths); the
-            # camera frame's (x, y down, z) is the world's (x, -z, y) here
-            kept = standing_body_mm(rng, 1, "h36m17")[0] / 1000
-            body[KEPT_JOINTS] = kept[:, [0, 2, 1]] * [1.0, 1.0, -1.0] + [0.0, 0.35, 0.95]
+            body = h36m_world_body(rng)
             sway = 0.1 * np.sin(2 * np.pi * 0.5 * t)[:, None, None] * [1.0, 0.0, 0.0]
             out[s][a] = (body[None] + sway).astype(np.float32)
     return out

@@ -67,9 +67,12 @@ LIMITS = ReadLimits(max_frames=100_000, max_array_bytes=8 << 20)
 
 
 def motion_arrays(frames: int = 100) -> dict[str, np.ndarray]:
-    """A plausible SMPL-H motion at 50 Hz (the converter places every one of these)."""
+    """A plausible SMPL-H motion at 50 Hz (the converter places every one of these, and
+    validate's plausibility checks accept it): a random pose swaying smoothly, 0.1 rad
+    at most per joint axis, at 0.5 Hz."""
     rng = np.random.default_rng(frames)
-    return {"poses": rng.normal(0, 0.2, (frames, 156)),
+    sway = np.sin(2 * np.pi * 0.5 * np.arange(frames) / 50.0)[:, None]
+    return {"poses": rng.normal(0, 0.2, 156) + 0.1 * sway * rng.uniform(-1, 1, 156),
             "trans": np.zeros((frames, 3)) + [0, 0, 0.9], "betas": np.zeros(16),
             "gender": np.array("male"), "mocap_framerate": np.array(50.0)}
 

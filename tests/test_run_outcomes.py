@@ -214,9 +214,12 @@ def test_demo_announces_its_broken_files_and_does_not_pair_real_data_with_fakes(
         model_dir, tmp_path, capsys):
     shutil.copytree(model_dir, tmp_path / "demo" / "models")  # the slow part, done already
     assert run_cli("demo", "--output", tmp_path / "demo") == 0
-    out = capsys.readouterr().out
+    said = capsys.readouterr()
+    out = said.out
     assert "3 deliberately broken files" in out
-    assert "SYNTHETIC body models (not SMPL)" in out
+    # the run's notice (stderr), not repeated by the closing line, which points to it
+    assert "SYNTHETIC body models (not SMPL)" in said.err
+    assert "SYNTHETIC" not in out and "(the note above: these are synthetic)" in out
     assert "--input ROOT --output DIR" not in out and "--body-models MODELS_DIR" in out
 
 

@@ -134,6 +134,18 @@ def swap(left: list[str], right: list[str]) -> Callable:
     return edit
 
 
+def nod(amplitude: float) -> Callable:
+    """The head (neck_nose and head) moved along the thorax-to-nose line back and forth,
+    that bone's length times 1 -/+ `amplitude` (a head nodding: not a rigid segment)."""
+    def edit(clip):
+        x = joints_of(clip)
+        bone = x[:, J["neck_nose"]] - x[:, J["thorax"]]
+        wave = np.sin(np.linspace(0, 4 * np.pi, len(x), dtype=np.float32))[:, None]
+        x[:, [J["neck_nose"], J["head"]]] += (amplitude * wave * bone)[:, None]
+        return with_joints(clip, x)
+    return edit
+
+
 LEFT_ARM = ["left_shoulder", "left_elbow", "left_wrist"]
 RIGHT_LEG = ["right_hip", "right_knee", "right_ankle"]
 MIRROR = ([H36M17.names[j] for j in H36M17.flip_left],
@@ -164,6 +176,8 @@ CASES = [
     ("a body growing by 80 % within a clip", "views", grow(1.8),
      rf"bone \S+ changes length by \d+% within the clip \({NUM} to {NUM} m\) > 25% "
      r"\(bone_spread\)", 1),
+    # thorax to nose is not a rigid segment: its length may change (its range still holds)
+    ("a head nodding: thorax to nose 0.7-1.3 times its length", "views", nod(0.3), None, 0),
     # a whole left-right mirror of the names keeps every length and its mirror's: only
     # the body's handedness changes, which no length, speed or depth shows
     ("every left joint named right and back", "views", swap(*MIRROR), None, 0),

@@ -20,9 +20,12 @@ Keys and defaults (``PlausibilityBounds``):
   off the pelvis, shoulders off the thorax, hands, feet, user joints): no segment of a
   human body between neighbouring joint centres is shorter than a finger's last phalanx
   (about 1-2 cm) or longer than the longest thigh (0.245 * 2.10 * 1.3 = 0.67 m).
-- ``bone_spread: 0.25``: (longest - shortest) / mean length of each bone within one clip.
-  A real body's bones do not change length; joints regressed from a deforming mesh move
-  a few percent (the synthetic demo corpora: at most 11 %).
+- ``bone_spread: 0.25``: (longest - shortest) / mean length of each long limb bone (the
+  four above) within one clip. A real body's limb bones do not change length; joints
+  regressed from a deforming mesh move a few percent (the synthetic demo corpora: at most
+  11 %). The other bones are not rigid segments (thorax to nose changes by about a
+  quarter as the head nods through 90 degrees; the spine bends), so only ``bone_m``
+  holds them.
 - ``bone_asymmetry_m: 0.08``: a left bone and its mirrored right bone (by the joint set's
   flip lists) must average lengths within this of each other over a clip. Limb length
   differences between sides are a few centimetres (a leg-length difference over 2 cm is a

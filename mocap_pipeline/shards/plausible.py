@@ -6,8 +6,11 @@ Checks per clip, against ``bounds.PlausibilityBounds`` (defaults and their sourc
 
 - bones: each bone's mean length over the clip inside its range (the four long limbs
   from stature, the others ``bone_m``);
-- bone spread: each bone's (longest - shortest) / mean within the clip at most
-  ``bone_spread`` (bones do not change length);
+- bone spread: each long limb bone's (longest - shortest) / mean within the clip at most
+  ``bone_spread`` (thigh, shank, upper arm and forearm are rigid between their joint
+  centres; the other "bones" of a joint set span several joints or end at a landmark
+  off the rotation centre: thorax to nose changes length as the head nods, the spine as
+  the back bends, so their lengths are held to ``bone_m`` only);
 - symmetry: each left bone and its mirror image on the right (the joint set's flip
   lists) within ``bone_asymmetry_m`` of each other;
 - root speed: the root joint's speed between consecutive frames at the clip's rate at most
@@ -264,6 +267,7 @@ def _bone_lines(data: ShardData, frames: _Frames, plaus: Plausibility
     outside = np.maximum(np.log(np.maximum(lo / np.maximum(mean, 1e-12), 1.0)),
                          np.log(np.maximum(mean / hi, 1.0)))
     spread = (longest - shortest) / np.maximum(mean, 1e-12)
+    spread[:, np.asarray(bones.what) == "bone"] = 0.0   # not rigid (the module docstring)
     lines = []
     for c in np.flatnonzero((outside > 0).any(axis=1)):
         k = int(np.argmax(outside[c]))

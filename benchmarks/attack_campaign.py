@@ -12,7 +12,10 @@ On the demo's synthetic archive and models (written to a temporary folder) it me
   (with ``--inputs``) catch each?
 - two runs started on one folder: is the second refused (exit 2) and the first valid?
 - a full disk (a small tmpfs; needs root, else skipped): exit 1 with one line, finished
-  shards intact, a rerun after making room resumes to the same bytes.
+  shards intact, a rerun after making room resumes to the same bytes;
+- then issue 20's surfaces with random cases (``attack_surfaces.py``: checkpoints, resume,
+  recipe values, predict inputs, archive entries, the output folder, plausibility;
+  ``--no-surfaces`` skips them).
 
 It prints one line per figure, e.g. ``kill -9: 4 of 4 resumed byte-identical``.
 
@@ -45,6 +48,9 @@ from mocap_pipeline.loader import Corpus, SyntheticDataWarning
 from mocap_pipeline.runner import run
 from mocap_pipeline.shards import validate_corpus
 from mocap_pipeline.synthetic import write_all, write_demo_archive
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import attack_surfaces  # noqa: E402 - the sibling module, run as a script
 
 CONFIG = """input: {archive}
 body_models: {models}
@@ -328,6 +334,9 @@ def main() -> None:
                     "(besides one edit per field class)")
     ap.add_argument("--concurrent", type=int, default=2, help="two-runs-on-one-folder trials")
     ap.add_argument("--no-full-disk", action="store_true", help="skip the tmpfs trial")
+    ap.add_argument("--no-surfaces", action="store_true",
+                    help="skip issue 20's surfaces (attack_surfaces.py)")
+    attack_surfaces.add_arguments(ap)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     warnings.simplefilter("ignore", SyntheticDataWarning)  # every corpus here is synthetic
@@ -368,6 +377,10 @@ def main() -> None:
               flush=True)
         if not args.no_full_disk:
             print(full_disk(configs["parquet"], reference, work), flush=True)
+        if not args.no_surfaces:
+            ws = attack_surfaces.prepare(work, archive, work / "models", reference)
+            for line in attack_surfaces.surfaces(ws, attack_surfaces.counts_from(args), rng):
+                print(line, flush=True)
     print(f"campaign: {time.perf_counter() - t0:.0f} s")
 
 

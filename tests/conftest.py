@@ -120,14 +120,10 @@ def h36m_prepared(tmp_path_factory) -> tuple[Path, Path]:
     """(folder, corpus): a small Human3.6M corpus made by ``mocap-pipeline h36m`` from
     prepared files in `folder` (``data_3d_h36m.npz``, ``data_2d.npz``: the 2D of the
     Human3.6M rig's cameras, lens included); S1 train, S9 and S11 test, 3 actions each."""
-    import warnings
 
     import numpy as np
 
-    from mocap_pipeline.cameras import load_rig
-    from mocap_pipeline.cli import main
-    from mocap_pipeline.sources.h36m import KEPT_JOINTS
-    from tests.helpers import h36m_world_body
+    from tests.helpers import h36m_world_body, write_prepared_h36m
 
     root = tmp_path_factory.mktemp("h36m_eval")
     rng = np.random.default_rng(5)
@@ -138,16 +134,4 @@ def h36m_prepared(tmp_path_factory) -> tuple[Path, Path]:
             body = h36m_world_body(rng)
             sway = 0.1 * np.sin(np.arange(n) / 10.0)[:, None, None] * [1.0, 0.0, 0.0]
             pos[s][a] = (body[None] + sway).astype(np.float32)
-    np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))
-    rig = load_rig("h36m")
-    det = {s: {a: [c.project_world(p[:, KEPT_JOINTS].astype(np.float64))
-                   for c in rig.cameras if c.name.startswith(s + "/")]
-               for a, p in acts.items()} for s, acts in pos.items()}
-    np.savez(root / "data_2d.npz", positions_2d=np.array(det, dtype=object),
-             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
-    out = root / "corpus"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        assert main(["h36m", "--data-3d", str(root / "data_3d_h36m.npz"), "--data-2d",
-                     str(root / "data_2d.npz"), "--output", str(out)]) == 0
-    return root, out
+    return root, write_prepared_h36m(root, pos)

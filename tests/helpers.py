@@ -179,3 +179,29 @@ def h36m_world_body(rng: np.random.Generator) -> np.ndarray:
     body[KEPT_JOINTS] = kept[:, [0, 2, 1]] * [1.0, 1.0, -1.0] + [0.0, 0.35, 0.95]
     return body
 
+
+def write_prepared_h36m(root: Path, positions: dict) -> Path:
+    """The corpus ``mocap-pipeline h36m`` makes (``root/corpus``) from prepared files it
+    writes in `root`: ``data_3d_h36m.npz`` of `positions` ({subject: {action: (T, 32, 3)
+    m world}}) and ``data_2d.npz``, their 17 kept joints projected by the Human3.6M rig's
+    cameras of each subject, lens included."""
+    import warnings
+
+    from mocap_pipeline.cameras import load_rig
+    from mocap_pipeline.cli import main
+    from mocap_pipeline.sources.h36m import KEPT_JOINTS
+
+    np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(positions, dtype=object))
+    rig = load_rig("h36m")
+    det = {s: {a: [c.project_world(p[:, KEPT_JOINTS].astype(np.float64))
+                   for c in rig.cameras if c.name.startswith(s + "/")]
+               for a, p in acts.items()} for s, acts in positions.items()}
+    np.savez(root / "data_2d.npz", positions_2d=np.array(det, dtype=object),
+             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
+    out = root / "corpus"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["h36m", "--data-3d", str(root / "data_3d_h36m.npz"), "--data-2d",
+                     str(root / "data_2d.npz"), "--output", str(out)]) == 0
+    return out
+

@@ -183,10 +183,7 @@ def h36m_corpus(tmp_path_factory):
     """A Human3.6M corpus from prepared files: S1 (train) with the edges fixture's source
     lengths (150, 61, 420, 203 frames), S9 (test) with two short clips. Every joint drifts
     2 mm per frame in x, so a frame is known by its root position."""
-    from mocap_pipeline.cameras import load_rig
-    from mocap_pipeline.cli import main
-    from mocap_pipeline.sources.h36m import KEPT_JOINTS
-    from tests.helpers import h36m_world_body
+    from tests.helpers import h36m_world_body, write_prepared_h36m
 
     root = tmp_path_factory.mktemp("h36m_authors")
     rng = np.random.default_rng(3)
@@ -201,19 +198,7 @@ def h36m_corpus(tmp_path_factory):
             drift = 0.002 * np.arange(n)[:, None, None] * [1.0, 0.0, 0.0]
             sway = 0.05 * np.sin(np.arange(n) / 7.0)[:, None, None] * [0.0, 1.0, 0.0]
             pos[s][a] = (body[None] + drift + sway).astype(np.float32)
-    np.savez(root / "data_3d_h36m.npz", positions_3d=np.array(pos, dtype=object))
-    rig = load_rig("h36m")
-    det = {s: {a: [c.project_world(p[:, KEPT_JOINTS].astype(np.float64))
-                   for c in rig.cameras if c.name.startswith(s + "/")]
-               for a, p in sub.items()} for s, sub in pos.items()}
-    np.savez(root / "data_2d.npz", positions_2d=np.array(det, dtype=object),
-             metadata=np.array({"layout_name": "h36m", "num_joints": 17}, dtype=object))
-    out = root / "corpus"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        assert main(["h36m", "--data-3d", str(root / "data_3d_h36m.npz"), "--data-2d",
-                     str(root / "data_2d.npz"), "--output", str(out)]) == 0
-    return out
+    return write_prepared_h36m(root, pos)
 
 
 def source_frames(ds: PoseWindows, root_3d: np.ndarray, clip: int) -> np.ndarray:

@@ -381,17 +381,20 @@ def test_region_candidates_are_the_old_choice(camera):
     """``_pick_target`` (pinhole test for all candidates, lens test in order) picks the
     old choice (every candidate through ``Camera.visible``, the first that passes), the
     random draws alike; also where the lens pushes joints out that the pinhole keeps."""
-    search = placement._Search(PlacementConfig(margin_px=10.0, near_m=0.5), 0, 8)
+    # 4 candidates in a 10 m box: every outcome occurs (none fits, the first, a later one)
+    search = placement._Search(PlacementConfig(margin_px=10.0, near_m=0.5), 0, 4)
     picked = set()
     for seed in range(60):
         rng = np.random.default_rng(seed)
         coarse = (walk(rng.uniform(0, 2), 16) @ yaw_matrix(rng.uniform(-3, 3)).T).reshape(-1, 3)
-        box = (np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+        box = (np.array([-5.0, -5.0]), np.array([5.0, 5.0]))
         fast = placement._pick_target(coarse, box, camera, np.random.default_rng(seed), search)
         slow = _old_pick_target(coarse, box, camera, np.random.default_rng(seed), search)
         assert (fast is None) == (slow is None) and (fast is None or np.array_equal(fast, slow))
-        picked.add(fast is None)
-    assert picked == {True, False}
+        first = np.random.default_rng(seed).uniform(box[0], box[1], size=2)
+        picked.add("none" if fast is None else "first" if np.array_equal(fast, first)
+                   else "later")
+    assert picked == {"none", "first", "later"}
 
 
 def test_a_placements_projection_is_project_views():

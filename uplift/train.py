@@ -309,9 +309,10 @@ def _validate(t: Training, model: torch.nn.Module, epoch: int,
     progress = progress or Progress(bar=False)
     progress.start(f"validation after epoch {epoch}", len(t.val), "window")
     try:
-        post = job_refinement(t.refined.refiner, t.val.spec) if t.refined else None
+        # a refinement runs on stored views (TrainConfig.check), so on a ValidationSet
+        refine = {"post": job_refinement(t.refined.refiner, t.val.spec)} if t.refined else {}
         return t.val.score(model, t.cfg.val_flip, t.cfg.batch_size, t.device,
-                           on_batch=progress.update, ranks=t.ranks, post=post)
+                           on_batch=progress.update, ranks=t.ranks, **refine)
     finally:
         progress.close()
 

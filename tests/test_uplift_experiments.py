@@ -180,6 +180,24 @@ def test_adaptive_evaluation_equals_a_hand_written_loop():
     assert len(report["adaptive"]["timelines"]) == 3
 
 
+def test_the_refinement_hook_applies_to_the_adaptive_rows_too():
+    """A post hook (the refinement) changes every pass alike: with one that puts every
+    joint at the root, each fixed, interpolated and adaptive row scores the zero pose (the
+    adaptive rows were scored without it)."""
+    rng = np.random.default_rng(4)
+    spec = WindowSpec(17, 2, (2, 4))
+    seqs = [make_seq(rng, 30, 4, "Walking", subset="AMASS"),
+            make_seq(rng, 26, 4, "Running", frame_start=3, subset="AMASS")]
+    report = evaluate_with_experiments(
+        Stub(spec.tokens, 4), seqs, spec, [2, 4], JOINTS4,
+        Experiments(interpolate=True, adaptive=(AdaptiveSetting(0.0, 2, 4, 2),)),
+        batch_size=5, post=lambda seq, job, pred: np.zeros_like(pred))
+    zero = np.mean(np.concatenate([np.linalg.norm(s.pose_3d - s.pose_3d[:, :1], axis=-1)
+                                   .mean(axis=1) for s in seqs])) * 1000
+    rows = report["adaptive"]["fixed"] + report["adaptive"]["settings"]
+    assert [r["mpjpe_mm"] for r in rows] == pytest.approx([zero] * len(rows), rel=1e-6)
+
+
 # ------------------------------------------------------------------ interpolation, speed
 
 

@@ -204,7 +204,8 @@ def adaptive_entry(model: UpliftUpsample, seqs: Sequence[EvalSequence],
         got = adaptive_predictions(model, seqs, run.spec, setting, run.joints,
                                    flip_average=run.flip_average, model_fps=run.model_fps,
                                    batch_size=run.batch_size, device=run.device,
-                                   velocities=collector.velocities.get(setting.long_stride))
+                                   velocities=collector.velocities.get(setting.long_stride),
+                                   post=run.post)
         scores = score_predictions(seqs, got.predictions, setting.long_stride, run.joints,
                                    run.protocol)["all_frames"]
         rows.append({"label": setting.label, **setting.to_dict(),

@@ -22,7 +22,7 @@ import torch
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 
 from .distributed import SINGLE, Ranks
-from .evaluate import Post, predict_centre
+from .evaluate import predict_centre
 from .model import UpliftUpsample
 from .scores import pose_errors, summarise
 
@@ -66,15 +66,11 @@ class FreshValidationSet:
     def score(self, model: UpliftUpsample, flip_average: bool = True, batch_size: int = 512,
               device: str | torch.device = "cpu",
               on_batch: Callable[[int], None] | None = None,
-              ranks: Ranks = SINGLE, post: Post | None = None) -> dict[str, float]:
+              ranks: Ranks = SINGLE) -> dict[str, float]:
         """Frame-wise MPJPE, N-MPJPE and P-MPJPE (mm) of the (flip-averaged) centre output;
         `on_batch` is called with the number of windows of each batch done. Each rank of
         a data-parallel run scores every world-th window of each input stride and the
-        predictions are gathered in order (every rank gets one process's scores). `post`
-        (``ValidationSet.score``'s refinement hook) must be None: a refinement run trains
-        and validates on stored views (the recipe refuses fresh ones)."""
-        if post is not None:
-            raise ValueError("fresh-view validation takes no refinement hook")
+        predictions are gathered in order (every rank gets one process's scores)."""
         model.eval()
         preds, targets = [], []
         perm = self.perm.to(device)

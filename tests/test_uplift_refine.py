@@ -232,6 +232,11 @@ def test_refine_trains_with_the_model_frozen_and_evaluate_scores_with_and_withou
     saved, base = _read(ref / "checkpoint.pt"), _read(base_run / "checkpoint.pt")
     assert saved["train_config"]["refine"] is True and "refine" in saved
     assert all(torch.equal(saved["model"][k], v) for k, v in base["model"].items())
+    # the epoch rows count what the run trains: 6J-fc-2J with biases (J 17)
+    fc, joints = saved["train_config"]["refine_fc_size"], 17
+    row = json.loads((ref / "history.json").read_text())[-1]
+    assert row["refiner_parameters"] == (6 * joints + 1) * fc + (fc + 1) * 2 * joints
+    assert row["parameters"] == sum(v.numel() for v in base["model"].values())
 
     reports = {}
     for name, extra in (("refined", []), ("plain", ["--no-refine"])):

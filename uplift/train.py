@@ -288,6 +288,8 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
            "seconds": round(run.seconds, 2),
            "steps_per_s": round(steps_done / run.seconds, 3) if run.seconds else None,
            **_view_fields(run), **scores}
+    if t.refined is not None:  # what a refinement run trains (``parameters``: the model's)
+        row["refiner_parameters"] = num_parameters(t.refined.refiner)
     if scores and t.best_metric in scores and (
             run.best is None or scores[t.best_metric] < run.best["value"]):
         run.best = {"metric": t.best_metric, "value": scores[t.best_metric], "epoch": epoch,
@@ -304,7 +306,7 @@ def end_epoch(t: Training, epoch: int, *, log: Callable[[str], None] | None = No
         log(_log_line(row))
     if writer is not None:
         for k, v in row.items():
-            if isinstance(v, int | float) and k not in ("epoch", "parameters"):
+            if isinstance(v, int | float) and k not in _NOT_SCALARS:
                 writer.add_scalar(("val/" if k in scores else "train/") + k, v, epoch)
         writer.flush()
     return row
@@ -357,6 +359,10 @@ def _save_best(t: Training, model: torch.nn.Module, scores: dict) -> None:
              **refine_entries(t.refined),
              "corpus": asdict(t.corpus) if t.corpus is not None else None}
     write_checkpoint(t.out / "best.pt", state)
+
+
+#: history row entries that are no curves
+_NOT_SCALARS = ("epoch", "parameters", "refiner_parameters")
 
 
 def _log_line(row: dict) -> str:

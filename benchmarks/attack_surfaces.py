@@ -747,6 +747,8 @@ def output_folder(ws: Workspace, trials: int, rng: random.Random) -> str:
                 return False
             if time.perf_counter() < state["at"]:
                 return False
+            # the manifest written: the run's last write is done, a change is too late
+            state["late"] = (out / "manifest.json").exists()
             if way == "removed":
                 shutil.rmtree(out, ignore_errors=True)
             elif way == "replaced":
@@ -764,7 +766,7 @@ def output_folder(ws: Workspace, trials: int, rng: random.Random) -> str:
         finally:
             if way == "read-only" and state["done"]:
                 subprocess.run(["umount", str(out)], check=False)
-        if not state["done"]:  # finished before the change: no trial
+        if not state["done"] or state.get("late"):  # finished before the change: no trial
             early += 1
             shutil.rmtree(out, ignore_errors=True)
             continue

@@ -452,6 +452,10 @@ def _predict_input(case: str, tmp: Path) -> tuple[Path, list[str]]:
         "cameras as a dict": lambda: _save(tmp / "in.npz", positions_2d={
             "S1": {"Walking": {"0": v}}}),
         "no cameras": lambda: _save(tmp / "in.npz", positions_2d={"S1": {"Walking": []}}),
+        "complex pixels": lambda: _save(tmp / "in.npz", positions_2d={
+            "S1": {"Walking": [v + 1j]}}),
+        "boolean pixels": lambda: _save(tmp / "in.npz", positions_2d={
+            "S1": {"Walking": [v > 500]}}),
         "wrong joints": lambda: _save(tmp / "in.npz", positions_2d={
             "S1": {"Walking": [v[:, :16]]}}),
         "metadata a list": lambda: _save(tmp / "in.npz", positions_2d=one,
@@ -489,6 +493,9 @@ PREDICT_INPUTS = [
     ("actions as a list", "key 'positions_2d' ['S1'] is a list; expected a dict {action"),
     ("cameras as a dict", "positions_2d S1/Walking is a dict; expected a list of per-camera"),
     ("no cameras", "positions_2d S1/Walking is an empty list"),
+    ("complex pixels", "positions_2d S1/Walking camera 0: not an array of numbers (dtype "
+                       "complex128); expected (T, 17, 2) pixels"),
+    ("boolean pixels", "camera 0: not an array of numbers (dtype bool)"),
     ("wrong joints", "camera 0 has shape (40, 16, 2); expected (T, 17, 2)"),
     ("metadata a list", "key metadata is a list, not a dict"),
     ("num_joints text", "key metadata: num_joints is 'seventeen', not an integer"),
@@ -609,6 +616,8 @@ def _h36m_3d(case: str, tmp: Path) -> tuple[Path, list[str]]:
         return _save_3d(tmp / "d3.npz", {"S1": {"Walking": body[:0]}}), []
     if case == "text":
         return _save_3d(tmp / "d3.npz", {"S1": {"Walking": "sixty frames"}}), []
+    if case == "complex":
+        return _save_3d(tmp / "d3.npz", {"S1": {"Walking": body * (1 + 1j)}}), []
     if case == "NaN in 2D detections":
         views = [_poses_2d(62) for _ in range(4)]
         views[2][5, 3] = np.nan
@@ -625,6 +634,7 @@ H36M_3D = [
     ("actions as a list", "key 'positions_3d' ['S1'] is a list"),
     ("0 frames", "positions_3d S1/Walking: 0 frames"),
     ("text", "positions_3d S1/Walking: not an array of numbers"),
+    ("complex", "positions_3d S1/Walking: not an array of numbers (dtype complex128)"),
     ("NaN in 2D detections", "positions_2d S1/Walking camera 2: NaN or infinite values in 1 "
                              "of 62 frames (5)"),
     ("deflate bomb", "more than max_array_mb = 1.0 MiB; refused before reading it"),

@@ -385,5 +385,5 @@ def test_unreadable_checkpoints_and_keypoint_files_are_one_line_errors(tmp_path,
                  str(tmp_path / "kp.npz"), "--output", str(tmp_path / "p.npz"),
                  "--device", "cpu"]) == 2
     err = capsys.readouterr().err
-    assert "kp.npz: positions_2d S1/Walking camera 0 is not an array of numbers" in err
+    assert "kp.npz: positions_2d S1/Walking camera 0: not an array of numbers" in err
     assert "Traceback" not in err

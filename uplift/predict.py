@@ -54,6 +54,7 @@ from mocap_pipeline.sources.h36m import (
     finite_frames,
     frame_spans,
     read_npz_object,
+    real_array,
     subject_actions,
 )
 
@@ -218,11 +219,7 @@ def _pixels(view: Any, where: str, num_joints: int, limits: ReadLimits) -> np.nd
     frames."""
     if isinstance(view, np.ndarray) and view.ndim:
         check_frames(view, where, limits)  # before a float64 copy of it
-    try:
-        view = np.asarray(view, dtype=np.float64)
-    except (TypeError, ValueError):  # not numbers, or ragged lists
-        raise ConfigError(f"{where} is not an array of numbers; expected (T, {num_joints}, "
-                          "2) pixels") from None
+    view = real_array(view, where, f"(T, {num_joints}, 2) pixels")
     if view.ndim != 3 or view.shape[1] != num_joints or view.shape[2] < 2:
         raise ConfigError(f"{where} has shape {view.shape}; expected (T, {num_joints}, 2)")
     return check_frames(view[..., :2], where, limits)

@@ -167,7 +167,15 @@ def finite_frames(array: np.ndarray, where: str,
     return array
 
 
-def _array(value: Any, where: str, what: str) -> np.ndarray:
+def real_array(value: Any, where: str, what: str) -> np.ndarray:
+    """`value` as a float64 array when it holds real numbers (an integer or float array,
+    or nested lists of them); else BadInput naming `where` and `what` was expected. A
+    complex or boolean array is refused (NumPy would drop the imaginary part, or read
+    True as 1), as are text, objects and ragged lists."""
+    if isinstance(value, np.ndarray) and value.dtype.kind not in "iuf" and \
+            value.dtype != object:
+        raise BadInput(f"{where}: not an array of numbers (dtype {value.dtype}); expected "
+                       f"{what}")
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):  # text, objects, ragged lists
@@ -193,7 +201,7 @@ def load_positions_3d(path: str | Path, limits: ReadLimits = ReadLimits()
     out: dict[str, dict[str, np.ndarray]] = {}
     for subject, action, value in subject_actions(data, path, "positions_3d"):
         where = f"{path}: positions_3d {subject}/{action}"
-        pos = _array(value, where, "(T, 32, 3) metres")
+        pos = real_array(value, where, "(T, 32, 3) metres")
         if pos.ndim != 3 or pos.shape[1] not in (17, 32) or pos.shape[2] != 3:
             raise BadInput(f"{path}: {subject}/{action} has shape {pos.shape}; expected "
                            "(T, 32, 3) or (T, 17, 3)")
@@ -220,7 +228,7 @@ def load_positions_2d(path: str | Path, limits: ReadLimits = ReadLimits()
         if not isinstance(value, list | tuple):
             raise BadInput(f"{path}: positions_2d {s}/{a} is a {type(value).__name__}; "
                            "expected a list of 4 cameras of (T, 17, 2) pixels")
-        views = [_array(v, f"{path}: positions_2d {s}/{a} camera {ci}", "(T, 17, 2) pixels")
+        views = [real_array(v, f"{path}: positions_2d {s}/{a} camera {ci}", "(T, 17, 2) pixels")
                  for ci, v in enumerate(value)]
         if len(views) != 4 or any(v.ndim != 3 or v.shape[1:] != (17, 2) for v in views):
             shapes = [v.shape for v in views]

@@ -348,10 +348,12 @@ def resume_flips(ws: Workspace, trials: int, rng: random.Random) -> str:
         except Exception:  # noqa: BLE001 - any refusal of torch's: not the same content
             same = False
         res = command(train_args(ws.corpus, out, "--resume", "--max-steps", "4"))
-        failure = verdict(res, 2, "uplift: error:", f"uplift: error: {out / 'checkpoint.pt'}")
-        if res.code == 0 and failure is None:
+        if res.code == 0 and "Traceback" not in res.err:  # only right for the same content
             failure = None if same else "resumed from other content"
             resumed += 1
+        else:
+            failure = verdict(res, 2, "uplift: error:",
+                              f"uplift: error: {out / 'checkpoint.pt'}")
         tally.add(failure, f"byte {at:,}", res)
         shutil.rmtree(out)
     return tally.line("resume: {held} of {n} byte flips of checkpoint.pt (uplift train "
@@ -890,8 +892,10 @@ def plausibility(ws: Workspace, trials: int, rng: random.Random) -> str:
             failure = verdict(res, 0, "") or ("flagged" if lines else None)
         else:
             failure = verdict(res, 1, "")
+            # caught by plausibility, or by a check before it (a body scaled 5 times
+            # leaves the image and passes behind the camera: depth, image lines)
             if failure is None and (not lines or not all(
-                    f": plausible: clip {clip_id!r}" in line for line in lines)):
+                    f"clip {clip_id!r}" in line for line in lines)):
                 failure = "not named"
         tally.add(failure, f"{kind} {how} {clip_id}", res)
         shutil.rmtree(folder)

@@ -322,8 +322,10 @@ class PoseWindows(Dataset):
                       flip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((3, B, M, J), (3, B, M)) float32 world x, y, z planes (m) of a shard-sorted
         batch's grid frames ``frame`` (B, M) (clip frame indices, edge padding done), of
-        every joint and of the root; rows ``flip`` with their left and right joints
-        swapped. The arrays are reused by the next call (their pages stay mapped)."""
+        every joint and of the root (copied from the joints' planes once gathered: one
+        strided copy, cheaper than a gather of its own); rows ``flip`` with their left
+        and right joints swapped. The arrays are reused by the next call (their pages
+        stay mapped)."""
         b, m = frame.shape
         shape = (3, b, m, len(self.corpus.joint_names))
         if self._planes is None or self._planes[0].shape != shape:
@@ -338,7 +340,7 @@ class PoseWindows(Dataset):
                 fidx += prep.frames * flip[a:z, None]
             for c in range(3):  # in range by construction (see _gather)
                 np.take(prep.planes[c], fidx, axis=0, out=out[c, a:z], mode="clip")
-                np.take(prep.roots[c], fidx, axis=0, out=roots[c, a:z], mode="clip")
+        np.copyto(roots, out[..., self.corpus.root])
         return out, roots
 
 

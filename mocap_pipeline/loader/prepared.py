@@ -78,13 +78,11 @@ class PreparedWorld:
     world x, y, z (m) of every joint, one plane per coordinate (a batch gathers each
     straight into its own plane, ``view_tensors``); with ``mirrored`` (3, 2F, J): frames
     F.. hold the same frames with the left and right joints swapped (nothing negated:
-    the view rule mirrors). roots: (3, F) (or (3, 2F)) float32, the root joint's planes
-    (the same values; a batch's roots gathered apart are contiguous).
+    the view rule mirrors).
     """
 
     offsets: np.ndarray
     planes: np.ndarray
-    roots: np.ndarray
     mirrored: bool
 
     @property
@@ -92,18 +90,16 @@ class PreparedWorld:
         return int(self.offsets[-1])
 
 
-def prepare_world(arrays: dict[str, np.ndarray], root: int, flip_perm: np.ndarray,
+def prepare_world(arrays: dict[str, np.ndarray], flip_perm: np.ndarray,
                   mirrored: bool) -> PreparedWorld:
     """The PreparedWorld of one shard's arrays (``Corpus.shard_arrays`` of a corpus opened
-    with ``world=True``: ``joints_3d_world`` (F, J, 3) m, ``offsets`` (n + 1,)), root
-    joint ``root``; with ``mirrored`` also the frames with left / right joints swapped
-    (``flip_perm`` (J,))."""
+    with ``world=True``: ``joints_3d_world`` (F, J, 3) m, ``offsets`` (n + 1,)); with
+    ``mirrored`` also the frames with left / right joints swapped (``flip_perm`` (J,))."""
     world = arrays["joints_3d_world"]
     if mirrored:
         world = np.concatenate([world, world[:, flip_perm]])
     planes = np.ascontiguousarray(world.transpose(2, 0, 1), dtype=np.float32)
-    return PreparedWorld(arrays["offsets"], planes, np.ascontiguousarray(planes[:, :, root]),
-                         mirrored)
+    return PreparedWorld(arrays["offsets"], planes, mirrored)
 
 
 class PreparedCache:
@@ -131,7 +127,7 @@ class PreparedCache:
             self._items.move_to_end(key)
             return self._items[key]
         arrays = corpus.shard_arrays(index, keep=False)
-        prepared = prepare_world(arrays, corpus.root, corpus.flip_perm, mirrored) if world else \
+        prepared = prepare_world(arrays, corpus.flip_perm, mirrored) if world else \
             prepare_shard(arrays, corpus.root, corpus.flip_perm, mirrored)
         self._items[key] = prepared
         while len(self._items) > self.size:

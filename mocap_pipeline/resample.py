@@ -72,16 +72,41 @@ def slerp_axis_angle(poses: np.ndarray, pos: np.ndarray) -> np.ndarray:
     Bit for bit ``slerp_axis_angle_reference``: the same operations on the same numbers,
     on one contiguous (frames, joints) array per quaternion component instead of (..., 4)
     rows (NumPy's sums over a row of 3 or 4 add left to right, as written here), and only
-    for the source frames some output frame reads.
+    for the source frames some output frame reads. An output frame on a source frame
+    (weight 0) is that frame's quaternion, as the slerp gives it (``_on_frames``).
     """
     t = poses.shape[0]
     aa = np.asarray(poses, dtype=np.float64).reshape(t, -1, 3)
     i0, i1, w = _split_positions(pos, t)
-    used, where = np.unique(np.concatenate([i0, i1]), return_inverse=True)
+    # finite quaternions, whatever the rotation (|q| components of |aa| < 1e150 cannot
+    # overflow); otherwise (NaN, inf) every frame goes through the slerp
+    bounded = bool(np.abs(aa).max(initial=0.0) < 1e150)
+    between = np.flatnonzero(w != 0) if bounded else np.arange(len(w))
+    used, where = np.unique(np.concatenate([i0, i1[between]]), return_inverse=True)
     q = _quat_parts(*(np.ascontiguousarray(aa[used, :, c]) for c in range(3)))
-    j0, j1 = where[:len(i0)], where[len(i0):]
-    out = _slerp_parts([c[j0] for c in q], [c[j1] for c in q], w[:, None])
-    return np.stack(_axis_angle_parts(out), axis=-1).reshape(len(pos), -1)
+    q0, q1 = [c[where[:len(i0)]] for c in q], [c[where[len(i0):]] for c in q]
+    odd = np.flatnonzero((w == 0) & ~_on_frames(q0, w)) if bounded else np.zeros(0, np.int64)
+    if len(odd):  # an on-frame quaternion with a -0 component: through the slerp too
+        extra = _quat_parts(*(np.ascontiguousarray(aa[i1[odd], :, c]) for c in range(3)))
+        between = np.concatenate([between, odd])
+        q1 = [np.concatenate([a, b]) for a, b in zip(q1, extra, strict=True)]
+    out = q0
+    if len(between):
+        mixed = _slerp_mix([c[between] for c in q0], q1, w[between, None])
+        for c, m in zip(out, mixed, strict=True):
+            c[between] = m
+    return np.stack(_axis_angle_parts(_normalised(out)), axis=-1).reshape(len(pos), -1)
+
+
+def _on_frames(q0: list[np.ndarray], w: np.ndarray) -> np.ndarray:
+    """Bool (T_out,): output frames whose slerp (before normalising) is exactly q0, their
+    source frame's quaternion [w, x, y, z] (T_out, K): weight w (T_out,) 0 (then the slerp's
+    a is 1 and b +0, for any finite theta: a c0 + b c1 is c0 + (+-0), which is c0) and no
+    component -0 (-0 + +0 would be +0). The others go through ``_slerp_mix``."""
+    on = w == 0
+    for c in q0:
+        on &= ~((c == 0) & np.signbit(c)).any(axis=1)
+    return on
 
 
 def _quat_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
@@ -94,9 +119,11 @@ def _quat_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> list[np.ndarray]
     return [np.cos(half), x * k, y * k, z * k]
 
 
-def _slerp_parts(q0: list[np.ndarray], q1: list[np.ndarray], w: np.ndarray
-                 ) -> list[np.ndarray]:
-    """``rotations.quat_slerp`` on components [w, x, y, z] (...), weights w broadcasting."""
+def _slerp_mix(q0: list[np.ndarray], q1: list[np.ndarray], w: np.ndarray
+               ) -> list[np.ndarray]:
+    """``rotations.quat_slerp`` on components [w, x, y, z] (...), weights w broadcasting,
+    before its normalisation (``_normalised``: elementwise, so normalising the frames in
+    parts gives the bits of normalising them at once)."""
     dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
     flip = dot < 0
     q1 = [np.where(flip, -c, c) for c in q1]
@@ -106,8 +133,7 @@ def _slerp_parts(q0: list[np.ndarray], q1: list[np.ndarray], w: np.ndarray
     safe = np.where(near, 1.0, sin_t)
     a = np.where(near, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
     b = np.where(near, w, np.sin(w * theta) / safe)
-    out = [a * c0 + b * c1 for c0, c1 in zip(q0, q1, strict=True)]
-    return _normalised(out)
+    return [a * c0 + b * c1 for c0, c1 in zip(q0, q1, strict=True)]
 
 
 def _normalised(q: list[np.ndarray]) -> list[np.ndarray]:

@@ -372,6 +372,7 @@ def test_slerp_is_bit_for_bit_the_reference(rates):
     poses = rng.normal(size=(301, 60)) * scale
     poses[10:20] = poses[9]
     poses[30:40:2] = -poses[31:41:2]
+    poses[48:62, 3:9] = -0.0  # on-frame quaternions with -0 components
     pos = resample.sample_positions(len(poses), *rates)
     assert _same_bits(resample.slerp_axis_angle(poses, pos),
                       resample.slerp_axis_angle_reference(poses, pos))

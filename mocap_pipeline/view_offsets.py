@@ -411,10 +411,38 @@ def area(poly: np.ndarray) -> float:
 
 def sample(poly: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A point (2,) drawn uniformly from a convex polygon (V >= 3, area > 0)."""
-    fan = [(poly[0], poly[i], poly[i + 1]) for i in range(1, len(poly) - 1)]
-    weights = np.array([area(np.array(tri)) for tri in fan])
+    fan = poly[_fan_rows(len(poly))]                     # (V - 2, 3, 2) triangles
+    weights = np.array([_triangle_area(tri) for tri in fan])
     a, b, c = fan[int(rng.choice(len(fan), p=weights / weights.sum()))]
     r1, r2 = rng.uniform(size=2)
     if r1 + r2 > 1.0:                                      # fold into the triangle
         r1, r2 = 1.0 - r1, 1.0 - r2
     return a + r1 * (b - a) + r2 * (c - a)
+
+
+def sample_reference(poly: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``sample`` one triangle array and ``area`` at a time (the form it had first)."""
+    fan = [(poly[0], poly[i], poly[i + 1]) for i in range(1, len(poly) - 1)]
+    weights = np.array([area(np.array(tri)) for tri in fan])
+    a, b, c = fan[int(rng.choice(len(fan), p=weights / weights.sum()))]
+    r1, r2 = rng.uniform(size=2)
+    if r1 + r2 > 1.0:
+        r1, r2 = 1.0 - r1, 1.0 - r2
+    return a + r1 * (b - a) + r2 * (c - a)
+
+
+@functools.lru_cache(maxsize=64)
+def _fan_rows(count: int) -> np.ndarray:
+    """(count - 2, 3) vertex rows of the fan of a convex polygon: (0, i, i + 1)."""
+    i = np.arange(1, count - 1)
+    return np.stack([np.zeros_like(i), i, i + 1], axis=1)
+
+
+#: each vertex's successor in a triangle (``np.roll(..., -1)`` of three)
+_NEXT = np.array([1, 2, 0])
+
+
+def _triangle_area(tri: np.ndarray) -> float:
+    """``area`` of a triangle (3, 2) (C order), bit for bit: the same two dot products."""
+    x, y = tri[:, 0], tri[:, 1]
+    return 0.5 * abs(float(np.dot(x, y[_NEXT]) - np.dot(y, x[_NEXT])))

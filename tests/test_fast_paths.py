@@ -99,6 +99,7 @@ def reference_code(monkeypatch):
     monkeypatch.setattr(view_offsets, "half_planes", view_offsets.half_planes_reference)
     monkeypatch.setattr(placement, "half_planes", view_offsets.half_planes_reference)
     monkeypatch.setattr(placement, "_rows_times", _stacked_product)
+    monkeypatch.setattr(placement, "sample", view_offsets.sample_reference)
     monkeypatch.setattr(Camera, "world_to_camera", _stacked_world_to_camera)
     monkeypatch.setattr(ViewConverter, "_fast_clip", ViewConverter._clip, raising=False)
     monkeypatch.setattr(ViewConverter, "_clip", _old_clip)
@@ -355,6 +356,21 @@ def test_flat_products_are_bit_for_bit_the_stacked_ones():
                           _stacked_product(clip, yaw_matrix(p.yaw_rad).T) + p.offset_m)
         assert _same_bits(camera.world_to_camera(clip),
                           _stacked_world_to_camera(camera, clip))
+
+
+def test_polygon_samples_are_bit_for_bit_the_reference():
+    """``sample`` draws the reference's point from the same generator state, for
+    polygons of 3 to 7 vertices anywhere on the floor."""
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        count = int(rng.integers(3, 8))
+        angles = np.sort(rng.uniform(0.0, 2 * math.pi, count))
+        radii = rng.uniform(0.1, 5.0, count)
+        poly = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1) + \
+            rng.normal(0.0, 3.0, 2)
+        seed = int(rng.integers(2**32))
+        assert _same_bits(view_offsets.sample(poly, np.random.default_rng(seed)),
+                          view_offsets.sample_reference(poly, np.random.default_rng(seed)))
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:

@@ -127,24 +127,27 @@ class CameraTables:
                                       mode="edge") for ib in self.bounds])   # (C, 10, P)
         self._dual_slack = np.stack([np.pad(ib.dual_slack, (0, width - len(ib.dual_slack)),
                                             mode="edge") for ib in self.bounds])  # (C, P)
+        #: the rows turned by a yaw: cos * [0] + sin * [1] + [2] (row @ turn written out),
+        #: (3, C, 5, 3) for the rows that bound every point, (3, C, 2, 3) for the root's
+        x, y, z = (self._ra[..., i] for i in range(3))
+        zero = np.zeros_like(x)
+        parts = np.stack([np.stack([x, y, zero], -1), np.stack([y, -x, zero], -1),
+                          np.stack([zero, zero, z], -1)])
+        self._every_parts, self._root_parts = parts[:, :, _ALL_POINT_ROWS], parts[:, :, 1:3]
 
     def b(self, points_m: np.ndarray, yaws_rad: np.ndarray, root_joint: int,
           which: np.ndarray | None = None) -> np.ndarray:
         """b (C', Y, 7) metres of ``half_planes`` for cameras ``which`` (C',) (default all)
         and their yaws (C', Y) rad; points_m (T, J, 3) world metres, the clip unturned."""
         which = np.arange(len(self.cameras)) if which is None else np.asarray(which)
-        cos, sin = np.cos(yaws_rad), np.sin(yaws_rad)
-        turns = np.zeros((*yaws_rad.shape, 3, 3))
-        turns[..., 0, 0], turns[..., 0, 1], turns[..., 1, 0] = cos, -sin, sin
-        turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
-        # weights[c, y, k] = turn^T R^T alpha_k: the functional on the unturned points
-        weights = self._ra[which][:, None] @ turns                          # (C', Y, 7, 3)
-        # functionals by points, each row contiguous: NumPy reduces those fast
-        every = (weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3)
-                 @ points_m.reshape(-1, 3).T).min(axis=1)
-        root = (weights[:, :, 1:3].reshape(-1, 3) @ points_m[:, root_joint].T).min(axis=1)
-        shape = weights.shape[:2]
-        every, root = every.reshape(*shape, -1), root.reshape(*shape, 2)
+        cos = np.cos(yaws_rad)[..., None, None]                             # (C', Y, 1, 1)
+        sin = np.sin(yaws_rad)[..., None, None]
+        shape = yaws_rad.shape
+        # turn^T R^T alpha_k of every row k: the functionals on the unturned points
+        every = _least_products(_turned(self._every_parts, which, cos, sin),
+                                points_m.reshape(-1, 3)).reshape(*shape, 5)
+        root = _least_products(_turned(self._root_parts, which, cos, sin),
+                               points_m[:, root_joint]).reshape(*shape, 2)
         return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
             + self._const[which][:, None]
 
@@ -173,6 +176,23 @@ class CameraTables:
         b_hat = _b_hat(b, self._scale[which][:, None])
         upper = (b_hat @ self._dual[which] + self._dual_slack[which][:, None]).min(axis=-1)
         return np.where(self._usable[which][:, None], upper, np.inf)
+
+
+def _turned(parts: np.ndarray, which: np.ndarray, cos: np.ndarray,
+            sin: np.ndarray) -> np.ndarray:
+    """(C' Y R, 3) rows of cameras which (C',) turned by the yaws whose cos and sin are
+    (C', Y, 1, 1); parts (3, C, R, 3) from ``CameraTables``."""
+    turned = cos * parts[0, which][:, None] + sin * parts[1, which][:, None] \
+        + parts[2, which][:, None]
+    return turned.reshape(-1, 3)
+
+
+def _least_products(functionals: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(F,) least value over points (P, 3) of each functional (F, 3), to rounding: the
+    products laid out so that NumPy's minimum runs along long contiguous rows."""
+    if 8 * len(points) < len(functionals):
+        return (points @ functionals.T).min(axis=0)
+    return (functionals @ points.T).min(axis=1)
 
 
 def camera_tables(cameras: Sequence[Camera], bounds: ViewBounds) -> CameraTables:

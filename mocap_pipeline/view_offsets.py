@@ -59,25 +59,28 @@ def half_planes(points_m: np.ndarray, turns: np.ndarray, root_joint: int, camera
     # X_cam = R turn P + t + G o, G = R[:, :2]: alpha . X_cam = (turn^T R^T alpha) . P + ...
     weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
     const = alpha @ camera.t + beta                                         # (7,)
+    # functionals by points (each row contiguous, as NumPy reduces fast): the same
+    # numbers as points by functionals (each entry the same BLAS dot)
     flat = points_m.reshape(-1, 3)
-    every = column_min(flat @ weights.reshape(-1, 3).T).reshape(weights.shape[:2])
-    root = column_min(points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T)
+    every = (weights.reshape(-1, 3) @ flat.T).min(axis=1).reshape(weights.shape[:2])
+    root = (weights[:, 1:3].reshape(-1, 3) @ points_m[:, root_joint].T).min(axis=1)
     b = np.concatenate([every[:, :1], root.reshape(-1, 2), every[:, 3:]], axis=1) + const
     normals = -(alpha @ camera.R[:, :2])                                   # (7, 2)
     return normals, b
 
 
-def column_min(values: np.ndarray) -> np.ndarray:
-    """``values.min(axis=0)`` of a (N, M) array (N >= 1), by halving: the minimum is
-    exact in any order, and NumPy's own reduction over the first axis of a narrow array
-    runs row by row, several times slower."""
-    while len(values) > 1:
-        half = len(values) // 2
-        folded = np.minimum(values[:half], values[half:2 * half])
-        if len(values) % 2:
-            folded[0] = np.minimum(folded[0], values[-1])
-        values = folded
-    return values[0]
+def half_planes_reference(points_m: np.ndarray, turns: np.ndarray, root_joint: int,
+                          camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:
+    """``half_planes`` as points by functionals, minimised over the points' axis (the form
+    it had first; the same bits)."""
+    alpha, beta = _camera_rows(camera, bounds)
+    weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
+    const = alpha @ camera.t + beta                                         # (7,)
+    every = (points_m.reshape(-1, 3) @ weights.reshape(-1, 3).T).min(axis=0)
+    root = (points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T).min(axis=0)
+    b = np.concatenate([every.reshape(weights.shape[:2])[:, :1], root.reshape(-1, 2),
+                        every.reshape(weights.shape[:2])[:, 3:]], axis=1) + const
+    return -(alpha @ camera.R[:, :2]), b
 
 
 def _camera_rows(camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:
@@ -124,24 +127,27 @@ class CameraTables:
                                       mode="edge") for ib in self.bounds])   # (C, 10, P)
         self._dual_slack = np.stack([np.pad(ib.dual_slack, (0, width - len(ib.dual_slack)),
                                             mode="edge") for ib in self.bounds])  # (C, P)
+        #: the rows turned by a yaw: cos * [0] + sin * [1] + [2] (row @ turn written out),
+        #: (3, C, 5, 3) for the rows that bound every point, (3, C, 2, 3) for the root's
+        x, y, z = (self._ra[..., i] for i in range(3))
+        zero = np.zeros_like(x)
+        parts = np.stack([np.stack([x, y, zero], -1), np.stack([y, -x, zero], -1),
+                          np.stack([zero, zero, z], -1)])
+        self._every_parts, self._root_parts = parts[:, :, _ALL_POINT_ROWS], parts[:, :, 1:3]
 
     def b(self, points_m: np.ndarray, yaws_rad: np.ndarray, root_joint: int,
           which: np.ndarray | None = None) -> np.ndarray:
         """b (C', Y, 7) metres of ``half_planes`` for cameras ``which`` (C',) (default all)
         and their yaws (C', Y) rad; points_m (T, J, 3) world metres, the clip unturned."""
         which = np.arange(len(self.cameras)) if which is None else np.asarray(which)
-        cos, sin = np.cos(yaws_rad), np.sin(yaws_rad)
-        turns = np.zeros((*yaws_rad.shape, 3, 3))
-        turns[..., 0, 0], turns[..., 0, 1], turns[..., 1, 0] = cos, -sin, sin
-        turns[..., 1, 1], turns[..., 2, 2] = cos, 1.0
-        # weights[c, y, k] = turn^T R^T alpha_k: the functional on the unturned points
-        weights = self._ra[which][:, None] @ turns                          # (C', Y, 7, 3)
-        # functionals by points, each row contiguous: NumPy reduces those fast
-        every = (weights[:, :, _ALL_POINT_ROWS].reshape(-1, 3)
-                 @ points_m.reshape(-1, 3).T).min(axis=1)
-        root = (weights[:, :, 1:3].reshape(-1, 3) @ points_m[:, root_joint].T).min(axis=1)
-        shape = weights.shape[:2]
-        every, root = every.reshape(*shape, -1), root.reshape(*shape, 2)
+        cos = np.cos(yaws_rad)[..., None, None]                             # (C', Y, 1, 1)
+        sin = np.sin(yaws_rad)[..., None, None]
+        shape = yaws_rad.shape
+        # turn^T R^T alpha_k of every row k: the functionals on the unturned points
+        every = _least_products(_turned(self._every_parts, which, cos, sin),
+                                points_m.reshape(-1, 3)).reshape(*shape, 5)
+        root = _least_products(_turned(self._root_parts, which, cos, sin),
+                               points_m[:, root_joint]).reshape(*shape, 2)
         return np.concatenate([every[..., :1], root, every[..., 1:]], axis=-1) \
             + self._const[which][:, None]
 
@@ -170,6 +176,23 @@ class CameraTables:
         b_hat = _b_hat(b, self._scale[which][:, None])
         upper = (b_hat @ self._dual[which] + self._dual_slack[which][:, None]).min(axis=-1)
         return np.where(self._usable[which][:, None], upper, np.inf)
+
+
+def _turned(parts: np.ndarray, which: np.ndarray, cos: np.ndarray,
+            sin: np.ndarray) -> np.ndarray:
+    """(C' Y R, 3) rows of cameras which (C',) turned by the yaws whose cos and sin are
+    (C', Y, 1, 1); parts (3, C, R, 3) from ``CameraTables``."""
+    turned = cos * parts[0, which][:, None] + sin * parts[1, which][:, None] \
+        + parts[2, which][:, None]
+    return turned.reshape(-1, 3)
+
+
+def _least_products(functionals: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(F,) least value over points (P, 3) of each functional (F, 3), to rounding: the
+    products laid out so that NumPy's minimum runs along long contiguous rows."""
+    if 8 * len(points) < len(functionals):
+        return (points @ functionals.T).min(axis=0)
+    return (functionals @ points.T).min(axis=1)
 
 
 def camera_tables(cameras: Sequence[Camera], bounds: ViewBounds) -> CameraTables:
@@ -408,10 +431,38 @@ def area(poly: np.ndarray) -> float:
 
 def sample(poly: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A point (2,) drawn uniformly from a convex polygon (V >= 3, area > 0)."""
-    fan = [(poly[0], poly[i], poly[i + 1]) for i in range(1, len(poly) - 1)]
-    weights = np.array([area(np.array(tri)) for tri in fan])
+    fan = poly[_fan_rows(len(poly))]                     # (V - 2, 3, 2) triangles
+    weights = np.array([_triangle_area(tri) for tri in fan])
     a, b, c = fan[int(rng.choice(len(fan), p=weights / weights.sum()))]
     r1, r2 = rng.uniform(size=2)
     if r1 + r2 > 1.0:                                      # fold into the triangle
         r1, r2 = 1.0 - r1, 1.0 - r2
     return a + r1 * (b - a) + r2 * (c - a)
+
+
+def sample_reference(poly: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``sample`` one triangle array and ``area`` at a time (the form it had first)."""
+    fan = [(poly[0], poly[i], poly[i + 1]) for i in range(1, len(poly) - 1)]
+    weights = np.array([area(np.array(tri)) for tri in fan])
+    a, b, c = fan[int(rng.choice(len(fan), p=weights / weights.sum()))]
+    r1, r2 = rng.uniform(size=2)
+    if r1 + r2 > 1.0:
+        r1, r2 = 1.0 - r1, 1.0 - r2
+    return a + r1 * (b - a) + r2 * (c - a)
+
+
+@functools.lru_cache(maxsize=64)
+def _fan_rows(count: int) -> np.ndarray:
+    """(count - 2, 3) vertex rows of the fan of a convex polygon: (0, i, i + 1)."""
+    i = np.arange(1, count - 1)
+    return np.stack([np.zeros_like(i), i, i + 1], axis=1)
+
+
+#: each vertex's successor in a triangle (``np.roll(..., -1)`` of three)
+_NEXT = np.array([1, 2, 0])
+
+
+def _triangle_area(tri: np.ndarray) -> float:
+    """``area`` of a triangle (3, 2) (C order), bit for bit: the same two dot products."""
+    x, y = tri[:, 0], tri[:, 1]
+    return 0.5 * abs(float(np.dot(x, y[_NEXT]) - np.dot(y, x[_NEXT])))

@@ -158,14 +158,7 @@ def apply_placement(joints_world_m: np.ndarray, placement: Placement) -> np.ndar
         raise ValueError(f"placement frames [{placement.frame_start}, {placement.frame_stop}) "
                          f"beyond a sequence of {joints.shape[0]} frames")
     clip = joints[placement.frame_start:placement.frame_stop]
-    return _rows_times(clip, yaw_matrix(placement.yaw_rad).T) + placement.offset_m
-
-
-def _rows_times(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """``points @ matrix`` of points (..., 3) and a (3, 3) matrix as one (N, 3) product:
-    the same numbers as NumPy's stacked product (every row is the same BLAS dot), which
-    calls the BLAS once per leading index."""
-    return (points.reshape(-1, 3) @ matrix).reshape(points.shape)
+    return clip @ yaw_matrix(placement.yaw_rad).T + placement.offset_m
 
 
 def joints_visible(joints_world_m: np.ndarray, camera: Camera, margin_px: float,

@@ -59,28 +59,25 @@ def half_planes(points_m: np.ndarray, turns: np.ndarray, root_joint: int, camera
     # X_cam = R turn P + t + G o, G = R[:, :2]: alpha . X_cam = (turn^T R^T alpha) . P + ...
     weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
     const = alpha @ camera.t + beta                                         # (7,)
-    # functionals by points (each row contiguous, as NumPy reduces fast): the same
-    # numbers as points by functionals (each entry the same BLAS dot)
     flat = points_m.reshape(-1, 3)
-    every = (weights.reshape(-1, 3) @ flat.T).min(axis=1).reshape(weights.shape[:2])
-    root = (weights[:, 1:3].reshape(-1, 3) @ points_m[:, root_joint].T).min(axis=1)
+    every = column_min(flat @ weights.reshape(-1, 3).T).reshape(weights.shape[:2])
+    root = column_min(points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T)
     b = np.concatenate([every[:, :1], root.reshape(-1, 2), every[:, 3:]], axis=1) + const
     normals = -(alpha @ camera.R[:, :2])                                   # (7, 2)
     return normals, b
 
 
-def half_planes_reference(points_m: np.ndarray, turns: np.ndarray, root_joint: int,
-                          camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:
-    """``half_planes`` as points by functionals, minimised over the points' axis (the form
-    it had first; the same bits)."""
-    alpha, beta = _camera_rows(camera, bounds)
-    weights = np.einsum("yba,cb,kc->yka", turns, camera.R, alpha)        # (Y, 7, 3)
-    const = alpha @ camera.t + beta                                         # (7,)
-    every = (points_m.reshape(-1, 3) @ weights.reshape(-1, 3).T).min(axis=0)
-    root = (points_m[:, root_joint] @ weights[:, 1:3].reshape(-1, 3).T).min(axis=0)
-    b = np.concatenate([every.reshape(weights.shape[:2])[:, :1], root.reshape(-1, 2),
-                        every.reshape(weights.shape[:2])[:, 3:]], axis=1) + const
-    return -(alpha @ camera.R[:, :2]), b
+def column_min(values: np.ndarray) -> np.ndarray:
+    """``values.min(axis=0)`` of a (N, M) array (N >= 1), by halving: the minimum is
+    exact in any order, and NumPy's own reduction over the first axis of a narrow array
+    runs row by row, several times slower."""
+    while len(values) > 1:
+        half = len(values) // 2
+        folded = np.minimum(values[:half], values[half:2 * half])
+        if len(values) % 2:
+            folded[0] = np.minimum(folded[0], values[-1])
+        values = folded
+    return values[0]
 
 
 def _camera_rows(camera: Camera, bounds: ViewBounds) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from mocap_pipeline import placement, resample, view_offsets
-from mocap_pipeline.cameras import Camera, load_rig
+from mocap_pipeline.cameras import load_rig
 from mocap_pipeline.config import PlacementConfig, load_config
 from mocap_pipeline.convert import ViewConverter
 from mocap_pipeline.corpus_folder import write_shard_file
@@ -77,16 +77,6 @@ def _old_fitting(points, camera, yaws, search, room_m=0.0):
     return fits
 
 
-def _stacked_product(points, matrix):
-    """``placement._rows_times`` as it was: NumPy's stacked product."""
-    return points @ matrix
-
-
-def _stacked_world_to_camera(self, points_world_m):
-    """``Camera.world_to_camera`` as it was: NumPy's stacked product."""
-    return np.asarray(points_world_m, dtype=np.float64) @ self.R.T + self.t
-
-
 @pytest.fixture
 def reference_code(monkeypatch):
     """Swap the slow obvious implementations back in, for the length of one test."""
@@ -96,11 +86,8 @@ def reference_code(monkeypatch):
     monkeypatch.setattr(placement, "_pick_target", _old_pick_target)
     monkeypatch.setattr(placement, "_checked_projection", _old_check)
     monkeypatch.setattr(view_offsets, "_clip", view_offsets._clip_reference)
-    monkeypatch.setattr(view_offsets, "half_planes", view_offsets.half_planes_reference)
-    monkeypatch.setattr(placement, "half_planes", view_offsets.half_planes_reference)
-    monkeypatch.setattr(placement, "_rows_times", _stacked_product)
+    monkeypatch.setattr(view_offsets, "column_min", lambda values: values.min(axis=0))
     monkeypatch.setattr(placement, "sample", view_offsets.sample_reference)
-    monkeypatch.setattr(Camera, "world_to_camera", _stacked_world_to_camera)
     monkeypatch.setattr(ViewConverter, "_fast_clip", ViewConverter._clip, raising=False)
     monkeypatch.setattr(ViewConverter, "_clip", _old_clip)
 
@@ -336,26 +323,11 @@ def test_polygon_clipping_is_bit_for_bit_the_reference():
             assert fast.shape == slow.shape and np.array_equal(fast, slow)
 
 
-def test_flat_products_are_bit_for_bit_the_stacked_ones():
-    """``half_planes`` (functionals by points), ``apply_placement`` and
-    ``Camera.world_to_camera`` of (T, J, 3) clips (one (N, 3) product) give the bits of
-    the stacked forms they replace, for clips of every length."""
+def test_column_min_is_the_minimum():
     rng = np.random.default_rng(3)
-    bounds = ViewBounds(10.5, 0.5, 3.0, 10.0)
-    for frames in (1, 2, 3, 17, 81, 379, 1000):
-        clip = rng.normal(0.0, 2.0, size=(frames, 17, 3)) + [*rng.normal(0, 4, 2), 1.0]
-        camera = H36M.cameras[int(rng.integers(len(H36M.cameras)))]
-        turns = np.stack([yaw_matrix(y) for y in rng.uniform(-math.pi, math.pi, 3)])
-        for fast, slow in zip(half_planes(clip, turns, 0, camera, bounds),
-                              view_offsets.half_planes_reference(clip, turns, 0, camera,
-                                                                 bounds), strict=True):
-            assert _same_bits(fast, slow)
-        p = placement.Placement(camera, float(rng.uniform(-3, 3)), [1.5, -0.5, 0.0], 0,
-                                frames)
-        assert _same_bits(placement.apply_placement(clip, p),
-                          _stacked_product(clip, yaw_matrix(p.yaw_rad).T) + p.offset_m)
-        assert _same_bits(camera.world_to_camera(clip),
-                          _stacked_world_to_camera(camera, clip))
+    for rows in (1, 2, 3, 7, 64, 817):
+        values = rng.normal(size=(rows, 5))
+        assert np.array_equal(view_offsets.column_min(values), values.min(axis=0))
 
 
 def test_polygon_samples_are_bit_for_bit_the_reference():

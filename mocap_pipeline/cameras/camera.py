@@ -88,15 +88,8 @@ class Camera:
         return self.R[2].copy()
 
     def world_to_camera(self, points_world_m: np.ndarray) -> np.ndarray:
-        """World points (..., 3), metres -> camera frame (..., 3): x right, y down, z forward.
-
-        Points of more than two dimensions go through one (N, 3) product: the same
-        numbers as NumPy's stacked product (each row the same BLAS dot), which calls the
-        BLAS once per leading index."""
-        points = np.asarray(points_world_m, dtype=np.float64)
-        if points.ndim > 2:
-            return (points.reshape(-1, 3) @ self.R.T + self.t).reshape(points.shape)
-        return points @ self.R.T + self.t
+        """World points (..., 3), metres -> camera frame (..., 3): x right, y down, z forward."""
+        return np.asarray(points_world_m, dtype=np.float64) @ self.R.T + self.t
 
     def camera_to_world(self, points_camera_m: np.ndarray) -> np.ndarray:
         """Camera-frame points (..., 3) -> world (..., 3), metres (inverse of world_to_camera)."""

@@ -205,3 +205,18 @@ def write_prepared_h36m(root: Path, positions: dict) -> Path:
                      str(root / "data_2d.npz"), "--output", str(out)]) == 0
     return out
 
+
+def tiny_train_args(corpus, out, *extra) -> list[str]:
+    """``uplift train`` arguments of a tiny h36m_81 run (N = 9, 2 epochs of 4 steps,
+    batch 16, validating on split val) on `corpus` into `out`, then `extra`."""
+    sets = ["frames=9", "out_stride=2", "in_strides=[4, 8]", "steps_per_epoch=4",
+            "centre_stride=5", "val_centre_stride=16", "model.d_joint=8", "model.d_temp=16",
+            "model.spatial_blocks=1", "model.temporal_blocks=1", "model.heads=2",
+            "model.drop_path=0.0"]
+    args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
+            "--epochs", "2", "--batch-size", "16", "--device", "cpu", "--val-split", "val",
+            "--no-progress"]
+    for s in sets:
+        args += ["--set", s]
+    return args + list(extra)
+

@@ -26,6 +26,7 @@ import yaml
 
 from mocap_pipeline.errors import BadInput, ConfigError
 from mocap_pipeline.sources.amass import ReadLimits
+from tests.helpers import tiny_train_args
 from uplift.checkpoint import checked_checkpoint, write_checkpoint
 from uplift.model import ModelConfig, UpliftUpsample
 from uplift.predict import fill_missing, keypoint_file_sequences
@@ -242,17 +243,6 @@ def test_checkpoints_without_a_checksum_still_load(tmp_path):
 # ------------------------------------------------------------------ resume
 
 
-def _train_args(corpus, out, *extra):
-    sets = ["frames=9", "out_stride=2", "in_strides=[4, 8]", "steps_per_epoch=4",
-            "centre_stride=5", "val_centre_stride=16", "model.d_joint=8", "model.d_temp=16",
-            "model.spatial_blocks=1", "model.temporal_blocks=1", "model.heads=2",
-            "model.drop_path=0.0"]
-    args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
-            "--epochs", "2", "--batch-size", "16", "--device", "cpu", "--val-split", "val",
-            "--no-progress"]
-    for s in sets:
-        args += ["--set", s]
-    return args + list(extra)
 
 
 @pytest.fixture(scope="module")
@@ -263,7 +253,7 @@ def trained(tmp_path_factory, parquet_corpus):
     root = tmp_path_factory.mktemp("resume")
     corpus = root / "corpus"
     shutil.copytree(parquet_corpus[0], corpus)
-    assert main(_train_args(corpus, root / "run", "--max-steps", "3")) == 0
+    assert main(tiny_train_args(corpus, root / "run", "--max-steps", "3")) == 0
     return corpus, root / "run"
 
 
@@ -349,7 +339,7 @@ def test_resume_refuses_damage_and_another_corpus_in_one_line(tmp_path, capsys, 
         corpus = _damage(case, ckpt, tmp_path, corpus)
         write_checkpoint(path, {k: v for k, v in ckpt.items() if k != "sha256"})
     capsys.readouterr()
-    got = main(_train_args(corpus, out, "--resume", *(["--max-steps", "4"] if code == 0
+    got = main(tiny_train_args(corpus, out, "--resume", *(["--max-steps", "4"] if code == 0
                                                        else [])))
     if code == 0:
         err = capsys.readouterr().err
@@ -368,7 +358,7 @@ def test_finetuning_on_another_corpus_is_not_refused(tmp_path, capsys, trained):
 
     corpus, run = trained
     other = _other_corpus(corpus, tmp_path / "other")
-    assert main(_train_args(other, tmp_path / "ft", "--init", str(run / "checkpoint.pt"),
+    assert main(tiny_train_args(other, tmp_path / "ft", "--init", str(run / "checkpoint.pt"),
                             "--max-steps", "1")) == 0, capsys.readouterr().err
     recorded = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=True)["corpus"]
     before = torch.load(run / "checkpoint.pt", weights_only=True)["corpus"]

@@ -16,7 +16,7 @@ import torch
 
 from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
-from tests.helpers import TINY, tiny_config
+from tests.helpers import TINY, tiny_config, tiny_train_args
 from uplift.data import StreamBatches, WindowStream, batch_diversity, mirror
 from uplift.model import ModelConfig
 from uplift.recipe import (
@@ -422,17 +422,6 @@ def test_no_validation_split_warns_and_cuda_without_gpu_is_a_clear_error(tmp_pat
     assert resolve_device("auto") == torch.device("cpu")
 
 
-def _cli_train_args(corpus, out, *extra):
-    sets = ["frames=9", "out_stride=2", "in_strides=[4, 8]", "steps_per_epoch=4",
-            "centre_stride=5", "val_centre_stride=16", "model.d_joint=8", "model.d_temp=16",
-            "model.spatial_blocks=1", "model.temporal_blocks=1", "model.heads=2",
-            "model.drop_path=0.0"]
-    args = ["train", "--config", "h36m_81", "--corpus", str(corpus), "--out", str(out),
-            "--epochs", "2", "--batch-size", "16", "--device", "cpu", "--val-split", "val",
-            "--no-progress"]
-    for s in sets:
-        args += ["--set", s]
-    return args + list(extra)
 
 
 def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parquet_corpus,
@@ -450,12 +439,12 @@ def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parq
 
     monkeypatch.setattr(train_module, "uplift_loss", loss_then_ctrl_c)
     out = tmp_path / "run"
-    assert main(_cli_train_args(parquet_corpus[0], out)) == 130
+    assert main(tiny_train_args(parquet_corpus[0], out)) == 130
     err = capsys.readouterr().err
     assert "interrupted after step 3" in err and "--resume" in err and "Traceback" not in err
     assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == 3
     monkeypatch.setattr(train_module, "uplift_loss", real_loss)
-    assert main(_cli_train_args(parquet_corpus[0], out, "--resume")) == 0
+    assert main(tiny_train_args(parquet_corpus[0], out, "--resume")) == 0
     captured = capsys.readouterr()
     rows = [json.loads(line) for line in captured.out.splitlines() if line.startswith("{")]
     assert [r["epoch"] for r in rows] == [1, 2] and rows[-1]["steps"] == 8
@@ -465,15 +454,15 @@ def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parq
 def test_cli_errors_exit_2_with_a_message(tmp_path, parquet_corpus, capsys):
     from uplift.cli import main
 
-    assert main(_cli_train_args(tmp_path / "nothing", tmp_path / "o")) == 2
+    assert main(tiny_train_args(tmp_path / "nothing", tmp_path / "o")) == 2
     assert "no manifest.json" in capsys.readouterr().err
     if not torch.cuda.is_available():
-        args = _cli_train_args(parquet_corpus[0], tmp_path / "o2")
+        args = tiny_train_args(parquet_corpus[0], tmp_path / "o2")
         args[args.index("--device") + 1] = "cuda"
         assert main(args) == 2
         err = capsys.readouterr().err
         assert "CUDA is not available" in err and "Traceback" not in err
-    assert main(_cli_train_args(parquet_corpus[0], tmp_path / "o3", "--set", "epoch=2")) == 2
+    assert main(tiny_train_args(parquet_corpus[0], tmp_path / "o3", "--set", "epoch=2")) == 2
     assert "unknown key(s) epoch" in capsys.readouterr().err
 
 
@@ -564,7 +553,7 @@ def test_cli_train_says_what_it_runs_before_step_one_and_shows_progress(
     from uplift.model import UpliftUpsample, num_parameters
 
     monkeypatch.setattr(progress_module, "LINE_INTERVAL_S", 0.0)
-    args = [a for a in _cli_train_args(parquet_corpus[0], tmp_path / "run")
+    args = [a for a in tiny_train_args(parquet_corpus[0], tmp_path / "run")
             if a != "--no-progress"]
     assert main(args) == 0
     captured = capsys.readouterr()

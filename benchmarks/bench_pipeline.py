@@ -281,11 +281,14 @@ def main() -> None:
                     "bones per vertex) for the pipeline and the baseline alike")
     args = ap.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench_pipeline_"))
-    root, models = work / "amass", work / "models"
+    # dense models in a folder of their own, made dense once (a kept folder is reused)
+    root, models = work / "amass", work / ("models_dense" if args.dense else "models")
     t0 = time.perf_counter()
     write_all(models)
-    if args.dense:
+    done = models / "DENSIFIED"
+    if args.dense and not done.exists():
         print(f"dense (real-like) SMPL-H models: {densify_files(models)} files rewritten")
+        done.write_text("densify_files ran on these models\n")
     if not root.exists():
         write_archive(root, args.sequences, args.seconds, seed=0)
     rels = list_archive(root)

@@ -124,6 +124,21 @@ def _train_api(rank: int, corpus, out, cfg, resume: bool, stop_on_rank: int | No
         ranks.close()
 
 
+def _train_warnings(rank: int, corpus, out, cfg) -> list[str]:
+    """The warnings a rank's ``train`` gives (the SYNTHETIC notice aside)."""
+    from uplift.distributed import Ranks
+    from uplift.train import train
+
+    ranks = Ranks.from_env("cpu")
+    try:
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            train(corpus, out, cfg, ranks=ranks)
+        return [str(w.message) for w in said if "SYNTHETIC" not in str(w.message)]
+    finally:
+        ranks.close()
+
+
 # ------------------------------------------------------------------ comparisons
 
 
@@ -282,3 +297,12 @@ def test_a_step_that_does_not_divide_among_the_ranks_is_refused(tmp_path, parque
         setup(parquet_corpus[0], tmp_path / "run", cfg, ranks=Ranks(0, 3, 0))
     with pytest.raises(ConfigError, match="under torchrun each rank takes the GPU"):
         Ranks(1, 2, 1).device("cuda:1")
+
+
+def test_a_missing_validation_split_is_said_once_by_rank_0(tmp_path, parquet_corpus):
+    """Every rank finds the validation split empty; only rank 0 says so."""
+    cfg = tiny_config(epochs=1, steps_per_epoch=2, lr=LR, val_split="nothing")
+    said = [r[0] for r in launch(2, _train_warnings, parquet_corpus[0], tmp_path / "run",
+                                 cfg)]
+    assert [sum("no clips in split 'nothing'" in m for m in s) for s in said] == [1, 0]
+

@@ -128,7 +128,10 @@ def setup(corpus_dir: str | Path, out_dir: str | Path, cfg: TrainConfig, *,
         check_same_corpus(saved, identity, out / "checkpoint.pt")
     batches = step_batches(corpus, cfg, view_device(cfg, device), ranks)
     joints = JointInfo.of_corpus(corpus)
-    val, best_metric = validation(corpus_dir, cfg, joints, tell)
+    with warnings.catch_warnings():
+        if not ranks.main:  # one voice: rank 0's (every rank finds the same split empty)
+            warnings.simplefilter("ignore")
+        val, best_metric = validation(corpus_dir, cfg, joints, tell)
     if val is not None:
         tell(f"validating on split {cfg.val_split!r}: best.pt is selected by {best_metric} "
              f"on it; checkpoint.pt holds the last weights")

@@ -14,8 +14,8 @@ import pytest
 import torch
 
 from tests.helpers import chromium_or_skip, run_chromium, tiny_config
+from tests.test_uplift_eval import Stub
 from uplift.evaluate import EvalSequence, JointInfo, evaluate_sequences
-from uplift.model import ModelConfig
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -152,24 +152,6 @@ def test_without_matplotlib_no_figure_is_said_once(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------ evaluation
-
-
-class Stub(torch.nn.Module):
-    """Centre output a function of which tokens are key-frames and their 2D."""
-
-    def __init__(self, tokens: int, joints: int) -> None:
-        super().__init__()
-        self.cfg = ModelConfig(tokens=tokens, num_joints=joints)
-        self.unused = torch.nn.Parameter(torch.zeros(()))
-
-    def forward(self, pose_2d, mask):
-        b, m, j, _ = pose_2d.shape
-        w = mask.to(pose_2d.dtype) * torch.arange(1, m + 1, dtype=pose_2d.dtype)
-        x = (w[:, :, None] * pose_2d[..., 0]).sum(1) / m
-        y = (mask.to(pose_2d.dtype)[:, :, None] * pose_2d[..., 1]).sum(1) / m
-        z = 0.05 * mask.sum(1, keepdim=True).to(pose_2d.dtype) + \
-            0.3 * torch.arange(j, dtype=pose_2d.dtype) / j
-        return torch.zeros(b, m, j, 3), torch.stack([x, y, z], -1)
 
 
 @pytest.fixture(scope="module")

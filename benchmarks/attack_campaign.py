@@ -52,19 +52,7 @@ from mocap_pipeline.synthetic import write_all, write_demo_archive
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import attack_surfaces  # noqa: E402 - the sibling module, run as a script
 
-CONFIG = """input: {archive}
-body_models: {models}
-output: corpus
-regressor: h36m17
-joint_set: h36m17
-fps: 50.0
-splits: amass
-rig: h36m
-views_per_sequence: 2
-format: {fmt}
-shard_frames: 1500
-seed: 7
-"""
+CONFIG = attack_surfaces.CONFIG   # the demo corpus's pipeline config ({fmt}: the format)
 
 
 def cli(config: Path, out: Path, *extra: str) -> subprocess.Popen:

@@ -72,7 +72,7 @@ from mocap_pipeline.shards import read_shard, validate_corpus, write_shard
 from mocap_pipeline.synthetic import write_all, write_demo_archive
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the pipeline config of the demo corpus (as attack_campaign.py's)
+#: the pipeline config of the demo corpus (attack_campaign.py's too; {fmt}: parquet, hdf5)
 CONFIG = """input: {archive}
 body_models: {models}
 output: corpus
@@ -82,7 +82,7 @@ fps: 50.0
 splits: amass
 rig: h36m
 views_per_sequence: 2
-format: parquet
+format: {fmt}
 shard_frames: 1500
 seed: 7
 """
@@ -256,7 +256,7 @@ def prepare(work: Path, archive: Path | None = None, models: Path | None = None,
         write_all(models)
     archive = archive or write_demo_archive(work / "amass")
     config = work / "surfaces.yaml"
-    config.write_text(CONFIG.format(archive=archive, models=models))
+    config.write_text(CONFIG.format(archive=archive, models=models, fmt="parquet"))
     if corpus is None:
         corpus = work / "surfaces-corpus"
         res = command(pipeline("run", config, "--output", corpus, "--no-progress"))
@@ -684,7 +684,7 @@ def archive_entries(ws: Workspace, trials: int, rng: random.Random) -> str:
         cases[rel] = (kind, says, same)
         bombs += mib
     config = ws.work / "hostile.yaml"
-    config.write_text(CONFIG.format(archive=root, models=ws.models).replace(
+    config.write_text(CONFIG.format(archive=root, models=ws.models, fmt="parquet").replace(
         "shard_frames: 1500", "shard_frames: 150") +
         "max_frames: 100000\nmax_array_mb: 8\nmax_skipped_fraction: 1.0\n")
     out = ws.work / "hostile-corpus"

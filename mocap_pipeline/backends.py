@@ -10,6 +10,7 @@ cluster left without any worker for ``no_worker_timeout_s``.
 
 from __future__ import annotations
 
+import asyncio
 import math
 import re
 import time
@@ -163,7 +164,7 @@ class DaskCluster:
         while pending:
             try:
                 done = wait(list(pending), timeout=poll_s, return_when="FIRST_COMPLETED").done
-            except TimeoutError:
+            except (TimeoutError, asyncio.TimeoutError):  # distinct before Python 3.11
                 done = set()
             for fut in done:
                 pending.discard(fut)

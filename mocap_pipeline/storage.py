@@ -20,7 +20,7 @@ import hashlib
 import json
 import os
 import re
-import stat
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -144,15 +144,17 @@ LOCK_FILE = ".mocap-pipeline.lock"
 
 
 #: (device, inode) of an output folder, as ``exclusive`` found it
-FolderIdentity = tuple[int, int]
+#: a run's token, written in its lock file: the folder is the run's while the file in it
+#: holds the token (any host that sees the folder can read it; inode numbers differ
+#: between hosts on a network file system)
+FolderIdentity = str
 
 
 @contextlib.contextmanager
 def exclusive(out: Path) -> Iterator[FolderIdentity]:
     """Hold an exclusive lock on the output folder for a whole run: a second run on the
     same folder would delete the first's temporary files and mix two corpora. Yields the
-    folder's identity for ``check_folder``; the folder stays open meanwhile, so no folder
-    made in its place can be given its inode number."""
+    run's token (written in the lock file after the pid) for ``check_folder``."""
     import fcntl
 
     with _open_lock(out) as lock:
@@ -160,19 +162,17 @@ def exclusive(out: Path) -> Iterator[FolderIdentity]:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             lock.seek(0)
-            holder = lock.read().strip() or "?"
+            holder = (lock.read().split() or ["?"])[0]
             raise ConfigError(f"{out}: another run (pid {holder}) is writing here; wait for "
                               "it to finish or choose another --output") from None
+        token = secrets.token_hex(16)
         lock.seek(0)
         lock.truncate()
-        lock.write(f"{os.getpid()}\n")
+        lock.write(f"{os.getpid()} {token}\n")
         lock.flush()
-        folder = os.open(out, os.O_RDONLY)
         try:
-            info = os.fstat(folder)
-            yield info.st_dev, info.st_ino
+            yield token
         finally:
-            os.close(folder)
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
@@ -200,12 +200,11 @@ def check_folder(out: Path, identity: FolderIdentity) -> None:
     Parameters
     ----------
     out : Path, the output folder
-    identity : FolderIdentity, what ``exclusive(out)`` yielded
+    identity : FolderIdentity, the token ``exclusive(out)`` yielded
     """
     try:
-        info = os.stat(out)
-        same = stat.S_ISDIR(info.st_mode) and (info.st_dev, info.st_ino) == identity
-    except OSError:
+        same = (out / LOCK_FILE).read_text().split()[1:] == [identity]
+    except (OSError, UnicodeDecodeError):
         same = False
     if not same:
         raise RunFailure(f"{out}: the output folder was removed or replaced during the run "

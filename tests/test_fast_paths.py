@@ -186,8 +186,7 @@ def _camera_normals(camera, margin_px=12.0) -> tuple[np.ndarray, np.ndarray]:
                                                                      "3dhp"])
 def test_inradius_decisions_are_the_polygons(camera):
     """Decided answers equal the polygon's, over b moved so the polygon runs from clearly
-    empty through a sliver to wide; the undecided ones are only those within
-    micrometres of the edge."""
+    empty through a sliver to wide; few are left undecided."""
     normals, b = _camera_normals(camera)
     rng = np.random.default_rng(0)
     shifts = np.concatenate([rng.uniform(-3.0, 3.0, size=(400, 7)),
@@ -198,13 +197,8 @@ def test_inradius_decisions_are_the_polygons(camera):
     assert set(np.unique(decided)) <= {FITS, DOES_NOT_FIT, UNDECIDED}
     assert np.array_equal(decided[decided != UNDECIDED] == FITS, reference[decided != UNDECIDED])
     assert (decided == FITS).sum() > 50 and (decided == DOES_NOT_FIT).sum() > 50
-    # the undecided are few, and only near the edge: move them out by a millimetre
-    # and the bounds decide
+    # few are left undecided (where they are: test_inradius_decisions_at_the_edge)
     assert (decided == UNDECIDED).mean() < 0.05
-    scale = np.linalg.norm(normals, axis=1)
-    assert np.all(inradius_bounds(normals).decisions(many[decided == UNDECIDED]
-                                                     + 1e-3 * scale) == FITS) or \
-        not (decided == UNDECIDED).any()
 
 
 @pytest.mark.parametrize("camera", [H36M["S5/58860488"], MPI_TEST["TS1-4/camera8"]],

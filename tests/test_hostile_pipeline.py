@@ -581,6 +581,7 @@ def _closed_cluster():
             if not client.nthreads():
                 break
             client.nthreads()  # a round trip to the scheduler, not a sleep
+        assert not client.nthreads(), "the worker is still connected"
     return cluster
 
 

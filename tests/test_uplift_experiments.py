@@ -381,7 +381,6 @@ def test_the_commands_on_an_mpi_inf_3dhp_corpus(tmp_path, capsys, monkeypatch):
     from mocap_pipeline.cli import main as pipeline
     from tests.test_mpi_inf_3dhp import write_sequence
     from uplift.cli import main
-    from uplift.eval_page import write_evaluation_page
     from uplift.experiment_figures import write_experiment_figures
     from uplift.model import ModelConfig, UpliftUpsample
     from uplift.recipe import TrainConfig, config_to_mapping
@@ -419,7 +418,7 @@ def test_the_commands_on_an_mpi_inf_3dhp_corpus(tmp_path, capsys, monkeypatch):
                                                                           "Sports"}
     assert [r["label"] for r in report["adaptive"]["settings"]] == \
         ["adaptive 4->2, 0.5 m/s, hold 4", "adaptive 4->2, 5 m/s, hold 4"]
-    assert len(pages) == 1 and callable(write_evaluation_page)
+    assert len(pages) == 1
     report["adaptive"]["timelines"] = report["adaptive"]["timelines"][:1]
     drawn = write_experiment_figures(report, tmp_path / "rep")
     assert [p.name for p, _ in drawn] == ["rep_adaptive.png", "rep_timelines.png",

@@ -250,7 +250,8 @@ def test_refine_trains_with_the_model_frozen_and_evaluate_scores_with_and_withou
     assert reports["plain"]["refinement"].startswith("not applied (--no-refine)")
     seqs, joints = corpus_sequences(corpus, "test")
     alone = evaluate_sequences(load_checkpoint(base_run / "checkpoint.pt"), seqs,
-                               model_spec(ref), [2, 4], joints)
+                               model_spec(ref), [2, 4], joints, batch_size=256)
+    # the command's batches (--batch-size 256): the same float32 sums, the same bits
     assert alone["results"] == reports["plain"]["results"]
     for r, p in zip(reports["refined"]["results"], reports["plain"]["results"], strict=True):
         assert r["all_frames"]["mpjpe_mm"] < 0.9 * p["all_frames"]["mpjpe_mm"]

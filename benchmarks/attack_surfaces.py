@@ -31,7 +31,7 @@ tests/test_hostile_pipeline.py, tests/test_plausibility.py):
 It prints one line per surface, e.g. ``checkpoints: 12 of 12 byte flips refused in one
 line, exit 2 ...``; failures are listed under their line.
 
-    python benchmarks/attack_surfaces.py              # ~2-3 minutes on a 2-core VM
+    python benchmarks/attack_surfaces.py              # ~3.5 minutes on a 2-core VM
     python benchmarks/attack_surfaces.py --checkpoint-flips 40 --recipes 30 ...
 
 ``benchmarks/attack_campaign.py`` runs these trials after its own (same counts).
@@ -102,7 +102,6 @@ class Result:
     code: int | None  # None: killed past the timeout
     out: str
     err: str
-    seconds: float
     rss_mib: float    # the child's peak resident memory (its largest process)
 
 
@@ -135,10 +134,9 @@ def command(args: list[str], timeout: float = TIMEOUT, during: Callable | None =
         proc.returncode = code if code is not None else -9
         with contextlib.suppress(ProcessLookupError):  # workers left behind
             os.killpg(proc.pid, signal.SIGKILL)
-        seconds = time.perf_counter() - start
         out.seek(0)
         err.seek(0)
-        return Result(code, out.read(), err.read(), seconds, rss / 1024)
+        return Result(code, out.read(), err.read(), rss / 1024)
 
 
 def uplift(*args: object) -> list[str]:
@@ -207,7 +205,6 @@ class Tally:
 @dataclasses.dataclass
 class Workspace:
     work: Path
-    archive: Path
     models: Path
     corpus: Path      # the demo corpus (parquet)
     config: Path      # its pipeline config
@@ -273,7 +270,7 @@ def prepare(work: Path, archive: Path | None = None, models: Path | None = None,
                          keypoints, "--output", out, "--device", "cpu"))
     if res.code != 0:
         raise SystemExit(f"the reference prediction failed: {res.err}")
-    return Workspace(work, archive, models, corpus, config, run, keypoints,
+    return Workspace(work, models, corpus, config, run, keypoints,
                      positions_3d(out), res.rss_mib)
 
 
@@ -568,8 +565,8 @@ def predict_inputs(ws: Workspace, trials: int, rng: random.Random) -> str:
 
 
 def motion_arrays(frames: int = 100) -> dict[str, np.ndarray]:
-    """tests/test_hostile_pipeline.py's SMPL-H motion at 50 Hz (its random poses drawn with
-    that seed: other draws of these jittery poses can break the neck's bone_spread)."""
+    """A SMPL-H motion at 50 Hz of random poses, each frame drawn anew (jittery, yet a body
+    whose long limbs keep their lengths: validate accepts its corpus)."""
     g = np.random.default_rng(frames)
     return {"poses": g.normal(0, 0.2, (frames, 156)),
             "trans": np.zeros((frames, 3)) + [0, 0, 0.9], "betas": np.zeros(16),

@@ -34,7 +34,7 @@ corpus_statistics(folder, sample, fresh_windows=0)
 seconds = time.perf_counter() - start
 peak = tracemalloc.get_traced_memory()[1]
 print(json.dumps({"frames": sample.num_frames, "traced_peak_mb": peak / 1e6,
-                  "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3,
+                  "maxrss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "seconds": seconds}))
 """
 
@@ -72,7 +72,7 @@ def main() -> None:
             row = measure(tile(args.corpus, k, Path(tmp) / f"x{k}"), args.sample_frames)
             rows.append(row)
             print(f"x{k:<3} {row['frames']:>9,} frames  traced peak "
-                  f"{row['traced_peak_mb']:7.1f} MB  max RSS {row['maxrss_mb']:7.1f} MB  "
+                  f"{row['traced_peak_mb']:7.1f} MB  max RSS {row['maxrss_mib']:7.1f} MiB  "
                   f"{row['seconds']:6.1f} s")
     first, last = rows[0], rows[-1]
     added = last["frames"] - first["frames"]

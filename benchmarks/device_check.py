@@ -1,4 +1,4 @@
-"""Device check: the CUDA paths of ``uplift`` against the CPU, in under 5 minutes on one GPU.
+"""Device check: the CUDA paths of ``uplift`` against the CPU (meant for a few minutes on one GPU).
 
 Run it wherever a GPU is present (``--device cpu --quick`` runs the same steps small, on
 the CPU, as a check of the script itself):
@@ -156,7 +156,8 @@ def step_time(device: torch.device, quick: bool, rows: int, amp: torch.dtype | N
     return best
 
 
-def throughput(device: torch.device, quick: bool) -> float:
+def throughput(device: torch.device, quick: bool) -> tuple[float, float]:
+    """(seconds per step at batch 512, at one rank's share of 8) of the paper's model."""
     rows = 32 if quick else 512
     repeats = 2 if quick else 10
     fp32 = step_time(device, quick, rows, None, repeats)

@@ -209,16 +209,16 @@ def adaptive_predictions(model: UpliftUpsample, seqs: Sequence[EvalSequence], sp
     flip_average, model_fps, batch_size, device : as ``uplift.evaluate.evaluate_sequences``
     velocities : per clip (T_model,) m/s of its long-stride estimates when already known
         (``long_stride_velocities`` of the evaluation's fixed-stride pass), else the
-        long-stride estimates are predicted here (without `post`: the switch reads the
-        model's estimates)
-    post : a hook on the centre predictions of the adaptive pass (``predict_jobs``; the
-        refinement)
+        long-stride estimates are predicted here
+    post : a hook on the centre predictions (``predict_jobs``; the refinement), of the
+        long-stride pass the switch reads as of the adaptive pass (as ``evaluate``'s
+        fixed-stride passes, whose velocities it is given)
     """
     model_seqs, _, times = sequence_jobs(seqs, spec, setting.long_stride, model_fps)
     if velocities is None:
         long_rate = full_rate_predictions(model, seqs, spec, setting.long_stride,
                                           joints.flip_perm, flip_average, model_fps,
-                                          batch_size, device)
+                                          batch_size, device, post=post)
         velocities = long_stride_velocities(long_rate, times, model_seqs, joints.root)
     schedules = plan_schedules(model_seqs, velocities, setting)
     preds = full_rate_predictions(model, seqs, spec, setting.long_stride, joints.flip_perm,

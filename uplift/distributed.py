@@ -127,10 +127,6 @@ class Ranks:
             out[r::self.world] = p
         return out
 
-    def barrier(self) -> None:
-        if self.parallel:
-            dist.barrier()
-
     def close(self) -> None:
         """Leave the process group (torchrun's processes end after it)."""
         if self.parallel and dist.is_initialized():

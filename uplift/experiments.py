@@ -148,9 +148,12 @@ def evaluate_with_experiments(model: UpliftUpsample, seqs: Sequence[EvalSequence
         model_fps = 25.0
     run = _Run(spec, joints, protocol, flip_average, model_fps, batch_size, device, post)
     collector = _Collector(seqs, run, {a.long_stride for a in experiments.adaptive})
+    # the per-frame errors only where a table reads them (a plain evaluate: never)
+    keep = bool(experiments.adaptive) or experiments.speed_bin_width_m_s is not None \
+        or protocol == "3dhp"
     report = evaluate_sequences(model, seqs, spec, in_strides, joints, protocol, flip_average,
                                 model_fps, batch_size, device, annot3, post,
-                                on_predictions=collector)
+                                on_predictions=collector if keep else None)
     series = {f"s_in {s}": e for s, e in collector.mpjpe.items()}
     if experiments.interpolate:
         report["interpolate"], more = interpolation_entry(model, seqs, in_strides, run)

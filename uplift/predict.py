@@ -327,7 +327,8 @@ def predict_file(model: UpliftUpsample, source: str | Path, output: str | Path,
     grouped = keypoints.sequences
     flat = [s for acts in grouped.values() for views in acts.values() for s in views]
     if not flat:
-        raise BadInput(f"{source}: no sequences to predict (split {split!r} holds no clips)")
+        why = f"split {split!r} holds no clips" if source.is_dir() else "the file holds none"
+        raise BadInput(f"{source}: no sequences to predict ({why})")
     shown = None if preview is None else chosen_sequence(flat, preview, preview_sequence,
                                                          str(source))
     extra: dict[str, Any] = {}

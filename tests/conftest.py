@@ -36,6 +36,16 @@ seed: 7
 """
 
 
+@pytest.fixture
+def no_synthetic_notice():
+    """The corpora's SYNTHETIC notice (a warning every reader gives) silenced for a test."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
+        yield
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """Torch on one thread for a test module (restored afterwards)."""

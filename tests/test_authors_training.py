@@ -8,7 +8,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,20 +19,13 @@ from mocap_pipeline.loader import Corpus, PoseWindows, WindowSpec
 from uplift.model import ModelConfig, UpliftUpsample
 from uplift.recipe import RECIPES, TrainConfig, load_recipe
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = pytest.mark.usefixtures("one_torch_thread", "no_synthetic_notice")
 
 DATA = Path(__file__).parent / "data"
 TINY = ["frames=9", "out_stride=2", "steps_per_epoch=3", "batch_size=16",
         "centre_stride=3", "val_centre_stride=4", "device=cpu", "model.d_joint=8",
         "model.d_temp=16", "model.spatial_blocks=1", "model.temporal_blocks=1",
         "model.heads=2", "model.drop_path=0.0"]
-
-
-@pytest.fixture(autouse=True)
-def no_synthetic_notice():
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
-        yield
 
 
 def npz(name: str) -> dict[str, np.ndarray]:

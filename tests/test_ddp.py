@@ -42,16 +42,9 @@ from uplift.distributed import Ranks
 from uplift.model import ModelConfig
 from uplift.recipe import config_to_mapping
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = pytest.mark.usefixtures("one_torch_thread", "no_synthetic_notice")
 
 LR = 1e-3
-
-
-@pytest.fixture(autouse=True)
-def no_synthetic_notice():
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
-        yield
 
 
 # ------------------------------------------------------------------ forked ranks

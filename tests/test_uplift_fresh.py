@@ -4,8 +4,6 @@ separate samples), the view counts in the epoch rows, and an exact resume."""
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 import torch
@@ -20,14 +18,7 @@ from uplift.data import StreamBatches, WindowStream, mirror
 from uplift.recipe import load_recipe
 from uplift.training import view_device
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-@pytest.fixture(autouse=True)
-def no_synthetic_notice():
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
-        yield
+pytestmark = pytest.mark.usefixtures("one_torch_thread", "no_synthetic_notice")
 
 
 @pytest.fixture(scope="module")

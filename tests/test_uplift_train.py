@@ -29,17 +29,10 @@ from uplift.recipe import (
 )
 
 # two threads on a shared 2-core machine are several times slower than one
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = pytest.mark.usefixtures("one_torch_thread", "no_synthetic_notice")
 
 
 
-
-
-@pytest.fixture(autouse=True)
-def no_synthetic_notice():
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*SYNTHETIC body models")
-        yield
 
 
 

@@ -85,7 +85,7 @@ class MpiInf3dhpTestSequences:
         clips, frames = clips_of_test_sequence(root, relpath.split("/")[0], annot3=self.annot3)
         path = Path(root) / relpath
         return clips, _record(relpath, path.stat().st_size, sha256 or sha256_file(path),
-                              frames, clips)
+                              frames, clips, why_none="its valid_frame marks no frame valid")
 
 
 class MpiInf3dhpTrainingSequences:
@@ -236,8 +236,6 @@ def _write_corpus(converter: DatasetConverter, root: Path, out: str | Path, fmt:
     make_output_folder(out)
     with exclusive(out):
         converted = [converter.convert(root, rel) for rel in converter.inputs()]
-        # an input with neither clips nor a skip reason has no record (as ever: a test
-        # sequence without a valid frame)
         used = [(clips, rec) for clips, rec in converted if clips]
         skipped = [rec.to_dict() for _, rec in converted if rec.status != "ok"]
         clean_temporaries(out)
@@ -274,12 +272,19 @@ def _pack(inputs: list[tuple[list[Clip], InputRecord]], per_shard: int
 
 
 def _record(relpath: str, size: int, sha256: str, source_frames: int, clips: list[Clip],
-            source_fps: float | None = None) -> InputRecord:
+            source_fps: float | None = None, *, why_none: str = "") -> InputRecord:
     """An input's record: its size, hash and source frames, its clips and their frames;
-    the source rate defaults to its clips' (the split is theirs too)."""
+    the source rate defaults to its clips' (the split is theirs too). An input without a
+    clip is a skipped one, its reason `why_none` (what the input lacks), so that every
+    input of the dataset is accounted for in the manifest."""
     first = clips[0] if clips else None
     rate = source_fps if source_fps is not None else first.fps if first else None
-    return InputRecord(relpath, int(size), sha256, source_frames=int(source_frames),
-                       source_fps=None if rate is None else float(rate),
-                       split=first.split if first else None, clips=len(clips),
-                       frames=sum(c.num_frames for c in clips))
+    record = InputRecord(relpath, int(size), sha256, source_frames=int(source_frames),
+                         source_fps=None if rate is None else float(rate),
+                         split=first.split if first else None, clips=len(clips),
+                         frames=sum(c.num_frames for c in clips))
+    if not clips:
+        record.status = "skipped"
+        record.reason = f"no clip of its {int(source_frames)} frames: " + (
+            why_none or "nothing in it can be stored")
+    return record

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -56,6 +58,25 @@ def test_corpus_from_the_test_set(tmp_path):
     assert validate_corpus(out) == []
     ds = PoseWindows(Corpus(out, "test"), WindowSpec(9, 1, (1,)), train=False)
     assert len(ds) == 37 and ds[0]["pose_3d"].shape == (9, 17, 3)
+
+
+def test_a_sequence_without_a_valid_frame_is_a_skipped_input(tmp_path, capsys):
+    """Every input is accounted for: TS3 (no valid frame) gets a skipped record naming it
+    and why; the corpus of the others is valid, and reading it skips nothing else."""
+    write_sequence(tmp_path / "ts" / "TS2" / "annot_data.mat")
+    write_sequence(tmp_path / "ts" / "TS3" / "annot_data.mat", invalid=(0, 40), seed=2)
+    out = tmp_path / "corpus"
+    assert main(["3dhp-test", "--root", str(tmp_path / "ts"), "--output", str(out)]) == 0
+    assert validate_corpus(out) == []
+    records = {r["relpath"]: r for r in json.loads((out / "manifest.json").read_text())
+               ["inputs"]}
+    assert sorted(records) == ["TS2/annot_data.mat", "TS3/annot_data.mat"]
+    assert records["TS2/annot_data.mat"]["status"] == "ok"
+    skipped = records["TS3/annot_data.mat"]
+    assert (skipped["status"], skipped["clips"], skipped["source_frames"]) == ("skipped", 0, 40)
+    assert skipped["reason"] == "no clip of its 40 frames: its valid_frame marks no frame valid"
+    assert "skipped TS3/annot_data.mat: no clip of its 40 frames" in capsys.readouterr().err
+    assert len(PoseWindows(Corpus(out, "test"), WindowSpec(9, 1, (1,)), train=False)) == 37
 
 
 def test_missing_files_and_keys_are_named(tmp_path):

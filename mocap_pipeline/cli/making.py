@@ -181,9 +181,6 @@ def cmd_3dhp_train(args: argparse.Namespace) -> int:
 
     m = write_3dhp_train_corpus(args.root, args.output, args.format,
                                 parse_cameras(args.cameras), args.annot3, args.fps)
-    for i in m["inputs"]:
-        if i["status"] != "ok":
-            print(f"skipped {i['relpath']}: {i['reason']}", file=sys.stderr)
     code = _report_target(m, args.output)
     if not m["totals"]["clips"]:
         print(f"error: {args.root}: no sequence gave a clip (reasons above)", file=sys.stderr)
@@ -195,6 +192,9 @@ def _report_target(m: dict, output: str | Path) -> int:
     from ..convert import load_pipeline_rig
     from ..shards import validate_corpus
 
+    for i in m["inputs"]:
+        if i["status"] != "ok":
+            print(f"skipped {i['relpath']}: {i['reason']}", file=sys.stderr)
     t = m["totals"]
     splits = ", ".join(f"{k} {v['clips']} clips" for k, v in t["per_split"].items())
     print(f"{output}: {len(m['shards'])} shards, {t['clips']} clips, {t['frames']} frames "

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from mocap_pipeline.errors import ConfigError
 from mocap_pipeline.loader import WindowSpec
 from tests.test_uplift_eval import MPI_NAMES, Stub, hand_errors, make_seq
 from uplift.adaptive import AdaptiveSetting, long_stride_velocities, switch_modes
@@ -134,6 +135,44 @@ def test_switch_decisions_equal_a_hand_written_state_machine_and_are_causal():
             assert (switch_modes(later, threshold, hold)[:t + 1] == got[:t + 1]).all()
 
 
+def runs_by_hand(modes, long_, short):
+    """[start, stop, stride] of each run of one mode, frame by frame."""
+    runs = []
+    for f, m in enumerate(modes):
+        stride = short if m else long_
+        if runs and runs[-1][2] == stride:
+            runs[-1][1] = f + 1
+        else:
+            runs.append([f, f + 1, stride])
+    return runs
+
+
+def test_schedule_summary_equals_hand_counts():
+    """Per clip: frames, 2D poses read (global index on a stride), switches to the short
+    stride and the stride timeline, counted frame by frame; hold 1 is allowed, 0 not."""
+    from uplift.adaptive import ReadSchedule, schedule_summary
+
+    rng = np.random.default_rng(4)
+    clips = [rng.random(37) < 0.4, np.zeros(12, bool), np.ones(9, bool),
+             np.r_[np.ones(3, bool), np.zeros(5, bool), np.ones(1, bool)]]
+    starts = [3, 0, 7, 1]
+    got = schedule_summary([f"c{i}" for i in range(len(clips))],
+                           [ReadSchedule(m, f0, 6, 2) for m, f0 in zip(clips, starts,
+                                                                      strict=True)])
+    for row, modes, f0 in zip(got, clips, starts, strict=True):
+        read = sum((f + f0) % 6 == 0 or (m and (f + f0) % 2 == 0)
+                   for f, m in enumerate(modes))
+        switches = sum(1 for f, m in enumerate(modes) if m and (f == 0 or not modes[f - 1]))
+        assert (row["frames"], row["frames_read"], row["switches_to_short"]) == \
+            (len(modes), read, switches), row["name"]
+        assert row["runs"] == runs_by_hand(modes, 6, 2), row["name"]
+    assert got[0]["switches_to_short"] >= 3
+    assert [r["switches_to_short"] for r in got[1:]] == [0, 1, 2]
+    AdaptiveSetting(0.5, 1, 20, 5).check()
+    with pytest.raises(ConfigError, match="--adaptive-hold must be >= 1 frame, got 0"):
+        AdaptiveSetting(0.5, 0, 20, 5).check()
+
+
 def test_adaptive_evaluation_equals_a_hand_written_loop():
     """Long-stride estimates -> their velocity -> the switch -> the key-frames read ->
     the same protocol with those key-frames, built frame by frame; the share of 2D poses
@@ -175,9 +214,11 @@ def test_adaptive_evaluation_equals_a_hand_written_loop():
     assert counts == {s: sum(sum((f + q.frame_start) % s == 0 for f in range(len(q)))
                              for q in seqs) for s in (4, 8)}
     assert counts[8] < read < counts[4]
-    timeline = report["adaptive"]["timelines"][0]
-    assert sum(b - a for a, b, s in timeline["runs"] if s == short) > 0
-    assert len(report["adaptive"]["timelines"]) == 3
+    timelines = report["adaptive"]["timelines"]
+    assert [t["name"] for t in timelines] == [s.name for s in seqs]
+    for timeline, v in zip(timelines, velocities, strict=True):
+        assert timeline["runs"] == runs_by_hand(modes_by_hand(v, threshold, 3), long_, short)
+    assert sum(b - a for a, b, s in timelines[0]["runs"] if s == short) > 0
 
 
 def test_the_refinement_hook_applies_to_the_adaptive_rows_too():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 import shutil
 import tracemalloc
@@ -260,6 +261,29 @@ def test_bounds_file_loosens_a_bound_and_schema_only_skips_them(parquet_corpus, 
     assert code == 1 and any("range" in line and "(stature_m, limb_slack)" in line
                              for line in lines)
     assert validate(folder, capsys, "--schema-only") == (0, [])
+
+
+def test_world_radius_is_the_floor_distance_of_the_root(world_corpus, tmp_path, capsys):
+    """world_radius_m bounds the root's distance from the origin on the floor (x, y), not
+    in space: a bound between the farthest floor distance and the farthest 3D distance
+    (the root stands ~1 m high) passes, one just under the floor distance does not."""
+    folder = shutil.copytree(world_corpus, tmp_path / "corpus")
+    stored, meta = read_shard(folder / "shard-00000.parquet")
+    root = meta["joint_names"].index("pelvis")
+    floor = max(math.hypot(float(x), float(y)) for c in stored
+                for x, y, _ in c.joints_3d_world[:, root])
+    space = max(math.dist((0, 0, 0), p) for c in stored for p in c.joints_3d_world[:, root])
+    assert space > floor + 0.05                # room for a bound between the two
+    between = tmp_path / "between.yaml"
+    between.write_text(f"world_radius_m: {(floor + space) / 2}\n")
+    assert validate(folder, capsys, "--bounds", str(between)) == (0, [])
+    under = tmp_path / "under.yaml"
+    under.write_text(f"world_radius_m: {floor - 0.01}\n")
+    code, lines = validate(folder, capsys, "--bounds", str(under))
+    found = [re.search(r"root ([\d.]+) m from the world origin on the floor", line)
+             for line in lines]
+    assert code == 1 and any(found), lines
+    assert max(float(m[1]) for m in found if m) == pytest.approx(floor, rel=1e-3)
 
 
 # key: value in the bounds file -> the one line's tail after "<file>: "

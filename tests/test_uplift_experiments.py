@@ -309,6 +309,20 @@ def test_interpolation_baseline_and_speed_bins_equal_hand_written_loops():
                                                                 nan_ok=True), (label, b)
 
 
+def test_speed_table_rows_hold_the_entry_numbers():
+    """One markdown row per interval: its edges, frames, CDF and each series' MPJPE to
+    0.1 mm, a dash for an empty interval (no frame: no MPJPE)."""
+    from uplift.speed import speed_bins, speed_lines
+
+    velocity = np.array([math.nan, 0.05, 0.07, 0.31, 0.36, math.nan])
+    errors = {"s_in 5": np.array([9.0, 10.0, 20.0, 31.0, 41.0, 9.0])}
+    lines = speed_lines(speed_bins(velocity, errors, 0.1))
+    rows = [line for line in lines if line.startswith("| 0.")]
+    assert rows == ["| 0.00-0.10 | 2 | 50.0 | 15.0 |", "| 0.10-0.20 | 0 | 50.0 | – |",
+                    "| 0.20-0.30 | 0 | 50.0 | – |", "| 0.30-0.40 | 2 | 100.0 | 36.0 |"]
+    assert any("2 first frames of clips have no velocity" in line for line in lines)
+
+
 def test_velocity_of_a_known_motion():
     """One joint of four moving 0.01 m per frame away from a still root at 50 Hz:
     v = 0.01 * 50 / 4 m/s; moving the whole body (the root too) changes nothing."""

@@ -6,6 +6,7 @@ visibility test, and the tally of drawn views counts what it is given."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from mocap_pipeline.cameras import Region, Rig, load_rig
 from mocap_pipeline.cameras.depth import rig_depth_range
 from mocap_pipeline.loader.view_batch import Draws, RigTensors, authors_batch
 from mocap_pipeline.loader.view_rules import ViewRule, authors_window
+from mocap_pipeline.loader.view_tensors import LENS_POLY
 from mocap_pipeline.loader.views import DEPTH_EDGES_M, FreshViews, ViewTally
 from mocap_pipeline.placement import Placement, apply_placement
 from mocap_pipeline.projection import project_view
@@ -161,6 +163,52 @@ def test_in_view_batch_equals_the_per_window_reference(floor):
     assert single.placed.tolist() == fast.placed.tolist()
     np.testing.assert_allclose(single.joints_3d_camera().numpy(), want_3d, atol=1e-5)
     np.testing.assert_allclose(single.pose_2d().numpy(), want_2d, atol=1e-5, rtol=2e-5)
+
+
+#: a lens whose radial derivative 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 (s = r^2) is
+#: -(s - 0.15)(s - 0.30)(s - 1) / 0.045: it folds back between r^2 = 0.15 and 0.30, the
+#: outer ring of the Human3.6M images (corner r^2 about 0.38), and grows again beyond
+FOLDING_K = np.array([-0.495, 1.45, -1.0]) / 0.045 / [3, 5, 7]
+
+
+def lens_rig(kind: str) -> Rig:
+    """The Human3.6M rig with other lenses: every camera's lens as the OpenCV model
+    (``opencv``), every other one (``mixed``), or the folding lens (``folding``)."""
+    cams = list(H36M.cameras)
+    if kind == "opencv":
+        cams = [dataclasses.replace(c, distortion_model="opencv") for c in cams]
+    elif kind == "mixed":
+        cams = [dataclasses.replace(c, distortion_model="opencv") if i % 2 else c
+                for i, c in enumerate(cams)]
+    else:
+        cams = [dataclasses.replace(c, k=FOLDING_K.copy()) for c in cams]
+    return Rig(f"h36m-{kind}", cams, H36M.region)
+
+
+@pytest.mark.parametrize("kind", ["opencv", "mixed", "folding"])
+def test_in_view_batch_equals_the_reference_with_other_lenses(kind):
+    """Other lens formulas in the batch (the OpenCV model, a rig mixing both, a lens that
+    folds back inside the image and needs its monotonic test at every point): the same
+    decisions and, to rounding, the same views as the per-window reference."""
+    rig = lens_rig(kind)
+    tensors = RigTensors.of(rig, 10.0, "cpu")
+    if kind == "folding":
+        assert tensors.lens_tests == {LENS_POLY}
+    if kind == "mixed":
+        assert 0 < int(tensors.opencv.sum()) < len(rig.cameras)
+    world = windows(count=32, seed=3)
+    idx = np.arange(7, 7 + len(world))
+    exact = FreshViews(rig, rule("view"), 0, dtype=torch.float64)
+    ref = exact.draw_reference(world, 5, 1, idx)
+    fast = exact.draw(world, 5, 1, idx)
+    placed = np.array([r.placed for r in ref])
+    assert placed.sum() >= 8, placed.sum()
+    assert fast.placed.numpy().tolist() == placed.tolist()
+    assert fast.camera.numpy().tolist() == [r.camera for r in ref]
+    np.testing.assert_allclose(fast.joints_3d_camera().numpy(),
+                               np.stack([r.joints_3d_camera for r in ref]), atol=1e-9)
+    np.testing.assert_allclose(fast.pose_2d().numpy(), np.stack([r.pose_2d for r in ref]),
+                               atol=1e-9)
 
 
 @pytest.mark.parametrize("floor", ["region", "view"])

@@ -106,7 +106,8 @@ def windows(gt: np.ndarray, cam: np.ndarray, masks: list[list[bool]], rng) -> np
 MASKS = [[True, False, True, False, True],     # the centre a key-frame
          [True, False, False, True, False],    # between tokens 0 and 3
          [False, False, False, False, True],   # one side only
-         [False, True, False, False, False]]   # the other side only
+         [False, True, False, False, False],   # the other side only
+         [True, False, False, False, False]]   # the first token only (index 0)
 
 
 @torch.no_grad()
@@ -321,7 +322,12 @@ def test_refinement_keys_and_checkpoints_are_checked(h36m_prepared, base_run, tm
             .state_dict()}
     assert refiner_of(good, "f.pt", 17) is not None
     for change, says in (({"refine_config": {**asdict_cfg(), "fc_size": 9}}, "key refine:"),
-                         ({"refine_config": {**asdict_cfg(), "colour": 1}}, "refine_config"),
+                         ({"refine_config": {**asdict_cfg(), "colour": 1}},
+                          "key refine_config: not a mapping of num_joints, root, fc_size"),
+                         ({"refine_config": {"root": 0, "fc_size": 8}},
+                          "key refine_config: not a mapping of"),
+                         ({"refine_config": ["num_joints", "root"]},
+                          "key refine_config: not a mapping of"),
                          ({"refine_config": {**asdict_cfg(), "num_joints": 16}},
                           "16 joints, the model 17"),
                          # a declared width is refused before anything is allocated

@@ -181,6 +181,32 @@ def test_resample_shapes_and_endpoints(t, fps_in, seed):
     assert (n - 1) / 50.0 <= (t - 1) / fps_in + 1e-9
 
 
+@pytest.mark.parametrize("t, fps_in, fps_out", [(126, 100.0, 24.0), (451, 100.0, 24.0),
+                                                 (241, 120.0, 50.0)])
+def test_a_last_frame_at_the_source_end_is_the_source_last_frame(t, fps_in, fps_out):
+    """(t - 1) / fps_in * fps_out is a whole number here, so the last output frame falls
+    on the source's last frame: it is that frame, exactly (at 100 -> 24 Hz the product
+    j * fps_in / fps_out lands a few 1e-14 past it and must not extrapolate)."""
+    rng = np.random.default_rng(t)
+    m = motion(rng.normal(0, 1, (t, 156)), fps_in, trans=rng.normal(0, 1, (t, 3)))
+    out = resample(m, fps_out)
+    assert out.num_frames == round((t - 1) / fps_in * fps_out) + 1
+    assert np.array_equal(out.trans[-1], m.trans[-1])
+    assert rotation_angle_between(out.poses[-1].reshape(52, 3),
+                                  m.poses[-1].reshape(52, 3)).max() < 1e-7
+
+
+def test_slerp_between_equal_rotations_is_that_rotation():
+    """Two equal frames: every in-between frame is the same rotation, finite (a quaternion
+    dot product with itself rounds to just above 1, where arccos has no value)."""
+    rng = np.random.default_rng(5)
+    rot = rng.normal(0, 1.5, (1, 156))
+    out = resample(motion(np.repeat(rot, 31, axis=0), 100.0), 30.0)   # 100 -> 30 Hz:
+    assert np.isfinite(out.poses).all()                                # frames in between
+    same = np.broadcast_to(rot.reshape(1, 52, 3), (len(out.poses), 52, 3))
+    assert rotation_angle_between(out.poses.reshape(-1, 52, 3), same).max() < 1e-7
+
+
 @pytest.mark.parametrize("t,expect", [(481, 201), (241, 101), (1201, 501)])
 def test_noisy_stored_rate_gives_nominal_length(t, expect):
     noisy = 120.00004577636719  # how AMASS stores 120 Hz

@@ -252,6 +252,49 @@ def test_3dhp_upsampling_pck_and_both_auc_ranges_equal_a_hand_written_loop():
     assert "pelvis" not in r["pck_joints"] and len(r["pck_joints"]) == 14
 
 
+def test_quick_scores_over_loader_batches_equal_hand_computations():
+    """``evaluate`` (the quick scores of ``uplift.train``): per sample, the model's
+    flip-averaged centre output against the centre frame's pose, joint by joint (MPJPE,
+    N-MPJPE with the least-squares scale, P-MPJPE by Horn's closed form, PCK at 150 mm,
+    AUC over 5:5:150 mm), averaged over samples across batches of unequal size."""
+    from tests.test_uplift import horn_align
+    from uplift.evaluate import evaluate
+
+    rng = np.random.default_rng(8)
+    m, j, perm = 5, 4, [0, 2, 1, 3]
+    model = Stub(m, j)
+    batches = []
+    for b in (3, 1, 4):
+        mask = rng.random((b, m)) < 0.6
+        pose_2d = rng.normal(0, 0.3, (b, m, j, 2)) * mask[..., None, None]
+        batches.append({"pose_2d": torch.tensor(pose_2d), "keyframe_mask": torch.tensor(mask),
+                        "pose_3d": torch.tensor(rng.normal(0, 0.12, (b, m, j, 3)))})
+    got = evaluate(model, batches, torch.tensor(perm), root=1)
+    rows = {k: [] for k in ("mpjpe_mm", "n_mpjpe_mm", "p_mpjpe_mm", "pck150", "auc")}
+    for batch in batches:
+        mask = batch["keyframe_mask"]
+        _, plain = model(batch["pose_2d"], mask)
+        flip2d, flip3d = torch.tensor([-1.0, 1.0]), torch.tensor([-1.0, 1.0, 1.0])
+        _, mirrored = model(batch["pose_2d"][:, :, perm] * flip2d, mask)
+        pred = ((plain + mirrored[:, perm] * flip3d) / 2).double().numpy()
+        for p, g in zip(pred, batch["pose_3d"][:, m // 2].numpy(), strict=True):
+            p, g = p - p[1], g - g[1]
+            err = [1000 * math.dist(a, b) for a, b in zip(p, g, strict=True)]
+            scale = float(np.sum(p * g) / np.sum(p * p))
+            rows["mpjpe_mm"].append(np.mean(err))
+            rows["n_mpjpe_mm"].append(np.mean([1000 * math.dist(scale * a, b)
+                                               for a, b in zip(p, g, strict=True)]))
+            rows["p_mpjpe_mm"].append(np.mean([1000 * math.dist(a, b) for a, b in
+                                               zip(horn_align(p, g), g, strict=True)]))
+            rows["pck150"].append(np.mean([e <= 150 for e in err]))
+            rows["auc"].append(np.mean([e <= t for e in err for t in range(5, 151, 5)]))
+    assert set(got) == set(rows)
+    for key, values in rows.items():
+        assert len(values) == 8
+        assert got[key] == pytest.approx(np.mean(values), rel=1e-5, abs=1e-6), key
+    assert 0 < got["pck150"] < 1 and got["p_mpjpe_mm"] < got["mpjpe_mm"]
+
+
 def test_validation_windows_follow_the_authors_training_validation():
     """Centres every 4th frame, the centre always a key-frame, s_in drawn per window from
     the training strides with a fixed seed: the same windows at every validation."""

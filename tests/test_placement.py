@@ -90,6 +90,21 @@ def test_long_walk_is_split_into_fitting_clips(rig):
     assert_on_screen(joints, rig, result)
 
 
+def test_a_clip_that_cannot_be_placed_is_halved_and_its_unplaceable_part_dropped():
+    """Region rule: a 2 s walk whose last 50 frames float 30 m up (out of every view)
+    fits the region, so it is one clip; placing it fails, so it is halved: [0, 100)
+    places, [100, 200) is halved again, [100, 150) places and [150, 200) (no shorter
+    split allowed) is dropped: 50 frames, every frame accounted for."""
+    joints = walk(1.0, 200)
+    joints[150:, :, 2] += 30.0
+    result = place_sequence(joints, H36M, np.random.default_rng(3),
+                            settings_(min_clip_frames=50, max_retries=6))
+    assert result.clips == [(0, 100), (100, 150)]
+    assert result.dropped_frames == 50 and result.skipped_reason is None
+    assert [(p.frame_start, p.frame_stop) for p in result.placements] == result.clips
+    assert_on_screen(joints, H36M, result)
+
+
 def test_walk_that_cannot_fit_is_skipped_with_a_reason():
     joints = walk(20.0, 60)  # 20 m in 60 frames and no split may go below 60
     result = place_sequence(joints, H36M, np.random.default_rng(2),

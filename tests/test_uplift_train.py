@@ -417,6 +417,29 @@ def test_no_validation_split_warns_and_cuda_without_gpu_is_a_clear_error(tmp_pat
 
 
 
+def test_each_epochs_train_loss_is_the_mean_of_its_steps_losses(tmp_path, parquet_corpus,
+                                                                 monkeypatch):
+    """history's ``train_loss_m`` of epoch e: the mean of the losses of its own steps (4
+    each here), recorded as train_step returns them; ``steps`` counts them."""
+    import uplift.train as train_module
+
+    real_step, losses = train_module.train_step, []
+
+    def recorded(*args, **kw):
+        loss = real_step(*args, **kw)
+        losses.append(float(loss))
+        return loss
+
+    monkeypatch.setattr(train_module, "train_step", recorded)
+    history = train_module.train(parquet_corpus[0], tmp_path / "run",
+                                 tiny_config(epochs=3, val_split=None))
+    assert len(losses) == 12 and [r["steps"] for r in history] == [4, 8, 12]
+    for e, row in enumerate(history):
+        assert row["train_loss_m"] == pytest.approx(np.mean(losses[4 * e:4 * e + 4]),
+                                                    rel=1e-6), e
+    assert len({round(r["train_loss_m"], 9) for r in history}) == 3
+
+
 def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parquet_corpus,
                                                                   monkeypatch, capsys):
     import uplift.train as train_module

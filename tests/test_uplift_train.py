@@ -8,6 +8,7 @@ import dataclasses
 import json
 import os
 import signal
+import time
 import warnings
 
 import numpy as np
@@ -431,13 +432,20 @@ def test_each_epochs_train_loss_is_the_mean_of_its_steps_losses(tmp_path, parque
         return loss
 
     monkeypatch.setattr(train_module, "train_step", recorded)
+    began = time.perf_counter()
     history = train_module.train(parquet_corpus[0], tmp_path / "run",
                                  tiny_config(epochs=3, val_split=None))
+    elapsed = time.perf_counter() - began
     assert len(losses) == 12 and [r["steps"] for r in history] == [4, 8, 12]
     for e, row in enumerate(history):
         assert row["train_loss_m"] == pytest.approx(np.mean(losses[4 * e:4 * e + 4]),
                                                     rel=1e-6), e
+        # the epoch's own 4 steps in its own seconds: rounding seconds to 0.01 and the rate
+        # to 0.001 moves the product by 4 * 0.005 / seconds + 0.0005 * seconds at most, under
+        # 0.5 for any epoch longer than 0.05 s
+        assert row["steps_per_s"] * row["seconds"] == pytest.approx(4, abs=0.5), e
     assert len({round(r["train_loss_m"], 9) for r in history}) == 3
+    assert 0 < sum(r["seconds"] for r in history) <= elapsed + 0.02   # 3 rows rounded to 0.01
 
 
 def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parquet_corpus,

@@ -752,17 +752,27 @@ def test_fresh_validation_scores_each_window_once_through_its_fixed_view(world_c
         assert torch.equal(b["keyframe_mask"], grid % s_in == 0)
 
 
-def test_uplift_train_on_a_world_corpus_validates_on_fresh_views(world_corpora, tmp_path):
+@pytest.mark.parametrize("depth_m", [(), (3.0, 4.5)], ids=["rig's range", "3-4.5 m"])
+def test_uplift_train_on_a_world_corpus_validates_on_fresh_views(world_corpora, tmp_path,
+                                                                 depth_m):
+    """The run's validation score is the fresh validation set's, with the recipe's
+    view_root_depth_m (none: the rig's own range)."""
     folder = world_corpora["parquet"]
     cfg = TrainConfig(frames=9, out_stride=2, in_strides=(4,), batch_size=8,
                       steps_per_epoch=3, epochs=1, centre_stride=5, val_centre_stride=8,
-                      device="cpu", views="fresh", model=ModelConfig(**TINY_MODEL))
+                      device="cpu", views="fresh", model=ModelConfig(**TINY_MODEL),
+                      view_root_depth_m=depth_m)
     notes = []
     history = train(folder, tmp_path / "run", cfg, note=notes.append)
     assert history[-1]["steps"] == 3 and history[-1]["view_rows"] == 3 * 8
     assert np.isfinite(history[-1]["mpjpe_mm"])
     assert any("world corpus" in n and "in_view rule" in n for n in notes)
-    val = FreshValidationSet(folder, "val", cfg.spec(), 8, seed=0, view_rule="in_view")
+    val = FreshValidationSet(folder, "val", cfg.spec(), 8, seed=0, view_rule="in_view",
+                             view_root_depth_m=depth_m or None)
+    for ds, _ in val.by_stride:   # the range the views were drawn in
+        lo, hi = depth_m or rig_depth_range(ds.views.rig)
+        depths = ds.batch(np.arange(len(ds)))["view_root_depth_m"].numpy()
+        assert ds.views.rule.root_depth_m == (lo, hi) and depths.min() >= lo - 1e-5
     best = torch.load(tmp_path / "run" / "best.pt", weights_only=True)
     model = UpliftUpsample(ModelConfig(**best["model_config"]))
     model.load_state_dict(best["model"])

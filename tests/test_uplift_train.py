@@ -440,10 +440,11 @@ def test_each_epochs_train_loss_is_the_mean_of_its_steps_losses(tmp_path, parque
     for e, row in enumerate(history):
         assert row["train_loss_m"] == pytest.approx(np.mean(losses[4 * e:4 * e + 4]),
                                                     rel=1e-6), e
-        # the epoch's own 4 steps in its own seconds: rounding seconds to 0.01 and the rate
-        # to 0.001 moves the product by 4 * 0.005 / seconds + 0.0005 * seconds at most, under
-        # 0.5 for any epoch longer than 0.05 s
-        assert row["steps_per_s"] * row["seconds"] == pytest.approx(4, abs=0.5), e
+        # the epoch's own 4 steps in its own seconds: the row rounds seconds to 0.01 and the
+        # rate to 0.001, so the rate lies in [4 / (s + 0.005), 4 / (s - 0.005)] +- 0.0005
+        s_lo, s_hi = row["seconds"] - 0.005, row["seconds"] + 0.005
+        assert 4 / s_hi - 0.0005 <= row["steps_per_s"], e
+        assert s_lo <= 0 or row["steps_per_s"] <= 4 / s_lo + 0.0005, e
     assert len({round(r["train_loss_m"], 9) for r in history}) == 3
     assert 0 < sum(r["seconds"] for r in history) <= elapsed + 0.02   # 3 rows rounded to 0.01
 

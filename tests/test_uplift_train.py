@@ -449,6 +449,25 @@ def test_each_epochs_train_loss_is_the_mean_of_its_steps_losses(tmp_path, parque
     assert 0 < sum(r["seconds"] for r in history) <= elapsed + 0.02   # 3 rows rounded to 0.01
 
 
+def test_before_the_first_validation_best_pt_holds_the_latest_weights(tmp_path,
+                                                                      parquet_corpus):
+    """val_interval 2: epoch 1 ends without validation, yet a run stopped there has a
+    best.pt (its weights those of checkpoint.pt, nothing selected yet); epoch 2 validates
+    and best.pt then records the selection."""
+    from uplift.train import TrainingInterrupted, train
+
+    cfg = tiny_config(epochs=2, val_interval=2)
+    with pytest.raises(TrainingInterrupted):
+        train(parquet_corpus[0], tmp_path / "run", cfg, on_step=lambda step: step == 4)
+    best, last = (_weights(tmp_path / "run" / name) for name in ("best.pt", "checkpoint.pt"))
+    assert last["step"] == 4 and not best.get("best")
+    for name, value in last["model"].items():
+        assert torch.equal(best["model"][name], value), name
+    train(parquet_corpus[0], tmp_path / "run", cfg, resume=True)
+    best = _weights(tmp_path / "run" / "best.pt")
+    assert best["best"]["epoch"] == 2 and best["best"]["metric"] in ("mpjpe_mm", "aw_mpjpe_mm")
+
+
 def test_cli_ctrl_c_saves_exits_130_without_traceback_and_resumes(tmp_path, parquet_corpus,
                                                                   monkeypatch, capsys):
     import uplift.train as train_module

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from uplift.metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck, procrustes_align
+from uplift.metrics import mpjpe, n_mpjpe, p_mpjpe, procrustes_align
 from uplift.model import Attention, ModelConfig, UpliftUpsample, num_parameters
+from uplift.scores import pck_scores
 
 TINY = dict(d_joint=8, d_temp=32, spatial_blocks=1, temporal_blocks=2, heads=2,
             drop_path=0.0)
@@ -124,13 +125,14 @@ def test_metrics_against_plain_formulas():
     assert float(mpjpe(p, g)) == pytest.approx(_loop_mpjpe(p, g), rel=1e-12)
     # N-MPJPE removes a global scale
     assert float(n_mpjpe(2.0 * (g - g[:, :1]), g)) == pytest.approx(0.0, abs=1e-9)
-    mm = 1000 * g
-    off = mm.clone()
-    off[:, 1:] += torch.tensor([97.0, 0, 0], dtype=torch.float64)  # 97 mm on 16 of 17
-    assert float(pck(off, mm)) == pytest.approx(1.0)
-    assert float(pck(off, mm, threshold_mm=50.0)) == pytest.approx(1 / 17)
-    expect = np.mean([(1 + 16 * (t >= 100)) / 17 for t in range(5, 151, 5)])
-    assert float(auc(off, mm)) == pytest.approx(expect)
+    # PCK and AUC of joint errors (pck_scores): 97 mm on 16 of 17 joints
+    err = np.r_[0.0, np.full(16, 97.0)][None]
+    got = pck_scores(err)
+    assert got["pck150_pct"] == pytest.approx(100.0)
+    assert got["auc_5_150_pct"] == pytest.approx(
+        100 * np.mean([(1 + 16 * (t >= 100)) / 17 for t in range(5, 151, 5)]))
+    assert got["auc_0_150_pct"] == pytest.approx(
+        100 * np.mean([(1 + 16 * (t >= 100)) / 17 for t in range(0, 151, 5)]))
 
 
 def horn_align(pred: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -49,7 +49,7 @@ from mocap_pipeline.loader import Corpus, WindowSpec, grid_frames
 from mocap_pipeline.shards import read_shard_data
 
 from .distributed import SINGLE, Ranks
-from .metrics import auc, mpjpe, n_mpjpe, p_mpjpe, pck
+from .metrics import joint_errors, mpjpe, n_mpjpe, p_mpjpe
 from .model import UpliftUpsample
 from .report import _POSE_METRICS
 from .scores import pck_scores, pose_errors, summarise
@@ -498,7 +498,8 @@ def evaluate(model: UpliftUpsample, loader: Iterable[dict[str, torch.Tensor]],
         sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target, root)) * n
         sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target, root)) * n
         sums["p_mpjpe_mm"] += 1000 * float(p_mpjpe(pred, target)) * n
-        sums["pck150"] += float(pck(1000 * pred, 1000 * target, 150.0, root)) * n
-        sums["auc"] += float(auc(1000 * pred, 1000 * target, root)) * n
+        threshold = pck_scores(1000 * joint_errors(pred, target, root).double().cpu().numpy())
+        sums["pck150"] += threshold["pck150_pct"] / 100 * n
+        sums["auc"] += threshold["auc_5_150_pct"] / 100 * n
         count += n
     return {k: v / max(count, 1) for k, v in sums.items()}

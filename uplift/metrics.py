@@ -3,10 +3,10 @@
 MPJPE: mean Euclidean joint error after subtracting the root joint.
 N-MPJPE: per-pose least-squares scale s = <p, g> / <p, p> applied first.
 P-MPJPE: rigid Procrustes alignment with scale applied first.
-PCK / AUC (MPI-INF-3DHP): fraction of joints within 150 mm, and the mean PCK over a
-threshold range, on root-relative poses in millimetres: ``AUC_THRESHOLDS_MATLAB`` (0, 5,
+PCK / AUC (MPI-INF-3DHP; computed from joint errors by ``scores.pck_scores``): the
+fraction of joints within 150 mm and the mean PCK over ``AUC_THRESHOLDS_MATLAB`` (0, 5,
 ..., 150 mm: 31 thresholds, the dataset's public evaluation script) or
-``AUC_THRESHOLDS_PAPER`` (5, ..., 150 mm: 30, the paper's text and ``auc``'s default).
+``AUC_THRESHOLDS_PAPER`` (5, ..., 150 mm: 30, the paper's text).
 The ``*_per_pose`` functions keep one value per pose (shape ``pred.shape[:-2]``).
 """
 
@@ -76,21 +76,6 @@ def p_mpjpe_per_pose(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def p_mpjpe(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Mean joint error after Procrustes alignment (scale, rotation, translation)."""
     return p_mpjpe_per_pose(pred, target).mean()
-
-
-def pck(pred_mm: torch.Tensor, target_mm: torch.Tensor, threshold_mm: float = 150.0,
-        root: int = 0) -> torch.Tensor:
-    """Fraction of root-relative joints within `threshold_mm`."""
-    err = (root_relative(pred_mm, root) - root_relative(target_mm, root)).norm(dim=-1)
-    return (err <= threshold_mm).float().mean()
-
-
-def auc(pred_mm: torch.Tensor, target_mm: torch.Tensor, root: int = 0,
-        thresholds_mm: tuple[float, ...] = AUC_THRESHOLDS_PAPER) -> torch.Tensor:
-    """Mean PCK over `thresholds_mm` (default 5, 10, ..., 150 mm)."""
-    err = (root_relative(pred_mm, root) - root_relative(target_mm, root)).norm(dim=-1)
-    thresholds = torch.tensor(thresholds_mm, dtype=err.dtype, device=err.device)
-    return (err[..., None] <= thresholds).float().mean()
 
 
 #: how ``uplift_loss`` makes poses root-relative: "authors" (their train.py: the target

@@ -587,6 +587,22 @@ def test_progress_lines_come_every_interval_without_a_terminal():
     quiet.update(3)               # no say: nothing to call, no error
 
 
+@pytest.mark.parametrize("flip, in_batch, loaded, mirrors", [
+    (True, True, 8, True), (False, True, 16, False), (True, False, 16, False)])
+def test_the_start_lines_say_how_many_windows_a_step_loads(tmp_path, parquet_corpus, flip,
+                                                           in_batch, loaded, mirrors):
+    """Batch 16: with in-batch flips 8 windows are loaded per step, each followed by its
+    mirror; without flips, or with separate ones, all 16 are loaded and none is said to
+    be followed by a mirror."""
+    from uplift.training import setup, start_lines
+
+    cfg = tiny_config(flip=flip, in_batch_flip=in_batch, val_split=None)
+    lines = start_lines(setup(parquet_corpus[0], tmp_path / "run", cfg), parquet_corpus[0])
+    (windows,) = [line for line in lines if line.startswith("windows: ")]
+    assert f"); {loaded} loaded per step" in windows and windows.endswith(", batch 16")
+    assert ("(each followed by its mirror)" in windows) == mirrors
+
+
 def test_cli_train_says_what_it_runs_before_step_one_and_shows_progress(
         tmp_path, parquet_corpus, monkeypatch, capsys):
     """Without a terminal: the start block (parameters, windows per pass, steps,

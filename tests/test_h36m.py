@@ -172,3 +172,24 @@ def test_a_clip_leaving_the_image_is_one_problem_not_one_per_input(tmp_path):
     miscounted = [p for p in validate_corpus(out) if ": inputs: " in p]
     assert len(miscounted) == 1 and "S9/Eating' lists 5 clips, shards hold 4" in \
         miscounted[0], miscounted
+
+
+def test_bad_frames_are_named_as_runs():
+    """The frame list of a NaN message: runs of consecutive frames joined, single frames
+    alone, beyond `most` runs a count; and the message names the file, the count and the
+    runs."""
+    from mocap_pipeline.errors import BadInput
+    from mocap_pipeline.sources.h36m import finite_frames, frame_spans
+
+    frames = [3, 4, 5, 9, 12, 13, 20, 30]
+    assert frame_spans(frames) == "3-5, 9, 12-13, 20 and 1 more runs"
+    assert frame_spans(frames, most=2) == "3-5, 9 and 3 more runs"
+    assert frame_spans([1, 3, 5, 7]) == "1, 3, 5, 7"     # exactly `most` runs: no count
+    assert frame_spans([7]) == "7" and frame_spans([]) == ""
+    poses = np.zeros((40, 17, 2))
+    poses[[3, 4, 5, 9], 2, 0] = np.nan
+    poses[20, 0, 1] = np.inf
+    with pytest.raises(BadInput, match=r"^f\.npz: NaN or infinite values in 5 of 40 frames "
+                       r"\(3-5, 9, 20\); the file is damaged"):
+        finite_frames(poses, "f.npz")
+    assert finite_frames(poses[10:20], "f.npz") is not None

@@ -201,8 +201,8 @@ def test_videopose3d_export_equals_the_shards(corpus_folder, tmp_path):
     assert set(pos3d) == set(pos2d) == set(cams)
     assert meta["layout_name"] == "h36m" and meta["num_joints"] == 17
     assert meta["keypoints_symmetry"] == [H36M_LEFT, H36M_RIGHT]
-    rates = sorted({float(r["fps"]) for r in rows})   # one rate: a number, as VideoPose3D's
-    assert meta["fps"] == (rates[0] if len(rates) == 1 else rates) and len(rates) == 1
+    rates = {float(r["fps"]) for r in rows}   # one rate: a number, as VideoPose3D's
+    assert len(rates) == 1 and isinstance(meta["fps"], float) and {meta["fps"]} == rates
     splits = load("cameras_amass.npz", "splits")
     assert {s: sorted(v) for s, v in splits.items()} == {
         split: sorted({n[0] for r, n in zip(rows, expected_names(rows), strict=True)

@@ -192,4 +192,8 @@ def test_bad_frames_are_named_as_runs():
     with pytest.raises(BadInput, match=r"^f\.npz: NaN or infinite values in 5 of 40 frames "
                        r"\(3-5, 9, 20\); the file is damaged"):
         finite_frames(poses, "f.npz")
-    assert finite_frames(poses[10:20], "f.npz") is not None
+    np.testing.assert_array_equal(finite_frames(poses[10:20], "f.npz"), poses[10:20])
+    one = np.zeros((8, 17, 2))
+    one[7, 16, 1] = np.nan
+    with pytest.raises(BadInput, match=r"in 1 of 8 frames \(7\)"):
+        finite_frames(one, "f.npz")

@@ -11,7 +11,12 @@ from hypothesis import strategies as st
 
 from mocap_pipeline.errors import BadInput
 from mocap_pipeline.records import Motion
-from mocap_pipeline.resample import apply_fps_override, output_length, resample
+from mocap_pipeline.resample import (
+    apply_fps_override,
+    output_length,
+    resample,
+    sample_positions,
+)
 from mocap_pipeline.rotations import (
     axis_angle_to_matrix,
     axis_angle_to_quat,
@@ -185,13 +190,15 @@ def test_resample_shapes_and_endpoints(t, fps_in, seed):
                                                  (241, 120.0, 50.0)])
 def test_a_last_frame_at_the_source_end_is_the_source_last_frame(t, fps_in, fps_out):
     """(t - 1) / fps_in * fps_out is a whole number here, so the last output frame falls
-    on the source's last frame: it is that frame, exactly (at 100 -> 24 Hz the product
+    on the source's last frame, and no position lies past it (at 100 -> 24 Hz the product
     j * fps_in / fps_out lands a few 1e-14 past it and must not extrapolate)."""
     rng = np.random.default_rng(t)
     m = motion(rng.normal(0, 1, (t, 156)), fps_in, trans=rng.normal(0, 1, (t, 3)))
     out = resample(m, fps_out)
-    assert out.num_frames == round((t - 1) / fps_in * fps_out) + 1
-    assert np.array_equal(out.trans[-1], m.trans[-1])
+    positions = sample_positions(t, fps_in, fps_out)
+    assert out.num_frames == len(positions) == round((t - 1) / fps_in * fps_out) + 1
+    assert positions.max() <= t - 1 and positions[-1] == pytest.approx(t - 1, abs=1e-9)
+    np.testing.assert_allclose(out.trans[-1], m.trans[-1], rtol=0, atol=1e-12)
     assert rotation_angle_between(out.poses[-1].reshape(52, 3),
                                   m.poses[-1].reshape(52, 3)).max() < 1e-7
 

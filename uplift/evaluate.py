@@ -498,8 +498,8 @@ def evaluate(model: UpliftUpsample, loader: Iterable[dict[str, torch.Tensor]],
         sums["mpjpe_mm"] += 1000 * float(mpjpe(pred, target, root)) * n
         sums["n_mpjpe_mm"] += 1000 * float(n_mpjpe(pred, target, root)) * n
         sums["p_mpjpe_mm"] += 1000 * float(p_mpjpe(pred, target)) * n
-        threshold = pck_scores(1000 * joint_errors(pred, target, root).double().cpu().numpy())
-        sums["pck150"] += threshold["pck150_pct"] / 100 * n
-        sums["auc"] += threshold["auc_5_150_pct"] / 100 * n
+        within = pck_scores(1000 * joint_errors(pred, target, root).double().cpu().numpy())
+        sums["pck150"] += within["pck150_pct"] / 100 * n
+        sums["auc"] += within["auc_5_150_pct"] / 100 * n
         count += n
     return {k: v / max(count, 1) for k, v in sums.items()}
